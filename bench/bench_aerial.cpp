@@ -32,6 +32,7 @@
 
 #include "aerial/align_aerial.hpp"
 #include "aerial/trials.hpp"
+#include "sim/simulator.hpp"
 
 namespace {
 
@@ -95,14 +96,15 @@ Outcome run_one(const aerial::Trial& trial, const Method& method, bool verbose,
   o.located = r.converged && e.scale < 0.05 && e.rotation_deg < 5.0 && e.translation_m < 10.0;
   if (verbose) {
     const aerial::TrialErrors c = aerial::trial_errors(trial, r.coarse);
-    std::fprintf(stderr,
-                 "%s %s conv=%d ok=%d ds=%.5f rot=%.4f tr=%.4f | coarse ds=%.4f rot=%.3f tr=%.3f | "
-                 "kp %zu/%zu cand %zu inl %zu corr %.3f fit %.2f rms %.3f obs %.4f | %.0f ms cpu %.0f "
-                 "(coarse %.0f refine %.0f) %s\n",
-                 label.c_str(), method.name.c_str(), r.converged, o.success, e.scale, e.rotation_deg,
-                 e.translation_m, c.scale, c.rotation_deg, c.translation_m, r.source_keypoints,
-                 r.target_keypoints, r.candidate_matches, r.matches, r.correlation, r.fitness, r.rms,
-                 r.observability, r.ms, o.cpu_ms, r.coarse_ms, r.refine_ms, r.reason.c_str());
+    std::fprintf(
+        stderr,
+        "%s %s conv=%d ok=%d ds=%.5f rot=%.4f tr=%.4f | coarse ds=%.4f rot=%.3f tr=%.3f | "
+        "kp %zu/%zu cand %zu inl %zu corr %.3f fit %.2f rms %.3f obs %.4f | %.0f ms cpu %.0f "
+        "(coarse %.0f refine %.0f) %s\n",
+        label.c_str(), method.name.c_str(), r.converged, o.success, e.scale, e.rotation_deg,
+        e.translation_m, c.scale, c.rotation_deg, c.translation_m, r.source_keypoints,
+        r.target_keypoints, r.candidate_matches, r.matches, r.correlation, r.fitness, r.rms,
+        r.observability, r.ms, o.cpu_ms, r.coarse_ms, r.refine_ms, r.reason.c_str());
   }
   return o;
 }
@@ -171,6 +173,43 @@ Json run_section(const std::string& name, int trials, int fpfh_trials,
   j["target_points_median"] = median(target_points);
   for (std::size_t m = 0; m < methods.size(); ++m) j[methods[m].name] = summarise(outcomes[m]);
   return j;
+}
+
+// The simulator's urban scene seen twice: a UAV photogrammetry cloud over
+// the route (in its own frame, under the simulator's random similarity) and a
+// LiDAR map from a car-mounted HDL-64 driving the route (every 5th sweep,
+// every 4th point, in the world frame).
+aerial::Trial simulated_trial(std::uint64_t seed) {
+  sim::SimConfig c;
+  c.scene = "urban";
+  c.sensor = "hdl64";
+  c.trajectory = "loop";
+  c.length_m = 150.0;
+  c.seed = seed;
+  c.deskew = true;
+  c.threads = 1;
+  sim::Simulation simulation(c);
+  aerial::Trial trial;
+  for (std::size_t i = 0; i < simulation.frame_count(); i += 5) {
+    const sim::Scan scan = simulation.frame(i);
+    for (std::size_t k = 0; k < scan.cloud.size(); k += 4)
+      trial.target.xyz.push_back((scan.pose * scan.cloud.position(k)).cast<float>());
+  }
+  Eigen::Vector2d lo = simulation.trajectory().positions().front().head<2>(), hi = lo;
+  for (const auto& p : simulation.trajectory().positions()) {
+    lo = lo.cwiseMin(p.head<2>());
+    hi = hi.cwiseMax(p.head<2>());
+  }
+  sim::UavOptions o;
+  o.area_lo = lo - Eigen::Vector2d(30.0, 30.0);
+  o.area_hi = hi + Eigen::Vector2d(30.0, 30.0);
+  o.density_per_m2 = 4.0;
+  o.seed = seed + 1000;
+  const sim::Similarity uav_from_world = sim::random_similarity(seed);
+  trial.source = sim::simulate_uav(simulation.scene(), o, uav_from_world, 1);
+  trial.truth = uav_from_world.inverse().matrix();
+  trial.truth_scale = 1.0 / uav_from_world.scale;
+  return trial;
 }
 
 std::filesystem::path data_dir(const std::string& given) {
@@ -252,6 +291,23 @@ int main(int argc, char** argv) {
           return scene;
         },
         all, verbose);
+  }
+
+  if (only.empty() || only == "simulated") {
+    std::vector<Outcome> outcomes;
+    std::vector<double> source_points, target_points;
+    for (int t = 0; t < std::min(trials, 3); ++t) {
+      const aerial::Trial trial = simulated_trial(static_cast<std::uint64_t>(t + 1));
+      source_points.push_back(static_cast<double>(trial.source.size()));
+      target_points.push_back(static_cast<double>(trial.target.size()));
+      outcomes.push_back(run_one(trial, all[0], verbose, "simulated#" + std::to_string(t + 1)));
+    }
+    Json j;
+    j["what"] = "simulated UAV cloud vs simulated HDL-64 street map, urban scene";
+    j["source_points_median"] = median(source_points);
+    j["target_points_median"] = median(target_points);
+    j["height_map"] = summarise(outcomes);
+    out["simulated"] = j;
   }
 
   if (large && (only.empty() || only == "large")) {

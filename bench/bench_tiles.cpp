@@ -174,8 +174,11 @@ ordered_json urban() {
   constexpr double kLoopM = 2 * (Street::kWidth + Street::kHeight);
   constexpr double kSpacingM = 10.0;
   constexpr std::size_t kPointsPerKeyframe = 12000;
-  char dir_template[] = "/tmp/waymark-bench-tiles-XXXXXX";
-  const std::filesystem::path dir = mkdtemp(dir_template);
+  std::string dir_template =
+      (std::filesystem::temp_directory_path() / "waymark-bench-tiles-XXXXXX").string();
+  if (mkdtemp(dir_template.data()) == nullptr)
+    throw std::runtime_error("cannot create a temporary directory");
+  const std::filesystem::path dir = dir_template;
   ordered_json j;
   {
     map::StoreOptions fast;

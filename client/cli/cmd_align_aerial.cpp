@@ -30,7 +30,8 @@ Json row_major(const Matrix& m) {
 }
 
 void print_human(const aerial::AerialResult& r) {
-  std::printf("%s (%s, %.0f ms)\n", r.converged ? "converged" : "NOT converged", r.method.c_str(), r.ms);
+  std::printf("%s (%s, %.0f ms)\n", r.converged ? "converged" : "NOT converged", r.method.c_str(),
+              r.ms);
   if (!r.converged) std::printf("reason      %s\n", r.reason.c_str());
   std::printf("scale       %.6f\n", r.scale);
   std::printf("matches     %zu (of %zu candidates; keypoints %zu / %zu)\n", r.matches,

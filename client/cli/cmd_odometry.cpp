@@ -69,7 +69,8 @@ bool attach_point_times(const fs::path& folder, const std::string& scan_file, Po
   if (folder.empty() || !fs::exists(path, ec)) return false;
   std::ifstream in(path, std::ios::binary);
   std::vector<float> times(scan.size());
-  in.read(reinterpret_cast<char*>(times.data()), static_cast<std::streamsize>(times.size() * sizeof(float)));
+  in.read(reinterpret_cast<char*>(times.data()),
+          static_cast<std::streamsize>(times.size() * sizeof(float)));
   if (!in || in.peek() != std::char_traits<char>::eof()) return false;
   scan.enable(kTime);
   for (std::size_t i = 0; i < times.size(); ++i) scan.time[i] = times[i];
@@ -186,7 +187,7 @@ int run_odometry(const Args& args) {
       .option("normals", "range-image (edge-aware) or knn (PCA over nearest neighbours)")
       .option("deskew", "auto, off, time (per-point time) or azimuth")
       .option("deskew-reference",
-              "sweep fraction the poses refer to: 0 sweep start, 0.5 middle (default), 1 end")
+              "sweep fraction the poses refer to: 0 sweep start (default), 0.5 middle, 1 end")
       .option("rows", "range image rows (about the number of beams)")
       .option("cols", "range image columns")
       .option("voxel", "local map voxel size in metres")
@@ -255,8 +256,10 @@ int run_odometry(const Args& args) {
     trajectory.poses.push_back(r.pose);
     trajectory.stamps.push_back(scan.timestamp != 0.0 ? scan.timestamp : static_cast<double>(i));
     if (verbose) {
-      std::cerr << "frame " << i << " " << r.ms.total_ms << " ms, " << r.iterations
-                << " iterations, inliers " << r.inlier_ratio;
+      std::cerr << "frame " << i << ": " << r.ms.cpu_ms << " ms cpu (" << r.ms.total_ms
+                << " wall: " << r.ms.preprocess_ms << " prepare, " << r.ms.registration_ms
+                << " icp, " << r.ms.map_update_ms << " map), " << r.iterations
+                << " iterations, inliers " << r.inlier_ratio << ", map " << r.map_points;
       for (const auto& name : odometry::flag_names(r.flags)) std::cerr << " " << name;
       std::cerr << "\n";
     }

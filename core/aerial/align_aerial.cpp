@@ -44,9 +44,11 @@ LocalCloud to_local(const PointCloud& cloud) {
 }
 
 // Similarity between the local frames -> between absolute coordinates.
-Similarity to_absolute(const Similarity& local, const LocalCloud& source, const LocalCloud& target) {
+Similarity to_absolute(const Similarity& local, const LocalCloud& source,
+                       const LocalCloud& target) {
   Similarity out = local;
-  out.translation = target.centre + local.translation - local.scale * (local.rotation * source.centre);
+  out.translation =
+      target.centre + local.translation - local.scale * (local.rotation * source.centre);
   return out;
 }
 
@@ -99,8 +101,8 @@ void choose_hypothesis(const SimilarityRansacResult& ransac, const std::vector<P
                        AerialResult& result) {
   result.matches = ransac.found ? static_cast<std::size_t>(ransac.score) : 0;
   if (!ransac.found || ransac.score < options.min_inliers) {
-    result.reason = "only " + std::to_string(result.matches) + " of " + std::to_string(pairs.size()) +
-                    " " + what + " agree on a similarity (need " +
+    result.reason = "only " + std::to_string(result.matches) + " of " +
+                    std::to_string(pairs.size()) + " " + what + " agree on a similarity (need " +
                     std::to_string(options.min_inliers) + "): no overlap or too little structure";
     return;
   }
@@ -119,7 +121,8 @@ void choose_hypothesis(const SimilarityRansacResult& ransac, const std::vector<P
       const PointPair& p = pairs[static_cast<std::size_t>(i)];
       sum += (h.model.apply(p.source) - p.target).squaredNorm();
     }
-    coarse.inlier_rms = std::sqrt(sum / static_cast<double>(std::max<std::size_t>(1, h.inliers.size())));
+    coarse.inlier_rms =
+        std::sqrt(sum / static_cast<double>(std::max<std::size_t>(1, h.inliers.size())));
   }
   result.coarse_correlation = std::max(best, 0.0);
   if (options.verify_surfaces && best < options.min_correlation) {
@@ -269,10 +272,11 @@ void align(const PointCloud& source_cloud, const PointCloud& target_cloud,
   set_model(result, to_absolute(model, source, target));
   if (!refined) return;
 
-  result.correlation = surface_correlation(coarse.source, coarse.target, model, result.overlap_cells);
+  result.correlation =
+      surface_correlation(coarse.source, coarse.target, model, result.overlap_cells);
   if (options.verify_surfaces && result.correlation < options.min_correlation) {
-    result.reason = "aligned surfaces disagree (correlation " + number(result.correlation) + " over " +
-                    std::to_string(result.overlap_cells) + " samples)";
+    result.reason = "aligned surfaces disagree (correlation " + number(result.correlation) +
+                    " over " + std::to_string(result.overlap_cells) + " samples)";
     return;
   }
   result.converged = true;

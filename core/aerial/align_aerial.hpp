@@ -4,18 +4,22 @@
 // its own frame and units, onto a metric LiDAR map, with no initial guess.
 //
 // Method (after Persad & Armenakis, "Comparison of 2D and 3D approaches for
-// the alignment of UAV and lidar point clouds", 2017):
+// the alignment of UAV and lidar point clouds", 2017; docs/aerial.md):
 //  1. both clouds are rasterised to height maps, each with a cell chosen
-//     from its own point density, small holes filled from their rims;
+//     from its own point density, holes filled by interpolation;
 //  2. blobs are detected across scales (scale-normalised Hessian) and
 //     described by log-polar samples whose 2D Fourier magnitude removes the
 //     rotation and scale differences (see descriptor.hpp);
-//  3. descriptors are matched bidirectionally;
+//  3. descriptors are matched bidirectionally (a few nearest each way);
 //  4. RANSAC over the matched 3D points (horizontal position from the raster,
-//     height from the cloud) with the closed-form Umeyama similarity;
-//  5. a scale-aware point-to-plane refinement on the full clouds;
-//  6. a check that the aligned height maps agree and that the surfaces
-//     constrain every parameter, so a wrong answer is reported as a failure.
+//     height from the cloud): gravity-aligned two-pair seeds, re-fitted by
+//     the closed-form Umeyama similarity on their inliers;
+//  5. among the best distinct hypotheses, the one whose smoothed surfaces
+//     agree best (see surface_correlation);
+//  6. refinement: the smoothed surfaces aligned, then a scale-aware
+//     point-to-plane refinement on the full clouds;
+//  7. checks that the surfaces constrain every parameter and agree at the
+//     end, so a wrong answer is reported as a failure, not returned.
 //
 // Assumption: gravity is roughly known for BOTH clouds. Their z axes must
 // point up to within a few degrees (UAV photogrammetry levelled from the
@@ -25,9 +29,8 @@
 // needs both clouds seen from above. A cloud lying on its side is out of
 // scope.
 //
-// A 3D comparison path (PCL FPFH features with the same RANSAC and
-// refinement) is selectable for benchmarks; it needs no gravity for its
-// features but is usually less reliable on airborne data.
+// A 3D comparison path (PCL FPFH features with the same RANSAC, checks and
+// refinement) is selectable for benchmarks; its features need no gravity.
 #include <Eigen/Core>
 #include <cstdint>
 #include <string>
@@ -41,15 +44,15 @@ enum class AerialMethod { kHeightMap, kFpfh };
 
 struct AerialOptions {
   AerialMethod method = AerialMethod::kHeightMap;
-  FeatureOptions features;       // raster, keypoints, descriptors (per cloud)
+  FeatureOptions features;          // raster, keypoints, descriptors (per cloud)
   int candidates_per_keypoint = 3;  // nearest descriptors kept each way
-  double inlier_cells = 3.0;     // RANSAC threshold, in target cells
-  double scale_tolerance = 0.25; // extra RANSAC tolerance, in keypoint scales
-  double min_scale = 0.05;       // of the similarity (target units per source unit)
+  double inlier_cells = 3.0;        // RANSAC threshold, in target cells
+  double scale_tolerance = 0.25;    // extra RANSAC tolerance, in keypoint scales
+  double min_scale = 0.05;          // of the similarity (target units per source unit)
   double max_scale = 20.0;
-  double max_tilt_deg = 10.0;    // both clouds gravity-aligned within a few degrees
+  double max_tilt_deg = 10.0;  // both clouds gravity-aligned within a few degrees
   int ransac_iterations = 40000;
-  int min_inliers = 5;           // distinct keypoint pairs that must agree
+  int min_inliers = 5;  // distinct keypoint pairs that must agree
   bool refine = true;
   bool surface_stage = true;     // smoothed-surface alignment first (see surface_refine.hpp)
   bool point_stage = true;       // then point-to-plane on the full clouds
@@ -59,7 +62,7 @@ struct AerialOptions {
   // feature pipelines do; for comparison only).
   bool verify_surfaces = true;
   double min_observability = 3e-4;  // see RefineResult::observability
-  std::size_t min_points = 500;  // per cloud
+  std::size_t min_points = 500;     // per cloud
   std::uint64_t seed = 1;
 };
 
@@ -69,23 +72,23 @@ struct AerialResult {
   Eigen::Matrix4d transform = Eigen::Matrix4d::Identity();  // T_target_source, scale in the 3x3
   Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();
   Eigen::Vector3d translation = Eigen::Vector3d::Zero();
-  std::size_t matches = 0;  // correspondences agreeing with the coarse similarity
+  std::size_t matches = 0;  // distinct keypoint pairs agreeing with the coarse similarity
   bool converged = false;   // true only when every check passed
   std::string reason;       // why not, when converged is false
   double ms = 0.0;
 
   // Diagnostics.
   std::string method;
-  Eigen::Matrix4d coarse = Eigen::Matrix4d::Identity();  // before refinement
+  Eigen::Matrix4d coarse = Eigen::Matrix4d::Identity();         // before refinement
   Eigen::Matrix4d after_surface = Eigen::Matrix4d::Identity();  // after the surface stage
-  double source_cell = 0.0, target_cell = 0.0;             // raster cells (height map) or voxels
+  double source_cell = 0.0, target_cell = 0.0;  // raster cells (height map) or voxels
   std::size_t source_keypoints = 0, target_keypoints = 0;
   std::size_t candidate_matches = 0;
-  double coarse_correlation = 0.0;  // aligned height maps, chosen coarse hypothesis
-  double correlation = 0.0;    // aligned height maps, final
-  std::size_t overlap_cells = 0;  // surface samples compared
-  double fitness = 0.0;        // fraction of refined source points on target surfaces
-  double rms = 0.0;            // their point-to-plane residual, target units
+  double coarse_correlation = 0.0;  // surface agreement of the chosen coarse hypothesis
+  double correlation = 0.0;         // surface agreement, final
+  std::size_t overlap_cells = 0;    // surface samples compared
+  double fitness = 0.0;             // fraction of refined source points on target surfaces
+  double rms = 0.0;                 // their point-to-plane residual, target units
   double observability = 0.0;
   int refine_iterations = 0;
   double coarse_ms = 0.0, refine_ms = 0.0;

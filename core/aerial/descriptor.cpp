@@ -47,10 +47,12 @@ void normalise(PolarGrid& g) {
 
 // Magnitudes of the low frequencies of the grid's 2D DFT, appended to out
 // and normalised to unit length.
-void append_spectrum(const PolarGrid& g, const DescriptorOptions& options, std::vector<float>& out) {
+void append_spectrum(const PolarGrid& g, const DescriptorOptions& options,
+                     std::vector<float>& out) {
   const int R = g.rings, A = g.angles;
   const int U = options.radial_frequencies, V = options.angular_frequencies;
-  std::vector<Complex> twiddle_a(static_cast<std::size_t>(A)), twiddle_r(static_cast<std::size_t>(R));
+  std::vector<Complex> twiddle_a(static_cast<std::size_t>(A)),
+      twiddle_r(static_cast<std::size_t>(R));
   for (int a = 0; a < A; ++a) twiddle_a[a] = std::polar(1.0, -2.0 * M_PI * a / A);
   for (int r = 0; r < R; ++r) twiddle_r[r] = std::polar(1.0, -2.0 * M_PI * r / R);
   // Along the angle first (per ring), then along the radius.
@@ -76,7 +78,8 @@ void append_spectrum(const PolarGrid& g, const DescriptorOptions& options, std::
     }
   }
   const double inv = norm > 0.0 ? 1.0 / std::sqrt(norm) : 0.0;
-  for (std::size_t k = start; k < out.size(); ++k) out[k] = static_cast<float>(static_cast<double>(out[k]) * inv);
+  for (std::size_t k = start; k < out.size(); ++k)
+    out[k] = static_cast<float>(static_cast<double>(out[k]) * inv);
 }
 
 }  // namespace

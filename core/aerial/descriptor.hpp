@@ -18,8 +18,8 @@ namespace waymark::aerial {
 struct DescriptorOptions {
   int rings = 16;
   int angles = 32;
-  double inner_radius = 0.6;  // keypoint sigmas
-  double outer_radius = 8.0;  // keypoint sigmas
+  double inner_radius = 0.6;    // keypoint sigmas
+  double outer_radius = 8.0;    // keypoint sigmas
   int radial_frequencies = 6;   // |u| < this
   int angular_frequencies = 9;  // 0 <= v < this
   double max_missing = 0.2;     // fraction of samples outside valid data

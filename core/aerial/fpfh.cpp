@@ -105,7 +105,8 @@ PointMatches fpfh_matches(const std::vector<Eigen::Vector3d>& source, double sou
   for (std::size_t i = 0; i < s.features->size(); ++i) {
     const int j = nearest_feature(target_tree, (*s.features)[i]);
     if (j < 0) continue;
-    if (nearest_feature(source_tree, (*t.features)[static_cast<std::size_t>(j)]) != static_cast<int>(i))
+    if (nearest_feature(source_tree, (*t.features)[static_cast<std::size_t>(j)]) !=
+        static_cast<int>(i))
       continue;
     const pcl::PointXYZ& ps = (*s.points)[i];
     const pcl::PointXYZ& pt = (*t.points)[static_cast<std::size_t>(j)];

@@ -74,7 +74,8 @@ inline Similarity apply_update(const Similarity& s, const Vec7& step, const Fram
   const Eigen::Vector3d theta = step.head<3>() / f.radius;
   const double log_scale = step(6) / f.radius;
   Eigen::Matrix3d dR = Eigen::Matrix3d::Identity();
-  if (theta.norm() > 0.0) dR = Eigen::AngleAxisd(theta.norm(), theta.normalized()).toRotationMatrix();
+  if (theta.norm() > 0.0)
+    dR = Eigen::AngleAxisd(theta.norm(), theta.normalized()).toRotationMatrix();
   const double ds = std::exp(log_scale);
   Similarity out;
   out.scale = ds * s.scale;

@@ -7,7 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
-#include <unordered_set>
+#include <unordered_map>
 
 namespace waymark::aerial {
 
@@ -50,17 +50,24 @@ Extent2 extent_of(const std::vector<Eigen::Vector3d>& points) {
   return e;
 }
 
-// Number of distinct cells of side `cell` that hold a point.
-std::size_t occupied_cells(const std::vector<Eigen::Vector3d>& points, const Extent2& e,
-                           double cell) {
-  std::unordered_set<std::uint64_t> cells;
+// Points per occupied cell of side `cell`, median over the cells: the
+// typical density where there is data, unmoved by a few very dense spots
+// (a ground scanner's track) or by gaps.
+double median_cell_count(const std::vector<Eigen::Vector3d>& points, const Extent2& e,
+                         double cell) {
+  std::unordered_map<std::uint64_t, std::uint32_t> cells;
   cells.reserve(points.size());
   for (const auto& p : points) {
     const auto ix = static_cast<std::uint64_t>((p.x() - e.lo.x()) / cell);
     const auto iy = static_cast<std::uint64_t>((p.y() - e.lo.y()) / cell);
-    cells.insert(ix * 0x100000000ull + iy);
+    ++cells[ix * 0x100000000ull + iy];
   }
-  return cells.size();
+  std::vector<std::uint32_t> counts;
+  counts.reserve(cells.size());
+  for (const auto& [key, count] : cells) counts.push_back(count);
+  auto mid = counts.begin() + static_cast<std::ptrdiff_t>(counts.size() / 2);
+  std::nth_element(counts.begin(), mid, counts.end());
+  return static_cast<double>(*mid);
 }
 
 }  // namespace
@@ -70,13 +77,12 @@ double point_spacing(const std::vector<Eigen::Vector3d>& points) {
   const Extent2 e = extent_of(points);
   const double area = std::max((e.hi - e.lo).prod(), 1e-12);
   double spacing = std::sqrt(area / static_cast<double>(points.size()));
-  // Occupancy at twice the spacing measures the covered area; two rounds
-  // settle it (the first guess counts gaps and irregular outlines as area).
-  for (int round = 0; round < 2; ++round) {
+  // Cells of twice the spacing hold about four points; a few rounds settle
+  // it (the first guess counts gaps and irregular outlines as area).
+  for (int round = 0; round < 3; ++round) {
     const double cell = 2.0 * spacing;
     if (!(cell > 0.0)) return 0.0;
-    const double covered = static_cast<double>(occupied_cells(points, e, cell)) * cell * cell;
-    spacing = std::sqrt(covered / static_cast<double>(points.size()));
+    spacing = cell / std::sqrt(std::max(1.0, median_cell_count(points, e, cell)));
   }
   return spacing;
 }
@@ -215,6 +221,5 @@ double height_correlation(const std::vector<Eigen::Vector3d>& source, const Simi
   if (!(resid(0, 0) > 0.0) || !(resid(1, 1) > 0.0)) return 0.0;
   return resid(0, 1) / std::sqrt(resid(0, 0) * resid(1, 1));
 }
-
 
 }  // namespace waymark::aerial

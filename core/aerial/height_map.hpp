@@ -17,17 +17,20 @@ enum class CellState : std::uint8_t { kEmpty = 0, kObserved = 1, kFilled = 2 };
 struct HeightMap {
   int width = 0;
   int height = 0;
-  double cell = 1.0;                          // side of a cell, cloud units
-  Eigen::Vector2d origin{0.0, 0.0};           // xy of the lower corner of cell (0, 0)
-  std::vector<float> z;                       // row-major, y * width + x
+  double cell = 1.0;                 // side of a cell, cloud units
+  Eigen::Vector2d origin{0.0, 0.0};  // xy of the lower corner of cell (0, 0)
+  std::vector<float> z;              // row-major, y * width + x
   std::vector<CellState> state;
 
   bool empty() const { return width == 0 || height == 0; }
   std::size_t index(int x, int y) const {
-    return static_cast<std::size_t>(y) * static_cast<std::size_t>(width) + static_cast<std::size_t>(x);
+    return static_cast<std::size_t>(y) * static_cast<std::size_t>(width) +
+           static_cast<std::size_t>(x);
   }
   bool contains(int x, int y) const { return x >= 0 && y >= 0 && x < width && y < height; }
-  bool valid(int x, int y) const { return contains(x, y) && state[index(x, y)] != CellState::kEmpty; }
+  bool valid(int x, int y) const {
+    return contains(x, y) && state[index(x, y)] != CellState::kEmpty;
+  }
   // Continuous cell coordinates: cell (i, j) spans [i, i+1) x [j, j+1).
   Eigen::Vector2d to_cell(const Eigen::Vector2d& xy) const { return (xy - origin) / cell; }
   Eigen::Vector2d to_xy(const Eigen::Vector2d& c) const { return origin + c * cell; }
@@ -37,9 +40,10 @@ struct HeightMap {
   bool sample(const Eigen::Vector2d& c, double& out) const;
 };
 
-// Mean distance between neighbouring points over the area the cloud covers
-// in xy (occupied cells only, so gaps and irregular outlines do not dilute
-// it). 0 for fewer than 2 points.
+// Typical distance between neighbouring points in xy where the cloud has
+// data: from the median number of points per occupied cell, so gaps,
+// irregular outlines and a few very dense spots (a ground scanner's track)
+// do not sway it. 0 for fewer than 2 points.
 double point_spacing(const std::vector<Eigen::Vector3d>& points);
 
 // Typical distance of points from the plane through their nearest
@@ -48,8 +52,8 @@ double point_spacing(const std::vector<Eigen::Vector3d>& points);
 double point_noise(const std::vector<Eigen::Vector3d>& points);
 
 struct RasterOptions {
-  double cell = 1.0;        // cell side, cloud units
-  int fill_radius = 4;      // cells; see fill_holes
+  double cell = 1.0;               // cell side, cloud units
+  int fill_radius = 4;             // cells; see fill_holes
   std::size_t max_cells = 800000;  // the cell grows when the extent would need more
 };
 

@@ -34,8 +34,9 @@ int KdTree::build(std::uint32_t begin, std::uint32_t end) {
   (hi - lo).maxCoeff(&axis);
   if (!(hi(axis) > lo(axis))) return id;  // all coincident: one leaf
   const std::uint32_t mid = begin + (end - begin) / 2;
-  std::nth_element(order_.begin() + begin, order_.begin() + mid, order_.begin() + end,
-                   [&](std::uint32_t a, std::uint32_t b) { return points_[a](axis) < points_[b](axis); });
+  std::nth_element(
+      order_.begin() + begin, order_.begin() + mid, order_.begin() + end,
+      [&](std::uint32_t a, std::uint32_t b) { return points_[a](axis) < points_[b](axis); });
   const double split = points_[order_[mid]](axis);
   const int left = build(begin, mid);
   const int right = build(mid, end);

@@ -68,7 +68,8 @@ void blur(std::vector<float>& image, int width, int height, double sigma) {
     for (int y = 0; y < height; ++y) {
       float sum = 0.0f;
       const int lo = std::max(0, y - r), hi = std::min(height - 1, y + r);
-      for (int i = lo; i <= hi; ++i) sum += k[i - y + r] * tmp[static_cast<std::size_t>(i) * width + x];
+      for (int i = lo; i <= hi; ++i)
+        sum += k[i - y + r] * tmp[static_cast<std::size_t>(i) * width + x];
       image[static_cast<std::size_t>(y) * width + x] = sum;
     }
   }
@@ -145,7 +146,8 @@ HessianLevel hessian(const ScaleSpace& space, std::size_t l) {
       const double c = v[k];
       const double dxx = static_cast<double>(v[k - 1] + v[k + 1]) - 2.0 * c;
       const double dyy = static_cast<double>(v[k - w] + v[k + w]) - 2.0 * c;
-      const double dxy = 0.25 * static_cast<double>(v[k + w + 1] - v[k + w - 1] - v[k - w + 1] + v[k - w - 1]);
+      const double dxy =
+          0.25 * static_cast<double>(v[k + w + 1] - v[k + w - 1] - v[k - w + 1] + v[k - w - 1]);
       out.det[k] = static_cast<float>(s2 * s2 * (dxx * dyy - dxy * dxy));
       out.trace[k] = static_cast<float>(s2 * (dxx + dyy));
     }
@@ -193,7 +195,8 @@ std::vector<Keypoint> detect_keypoints(const ScaleSpace& space, const KeypointOp
               }
             }
         if (!peak) continue;
-        if (static_cast<double>(space.support[static_cast<std::size_t>(wide)][k]) < options.min_support)
+        if (static_cast<double>(space.support[static_cast<std::size_t>(wide)][k]) <
+            options.min_support)
           continue;
         Keypoint kp;
         const std::vector<float>& D = hess[l].det;

@@ -17,7 +17,7 @@ struct ScaleSpace {
   std::vector<double> sigmas;               // blur of each level, cells
   std::vector<std::vector<float>> value;    // smoothed heights per level
   std::vector<std::vector<float>> support;  // smoothed validity (0..1) per level
-  double noise = 0.0;                       // height noise the detector must beat (set by the caller)
+  double noise = 0.0;  // height noise the detector must beat (set by the caller)
 
   std::size_t levels() const { return sigmas.size(); }
   // Level whose blur is closest to `sigma` (in log scale).
@@ -28,9 +28,9 @@ struct ScaleSpace {
 };
 
 struct ScaleSpaceOptions {
-  double sigma0 = 1.0;        // finest blur, cells
+  double sigma0 = 1.0;  // finest blur, cells
   int levels_per_octave = 3;
-  double max_sigma = 24.0;    // cells; also limited by the raster size
+  double max_sigma = 24.0;  // cells; also limited by the raster size
 };
 
 ScaleSpace build_scale_space(const HeightMap& map, const ScaleSpaceOptions& options);
@@ -49,8 +49,8 @@ struct KeypointOptions {
   // A blob must stand out this many noise sigmas (scale-normalised
   // Laplacian against ScaleSpace::noise).
   double min_contrast_noise = 1.0;
-  double min_support = 0.9;   // validity around the blob at twice its scale
-  double border_sigmas = 2.0; // keypoints keep this many scales from the raster edge
+  double min_support = 0.9;    // validity around the blob at twice its scale
+  double border_sigmas = 2.0;  // keypoints keep this many scales from the raster edge
 };
 
 std::vector<Keypoint> detect_keypoints(const ScaleSpace& space, const KeypointOptions& options);

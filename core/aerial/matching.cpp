@@ -63,7 +63,8 @@ std::vector<Match> match_bidirectional(const DescriptorSet& source, const Descri
   return matches;
 }
 
-std::vector<Match> match_candidates(const DescriptorSet& source, const DescriptorSet& target, int k) {
+std::vector<Match> match_candidates(const DescriptorSet& source, const DescriptorSet& target,
+                                    int k) {
   std::vector<Match> out;
   if (source.size != target.size || source.size <= 0 || k <= 0) return out;
   const std::size_t ns = source.count(), nt = target.count();
@@ -77,7 +78,8 @@ std::vector<Match> match_candidates(const DescriptorSet& source, const Descripto
   for (std::size_t i = 0; i < ns; ++i) {
     row.clear();
     for (std::size_t j = 0; j < nt; ++j)
-      if (d[i * nt + j] < std::numeric_limits<float>::max()) row.emplace_back(d[i * nt + j], static_cast<int>(j));
+      if (d[i * nt + j] < std::numeric_limits<float>::max())
+        row.emplace_back(d[i * nt + j], static_cast<int>(j));
     const std::size_t take = std::min<std::size_t>(static_cast<std::size_t>(k), row.size());
     std::partial_sort(row.begin(), row.begin() + static_cast<std::ptrdiff_t>(take), row.end());
     for (std::size_t r = 0; r < take; ++r) chosen.emplace(static_cast<int>(i), row[r].second);
@@ -85,14 +87,16 @@ std::vector<Match> match_candidates(const DescriptorSet& source, const Descripto
   for (std::size_t j = 0; j < nt; ++j) {
     row.clear();
     for (std::size_t i = 0; i < ns; ++i)
-      if (d[i * nt + j] < std::numeric_limits<float>::max()) row.emplace_back(d[i * nt + j], static_cast<int>(i));
+      if (d[i * nt + j] < std::numeric_limits<float>::max())
+        row.emplace_back(d[i * nt + j], static_cast<int>(i));
     const std::size_t take = std::min<std::size_t>(static_cast<std::size_t>(k), row.size());
     std::partial_sort(row.begin(), row.begin() + static_cast<std::ptrdiff_t>(take), row.end());
     for (std::size_t r = 0; r < take; ++r) chosen.emplace(row[r].second, static_cast<int>(j));
   }
   for (const auto& [i, j] : chosen)
     out.push_back({i, j, d[static_cast<std::size_t>(i) * nt + static_cast<std::size_t>(j)], 0.0f});
-  std::sort(out.begin(), out.end(), [](const Match& a, const Match& b) { return a.distance < b.distance; });
+  std::sort(out.begin(), out.end(),
+            [](const Match& a, const Match& b) { return a.distance < b.distance; });
   return out;
 }
 

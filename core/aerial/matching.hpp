@@ -7,11 +7,13 @@
 namespace waymark::aerial {
 
 struct DescriptorSet {
-  int size = 0;                 // floats per descriptor
-  std::vector<float> values;    // count() * size
-  std::vector<int> polarity;    // one per descriptor
+  int size = 0;               // floats per descriptor
+  std::vector<float> values;  // count() * size
+  std::vector<int> polarity;  // one per descriptor
   std::size_t count() const { return polarity.size(); }
-  const float* at(std::size_t i) const { return values.data() + i * static_cast<std::size_t>(size); }
+  const float* at(std::size_t i) const {
+    return values.data() + i * static_cast<std::size_t>(size);
+  }
 };
 
 struct Match {
@@ -30,6 +32,7 @@ std::vector<Match> match_bidirectional(const DescriptorSet& source, const Descri
 // nearest source descriptors (same polarity), without duplicates, closest
 // first. Where descriptors are weak (sparse clouds) the right partner is
 // often second or third, not first.
-std::vector<Match> match_candidates(const DescriptorSet& source, const DescriptorSet& target, int k);
+std::vector<Match> match_candidates(const DescriptorSet& source, const DescriptorSet& target,
+                                    int k);
 
 }  // namespace waymark::aerial

@@ -19,7 +19,8 @@ SurfaceIndex::SurfaceIndex(const std::vector<Eigen::Vector3d>& points, int plane
       tree_(points),
       planes_(points.size()) {}
 
-int SurfaceIndex::nearest(const Eigen::Vector3d& q, double max_distance, double* distance_sq) const {
+int SurfaceIndex::nearest(const Eigen::Vector3d& q, double max_distance,
+                          double* distance_sq) const {
   return tree_.nearest(q, max_distance, distance_sq);
 }
 
@@ -126,8 +127,9 @@ const char* parameter_name(int k) {
 
 }  // namespace
 
-RefineResult refine_similarity(const std::vector<Eigen::Vector3d>& source, const SurfaceIndex& target,
-                               const Similarity& initial, const RefineOptions& options) {
+RefineResult refine_similarity(const std::vector<Eigen::Vector3d>& source,
+                               const SurfaceIndex& target, const Similarity& initial,
+                               const RefineOptions& options) {
   namespace gn = gauss_newton;
   RefineResult result;
   result.model = initial;

@@ -63,15 +63,15 @@ struct RefineOptions {
   int max_iterations = 60;
   std::size_t max_source_points = 40000;
   std::size_t min_correspondences = 50;
-  int blend_neighbours = 4;    // target planes averaged per correspondence
-  double blend_width = 1.0;    // their Gaussian weight width, target units
+  int blend_neighbours = 4;  // target planes averaged per correspondence
+  double blend_width = 1.0;  // their Gaussian weight width, target units
   std::uint64_t seed = 1;
 };
 
 struct RefineResult {
   Similarity model;
-  bool converged = false;     // the last stage settled within max_iterations
-  bool degenerate = false;    // too few correspondences to solve
+  bool converged = false;   // the last stage settled within max_iterations
+  bool degenerate = false;  // too few correspondences to solve
   int iterations = 0;
   std::size_t correspondences = 0;  // last iteration
   double residual_scale = 0.0;      // robust width of the point-to-plane residuals
@@ -84,7 +84,8 @@ struct RefineResult {
   std::string weakest;  // the parameter dominating that direction
 };
 
-RefineResult refine_similarity(const std::vector<Eigen::Vector3d>& source, const SurfaceIndex& target,
-                               const Similarity& initial, const RefineOptions& options);
+RefineResult refine_similarity(const std::vector<Eigen::Vector3d>& source,
+                               const SurfaceIndex& target, const Similarity& initial,
+                               const RefineOptions& options);
 
 }  // namespace waymark::aerial

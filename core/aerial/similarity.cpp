@@ -31,15 +31,21 @@ Similarity Similarity::compose(const Similarity& other) const {
   return out;
 }
 
-double Similarity::tilt() const { return std::acos(std::clamp(rotation(2, 2), -1.0, 1.0)); }
+double Similarity::tilt() const {
+  return std::acos(std::clamp(rotation(2, 2), -1.0, 1.0));
+}
 
-double Similarity::heading() const { return std::atan2(rotation(1, 0), rotation(0, 0)); }
+double Similarity::heading() const {
+  return std::atan2(rotation(1, 0), rotation(0, 0));
+}
 
 bool umeyama(const std::vector<Eigen::Vector3d>& source, const std::vector<Eigen::Vector3d>& target,
              const std::vector<int>& subset, Similarity& out) {
   const std::size_t n = subset.empty() ? std::min(source.size(), target.size()) : subset.size();
   if (n < 3) return false;
-  auto index = [&](std::size_t k) { return subset.empty() ? k : static_cast<std::size_t>(subset[k]); };
+  auto index = [&](std::size_t k) {
+    return subset.empty() ? k : static_cast<std::size_t>(subset[k]);
+  };
 
   Eigen::Vector3d mean_s = Eigen::Vector3d::Zero(), mean_t = Eigen::Vector3d::Zero();
   for (std::size_t k = 0; k < n; ++k) {
@@ -81,7 +87,9 @@ bool umeyama_level(const std::vector<Eigen::Vector3d>& source,
                    Similarity& out) {
   const std::size_t n = subset.empty() ? std::min(source.size(), target.size()) : subset.size();
   if (n < 2) return false;
-  auto index = [&](std::size_t k) { return subset.empty() ? k : static_cast<std::size_t>(subset[k]); };
+  auto index = [&](std::size_t k) {
+    return subset.empty() ? k : static_cast<std::size_t>(subset[k]);
+  };
   Eigen::Vector3d mean_s = Eigen::Vector3d::Zero(), mean_t = Eigen::Vector3d::Zero();
   for (std::size_t k = 0; k < n; ++k) {
     mean_s += source[index(k)];
@@ -104,8 +112,8 @@ bool umeyama_level(const std::vector<Eigen::Vector3d>& source,
   const double heading = std::atan2(im, re);
   Similarity s;
   s.scale = scale;
-  s.rotation << std::cos(heading), -std::sin(heading), 0.0, std::sin(heading), std::cos(heading), 0.0,
-      0.0, 0.0, 1.0;
+  s.rotation << std::cos(heading), -std::sin(heading), 0.0, std::sin(heading), std::cos(heading),
+      0.0, 0.0, 0.0, 1.0;
   s.translation = mean_t - scale * (s.rotation * mean_s);
   out = s;
   return true;
@@ -145,7 +153,8 @@ class Scorer {
       const PointPair& p = pairs_[i];
       const double threshold = options_.inlier_threshold + p.tolerance;
       const Eigen::Vector3d d = model.apply(p.source) - p.target;
-      const double r2 = (horizontal ? d.head<2>().squaredNorm() : d.squaredNorm()) / (threshold * threshold);
+      const double r2 =
+          (horizontal ? d.head<2>().squaredNorm() : d.squaredNorm()) / (threshold * threshold);
       if (r2 >= 1.0 || !scale_agrees(p, model.scale)) {
         score.cost += 1.0;
         continue;
@@ -212,7 +221,8 @@ bool sample_consistent(const std::vector<PointPair>& pairs, const int* idx, int 
   if (hi > 1.25 * lo) return false;
   if (hi < options.min_scale || lo > options.max_scale) return false;
   for (int e = 0; e < k; ++e)
-    if (!scorer.scale_agrees(pairs[static_cast<std::size_t>(idx[e])], std::sqrt(lo * hi))) return false;
+    if (!scorer.scale_agrees(pairs[static_cast<std::size_t>(idx[e])], std::sqrt(lo * hi)))
+      return false;
   return true;
 }
 
@@ -224,13 +234,15 @@ struct Model {
 bool fit_3d(const std::vector<Eigen::Vector3d>& source, const std::vector<Eigen::Vector3d>& target,
             const std::vector<int>& subset, const SimilarityRansacOptions& options, Model& out) {
   Similarity s;
-  if (subset.size() < 3 || !umeyama(source, target, subset, s) || !plausible(s, options)) return false;
+  if (subset.size() < 3 || !umeyama(source, target, subset, s) || !plausible(s, options))
+    return false;
   out = {s, false};
   return true;
 }
 
-bool fit_level(const std::vector<Eigen::Vector3d>& source, const std::vector<Eigen::Vector3d>& target,
-               const std::vector<int>& subset, const SimilarityRansacOptions& options, Model& out) {
+bool fit_level(const std::vector<Eigen::Vector3d>& source,
+               const std::vector<Eigen::Vector3d>& target, const std::vector<int>& subset,
+               const SimilarityRansacOptions& options, Model& out) {
   Similarity s;
   if (!umeyama_level(source, target, subset, s) || !plausible(s, options)) return false;
   out = {s, true};
@@ -328,13 +340,14 @@ SimilarityRansacResult ransac_similarity(const std::vector<PointPair>& pairs,
     std::vector<int> inliers;
     const Score s = scorer.score(model.similarity, model.level, &inliers);
     if (s.inliers < k) continue;
-    const bool competitive =
-        s.better_than(best) || static_cast<int>(alternatives.size()) < options.max_alternatives ||
-        s.inliers > alternatives.back().score;
+    const bool competitive = s.better_than(best) ||
+                             static_cast<int>(alternatives.size()) < options.max_alternatives ||
+                             s.inliers > alternatives.back().score;
     if (!competitive) continue;
     const Score refined = refit(source, target, options, scorer, model, inliers, s);
     keep_alternative(alternatives, {model.similarity, inliers, refined.inliers}, probe,
-                     10.0 * options.inlier_threshold, static_cast<std::size_t>(std::max(1, options.max_alternatives)));
+                     10.0 * options.inlier_threshold,
+                     static_cast<std::size_t>(std::max(1, options.max_alternatives)));
     if (!refined.better_than(best)) continue;
     best = refined;
     best_model = model;
@@ -356,7 +369,8 @@ SimilarityRansacResult ransac_similarity(const std::vector<PointPair>& pairs,
   result.alternatives = std::move(alternatives);
   double sum = 0.0;
   for (int i : result.inliers)
-    sum += (result.model.apply(source[static_cast<std::size_t>(i)]) - target[static_cast<std::size_t>(i)])
+    sum += (result.model.apply(source[static_cast<std::size_t>(i)]) -
+            target[static_cast<std::size_t>(i)])
                .squaredNorm();
   result.inlier_rms = std::sqrt(sum / std::max<std::size_t>(1, result.inliers.size()));
   return result;

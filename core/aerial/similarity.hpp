@@ -46,10 +46,10 @@ bool umeyama_level(const std::vector<Eigen::Vector3d>& source,
 struct PointPair {
   Eigen::Vector3d source = Eigen::Vector3d::Zero();
   Eigen::Vector3d target = Eigen::Vector3d::Zero();
-  int source_key = -1;       // feature ids: one feature counts once per model (-1: unique)
+  int source_key = -1;  // feature ids: one feature counts once per model (-1: unique)
   int target_key = -1;
-  double tolerance = 0.0;    // residual allowed beyond the threshold (coarse features), target units
-  double scale_hint = 0.0;   // target/source size of the matched features; 0 when unknown
+  double tolerance = 0.0;   // residual allowed beyond the threshold (coarse features), target units
+  double scale_hint = 0.0;  // target/source size of the matched features; 0 when unknown
 };
 
 struct SimilarityRansacOptions {
@@ -59,9 +59,9 @@ struct SimilarityRansacOptions {
   int sample_size = 3;
   double inlier_threshold = 1.0;  // target units
   int max_iterations = 40000;
-  int min_iterations = 2000;      // cheap; guards against an early lucky stop
+  int min_iterations = 2000;  // cheap; guards against an early lucky stop
   double confidence = 0.9999;
-  double min_scale = 0.05;        // accepted scale of the model
+  double min_scale = 0.05;  // accepted scale of the model
   double max_scale = 20.0;
   // Largest angle between the source's up axis mapped into the target and the
   // target's up axis: both clouds have gravity roughly known.

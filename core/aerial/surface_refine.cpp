@@ -24,8 +24,8 @@ Stage stage_for(const HeightMapFeatures& source, const HeightMapFeatures& target
 }
 
 // Height of the target surface and its gradient (target units) at xy.
-bool target_surface(const HeightMapFeatures& target, int level, const Eigen::Vector2d& xy, double& z,
-                    Eigen::Vector2d& gradient) {
+bool target_surface(const HeightMapFeatures& target, int level, const Eigen::Vector2d& xy,
+                    double& z, Eigen::Vector2d& gradient) {
   const Eigen::Vector2d c = target.map.to_cell(xy) - Eigen::Vector2d(0.5, 0.5);
   float v, w, xm, xp, ym, yp, w1, w2, w3, w4;
   target.space.sample(level, c.x(), c.y(), v, w);
@@ -36,7 +36,8 @@ bool target_surface(const HeightMapFeatures& target, int level, const Eigen::Vec
   if (std::min({w, w1, w2, w3, w4}) < 0.9f) return false;
   z = v;
   const double inv = 0.5 / target.map.cell;
-  gradient = Eigen::Vector2d(static_cast<double>(xp - xm) * inv, static_cast<double>(yp - ym) * inv);
+  gradient =
+      Eigen::Vector2d(static_cast<double>(xp - xm) * inv, static_cast<double>(yp - ym) * inv);
   return true;
 }
 
@@ -65,14 +66,16 @@ std::vector<Residual> residuals(const HeightMapFeatures& source, const HeightMap
 
 }  // namespace
 
-SurfaceRefineResult refine_surfaces(const HeightMapFeatures& source, const HeightMapFeatures& target,
-                                    const Similarity& initial, const SurfaceRefineOptions& options) {
+SurfaceRefineResult refine_surfaces(const HeightMapFeatures& source,
+                                    const HeightMapFeatures& target, const Similarity& initial,
+                                    const SurfaceRefineOptions& options) {
   namespace gn = gauss_newton;
   SurfaceRefineResult result;
   result.model = initial;
   if (source.space.levels() == 0 || target.space.levels() == 0) return result;
   const double cells = static_cast<double>(source.map.width) * source.map.height;
-  const int stride = std::max(1, static_cast<int>(std::sqrt(cells / static_cast<double>(options.samples))));
+  const int stride =
+      std::max(1, static_cast<int>(std::sqrt(cells / static_cast<double>(options.samples))));
   Similarity model = initial;
   const double sparse = std::max(target.spacing, initial.scale * source.spacing);
   for (const double k : options.smoothing_spacings) {

@@ -24,13 +24,14 @@ struct SurfaceRefineOptions {
 
 struct SurfaceRefineResult {
   Similarity model;
-  bool ok = false;          // every stage had enough samples to solve
+  bool ok = false;  // every stage had enough samples to solve
   int iterations = 0;
   std::size_t samples = 0;  // used in the last iteration
   double rms = 0.0;         // height residual of the last stage, target units
 };
 
-SurfaceRefineResult refine_surfaces(const HeightMapFeatures& source, const HeightMapFeatures& target,
-                                    const Similarity& initial, const SurfaceRefineOptions& options = {});
+SurfaceRefineResult refine_surfaces(const HeightMapFeatures& source,
+                                    const HeightMapFeatures& target, const Similarity& initial,
+                                    const SurfaceRefineOptions& options = {});
 
 }  // namespace waymark::aerial

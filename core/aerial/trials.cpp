@@ -56,7 +56,9 @@ class Random {
   explicit Random(std::uint64_t seed) : rng_(seed * 0x9E3779B97F4A7C15ull + 12345) {}
   double uniform() { return static_cast<double>(rng_() >> 11) * 0x1.0p-53; }
   double uniform(double lo, double hi) { return lo + (hi - lo) * uniform(); }
-  int integer(int lo, int hi) { return lo + static_cast<int>(rng_() % static_cast<std::uint64_t>(hi - lo + 1)); }
+  int integer(int lo, int hi) {
+    return lo + static_cast<int>(rng_() % static_cast<std::uint64_t>(hi - lo + 1));
+  }
   double normal() {
     const double u1 = 1.0 - uniform(), u2 = uniform();
     return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * M_PI * u2);
@@ -83,8 +85,10 @@ void make_windows(const Eigen::Vector2d& lo, const Eigen::Vector2d& hi, double o
   const Eigen::Vector2d w(size.x() / (2.0 - ox), size.y() / (2.0 - oy));
   const Eigen::Vector2d shift((1.0 - ox) * w.x(), (1.0 - oy) * w.y());
   const bool flip_x = rnd.uniform() < 0.5, flip_y = rnd.uniform() < 0.5;
-  const Eigen::Vector2d t_lo(lo.x() + (flip_x ? shift.x() : 0.0), lo.y() + (flip_y ? shift.y() : 0.0));
-  const Eigen::Vector2d s_lo(lo.x() + (flip_x ? 0.0 : shift.x()), lo.y() + (flip_y ? 0.0 : shift.y()));
+  const Eigen::Vector2d t_lo(lo.x() + (flip_x ? shift.x() : 0.0),
+                             lo.y() + (flip_y ? shift.y() : 0.0));
+  const Eigen::Vector2d s_lo(lo.x() + (flip_x ? 0.0 : shift.x()),
+                             lo.y() + (flip_y ? 0.0 : shift.y()));
   target = {t_lo, t_lo + w};
   source = {s_lo, s_lo + w};
 }
@@ -147,10 +151,10 @@ class KeepField {
 
 struct Building {
   Eigen::Vector2d centre;
-  Eigen::Vector2d half;   // half sides, along its own axes
+  Eigen::Vector2d half;  // half sides, along its own axes
   double cos_yaw = 1.0, sin_yaw = 0.0;
-  double height = 10.0;   // eaves above ground
-  double ridge = 0.0;     // gable rise (0: flat roof)
+  double height = 10.0;  // eaves above ground
+  double ridge = 0.0;    // gable rise (0: flat roof)
 };
 
 struct Tree {
@@ -180,6 +184,14 @@ class SyntheticScene {
     for (int t = 0; t < o.trees; ++t)
       trees_.push_back({Eigen::Vector2d(rnd.uniform(0.0, o.width), rnd.uniform(0.0, o.depth)),
                         rnd.uniform(2.5, 6.0), rnd.uniform(5.0, 15.0)});
+    // Buckets of objects per grid cell, so a sample only tests its neighbours.
+    columns_ = static_cast<int>(o.width / kBucket) + 1;
+    rows_ = static_cast<int>(o.depth / kBucket) + 1;
+    buckets_.resize(static_cast<std::size_t>(columns_) * static_cast<std::size_t>(rows_));
+    for (std::size_t b = 0; b < buildings_.size(); ++b)
+      add(buildings_[b].centre, buildings_[b].half.norm(), static_cast<int>(b));
+    for (std::size_t t = 0; t < trees_.size(); ++t)
+      add(trees_[t].centre, trees_[t].radius, -1 - static_cast<int>(t));
   }
 
   double ground(const Eigen::Vector2d& p) const {
@@ -188,11 +200,21 @@ class SyntheticScene {
     return z;
   }
 
-  // Top surface above ground level.
+  // Top surface at p.
   double top(const Eigen::Vector2d& p) const {
     const double g = ground(p);
     double z = g;
-    for (const Building& b : buildings_) {
+    const int cx = std::clamp(static_cast<int>(p.x() / kBucket), 0, columns_ - 1);
+    const int cy = std::clamp(static_cast<int>(p.y() / kBucket), 0, rows_ - 1);
+    for (const int id : buckets_[static_cast<std::size_t>(cy) * columns_ + cx]) {
+      if (id < 0) {
+        const Tree& t = trees_[static_cast<std::size_t>(-1 - id)];
+        const double r2 = (p - t.centre).squaredNorm();
+        if (r2 > t.radius * t.radius) continue;
+        z = std::max(z, g + t.height * std::sqrt(1.0 - r2 / (t.radius * t.radius)));
+        continue;
+      }
+      const Building& b = buildings_[static_cast<std::size_t>(id)];
       const Eigen::Vector2d d = p - b.centre;
       const double u = b.cos_yaw * d.x() + b.sin_yaw * d.y();
       const double v = -b.sin_yaw * d.x() + b.cos_yaw * d.y();
@@ -201,15 +223,22 @@ class SyntheticScene {
       const double roof = b.height + b.ridge * (1.0 - std::abs(v) / b.half.y());
       z = std::max(z, ground(b.centre) + roof);
     }
-    for (const Tree& t : trees_) {
-      const double r2 = (p - t.centre).squaredNorm();
-      if (r2 > t.radius * t.radius) continue;
-      z = std::max(z, g + t.height * std::sqrt(1.0 - r2 / (t.radius * t.radius)));
-    }
     return z;
   }
 
  private:
+  static constexpr double kBucket = 20.0;
+
+  void add(const Eigen::Vector2d& centre, double radius, int id) {
+    const int x0 = std::max(0, static_cast<int>((centre.x() - radius) / kBucket));
+    const int x1 = std::min(columns_ - 1, static_cast<int>((centre.x() + radius) / kBucket));
+    const int y0 = std::max(0, static_cast<int>((centre.y() - radius) / kBucket));
+    const int y1 = std::min(rows_ - 1, static_cast<int>((centre.y() + radius) / kBucket));
+    for (int y = y0; y <= y1; ++y)
+      for (int x = x0; x <= x1; ++x)
+        buckets_[static_cast<std::size_t>(y) * columns_ + x].push_back(id);
+  }
+
   struct Wave {
     Eigen::Vector2d k;
     double phase = 0.0;
@@ -219,6 +248,8 @@ class SyntheticScene {
   double slope_dir_ = 0.0;
   std::vector<Building> buildings_;
   std::vector<Tree> trees_;
+  int columns_ = 1, rows_ = 1;
+  std::vector<std::vector<int>> buckets_;
 };
 
 Eigen::Matrix3d random_rotation(Random& rnd, double max_tilt_rad) {
@@ -274,12 +305,14 @@ Trial make_trial(const PointCloud& cloud, std::uint64_t seed, const TrialOptions
   for (int h = 0; h < trial.holes; ++h) {
     const Eigen::Vector2d c(rnd.uniform(source_window.lo.x(), source_window.hi.x()),
                             rnd.uniform(source_window.lo.y(), source_window.hi.y()));
-    holes.emplace_back(c, wsize.minCoeff() * rnd.uniform(options.hole_radius_min, options.hole_radius_max));
+    holes.emplace_back(
+        c, wsize.minCoeff() * rnd.uniform(options.hole_radius_min, options.hole_radius_max));
   }
   const KeepField field(rnd);
   trial.noise_m = rnd.uniform(options.noise_min_m, options.noise_max_m);
 
-  const double scale = std::exp(rnd.uniform(std::log(options.scale_min), std::log(options.scale_max)));
+  const double scale =
+      std::exp(rnd.uniform(std::log(options.scale_min), std::log(options.scale_max)));
   const Eigen::Matrix3d rotation = random_rotation(rnd, options.max_tilt_deg * M_PI / 180.0);
   const Eigen::Vector3d translation = random_translation(rnd, options.max_translation_m);
   Eigen::Vector3d centre = Eigen::Vector3d::Zero();
@@ -298,8 +331,8 @@ Trial make_trial(const PointCloud& cloud, std::uint64_t seed, const TrialOptions
     bool in_hole = false;
     for (const auto& [c, r] : holes) in_hole = in_hole || (p.head<2>() - c).squaredNorm() < r * r;
     if (in_hole) continue;
-    const double keep =
-        options.keep_min + (options.keep_max - options.keep_min) * std::clamp(field.at(p.head<2>()), 0.0, 1.0);
+    const double keep = options.keep_min + (options.keep_max - options.keep_min) *
+                                               std::clamp(field.at(p.head<2>()), 0.0, 1.0);
     if (rnd.uniform() >= keep) continue;
     const Eigen::Vector3d noisy =
         p + trial.noise_m * Eigen::Vector3d(rnd.normal(), rnd.normal(), rnd.normal());
@@ -320,13 +353,15 @@ Trial make_trial(const PointCloud& cloud, std::uint64_t seed, const TrialOptions
 PointCloud synthetic_airborne(std::uint64_t seed, const SyntheticSceneOptions& options) {
   Random rnd(seed ^ 0x5CE9E5ull);
   const SyntheticScene scene(rnd, options);
-  const auto n = static_cast<std::size_t>(std::max(0.0, options.density * options.width * options.depth));
+  const auto n =
+      static_cast<std::size_t>(std::max(0.0, options.density * options.width * options.depth));
   PointCloud cloud;
   cloud.xyz.reserve(n);
   for (std::size_t i = 0; i < n; ++i) {
     const Eigen::Vector2d p(rnd.uniform(0.0, options.width), rnd.uniform(0.0, options.depth));
     const double z = scene.top(p) + options.noise_m * rnd.normal();
-    cloud.xyz.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(z));
+    cloud.xyz.emplace_back(static_cast<float>(p.x()), static_cast<float>(p.y()),
+                           static_cast<float>(z));
   }
   cloud.meta.source_format = "synthetic";
   return cloud;

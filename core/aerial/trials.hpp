@@ -61,11 +61,11 @@ struct TrialOptions {
 };
 
 struct Trial {
-  PointCloud source;  // UAV-like, in its own frame (xyz only)
-  PointCloud target;  // LiDAR-like, absolute metres (xyz only)
+  PointCloud source;                                    // UAV-like, in its own frame (xyz only)
+  PointCloud target;                                    // LiDAR-like, absolute metres (xyz only)
   Eigen::Matrix4d truth = Eigen::Matrix4d::Identity();  // T_target_source, a similarity
   double truth_scale = 1.0;
-  double overlap = 0.0;          // window overlap, fraction of the source window
+  double overlap = 0.0;  // window overlap, fraction of the source window
   double noise_m = 0.0;
   std::size_t walls_removed = 0;
   int holes = 0;
@@ -73,13 +73,14 @@ struct Trial {
 
 // Deterministic for a given cloud, seed and options. The cloud must be in
 // metres (see load_airborne_metres) and hold a few thousand points.
-Trial make_trial(const PointCloud& cloud_metres, std::uint64_t seed, const TrialOptions& options = {});
+Trial make_trial(const PointCloud& cloud_metres, std::uint64_t seed,
+                 const TrialOptions& options = {});
 
 struct TrialErrors {
-  double scale = 0.0;           // |s / s_true - 1|
-  double rotation_deg = 0.0;    // angle of R R_true^T
-  double translation_m = 0.0;   // at the source centroid, target frame
-  double horizontal_m = 0.0;    // its horizontal part
+  double scale = 0.0;          // |s / s_true - 1|
+  double rotation_deg = 0.0;   // angle of R R_true^T
+  double translation_m = 0.0;  // at the source centroid, target frame
+  double horizontal_m = 0.0;   // its horizontal part
 };
 
 TrialErrors trial_errors(const Trial& trial, const Eigen::Matrix4d& estimate);

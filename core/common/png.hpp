@@ -1,6 +1,7 @@
 #pragma once
-// A minimal PNG writer: 8-bit RGB, no compression (stored deflate blocks),
-// enough for previews and debug pictures without linking zlib.
+// A minimal PNG writer: 8-bit RGB, deflated either as stored blocks or with
+// the fixed Huffman code and runs of repeated pixels (plenty for previews on
+// a plain background), without linking zlib.
 #include <cstdint>
 #include <string>
 #include <string_view>
@@ -25,11 +26,19 @@ struct RgbImage {
 std::uint32_t crc32(std::string_view bytes, std::uint32_t crc = 0);
 std::uint32_t adler32(std::string_view bytes);
 
+enum class PngDeflate {
+  kStored,  // uncompressed blocks
+  kRuns,    // fixed Huffman code, matches of the previous pixel (distance 3)
+};
+
+// The zlib stream (RFC 1950/1951) of `raw`, as PNG's IDAT carries it.
+std::string zlib_deflate(std::string_view raw, PngDeflate mode);
+
 // The PNG file's bytes. Throws std::invalid_argument for an empty or
 // inconsistent image.
-std::string encode_png(const RgbImage& image);
+std::string encode_png(const RgbImage& image, PngDeflate mode = PngDeflate::kRuns);
 
 // Writes the PNG to a file; throws InputError naming the path on failure.
-void write_png(const std::string& path, const RgbImage& image);
+void write_png(const std::string& path, const RgbImage& image, PngDeflate mode = PngDeflate::kRuns);
 
 }  // namespace waymark

@@ -21,6 +21,16 @@
 // Extraction works in the levelled sensor frame (scan_lines.hpp), so a tilted
 // mount or a rolled/pitched copy of a scan gives the same keypoints; keypoint
 // and edge positions are returned in the cloud's own frame.
+//
+// Where this differs from the authors' code: clustering uses the paper's one
+// distance (horizontal, to the cluster centroid) rather than separate radial
+// and x/y tests, and only clusters of neighbouring sectors are merged; bins
+// keep exact distances (not rounded to 0.1 m); TH_NS scales with the beam
+// count; matching scores through an inverted index of the target's non-zero
+// bins (0.5 m buckets) instead of comparing all 180 bins of every pair. On
+// kitti00 95/94 this gives 143/148 keypoints, 100 matches, 84 % within 0.5 m
+// of the GT, and a keypoint pose 1.3 cm / 0.06 degrees off (the original: 253
+// keypoints, 164 matches, 63 %, 11-13 cm).
 #include <Eigen/Core>
 #include <array>
 #include <cstdint>

@@ -370,8 +370,9 @@ ScanLines derive_scan_lines(const std::vector<Eigen::Vector3f>& points,
   };
 
   // A ring field is the truth even when the check fails (then the cloud is
-  // simply not in its sensor frame); otherwise try the two recoveries and keep
-  // the first accepted, else the one closest to acceptance.
+  // simply not in its sensor frame). Otherwise the point order is tried, then
+  // the elevation histogram; when neither is accepted, the point order's rings
+  // (and its reason) are kept if they could be checked at all.
   Attempt chosen;
   std::string elevation_problem;
   int max_field_ring = 0;

@@ -25,8 +25,11 @@ struct DeskewConfig {
   // Sweep duration over the frame interval, used when timestamps cannot tell
   // (1 for a sensor whose sweeps follow each other back to back).
   double sweep_fraction = 1.0;
-  bool clockwise = true;   // sweep direction seen from above (Velodyne, Ouster: clockwise)
-  double reference = 0.5;  // sweep fraction the deskewed scan is expressed at
+  bool clockwise = true;  // sweep direction seen from above (Velodyne, Ouster: clockwise)
+  // Sweep fraction the deskewed scan (and so its pose) refers to: 0 is the
+  // sweep start, the instant per-point times count from and the simulator's
+  // ground truth uses.
+  double reference = 0.0;
 };
 
 struct SweepTiming {

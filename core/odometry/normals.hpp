@@ -20,7 +20,7 @@
 namespace waymark::odometry {
 
 struct RangeNormalConfig {
-  int steps = 2;                // pixels walked out along each of the 8 directions
+  int steps = 3;                // pixels walked out along each of the 8 directions
   float jump_floor = 0.02f;     // range jumps below this fraction of the range count as smooth
   float link_centre = 2.5f;     // jump / expected jump where the link strength is one half
   float link_width = 0.6f;      // softness of the tanh threshold

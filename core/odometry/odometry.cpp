@@ -184,7 +184,9 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<
 
   if (!out.failed()) {
     const auto map_start = Clock::now();
-    if (!out.has(kFirstFrame)) threshold_.update(initial.inverse() * pose);
+    // A prior-free jump found by global initialisation is not a prediction
+    // error the threshold should learn from.
+    if (!out.has(kFirstFrame) && !out.has(kGlobalInit)) threshold_.update(initial.inverse() * pose);
     update_map(prepared, pose);
     out.ms.map_update_ms = elapsed_ms(map_start);
     out.keyframe = is_keyframe(pose);
@@ -377,11 +379,15 @@ void Odometry::register_frame(Prepared& prepared, const Pose& initial, FrameResu
   }
   // The points were deskewed for the predicted motion; when the motion found
   // differs (the sensor sped up or turned), deskew again and refine.
-  if (accepted(icp) && prepared.can_deskew() && have_pose_) {
+  // Not on degenerate frames: the motion along the weak directions was not
+  // measured, and deskewing by it would feed the prediction back into itself.
+  if (accepted(icp) && !icp.degenerate && prepared.can_deskew() && have_pose_) {
     const Pose found = last_pose_.inverse() * icp.pose;
     const Pose change = prepared.deskew_motion.inverse() * found;
     const double sweep = std::max(prepared.sweep_ratio, 1e-3);
-    if (sweep * (translation_norm(change) + config_.max_range_m * rotation_angle(change)) > 0.005) {
+    const double lever = std::min(config_.max_range_m, 30.0);
+    if (sweep * (translation_norm(change) + lever * rotation_angle(change)) >
+        config_.redeskew_threshold_m) {
       // On the second scan the map is still the raw first scan: deskew it
       // with the same motion so both sides agree.
       if (pending_first_) {

@@ -47,6 +47,10 @@ struct OdometryConfig {
   double map_sample_factor = 0.5;     // the map takes the scan at voxel * this
   double source_sample_factor = 1.5;  // ICP registers the scan at voxel * this
   DeskewConfig deskew;
+  // Registration deskews again (and refines) when the motion it found moves
+  // a point 30 m away by more than this over the sweep, compared with the
+  // predicted motion the scan was first deskewed with.
+  double redeskew_threshold_m = 0.01;
 
   // Normals of the points the map takes.
   NormalMethod normals = NormalMethod::kRangeImage;
@@ -55,7 +59,7 @@ struct OdometryConfig {
   KnnNormalConfig knn_normals;
 
   // Local map (its voxel size is voxel_size_m).
-  int max_points_per_voxel = 20;
+  int max_points_per_voxel = 10;
   std::size_t max_voxels = 400000;
   int map_max_age_frames = 0;  // > 0: sub-map of the last N frames (solid-state)
 

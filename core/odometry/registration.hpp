@@ -49,7 +49,7 @@ struct IcpConfig {
   int min_correspondences = 20;
   // Correspondences are searched again once the pose moved points at
   // reassociate_lever_m from the sensor by more than reassociate_m.
-  double reassociate_m = 0.02;
+  double reassociate_m = 0.05;
   double reassociate_lever_m = 20.0;
   // Observed fraction of a motion's point displacement below which the
   // direction is degenerate.

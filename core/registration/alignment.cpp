@@ -116,8 +116,8 @@ AlignmentQuality check_alignment(const PointGrid& source, const std::vector<std:
   const auto ratio = [](std::size_t a, std::size_t b) {
     return b == 0 ? 0.0 : static_cast<double>(a) / static_cast<double>(b);
   };
-  quality.structure_share[0] = axis_samples[0];
-  quality.structure_share[1] = axis_samples[1];
+  quality.axis_samples[0] = axis_samples[0];
+  quality.axis_samples[1] = axis_samples[1];
   quality.axis_fitness[0] = ratio(axis_inliers[0], axis_samples[0]);
   quality.axis_fitness[1] = ratio(axis_inliers[1], axis_samples[1]);
   quality.fitness = std::min(quality.axis_fitness[0], quality.axis_fitness[1]);

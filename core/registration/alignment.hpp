@@ -5,10 +5,14 @@
 // a right alignment from a wrong one outdoors: the ground overlaps under any
 // heading. So the decision value, `fitness`, counts only "structure": source
 // samples whose normal is away from the dominant normal direction (walls,
-// poles, trunks when the ground dominates), and a sample counts only when a
-// target point is near and the two normals agree. `constraint` says whether
-// the matched surfaces pin down all six degrees of freedom (a flat floor
-// leaves three free).
+// poles, trunks when the ground dominates), split by the two principal axes
+// of their normals across it, and it is the lower of the two shares that land
+// on the target (a target point near, normals agreeing). A shift along a
+// street keeps the walls along it matched, but not what faces along it.
+// Measured on kitti00 95 -> 94: 0.86 at the GT, <= 0.1 at 3 degrees or 0.5 m
+// off (0.29 at 1 degree); on the HDL-32 pair 0.75 vs <= 0.26.
+// `constraint` says whether the matched surfaces pin down all six degrees of
+// freedom (a flat floor leaves three free).
 #include <Eigen/Core>
 #include <cstdint>
 #include <vector>
@@ -29,9 +33,9 @@ struct AlignmentQuality {
   // matched; the structures facing along it are what catch it).
   double fitness = 0.0;
   double axis_fitness[2] = {0.0, 0.0};
-  std::size_t structure_share[2] = {0, 0};  // structure samples per axis
-  double overlap = 0.0;                     // inliers / samples (Open3D's "fitness")
-  double rmse_m = 0.0;                      // RMS nearest-neighbour distance of the inliers
+  std::size_t axis_samples[2] = {0, 0};  // structure samples per axis
+  double overlap = 0.0;                  // inliers / samples (Open3D's "fitness")
+  double rmse_m = 0.0;                   // RMS nearest-neighbour distance of the inliers
   std::size_t samples = 0;
   std::size_t inliers = 0;
   std::size_t structure_samples = 0;

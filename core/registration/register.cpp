@@ -175,15 +175,15 @@ void judge(const Workspace& ws, const Candidate& candidate, const RegisterOption
   result.constraint = q.constraint;
   for (int k = 0; k < 2; ++k) {
     result.axis_fitness[k] = q.axis_fitness[k];
-    result.axis_samples[k] = q.structure_share[k];
+    result.axis_samples[k] = q.axis_samples[k];
   }
   result.converged = false;
   if (!candidate.found) {
     result.reason = candidate.problem;
-  } else if (std::min(q.structure_share[0], q.structure_share[1]) < options.min_structure_samples) {
-    result.reason = "not enough structure to align: " + std::to_string(q.structure_share[0]) +
-                    " and " + std::to_string(q.structure_share[1]) +
-                    " samples off the dominant plane on the two horizontal axes (need " +
+  } else if (std::min(q.axis_samples[0], q.axis_samples[1]) < options.min_structure_samples) {
+    result.reason = "not enough structure to align: " + std::to_string(q.axis_samples[0]) +
+                    " and " + std::to_string(q.axis_samples[1]) +
+                    " samples off the dominant plane along its two axes (need " +
                     std::to_string(options.min_structure_samples) +
                     " each); the clouds are flat, featureless or a single wall";
   } else if (q.constraint < options.min_constraint) {

@@ -92,7 +92,8 @@ struct RegisterResult {
 
 // Registers `source` onto `target`. Never throws for hard geometry (it
 // reports converged == false); throws InputError only for unusable input
-// (an empty cloud, a non-finite initial guess).
+// (an empty cloud, a non-finite initial guess). Calls share no state, so
+// concurrent registrations (server RPCs, loop verification) are safe.
 RegisterResult register_clouds(const PointCloud& source, const PointCloud& target,
                                const RegisterOptions& options = {});
 

@@ -93,7 +93,7 @@ std::optional<GnssFix> GnssSimulator::fix(double t, const Eigen::Vector3d& enu,
   Eigen::Vector2d outlier_range(5.0, 30.0);
   if (mode_ == GnssMode::kRtk) {
     if (count_ == 1) converged_at_ = t + rng.uniform(10.0, 30.0);
-    const bool fixed = t >= converged_at_ && f_obs < 0.5;
+    const bool fixed = t >= converged_at_ && f_obs < 0.65;
     f.quality = fixed ? 4 : 5;
     model = fixed ? rtk_fixed_errors() : rtk_float_errors();
     state = fixed ? 2 : 1;

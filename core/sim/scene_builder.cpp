@@ -87,9 +87,10 @@ bool TileBuilder::building(const Rect& f, const BuildingStyle& style) {
 
 bool TileBuilder::tree(const Vec2& xy, double scale) {
   const double crown = rng_.uniform(1.6, 3.2) * scale;
-  if (!clear(xy, Vec2(crown, crown), 0.0, clearance_.obstacle_m)) return false;
-  const double base = ground_at(xy);
   const double trunk_r = rng_.uniform(0.12, 0.28) * scale;
+  const double reach = clearance_.canopies_block ? crown : trunk_r;
+  if (!clear(xy, Vec2(reach, reach), 0.0, clearance_.obstacle_m)) return false;
+  const double base = ground_at(xy);
   const double trunk_h = rng_.uniform(2.0, 3.2) * scale;
   const double crown_v = rng_.uniform(1.4, 2.6) * scale;
   const std::uint16_t id = new_object();

@@ -65,7 +65,7 @@ RouteLayout route_layout(SceneKind kind) {
     case SceneKind::kCampus:
       r.pitch = 160.0;
       r.lane_offset = 1.5;
-      r.walk_offset = 5.5;
+      r.walk_offset = 6.2;
       r.corner_radius = 7.0;
       break;
     case SceneKind::kIndoor:
@@ -96,11 +96,13 @@ Clearance clearance_for(Platform platform, std::shared_ptr<const PathIndex> path
     case Platform::kBoat:
       c.obstacle_m = 1.5;
       c.building_m = 3.0;
+      c.canopies_block = false;
       break;
     case Platform::kWalker:
       c.obstacle_m = 0.5;
-      c.building_m = 1.5;
+      c.building_m = 0.8;
       c.doorway_half_m = 0.7;
+      c.canopies_block = false;
       break;
   }
   return c;

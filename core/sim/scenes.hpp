@@ -37,8 +37,9 @@ RouteLayout route_layout(SceneKind kind);
 // How far generated objects keep from the planned path.
 struct Clearance {
   std::shared_ptr<const PathIndex> path;  // null: nothing to keep clear
-  double obstacle_m = 1.2;                // cars, poles, trees, furniture
+  double obstacle_m = 1.2;                // cars, poles, trunks, furniture
   double building_m = 3.5;
+  bool canopies_block = true;   // a car's sensor would touch low canopies; a walker passes under
   double doorway_half_m = 0.7;  // indoor: doorway cut where the path crosses a wall
 };
 Clearance clearance_for(Platform platform, std::shared_ptr<const PathIndex> path);

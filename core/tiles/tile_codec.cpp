@@ -36,8 +36,11 @@ constexpr double kMaxOrigin = 1e9;
 
 // ---- quantisation ---------------------------------------------------------
 
-// A generous bound on float rounding in Draco's quantise / dequantise of a
-// coordinate of magnitude `magnitude` (a few operations, each half an ulp).
+// A bound on float rounding in Draco's quantise / dequantise of coordinates
+// up to `magnitude`: the subtraction of the grid origin, the scaled rounding
+// and the multiply-add back each cost half an ulp, the float step's own
+// error another half: 2 ulp an axis, sqrt(3) * 2 < 4 ulp in 3D, with
+// ulp <= magnitude * 2^-23.
 double float_slack(double magnitude) {
   return 4.0 * std::max(magnitude, 1.0) *
          static_cast<double>(std::numeric_limits<float>::epsilon());
@@ -382,7 +385,8 @@ TileMetadata read_tile_metadata(const draco::PointCloud& pc, const std::string& 
     }
     m.origin = Vec3d(origin[0], origin[1], origin[2]);
     if (m.origin.cwiseAbs().maxCoeff() > kMaxOrigin) {
-      throw InputError(source, "tile origin lies beyond any map (" + std::to_string(kMaxOrigin) + " m)");
+      throw InputError(source,
+                       "tile origin lies beyond any map (" + std::to_string(kMaxOrigin) + " m)");
     }
   }
   if (md->GetEntryDouble("intensity_scale", &m.intensity_scale) &&
@@ -502,7 +506,8 @@ TileQuantization plan_quantization(const PointCloud& cloud, const TileCodecOptio
     q.grid_origin[a] = options.grid_anchor[a] + steps * q.step - cloud.origin[a];
     // Far from the anchor, doubles cannot place the grid to a step: refuse
     // rather than quantise onto a grid that misses the points.
-    if (!(q.grid_origin[a] <= e.min[a] + 0.5 * q.step && q.grid_origin[a] >= e.min[a] - 1.5 * q.step)) {
+    if (!(q.grid_origin[a] <= e.min[a] + 0.5 * q.step &&
+          q.grid_origin[a] >= e.min[a] - 1.5 * q.step)) {
       throw InputError("tile codec", "tile origin too far from the grid anchor for a " +
                                          std::to_string(q.step) + " step");
     }
@@ -604,9 +609,8 @@ std::string encode_tile(const TilePoints& tile, const TileCodecOptions& options,
 
   draco::Encoder encoder;
   encoder.SetSpeedOptions(options.speed, options.speed);
-  encoder.SetEncodingMethod(method == TileMethod::kKdTree
-                                ? draco::POINT_CLOUD_KD_TREE_ENCODING
-                                : draco::POINT_CLOUD_SEQUENTIAL_ENCODING);
+  encoder.SetEncodingMethod(method == TileMethod::kKdTree ? draco::POINT_CLOUD_KD_TREE_ENCODING
+                                                          : draco::POINT_CLOUD_SEQUENTIAL_ENCODING);
   const float grid_origin[3] = {static_cast<float>(q.grid_origin.x()),
                                 static_cast<float>(q.grid_origin.y()),
                                 static_cast<float>(q.grid_origin.z())};

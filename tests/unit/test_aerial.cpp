@@ -89,8 +89,9 @@ TEST_P(AerialRansacSamples, FindsTheSimilarityAmongSeventyPercentOutliers) {
   for (std::size_t i = 0; i < source.size(); ++i) {
     PointPair p;
     p.source = source[i];
-    p.target = i % 10 < 3 ? truth.apply(source[i]) + Eigen::Vector3d(noise(rng), noise(rng), noise(rng))
-                          : Eigen::Vector3d(u(rng), u(rng), u(rng));
+    p.target = i % 10 < 3
+                   ? truth.apply(source[i]) + Eigen::Vector3d(noise(rng), noise(rng), noise(rng))
+                   : Eigen::Vector3d(u(rng), u(rng), u(rng));
     pairs.push_back(p);
   }
   SimilarityRansacOptions o;
@@ -250,6 +251,24 @@ TEST(AerialAlign, AutzenTrimTrials) {
   }
 }
 
+TEST(AerialAlign, AutzenTrimDisjointPartsAreDeclined) {
+  WAYMARK_SHARED_FILE(path, "airborne/autzen_trim.las");
+  const PointCloud cloud = load_airborne_metres(path.string());
+  const Bounds b = cloud.bounds();
+  const double x0 = b.min.x() + 0.45 * (b.max.x() - b.min.x());
+  const double x1 = b.min.x() + 0.55 * (b.max.x() - b.min.x());
+  PointCloud west, east;
+  for (std::size_t i = 0; i < cloud.size(); ++i) {
+    const double x = cloud.position(i).x();
+    if (x < x0) west.push_back_from(cloud, i);
+    if (x > x1) east.push_back_from(cloud, i);
+  }
+  const AerialResult r = align_aerial(west, east);
+  EXPECT_FALSE(r.converged) << "scale " << r.scale;
+  EXPECT_FALSE(r.reason.empty());
+  std::cout << "disjoint parts: " << r.reason << "\n";
+}
+
 // autzen-thin: a point every ~15 m. The method may decline or be imprecise,
 // but a converged answer must be at the right place.
 TEST(AerialAlign, AutzenThinIsNeverConfidentlyWrong) {
@@ -309,12 +328,12 @@ TEST(AerialCli, AlignAerialPrintsTheSimilarity) {
   test::TempDir dir;
   io::write_cloud(dir.file("uav.ply"), trial.source);
   io::write_cloud(dir.file("lidar.pcd"), trial.target);
-  const test::CommandResult run =
-      test::run_cli("align-aerial " + dir.file("uav.ply") + " " + dir.file("lidar.pcd") + " --json");
+  const test::CommandResult run = test::run_cli("align-aerial " + dir.file("uav.ply") + " " +
+                                                dir.file("lidar.pcd") + " --json");
   ASSERT_EQ(run.exit_code, 0) << run.err;
   const auto j = nlohmann::json::parse(run.out);
-  for (const char* key : {"scale", "transform", "rotation", "translation", "matches", "ms",
-                          "converged", "reason"})
+  for (const char* key :
+       {"scale", "transform", "rotation", "translation", "matches", "ms", "converged", "reason"})
     EXPECT_TRUE(j.contains(key)) << key;
   EXPECT_TRUE(j["converged"].get<bool>());
   EXPECT_EQ(j["transform"].size(), 16u);
@@ -322,7 +341,8 @@ TEST(AerialCli, AlignAerialPrintsTheSimilarity) {
   EXPECT_EQ(j["translation"].size(), 3u);
   EXPECT_NEAR(j["scale"].get<double>(), trial.truth_scale, 0.003 * trial.truth_scale);
   Eigen::Matrix4d t;
-  for (int k = 0; k < 16; ++k) t(k / 4, k % 4) = j["transform"][static_cast<std::size_t>(k)].get<double>();
+  for (int k = 0; k < 16; ++k)
+    t(k / 4, k % 4) = j["transform"][static_cast<std::size_t>(k)].get<double>();
   EXPECT_LT(trial_errors(trial, t).translation_m, 0.2);
 }
 
@@ -333,14 +353,16 @@ TEST(AerialCli, AlignAerialFailsWithExitOneAndAReason) {
   test::TempDir dir;
   io::write_cloud(dir.file("uav.ply"), tiny);
   io::write_cloud(dir.file("lidar.ply"), trial.target);
-  const test::CommandResult run =
-      test::run_cli("align-aerial " + dir.file("uav.ply") + " " + dir.file("lidar.ply") + " --json");
+  const test::CommandResult run = test::run_cli("align-aerial " + dir.file("uav.ply") + " " +
+                                                dir.file("lidar.ply") + " --json");
   EXPECT_EQ(run.exit_code, 1);
   const auto j = nlohmann::json::parse(run.out);
   EXPECT_FALSE(j["converged"].get<bool>());
   EXPECT_FALSE(j["reason"].get<std::string>().empty());
   EXPECT_EQ(test::run_cli("align-aerial " + dir.file("uav.ply")).exit_code, 2);
-  EXPECT_EQ(test::run_cli("align-aerial " + dir.file("missing.ply") + " " + dir.file("lidar.ply")).exit_code, 1);
+  EXPECT_EQ(test::run_cli("align-aerial " + dir.file("missing.ply") + " " + dir.file("lidar.ply"))
+                .exit_code,
+            1);
 }
 
 }  // namespace

@@ -281,7 +281,7 @@ TEST(OdometryPipeline, DeskewsScansWithPerPointTime) {
     config.deskew.mode = mode;
     Odometry odometry(config);
     Pose start = pose_xyz_yaw(-6, 0, 0, 0);
-    const Pose first_mid = start * se3_exp(0.5 * twist);
+    const Pose first = start;  // poses refer to the sweep start
     double worst = 0.0;
     for (int frame = 0; frame < 8; ++frame) {
       const FrameResult r = odometry.register_scan(
@@ -290,7 +290,7 @@ TEST(OdometryPipeline, DeskewsScansWithPerPointTime) {
       if (frame >= 1) {
         EXPECT_EQ(r.has(kDeskewed), mode != DeskewMode::kOff);
       }
-      const Pose expected = first_mid.inverse() * start * se3_exp(0.5 * twist);
+      const Pose expected = first.inverse() * start;
       worst = std::max(
           worst, translation_error(expected, r.pose) + 0.1 * rotation_error_deg(expected, r.pose));
       start = start * se3_exp(twist);

@@ -707,7 +707,7 @@ TEST(SimPng, ChecksumsMatchTheirReferenceVectors) {
 TEST(SimPng, StoredBlocksCarryThePixelsUnchanged) {
   RgbImage image(150, 200, 1, 2, 3);  // 90,200 raw bytes: two stored blocks
   image.set(7, 9, 200, 100, 50);
-  const std::string png = encode_png(image);
+  const std::string png = encode_png(image, PngDeflate::kStored);
   ASSERT_EQ(png.substr(0, 8), std::string("\x89PNG\r\n\x1a\n", 8));
   const auto be32 = [&](std::size_t at) {
     return (static_cast<std::uint32_t>(static_cast<std::uint8_t>(png[at])) << 24) |
@@ -750,6 +750,80 @@ TEST(SimPng, StoredBlocksCarryThePixelsUnchanged) {
   EXPECT_EQ(static_cast<std::uint8_t>(raw[px]), 200);
   EXPECT_EQ(static_cast<std::uint8_t>(raw[px + 1]), 100);
   EXPECT_EQ(static_cast<std::uint8_t>(raw[px + 3]), 1);
+}
+
+// Inflates a single fixed-Huffman deflate block (RFC 1951 3.2.6): an
+// independent reader for what the run-length encoder writes.
+std::string inflate_fixed(std::string_view z) {
+  std::size_t bit = 16;  // past the zlib header
+  const auto take = [&](int n) {
+    std::uint32_t v = 0;
+    for (int i = 0; i < n; ++i, ++bit)
+      v |= ((static_cast<std::uint8_t>(z[bit / 8]) >> (bit % 8)) & 1u) << i;
+    return v;
+  };
+  const auto code = [&](int n) {  // Huffman codes come most significant bit first
+    std::uint32_t v = 0;
+    for (int i = 0; i < n; ++i) v = (v << 1) | take(1);
+    return v;
+  };
+  EXPECT_EQ(take(1), 1u) << "final block";
+  EXPECT_EQ(take(2), 1u) << "fixed Huffman";
+  static const int base[29] = {3,  4,  5,  6,  7,  8,  9,  10, 11,  13,  15,  17,  19,  23, 27,
+                               31, 35, 43, 51, 59, 67, 83, 99, 115, 131, 163, 195, 227, 258};
+  static const int extra[29] = {0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2,
+                                2, 3, 3, 3, 3, 4, 4, 4, 4, 5, 5, 5, 5, 0};
+  std::string out;
+  while (bit / 8 < z.size()) {
+    std::uint32_t sym = code(7);
+    if (sym <= 0x17) {
+      sym += 256;
+    } else {
+      sym = (sym << 1) | take(1);
+      if (sym >= 0x30 && sym <= 0xBF) {
+        sym -= 0x30;
+      } else if (sym >= 0xC0 && sym <= 0xC7) {
+        sym = sym - 0xC0 + 280;
+      } else {
+        sym = ((sym << 1) | take(1)) - 0x190 + 144;
+      }
+    }
+    if (sym < 256) {
+      out.push_back(static_cast<char>(sym));
+    } else if (sym == 256) {
+      return out;
+    } else {
+      const int c = static_cast<int>(sym) - 257;
+      const std::size_t length = static_cast<std::size_t>(base[c]) + take(extra[c]);
+      const std::uint32_t dist_code = code(5);
+      EXPECT_LT(dist_code, 4u);
+      const std::size_t dist = dist_code + 1;
+      for (std::size_t k = 0; k < length; ++k) out.push_back(out[out.size() - dist]);
+    }
+  }
+  ADD_FAILURE() << "no end of block";
+  return out;
+}
+
+TEST(SimPng, RunLengthDeflateRoundTrips) {
+  RgbImage image(300, 120, 12, 12, 20);
+  Rng rng(4);
+  for (int k = 0; k < 3000; ++k) {
+    image.set(rng.integer(0, 299), rng.integer(0, 119),
+              static_cast<std::uint8_t>(rng.integer(0, 255)),
+              static_cast<std::uint8_t>(rng.integer(0, 255)),
+              static_cast<std::uint8_t>(rng.integer(0, 255)));
+  }
+  std::string raw;
+  for (int y = 0; y < image.height; ++y) {
+    raw.push_back(0);
+    raw.append(reinterpret_cast<const char*>(image.pixels.data()) + y * 900, 900);
+  }
+  const std::string z = zlib_deflate(raw, PngDeflate::kRuns);
+  EXPECT_LT(z.size(), raw.size() / 2) << "a plain background compresses";
+  EXPECT_EQ(inflate_fixed(z), raw);
+  const std::string png = encode_png(image);
+  EXPECT_LT(png.size(), encode_png(image, PngDeflate::kStored).size());
 }
 
 // ---------------------------------------------------------------- CLI

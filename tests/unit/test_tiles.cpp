@@ -247,15 +247,27 @@ TEST(TileCodec, RefusesWhatItCannotGuarantee) {
 }
 
 TEST(TileCodec, ExtremeValuesStillEncode) {
-  // Values Draco's sequential coder cannot take: ids near 2^32, and 25
-  // quantisation bits (1000 m at 0.05 mm). The codec switches method.
+  // Values Draco's sequential coder cannot take: ids near 2^32, and 27
+  // quantisation bits (1000 m on a 0.01 mm step). The codec switches method.
   TilePoints tile = identified_tile(2000, 8, {0, 0, 0}, 1000.0);
   tile.session.back() = 0xFFFFFFFFu;
   const TilePoints d = decode_tile(encode_tile(tile), "tile");
   ASSERT_EQ(d.size(), tile.size());
   EXPECT_EQ(*std::max_element(d.session.begin(), d.session.end()), 0xFFFFFFFFu);
   tile.session.back() = 0;
-  // Sub-0.1 mm precision over a 1000 m tile is not settled yet (float resolution); see the issue 5 note.
+  TileCodecOptions fine;
+  fine.step = 0.00001;
+  const TileQuantization q = plan_quantization(tile.cloud, fine);
+  EXPECT_GT(q.bits, 22);
+  EXPECT_LE(max_point_error(tile, decode_tile(encode_tile(tile, fine), "tile")), q.error_bound);
+  // Float coordinates 1000 m out are 61 um apart, and Draco's quantise and
+  // dequantise round about 2 ulp an axis (3.5 ulp in 3D): 0.1 mm cannot be
+  // guaranteed there, so it is refused rather than promised.
+  fine.step = 0.0;
+  fine.precision_m = 0.0001;
+  EXPECT_THROW(encode_tile(tile, fine), InputError);
+  fine.precision_m = 0.001;
+  EXPECT_LE(max_point_error(tile, decode_tile(encode_tile(tile, fine), "tile")), 0.001);
 }
 
 // Decodes without crashing: either a consistent tile or an InputError.
