@@ -102,13 +102,17 @@ void PointCloud::push_back_from(const PointCloud& other, std::size_t i) {
   copy(instance, other.instance, kInstance);
 }
 
+namespace {
+// In for_each_field order.
+constexpr const char* kFieldNames[] = {"intensity", "ring", "time", "rgb", "label", "instance"};
+}  // namespace
+
 void PointCloud::check_consistent() const {
-  static const char* const kNames[] = {"intensity", "ring", "time", "rgb", "label", "instance"};
   int index = 0;
   for_each_field(*this, [&](const auto& v, Field f) {
     const std::size_t expected = has(f) ? xyz.size() : 0;
     if (v.size() != expected) {
-      throw std::logic_error(std::string("point cloud field '") + kNames[index] + "' has " +
+      throw std::logic_error(std::string("point cloud field '") + kFieldNames[index] + "' has " +
                              std::to_string(v.size()) + " entries, expected " +
                              std::to_string(expected));
     }

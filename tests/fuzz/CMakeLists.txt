@@ -6,17 +6,17 @@ set(WAYMARK_FUZZ_TARGETS kitti nclt pcd ply las tile)
 add_executable(fuzz_seeds seeds.cpp)
 target_link_libraries(fuzz_seeds PRIVATE waymark_cloud)
 
-# The Draco tile decoder lives in waymark_core, not waymark_cloud: its target
-# links the core and its seeds come from our own tile encoder.
+# The Draco tile decoder has its own small library; its seeds come from our
+# own tile encoder.
 add_executable(fuzz_tile_seeds tile_seeds.cpp)
-target_link_libraries(fuzz_tile_seeds PRIVATE waymark_core)
+target_link_libraries(fuzz_tile_seeds PRIVATE waymark_tile_codec)
 
 foreach(name IN LISTS WAYMARK_FUZZ_TARGETS)
   set(seeds fuzz_seeds)
   set(library waymark_cloud)
   if(name STREQUAL "tile")
     set(seeds fuzz_tile_seeds)
-    set(library waymark_core)
+    set(library waymark_tile_codec)
   endif()
   if(WAYMARK_FUZZ)
     add_executable(fuzz_${name} fuzz_${name}.cpp)

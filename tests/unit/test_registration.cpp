@@ -116,7 +116,7 @@ PointCloud flat_floor(float height) {
   PointCloud cloud;
   for (int r = 0; r < 32; ++r) {
     const double elevation = (-25.0 + 0.7 * r) * kDeg;
-    const double range = height / std::tan(-elevation);
+    const double range = static_cast<double>(height) / std::tan(-elevation);
     for (int k = 0; k < 1500; ++k) {
       const double az = 2.0 * M_PI * k / 1500.0;
       cloud.xyz.emplace_back(static_cast<float>(range * std::cos(az)),
