@@ -386,7 +386,7 @@ int run_build(const Args& args) {
   ArgParser parser(
       "map build",
       "INPUT... --store FILE --map NAME [--profile spinning|solid-state] [--keyframe-voxel M] "
-      "[--edge M] [--precision M] [--json]");
+      "[--edge M] [--precision M] [--resolution M] [--json]");
   parser.flag("json", "print one JSON object on stdout")
       .option("store", "the map store (a file, or sqlite:FILE); created when absent")
       .option("map", "name of the map; created when absent")
@@ -395,6 +395,10 @@ int run_build(const Args& args) {
               "0.05")
       .option("edge", "tile edge of a new map (m)", "32")
       .option("precision", "tile precision of a new map (m)", "0.01")
+      .option("resolution",
+              "tiles of a new map keep one point per voxel of this size across keyframes (m; 0: "
+              "every keyframe point)",
+              "0.05")
       .positionals(1, 1000, "INPUT...");
   parser.parse(args);
   if (parser.help_requested()) {
@@ -416,6 +420,8 @@ int run_build(const Args& args) {
     map::TilingConfig tiling;
     tiling.tile_edge_m = parser.get_double("edge", 32.0);
     tiling.precision_m = parser.get_double("precision", 0.01);
+    tiling.lod.resolution_m = parser.get_double("resolution", 0.05);
+    if (!(tiling.lod.resolution_m >= 0.0)) throw UsageError("--resolution must be 0 or more");
     info = store->create_map(map_name, tiling);
   }
   Json session_ids = Json::array();
@@ -438,6 +444,7 @@ int run_build(const Args& args) {
   j["loops"] = 0;  // loop closure joins in a later issue
   j["tiles_written"] = tiled.tiles_written;
   j["tile_points"] = tiled.points;
+  j["keyframe_points_tiled"] = tiled.gathered_points;
   j["ms_total"] =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   if (parser.has("json")) {

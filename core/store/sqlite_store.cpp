@@ -128,27 +128,38 @@ std::vector<GnssFix> blob_gnss(std::string_view blob, const std::string& source)
   return fixes;
 }
 
+// "1,0.25" (level voxels) or "1,0.25;0.05" (and the map's resolution).
 std::string lod_text(const tiles::LodConfig& lod) {
   std::ostringstream out;
   out.precision(17);
   for (std::size_t i = 0; i < lod.voxel_m.size(); ++i) out << (i ? "," : "") << lod.voxel_m[i];
+  if (lod.resolution_m > 0.0) out << ';' << lod.resolution_m;
   return out.str();
+}
+
+double parse_lod_number(const std::string& item, const std::string& text,
+                        const std::string& source) {
+  char* parsed_end = nullptr;
+  const double v = std::strtod(item.c_str(), &parsed_end);
+  if (item.empty() || parsed_end != item.c_str() + item.size()) {
+    throw InputError(source, "corrupt store: level-of-detail list '" + text + "'");
+  }
+  return v;
 }
 
 tiles::LodConfig parse_lod(const std::string& text, const std::string& source) {
   tiles::LodConfig lod;
   lod.voxel_m.clear();
+  const std::size_t semicolon = text.find(';');
+  const std::string voxels = text.substr(0, semicolon);
+  if (semicolon != std::string::npos) {
+    lod.resolution_m = parse_lod_number(text.substr(semicolon + 1), text, source);
+  }
   std::size_t start = 0;
-  while (start < text.size()) {
-    std::size_t end = text.find(',', start);
-    if (end == std::string::npos) end = text.size();
-    const std::string item = text.substr(start, end - start);
-    char* parsed_end = nullptr;
-    const double v = std::strtod(item.c_str(), &parsed_end);
-    if (item.empty() || parsed_end != item.c_str() + item.size()) {
-      throw InputError(source, "corrupt store: level-of-detail list '" + text + "'");
-    }
-    lod.voxel_m.push_back(v);
+  while (start < voxels.size()) {
+    std::size_t end = voxels.find(',', start);
+    if (end == std::string::npos) end = voxels.size();
+    lod.voxel_m.push_back(parse_lod_number(voxels.substr(start, end - start), text, source));
     start = end + 1;
   }
   return lod;

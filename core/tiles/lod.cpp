@@ -93,20 +93,30 @@ void check_lod_config(const LodConfig& config, const std::string& source) {
     }
     previous = v;
   }
+  const double r = config.resolution_m;
+  if (!std::isfinite(r) || r < 0.0 || (r > 0.0 && r >= previous)) {
+    throw InputError(source, "map resolution must be 0 or positive and below the finest "
+                             "level-of-detail voxel");
+  }
 }
 
 std::vector<std::uint8_t> assign_levels(const PointCloud& cloud, const LodConfig& config,
                                         const Vec3d& grid_origin) {
   check_lod_config(config, "level of detail");
   const auto finest = static_cast<std::uint8_t>(config.levels() - 1);
-  std::vector<std::uint8_t> levels(cloud.size(), finest);
-  if (config.voxel_m.empty() || cloud.empty()) return levels;
+  const bool thinned_finest = config.resolution_m > 0.0;
+  // With a resolution, points start dropped and the finest level competes
+  // for its voxels like the coarser ones; without, the rest is the finest.
+  const std::uint8_t unassigned = thinned_finest ? kDroppedLevel : finest;
+  std::vector<std::uint8_t> levels(cloud.size(), unassigned);
+  if ((config.voxel_m.empty() && !thinned_finest) || cloud.empty()) return levels;
   std::vector<Vec3d> relative(cloud.size());
   const Vec3d shift = cloud.origin - grid_origin;
   for (std::size_t i = 0; i < cloud.size(); ++i) relative[i] = shift + cloud.xyz[i].cast<double>();
   for (std::size_t l = 0; l < config.voxel_m.size(); ++l) {
-    thin_level(relative, config.voxel_m[l], static_cast<std::uint8_t>(l), finest, levels);
+    thin_level(relative, config.voxel_m[l], static_cast<std::uint8_t>(l), unassigned, levels);
   }
+  if (thinned_finest) thin_level(relative, config.resolution_m, finest, unassigned, levels);
   return levels;
 }
 

@@ -105,6 +105,7 @@ std::vector<TilePoints> split_levels(const TilePoints& points,
     part.has_session = points.has_session;
   }
   for (std::size_t i = 0; i < points.size(); ++i) {
+    if (levels[i] == kDroppedLevel) continue;
     const std::size_t level = std::min<std::size_t>(levels[i], parts.size() - 1);
     parts[level].cloud.push_back_from(points.cloud, i);
     if (points.has_session) parts[level].session.push_back(points.session[i]);
@@ -193,8 +194,9 @@ TileBuildStats TileBuilder::build(bool everything) {
       store_.put_tile(map_, key, data, part.size());
       ++stats.tiles_written;
       stats.bytes += data.size();
+      stats.points += part.size();
     }
-    stats.points += points.size();
+    stats.gathered_points += points.size();
     ++stats.cells_rebuilt;
   }
   for (const auto& [id, footprint] : footprints) store_.set_keyframe_cells(id, footprint);

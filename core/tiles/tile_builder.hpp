@@ -60,7 +60,8 @@ struct TileBuildStats {
   std::size_t cells_rebuilt = 0;    // cells whose tiles were rewritten or removed
   std::size_t tiles_written = 0;    // (cell, level) tiles stored
   std::size_t tiles_removed = 0;
-  std::size_t points = 0;  // points in the rebuilt cells
+  std::size_t gathered_points = 0;  // keyframe points falling in the rebuilt cells
+  std::size_t points = 0;           // of those, points the rebuilt tiles keep
   std::size_t bytes = 0;   // encoded bytes written
   double ms = 0.0;
 };

@@ -435,7 +435,13 @@ TEST(MapBuildCli, TwoSessionsOfRealScansBecomeKeyframesAndTiles) {
   EXPECT_TRUE(store.untiled_keyframes(info.id).empty());
   std::uint64_t keyframe_points = 0;
   for (const auto& k : store.list_keyframes(info.id)) keyframe_points += k.points;
-  EXPECT_EQ(j["tile_points"].get<std::uint64_t>(), keyframe_points);
+  EXPECT_EQ(j["keyframe_points_tiled"].get<std::uint64_t>(), keyframe_points);
+  // Both sessions are the same scans at the same poses: the map resolution
+  // (5 cm) keeps one of each pair of coinciding points, and keyframes thinned
+  // at 20 cm have few other points within 5 cm of each other.
+  const auto tile_points = j["tile_points"].get<std::uint64_t>();
+  EXPECT_LE(tile_points, keyframe_points / 2);
+  EXPECT_GT(tile_points, keyframe_points * 2 / 5);
   // Each session's second scan moved forward by about a metre (KITTI at 10 Hz).
   const auto scans = store.list_scans(j["session_ids"][1].get<SessionId>());
   const auto first = store.get_keyframe(scans[0].keyframe).pose * scans[0].keyframe_T_scan;

@@ -51,6 +51,7 @@ TEST_P(MapStoreContract, MapsAreCreatedFoundAndListed) {
   tiling.tile_edge_m = 50.0;
   tiling.precision_m = 0.005;
   tiling.lod.voxel_m = {2.0, 0.5, 0.1};
+  tiling.lod.resolution_m = 0.03;
   const MapInfo a = store->create_map("campus", tiling);
   const MapInfo b = store->create_map("harbour");
   EXPECT_NE(a.id, b.id);
@@ -61,6 +62,8 @@ TEST_P(MapStoreContract, MapsAreCreatedFoundAndListed) {
   EXPECT_EQ(found.tiling.tile_edge_m, 50.0);
   EXPECT_EQ(found.tiling.precision_m, 0.005);
   EXPECT_EQ(found.tiling.lod.voxel_m, tiling.lod.voxel_m);
+  EXPECT_EQ(found.tiling.lod.resolution_m, 0.03);
+  EXPECT_EQ(store->find_map("harbour")->tiling.lod.resolution_m, 0.0);
   EXPECT_FALSE(store->find_map("nowhere"));
   EXPECT_EQ(store->list_maps().size(), 2u);
   EXPECT_THROW(store->create_map("campus"), InputError);

@@ -369,6 +369,45 @@ TEST(LevelsOfDetail, CoarseLevelsThinAndFinerLevelsAdd) {
   EXPECT_THROW(check_lod_config({{0.5, 1.0}}, "lod"), InputError);
 }
 
+TEST(LevelsOfDetail, TheResolutionKeepsOnePointPerFineVoxelAndDropsTheRest) {
+  // Two copies of the same surface samples, as overlapping keyframes give.
+  TilePoints tile = identified_tile(20000, 4, {0, 0, 0}, 32.0);
+  const std::size_t n = tile.size();
+  for (std::size_t i = 0; i < n; ++i) tile.cloud.push_back_from(tile.cloud, i);
+  tile.session.insert(tile.session.end(), tile.session.begin(), tile.session.end());
+  LodConfig lod;
+  lod.voxel_m = {2.0, 0.5};
+  lod.resolution_m = 0.1;
+  const auto levels = assign_levels(tile.cloud, lod, {0, 0, 0});
+  std::map<std::array<long, 3>, int> kept_per_voxel;
+  std::set<std::array<long, 3>> occupied;
+  std::size_t dropped = 0;
+  for (std::size_t i = 0; i < tile.size(); ++i) {
+    const Vec3d q = tile.cloud.xyz[i].cast<double>() / 0.1;
+    const std::array<long, 3> v{static_cast<long>(std::floor(q.x())),
+                                static_cast<long>(std::floor(q.y())),
+                                static_cast<long>(std::floor(q.z()))};
+    occupied.insert(v);
+    if (levels[i] == tiles::kDroppedLevel) {
+      ++dropped;
+    } else {
+      ++kept_per_voxel[v];
+    }
+  }
+  // Every occupied fine voxel keeps exactly one point, whatever level it is in.
+  EXPECT_EQ(kept_per_voxel.size(), occupied.size());
+  for (const auto& [v, count] : kept_per_voxel) EXPECT_EQ(count, 1);
+  EXPECT_GE(dropped, n);  // at least every duplicate
+  const auto parts = tiles::split_levels(tile, levels, 3);
+  EXPECT_EQ(parts[0].size() + parts[1].size() + parts[2].size(), occupied.size());
+  EXPECT_EQ(parts[2].session.size(), parts[2].size());
+  LodConfig bad = lod;
+  bad.resolution_m = 0.5;  // not below the finest thinned voxel
+  EXPECT_THROW(check_lod_config(bad, "lod"), InputError);
+  bad.resolution_m = -0.1;
+  EXPECT_THROW(check_lod_config(bad, "lod"), InputError);
+}
+
 // ---- builder over a store ---------------------------------------------------
 
 // The cells a keyframe covers, computed here independently of the builder.
