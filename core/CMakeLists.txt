@@ -8,18 +8,20 @@ add_library(waymark_cloud STATIC ${WAYMARK_CLOUD_SOURCES})
 target_include_directories(waymark_cloud PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(waymark_cloud PUBLIC Eigen3::Eigen PRIVATE waymark_warnings)
 
-# waymark_tile_codec is the Draco tile decoder, the other decoder of outside
-# bytes; kept apart so its fuzz target does not build the whole core.
-set(WAYMARK_TILE_CODEC_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/tiles/tile_codec.cpp)
-add_library(waymark_tile_codec STATIC ${WAYMARK_TILE_CODEC_SOURCES})
-target_link_libraries(waymark_tile_codec PUBLIC waymark_cloud PRIVATE waymark_warnings draco::draco)
+# waymark_store_codecs decodes what a store or a tile file holds (Draco tiles,
+# keyframe cloud blobs): outside bytes too, kept apart so their fuzz targets
+# do not build the whole core.
+set(WAYMARK_STORE_CODEC_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/tiles/tile_codec.cpp
+    ${CMAKE_CURRENT_SOURCE_DIR}/map/cloud_blob.cpp)
+add_library(waymark_store_codecs STATIC ${WAYMARK_STORE_CODEC_SOURCES})
+target_link_libraries(waymark_store_codecs PUBLIC waymark_cloud PRIVATE waymark_warnings draco::draco)
 
 file(GLOB_RECURSE WAYMARK_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
-list(REMOVE_ITEM WAYMARK_CORE_SOURCES ${WAYMARK_CLOUD_SOURCES} ${WAYMARK_TILE_CODEC_SOURCES})
+list(REMOVE_ITEM WAYMARK_CORE_SOURCES ${WAYMARK_CLOUD_SOURCES} ${WAYMARK_STORE_CODEC_SOURCES})
 add_library(waymark_core STATIC ${WAYMARK_CORE_SOURCES})
 target_include_directories(waymark_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(waymark_core
-  PUBLIC waymark_cloud waymark_tile_codec Eigen3::Eigen Threads::Threads
+  PUBLIC waymark_cloud waymark_store_codecs Eigen3::Eigen Threads::Threads
   PRIVATE waymark_warnings nlohmann_json::nlohmann_json waymark_geographiclib waymark_pcl)
 # The map store (SQLite) and the tile codec (Draco) stay private to core.
 target_link_libraries(waymark_core PRIVATE SQLite::SQLite3 draco::draco)

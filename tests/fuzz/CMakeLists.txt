@@ -1,22 +1,22 @@
 # Fuzz targets for every decoder of outside bytes.
 #   WAYMARK_FUZZ=ON (clang): real libFuzzer binaries, run by scripts/fuzz.sh.
 #   otherwise: the same targets linked with mutate_main.cpp, run by CTest.
-set(WAYMARK_FUZZ_TARGETS kitti nclt pcd ply las tile)
+set(WAYMARK_FUZZ_TARGETS kitti nclt pcd ply las tile cloud_blob)
 
 add_executable(fuzz_seeds seeds.cpp)
 target_link_libraries(fuzz_seeds PRIVATE waymark_cloud)
 
-# The Draco tile decoder has its own small library; its seeds come from our
-# own tile encoder.
-add_executable(fuzz_tile_seeds tile_seeds.cpp)
-target_link_libraries(fuzz_tile_seeds PRIVATE waymark_tile_codec)
+# The decoders of stored bytes (Draco tiles, keyframe cloud blobs) have their
+# own small library; their seeds come from our own encoders.
+add_executable(fuzz_store_seeds store_seeds.cpp)
+target_link_libraries(fuzz_store_seeds PRIVATE waymark_store_codecs)
 
 foreach(name IN LISTS WAYMARK_FUZZ_TARGETS)
   set(seeds fuzz_seeds)
   set(library waymark_cloud)
-  if(name STREQUAL "tile")
-    set(seeds fuzz_tile_seeds)
-    set(library waymark_tile_codec)
+  if(name STREQUAL "tile" OR name STREQUAL "cloud_blob")
+    set(seeds fuzz_store_seeds)
+    set(library waymark_store_codecs)
   endif()
   if(WAYMARK_FUZZ)
     add_executable(fuzz_${name} fuzz_${name}.cpp)

@@ -1,10 +1,12 @@
-// Writes the seed corpus of the tile fuzz target: small tiles encoded by our
-// own codec with each method and attribute mix, into OUT_DIR/tile.
+// Writes the seed corpora of the stored-bytes decoders: small tiles encoded by
+// our own codec with each method and attribute mix (OUT_DIR/tile), and
+// keyframe cloud blobs with each field mix (OUT_DIR/cloud_blob).
 #include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <random>
 
+#include "map/cloud_blob.hpp"
 #include "tiles/tile_codec.hpp"
 
 namespace {
@@ -31,7 +33,7 @@ waymark::tiles::TilePoints sample_tile(int n, std::uint32_t fields, bool session
 
 int main(int argc, char** argv) {
   if (argc != 2) {
-    std::cerr << "usage: fuzz_tile_seeds OUT_DIR\n";
+    std::cerr << "usage: fuzz_store_seeds OUT_DIR\n";
     return 2;
   }
   namespace tiles = waymark::tiles;
@@ -53,6 +55,16 @@ int main(int argc, char** argv) {
     tiles::TileCodecOptions options;
     options.method = s.method;
     std::ofstream(dir / s.name, std::ios::binary) << tiles::encode_tile(s.tile, options);
+  }
+  const std::filesystem::path blobs = std::filesystem::path(argv[1]) / "cloud_blob";
+  std::filesystem::create_directories(blobs);
+  const std::uint32_t every = all | waymark::kRing | waymark::kTime | waymark::kInstance;
+  const std::pair<const char*, std::uint32_t> mixes[] = {
+      {"positions.blob", 0u}, {"intensity.blob", waymark::kIntensity}, {"every_field.blob", every}};
+  for (const auto& [name, fields] : mixes) {
+    waymark::tiles::TilePoints t = sample_tile(30, fields & all, false, 7);
+    t.cloud.enable(fields);
+    std::ofstream(blobs / name, std::ios::binary) << waymark::map::encode_cloud_blob(t.cloud);
   }
   return 0;
 }
