@@ -13,6 +13,10 @@
 //   kitti16_*        the same with KITTI thinned to 16 rings (every 4th)
 //   hdl32_*          the HDL-32E pair
 //   kitti_moved      the source moved off its sensor origin (auto must notice)
+//   sim_<sensor>     simulated urban scans (hdl64, vlp16) on the `loop` drive:
+//                    pairs 5-20 m apart, same and opposite driving directions,
+//                    registered with no initial guess (scans generated before
+//                    the timing starts)
 // Everything runs on one thread; `load` records the machine load around it.
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -22,7 +26,9 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <iomanip>
 #include <iostream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <sstream>
@@ -32,10 +38,13 @@
 
 #include <ctime>
 
+#include <sys/resource.h>
+
 #include "cloud/io.hpp"
 #include "features/link3d.hpp"
 #include "registration/pcl_methods.hpp"
 #include "registration/register.hpp"
+#include "sim/simulator.hpp"
 
 namespace {
 
@@ -67,6 +76,14 @@ double thread_cpu_ms() {
   timespec t{};
   clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
   return static_cast<double>(t.tv_sec) * 1e3 + static_cast<double>(t.tv_nsec) * 1e-6;
+}
+
+// Minor page faults of this thread so far: fresh pages cost kernel time that
+// the thread CPU clock counts.
+long thread_page_faults() {
+  rusage usage{};
+  getrusage(RUSAGE_THREAD, &usage);
+  return usage.ru_minflt;
 }
 
 double wall_ms_since(Clock::time_point start) {
@@ -274,6 +291,7 @@ struct TrialStats {
   int confident_wrong = 0;  // converged but outside the success bar
   std::vector<double> ms;
   std::vector<double> cpu_ms;
+  std::vector<double> page_faults;
   std::vector<double> translation_m;
   std::vector<double> rotation_deg;
   std::vector<std::string> methods;
@@ -289,6 +307,7 @@ Json stats_json(const TrialStats& s) {
   j["converged_but_wrong"] = s.confident_wrong;
   j["ms_median"] = round_to(median(s.ms), 0.01);
   j["cpu_ms_median"] = round_to(median(s.cpu_ms), 0.01);
+  j["page_faults_median"] = median(s.page_faults);
   j["ms_max"] = s.ms.empty() ? 0.0 : round_to(*std::max_element(s.ms.begin(), s.ms.end()), 0.01);
   j["translation_error_m_median"] = round_to(median(s.translation_m), 1e-4);
   j["rotation_error_deg_median"] = round_to(median(s.rotation_deg), 1e-4);
@@ -349,9 +368,11 @@ TrialStats run_trials(const PointCloud& source, const PointCloud& target,
     const PointCloud moved = transformed(source, motion);
     const Eigen::Matrix4d expected = truth * motion.inverse();
     const auto t0 = Clock::now();
+    const long f0 = thread_page_faults();
     const double c0 = thread_cpu_ms();
     const Attempt r = registrar(moved, target);
     stats.cpu_ms.push_back(thread_cpu_ms() - c0);
+    stats.page_faults.push_back(static_cast<double>(thread_page_faults() - f0));
     stats.ms.push_back(wall_ms_since(t0));
     const PoseError e = pose_error(r.transform, expected);
     ++stats.trials;
@@ -400,6 +421,195 @@ Eigen::Matrix4d random_offset(std::mt19937& rng) {
   return m;
 }
 
+// --- simulated pairs ------------------------------------------------------------
+
+struct SimPair {
+  std::size_t source = 0;
+  std::size_t target = 0;
+  bool opposite = false;  // driving the other way round the block
+  double distance_m = 0.0;
+  double heading_change_deg = 0.0;
+};
+
+double heading_of(const waymark::sim::Pose& pose) {
+  const Eigen::Vector3d forward = pose.linear().col(0);
+  return std::atan2(forward.y(), forward.x());
+}
+
+double heading_difference_deg(const waymark::sim::Pose& a, const waymark::sim::Pose& b) {
+  const double d = std::remainder(heading_of(a) - heading_of(b), 2.0 * M_PI);
+  return std::fabs(d) * 180.0 / M_PI;
+}
+
+// Pairs 5-20 m apart on the `loop` drive: half along the same lap (the target
+// a little further on), half against it (the target on the lap driven the
+// other way round, within 5-20 m). Distances spread over the range by a fixed
+// sequence, so the same build picks the same pairs.
+std::vector<SimPair> pick_sim_pairs(const std::vector<waymark::sim::Pose>& poses, int count) {
+  std::vector<SimPair> pairs;
+  const std::size_t n = poses.size();
+  if (n < 100 || count <= 0) return pairs;
+  std::mt19937 rng(77);
+  std::uniform_real_distribution<double> want(5.0, 20.0);
+  const int same = (count + 1) / 2;
+  const int opposite = count - same;
+  const auto distance = [&](std::size_t a, std::size_t b) {
+    return (poses[a].translation() - poses[b].translation()).norm();
+  };
+  // Same direction: sources spread over the first lap.
+  for (int k = 0; k < same; ++k) {
+    const std::size_t s = (n / 2 - 30) * static_cast<std::size_t>(k) / same;
+    const double d = want(rng);
+    std::size_t best = s;
+    for (std::size_t t = s + 1; t < n && distance(s, t) < 25.0; ++t) {
+      if (std::fabs(distance(s, t) - d) < std::fabs(distance(s, best) - d)) best = t;
+    }
+    const double got = distance(s, best);
+    if (got < 5.0 || got > 20.0) continue;
+    pairs.push_back({s, best, false, got, heading_difference_deg(poses[s], poses[best])});
+  }
+  // Opposite direction: a source on the first half, the target among the
+  // frames heading the other way (> 120 degrees apart) nearest the wanted distance.
+  for (int k = 0; k < opposite; ++k) {
+    const std::size_t s = 5 + (n / 2 - 30) * static_cast<std::size_t>(k) / opposite;
+    const double d = want(rng);
+    std::size_t best = n;
+    double best_gap = 1e9;
+    for (std::size_t t = n / 2; t < n; ++t) {
+      if (heading_difference_deg(poses[s], poses[t]) < 120.0) continue;
+      const double dist = distance(s, t);
+      if (dist < 5.0 || dist > 20.0) continue;
+      if (std::fabs(dist - d) < best_gap) {
+        best_gap = std::fabs(dist - d);
+        best = t;
+      }
+    }
+    if (best == n) continue;
+    pairs.push_back(
+        {s, best, true, distance(s, best), heading_difference_deg(poses[s], poses[best])});
+  }
+  return pairs;
+}
+
+struct SimTrials {
+  TrialStats all, same, opposite;
+};
+
+void record(TrialStats& stats, const Attempt& r, const PoseError& e, double wall_ms, double cpu_ms,
+            const std::string& label) {
+  ++stats.trials;
+  stats.successes += success(e);
+  stats.converged += r.converged;
+  stats.confident_wrong += r.converged && !success(e);
+  stats.ms.push_back(wall_ms);
+  stats.cpu_ms.push_back(cpu_ms);
+  stats.translation_m.push_back(e.translation_m);
+  stats.rotation_deg.push_back(e.rotation_deg);
+  stats.methods.push_back(r.method);
+  if (!success(e)) {
+    std::ostringstream why;
+    why << label << ": " << r.method << " err " << e.translation_m << " m " << e.rotation_deg
+        << " deg, converged " << r.converged << " " << r.reason;
+    stats.failures.push_back(why.str());
+  }
+}
+
+Json sim_section(const std::string& sensor, int pair_count, int fpfh_pairs) {
+  waymark::sim::SimConfig config;
+  config.scene = "urban";
+  config.sensor = sensor;
+  config.trajectory = "loop";
+  config.length_m = 700.0;  // two laps: one counter-clockwise, then one clockwise
+  config.seed = 1;
+  config.deskew = true;  // the sweep-start frame, as odometry hands scans to loop closure
+  config.threads = 1;
+  waymark::sim::Simulation sim(config);
+  const std::size_t frames = sim.frame_count();
+  std::vector<waymark::sim::Pose> poses(frames);
+  for (std::size_t i = 0; i < frames; ++i) poses[i] = sim.trajectory().at(sim.frame_time(i));
+  const std::vector<SimPair> pairs = pick_sim_pairs(poses, pair_count);
+
+  // Generation first, outside every timing.
+  const auto g0 = Clock::now();
+  std::map<std::size_t, PointCloud> scans;
+  for (const SimPair& p : pairs) {
+    for (std::size_t f : {p.source, p.target}) {
+      if (!scans.count(f)) scans.emplace(f, sim.frame(f).cloud);
+    }
+  }
+  const double generation_s = wall_ms_since(g0) / 1e3;
+
+  struct Contender {
+    std::string name;
+    Registrar registrar;
+    int limit;
+    SimTrials trials;
+  };
+  std::vector<Contender> contenders;
+  contenders.push_back({"auto", with_method(reg::Method::kAuto), pair_count, {}});
+  contenders.push_back({"link3d", with_method(reg::Method::kLink3d), pair_count, {}});
+  if (fpfh_pairs > 0) {
+    contenders.push_back({"pcl_fpfh_ransac", with_method(reg::Method::kFpfh), fpfh_pairs, {}});
+  }
+  std::vector<double> distances, heading_changes;
+  for (std::size_t k = 0; k < pairs.size(); ++k) {
+    const SimPair& p = pairs[k];
+    distances.push_back(p.distance_m);
+    heading_changes.push_back(p.heading_change_deg);
+    const Eigen::Matrix4d truth = (poses[p.target].inverse() * poses[p.source]).matrix();
+    const PointCloud& source = scans.at(p.source);
+    const PointCloud& target = scans.at(p.target);
+    std::ostringstream label;
+    label << "frames " << p.source << " -> " << p.target << " (" << std::fixed
+          << std::setprecision(1) << p.distance_m << " m, " << p.heading_change_deg << " deg"
+          << (p.opposite ? ", opposite" : "") << ")";
+    for (Contender& c : contenders) {
+      // The peer runs on an even spread of the pairs (both directions).
+      if (c.limit < pair_count && k % std::max<std::size_t>(1, pairs.size() / c.limit) != 0) {
+        continue;
+      }
+      const auto t0 = Clock::now();
+      const double c0 = thread_cpu_ms();
+      const Attempt r = c.registrar(source, target);
+      const double cpu = thread_cpu_ms() - c0;
+      const double wall = wall_ms_since(t0);
+      const PoseError e = pose_error(r.transform, truth);
+      record(c.trials.all, r, e, wall, cpu, label.str());
+      record(p.opposite ? c.trials.opposite : c.trials.same, r, e, wall, cpu, label.str());
+    }
+  }
+  Json j;
+  j["scene"] = "urban";
+  j["sensor"] = sensor;
+  j["trajectory"] = "loop 700 m, seed 1, deskewed";
+  j["frames"] = frames;
+  j["pairs"] = pairs.size();
+  j["points_per_scan_median"] = [&] {
+    std::vector<double> sizes;
+    for (const auto& [f, cloud] : scans) sizes.push_back(static_cast<double>(cloud.size()));
+    return median(sizes);
+  }();
+  j["pair_distance_m"] = {
+      {"min", distances.empty()
+                  ? 0.0
+                  : round_to(*std::min_element(distances.begin(), distances.end()), 0.1)},
+      {"median", round_to(median(distances), 0.1)},
+      {"max", distances.empty()
+                  ? 0.0
+                  : round_to(*std::max_element(distances.begin(), distances.end()), 0.1)}};
+  j["heading_change_deg_median"] = round_to(median(heading_changes), 0.1);
+  j["generation_s"] = round_to(generation_s, 0.1);
+  for (const Contender& c : contenders) {
+    Json cj = stats_json(c.trials.all);
+    cj["same_direction"] = stats_json(c.trials.same);
+    cj["opposite_direction"] = stats_json(c.trials.opposite);
+    cj["same_direction"].erase("failures");
+    cj["opposite_direction"].erase("failures");
+    j[c.name] = cj;
+  }
+  return j;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -408,6 +618,10 @@ int main(int argc, char** argv) {
   int moved_trials = 5;
   int prerejective_trials = 2;
   int repeats = 20;
+  int sim_pairs = 50;
+  int sim_fpfh_pairs = 10;
+  // Sections to run (comma list of kitti, kitti16, moved, hdl32, sim); all by default.
+  std::string only;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     const auto next = [&]() { return i + 1 < argc ? std::atoi(argv[++i]) : 0; };
@@ -415,14 +629,22 @@ int main(int argc, char** argv) {
     if (a == "--fpfh-trials") fpfh_trials = next();
     if (a == "--moved-trials") moved_trials = next();
     if (a == "--prerejective-trials") prerejective_trials = next();
+    if (a == "--sim-pairs") sim_pairs = next();
+    if (a == "--sim-fpfh-pairs") sim_fpfh_pairs = next();
+    if (a == "--only" && i + 1 < argc) only = argv[++i];
     if (a == "--quick") {
       trials = 10;
       fpfh_trials = 2;
       moved_trials = 1;
       prerejective_trials = 0;
       repeats = 5;
+      sim_pairs = 10;
+      sim_fpfh_pairs = 2;
     }
   }
+  const auto wanted = [&](const std::string& section) {
+    return only.empty() || ("," + only + ",").find("," + section + ",") != std::string::npos;
+  };
   const std::filesystem::path data = shared_data();
   Json out;
   out["benchmark"] = "link3d";
@@ -432,7 +654,8 @@ int main(int argc, char** argv) {
   const auto bench_start = Clock::now();
 
   const std::filesystem::path kitti = data / "kitti00";
-  if (std::filesystem::exists(kitti / "velodyne" / "000094.bin")) {
+  const bool any_kitti = wanted("kitti") || wanted("kitti16") || wanted("moved");
+  if (any_kitti && std::filesystem::exists(kitti / "velodyne" / "000094.bin")) {
     const PointCloud target =
         with_rings(waymark::io::read_cloud((kitti / "velodyne/000094.bin").string()).cloud);
     const PointCloud source =
@@ -440,28 +663,33 @@ int main(int argc, char** argv) {
     const Eigen::Matrix4d tr = kitti_velo_to_cam(kitti / "calib_00.txt");
     const Eigen::Matrix4d truth = tr.inverse() * kitti_pose(kitti / "poses_00.txt", 94).inverse() *
                                   kitti_pose(kitti / "poses_00.txt", 95) * tr;
-    // The raw files (no ring field: rings recovered from the point order).
-    const PointCloud raw_target =
-        waymark::io::read_cloud((kitti / "velodyne/000094.bin").string()).cloud;
-    const PointCloud raw_source =
-        waymark::io::read_cloud((kitti / "velodyne/000095.bin").string()).cloud;
-    out["kitti_pair"] = pair_section(raw_source, raw_target, truth, repeats);
-    out["kitti_heading"] =
-        heading_section(source, target, truth, trials, fpfh_trials, prerejective_trials);
-    const PointCloud sparse_source = keep_every_fourth_ring(source);
-    const PointCloud sparse_target = keep_every_fourth_ring(target);
-    out["kitti16_pair"] = pair_section(sparse_source, sparse_target, truth, repeats);
-    out["kitti16_heading"] = heading_section(sparse_source, sparse_target, truth, trials, 0, 0);
-    if (moved_trials > 0) {
-      out["kitti_moved"] = stats_json(run_trials(source, target, truth, moved_trials,
-                                                 with_method(reg::Method::kAuto), random_offset));
+    if (wanted("kitti")) {
+      // The raw files (no ring field: rings recovered from the point order).
+      const PointCloud raw_target =
+          waymark::io::read_cloud((kitti / "velodyne/000094.bin").string()).cloud;
+      const PointCloud raw_source =
+          waymark::io::read_cloud((kitti / "velodyne/000095.bin").string()).cloud;
+      out["kitti_pair"] = pair_section(raw_source, raw_target, truth, repeats);
+      out["kitti_heading"] =
+          heading_section(source, target, truth, trials, fpfh_trials, prerejective_trials);
     }
-  } else {
+    if (wanted("kitti16")) {
+      const PointCloud sparse_source = keep_every_fourth_ring(source);
+      const PointCloud sparse_target = keep_every_fourth_ring(target);
+      out["kitti16_pair"] = pair_section(sparse_source, sparse_target, truth, repeats);
+      out["kitti16_heading"] = heading_section(sparse_source, sparse_target, truth, trials, 0, 0);
+    }
+    if (wanted("moved") && moved_trials > 0) {
+      Json moved = stats_json(run_trials(source, target, truth, moved_trials,
+                                         with_method(reg::Method::kAuto), random_offset));
+      out["kitti_moved"] = moved;
+    }
+  } else if (any_kitti) {
     out["kitti_pair"] = "skipped: kitti00 absent";
   }
 
   const std::filesystem::path hdl = data / "hdl32-pair";
-  if (std::filesystem::exists(hdl / "251370668.pcd")) {
+  if (wanted("hdl32") && std::filesystem::exists(hdl / "251370668.pcd")) {
     try {
       const PointCloud target =
           with_rings(waymark::io::read_cloud((hdl / "251370668.pcd").string()).cloud);
@@ -473,6 +701,10 @@ int main(int argc, char** argv) {
     } catch (const std::exception& e) {
       out["hdl32_pair"] = std::string("skipped: ") + e.what();
     }
+  }
+  if (wanted("sim") && sim_pairs > 0) {
+    out["sim_hdl64"] = sim_section("hdl64", sim_pairs, sim_fpfh_pairs);
+    out["sim_vlp16"] = sim_section("vlp16", sim_pairs, sim_fpfh_pairs);
   }
   out["total_s"] = round_to(std::chrono::duration<double>(Clock::now() - bench_start).count(), 0.1);
   out["load_after"] = load_average();

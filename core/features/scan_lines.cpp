@@ -38,8 +38,7 @@ struct Polar {
   std::vector<float> range_xy;  // horizontal range; < 0 marks an unusable point
 };
 
-Polar polar_coordinates(const std::vector<Eigen::Vector3f>& points, float min_range) {
-  Polar polar;
+void polar_coordinates(const std::vector<Eigen::Vector3f>& points, float min_range, Polar& polar) {
   const std::size_t n = points.size();
   polar.azimuth.resize(n);
   polar.range_xy.resize(n);
@@ -52,7 +51,6 @@ Polar polar_coordinates(const std::vector<Eigen::Vector3f>& points, float min_ra
     polar.range_xy[i] = usable ? xy : -1.0f;
     polar.azimuth[i] = usable ? fast_atan2(p.y(), p.x()) : 0.0f;
   }
-  return polar;
 }
 
 // Direction in which the azimuth advances along the point order (+1 or -1).
@@ -67,13 +65,11 @@ int spin_direction(const Polar& polar, const std::vector<std::uint32_t>& indices
   return forward >= backward ? 1 : -1;
 }
 
-std::vector<std::uint32_t> usable_indices(const Polar& polar) {
-  std::vector<std::uint32_t> indices;
-  indices.reserve(polar.range_xy.size());
+void usable_indices(const Polar& polar, std::vector<std::uint32_t>& indices) {
+  indices.clear();
   for (std::size_t i = 0; i < polar.range_xy.size(); ++i) {
     if (polar.range_xy[i] >= 0.0f) indices.push_back(static_cast<std::uint32_t>(i));
   }
-  return indices;
 }
 
 // Ring-major point order (KITTI .bin): each ring is one turn of the sensor,
@@ -337,14 +333,31 @@ std::string describe_spread(float spread_deg, float limit_deg) {
   return buffer;
 }
 
+// Per-point working arrays, kept per thread between calls: a scan is a
+// megabyte or two of them, and fresh pages for every scan cost more kernel
+// time than the work itself on a loaded machine.
+struct Scratch {
+  Polar polar;
+  std::vector<std::uint32_t> indices;
+  std::vector<int> rings[2];
+};
+
+Scratch& thread_scratch() {
+  thread_local Scratch scratch;
+  return scratch;
+}
+
 }  // namespace
 
 ScanLines derive_scan_lines(const std::vector<Eigen::Vector3f>& points,
                             const std::vector<std::uint16_t>* ring_field,
                             const ScanLineOptions& options) {
   ScanLines lines;
-  const Polar polar = polar_coordinates(points, options.min_range_m);
-  const std::vector<std::uint32_t> indices = usable_indices(polar);
+  Scratch& scratch = thread_scratch();
+  polar_coordinates(points, options.min_range_m, scratch.polar);
+  usable_indices(scratch.polar, scratch.indices);
+  const Polar& polar = scratch.polar;
+  const std::vector<std::uint32_t>& indices = scratch.indices;
   if (indices.size() < 100) {
     lines.problem = "too few points for scan lines (" + std::to_string(indices.size()) + ")";
     return lines;
@@ -354,17 +367,18 @@ ScanLines derive_scan_lines(const std::vector<Eigen::Vector3f>& points,
   struct Attempt {
     ScanLineSource source = ScanLineSource::kNone;
     int rings = 0;
-    std::vector<int> ring;
+    std::vector<int>* ring = nullptr;  // one of the scratch buffers
     RingCheck check;
     bool accepted = false;
   };
-  const auto attempt = [&](ScanLineSource source, auto&& assign) {
+  const auto attempt = [&](ScanLineSource source, std::vector<int>& buffer, auto&& assign) {
     Attempt a;
     a.source = source;
-    a.ring.assign(points.size(), kNoRing);
-    a.rings = assign(a.ring);
+    a.ring = &buffer;
+    a.ring->assign(points.size(), kNoRing);
+    a.rings = assign(*a.ring);
     if (a.rings < 4 || a.rings > options.max_rings) return a;
-    a.check = check_rings(points, polar, indices, a.ring, a.rings);
+    a.check = check_rings(points, polar, indices, *a.ring, a.rings);
     a.accepted = a.check.usable && a.check.fit.spread <= limit;
     return a;
   };
@@ -381,19 +395,20 @@ ScanLines derive_scan_lines(const std::vector<Eigen::Vector3f>& points,
       max_field_ring = std::max<int>(max_field_ring, (*ring_field)[i]);
   }
   if (ring_field && ring_field->size() == points.size() && max_field_ring < options.max_rings) {
-    chosen = attempt(ScanLineSource::kRingField, [&](std::vector<int>& ring) {
+    chosen = attempt(ScanLineSource::kRingField, scratch.rings[0], [&](std::vector<int>& ring) {
       for (std::uint32_t i : indices) ring[i] = (*ring_field)[i];
       return max_field_ring + 1;
     });
   } else {
-    chosen = attempt(ScanLineSource::kPointOrder, [&](std::vector<int>& ring) {
+    chosen = attempt(ScanLineSource::kPointOrder, scratch.rings[0], [&](std::vector<int>& ring) {
       return rings_from_order(polar, indices, ring);
     });
     if (!chosen.accepted) {
       float sharpness = 0.0f;
-      Attempt by_elevation = attempt(ScanLineSource::kElevation, [&](std::vector<int>& ring) {
-        return rings_from_elevation(points, polar, indices, ring, sharpness);
-      });
+      Attempt by_elevation =
+          attempt(ScanLineSource::kElevation, scratch.rings[1], [&](std::vector<int>& ring) {
+            return rings_from_elevation(points, polar, indices, ring, sharpness);
+          });
       // Elevation rings fit their own elevations by construction, so the
       // spread says nothing here; the peaks' sharpness does.
       if (by_elevation.accepted && sharpness >= kMinSharpness) {
@@ -425,7 +440,7 @@ ScanLines derive_scan_lines(const std::vector<Eigen::Vector3f>& points,
                                                                 options.max_elevation_spread_deg)
                                               : elevation_problem;
   }
-  group_by_ring(polar, indices, chosen.ring, lines.rings, lines);
+  group_by_ring(polar, indices, *chosen.ring, lines.rings, lines);
   return lines;
 }
 

@@ -83,6 +83,20 @@ class KeyTable {
   int shift_ = 0;
 };
 
+// The constructor's per-point working arrays, kept per thread between grids
+// (fresh pages for every cloud cost more kernel time than filling them).
+struct BuildScratch {
+  std::vector<std::uint64_t> occupied;
+  std::vector<std::uint32_t> kept_cell;
+  std::vector<std::uint32_t> kept_point;
+  std::vector<std::uint32_t> begin;
+};
+
+BuildScratch& build_scratch() {
+  thread_local BuildScratch scratch;
+  return scratch;
+}
+
 }  // namespace
 
 std::uint64_t PointGrid::key_of(int x, int y, int z) const {
@@ -105,11 +119,13 @@ PointGrid::PointGrid(const std::vector<Eigen::Vector3f>& points, const PointGrid
   // One pass: each point finds its cell and its voxel within the cell (a bit
   // of the cell's 64-bit occupancy mask); the first point of a voxel is kept.
   KeyTable table(points.size() / 16);
-  std::vector<std::uint64_t> occupied;
-  std::vector<std::uint32_t> kept_cell;
-  std::vector<std::uint32_t> kept_point;
-  kept_cell.reserve(points.size() / 2);
-  kept_point.reserve(points.size() / 2);
+  BuildScratch& scratch = build_scratch();
+  std::vector<std::uint64_t>& occupied = scratch.occupied;
+  std::vector<std::uint32_t>& kept_cell = scratch.kept_cell;
+  std::vector<std::uint32_t>& kept_point = scratch.kept_point;
+  occupied.clear();
+  kept_cell.clear();
+  kept_point.clear();
   const float inv_voxel = 1.0f / options.voxel_m;
   for (std::size_t i = 0; i < points.size(); ++i) {
     const Eigen::Vector3f& p = points[i];
@@ -131,7 +147,8 @@ PointGrid::PointGrid(const std::vector<Eigen::Vector3f>& points, const PointGrid
     kept_point.push_back(static_cast<std::uint32_t>(i));
   }
   // Group the kept points by cell (counting sort).
-  std::vector<std::uint32_t> begin(occupied.size() + 1, 0);
+  std::vector<std::uint32_t>& begin = scratch.begin;
+  begin.assign(occupied.size() + 1, 0);
   for (std::uint32_t c : kept_cell) ++begin[c + 1];
   for (std::size_t c = 0; c < occupied.size(); ++c) begin[c + 1] += begin[c];
   cells_.resize(occupied.size());
@@ -143,7 +160,9 @@ PointGrid::PointGrid(const std::vector<Eigen::Vector3f>& points, const PointGrid
   slot_keys_ = std::move(table.keys());
   slot_cells_ = std::move(table.values());
   slot_mask_ = slot_keys_.size() - 1;
-  normals_.resize(points_.size());
+  // Left uninitialised: only the normals a registration asks for are written
+  // (and their pages touched); normal_state_ says which.
+  normals_.reset(new Eigen::Vector3f[points_.size()]);
   normal_state_.assign(points_.size(), 0);
 }
 

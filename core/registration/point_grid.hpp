@@ -7,6 +7,7 @@
 // odometry's voxel map keeps a rolling local map; the two may merge later.)
 #include <Eigen/Core>
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 namespace waymark::registration {
@@ -62,7 +63,7 @@ class PointGrid {
   std::vector<std::uint64_t> slot_keys_;
   std::vector<std::uint32_t> slot_cells_;
   std::uint64_t slot_mask_ = 0;
-  mutable std::vector<Eigen::Vector3f> normals_;
+  std::unique_ptr<Eigen::Vector3f[]> normals_;      // valid where normal_state_ is 1
   mutable std::vector<std::uint8_t> normal_state_;  // 0 unknown, 1 planar, 2 not planar
 };
 

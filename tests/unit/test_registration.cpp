@@ -20,6 +20,7 @@
 #include "features/scan_lines.hpp"
 #include "registration/register.hpp"
 #include "registration/rigid.hpp"
+#include "sim/simulator.hpp"
 #include "test_support.hpp"
 
 namespace waymark::registration {
@@ -232,6 +233,71 @@ TEST(RegistrationSynthetic, FlatFloorIsNotConverged) {
     const RegisterResult r = register_clouds(shifted, floor, options);
     EXPECT_FALSE(r.converged) << method_name(method);
     EXPECT_FALSE(r.reason.empty()) << method_name(method);
+  }
+}
+
+TEST(RegistrationSynthetic, IdenticalFlatFloorsAreNotConverged) {
+  // Identity fits two copies of a floor perfectly, but so would any slide or
+  // turn on it: the check must refuse to vouch for it.
+  const PointCloud floor = flat_floor(1.7f);
+  for (Method method : {Method::kAuto, Method::kLink3d, Method::kIcp, Method::kFpfh}) {
+    RegisterOptions options;
+    options.method = method;
+    const RegisterResult r = register_clouds(floor, floor, options);
+    EXPECT_FALSE(r.converged) << method_name(method);
+    EXPECT_FALSE(r.reason.empty()) << method_name(method);
+  }
+}
+
+// Simulated urban drive (both directions round a block): whatever a global
+// registration claims as converged must be right. Pairs: a near one on the
+// same lap (which must succeed), the same street driven the other way, and
+// two scans from opposite sides of the block (buildings in between).
+TEST(RegistrationSim, ConvergedMeansRightOnLargeOffsets) {
+  sim::SimConfig config;
+  config.sensor = "hdl64";
+  config.length_m = 700.0;
+  config.deskew = true;
+  sim::Simulation sim(config);
+  const std::size_t frames = sim.frame_count();
+  ASSERT_GT(frames, 800u);
+  const auto pose = [&](std::size_t i) { return sim.trajectory().at(sim.frame_time(i)); };
+  const auto heading = [&](std::size_t i) {
+    const Eigen::Vector3d x = pose(i).linear().col(0);
+    return std::atan2(x.y(), x.x());
+  };
+  // The first frame driving the other way within 5-20 m of frame 0, and the
+  // first-lap frame farthest from frame 0.
+  std::size_t opposite = 0, far = 0;
+  double far_distance = 0.0;
+  for (std::size_t i = 1; i < frames; ++i) {
+    const double d = (pose(i).translation() - pose(0).translation()).norm();
+    const double turn = std::fabs(std::remainder(heading(i) - heading(0), 2.0 * M_PI));
+    if (!opposite && i > frames / 2 && turn > 2.5 && d > 5.0 && d < 20.0) opposite = i;
+    if (i < frames / 2 && d > far_distance) {
+      far_distance = d;
+      far = i;
+    }
+  }
+  ASSERT_GT(opposite, 0u);
+  ASSERT_GT(far_distance, 90.0);
+  const PointCloud first = sim.frame(0).cloud;
+  struct Case {
+    std::size_t target;
+    bool must_converge;
+  };
+  for (const Case c : {Case{7, true}, Case{opposite, false}, Case{far, false}}) {
+    const PointCloud target = sim.frame(c.target).cloud;
+    const Eigen::Matrix4d truth = (pose(c.target).inverse() * pose(0)).matrix();
+    const RegisterResult r = register_clouds(first, target);
+    const PoseError e = error(r.transform, truth);
+    if (c.must_converge) EXPECT_TRUE(r.converged) << "frame " << c.target << ": " << r.reason;
+    if (r.converged) {
+      EXPECT_LT(e.translation_m, 0.2) << "frame " << c.target << " via " << r.method;
+      EXPECT_LT(e.rotation_deg, 1.0) << "frame " << c.target << " via " << r.method;
+    } else {
+      EXPECT_FALSE(r.reason.empty());
+    }
   }
 }
 
