@@ -336,10 +336,21 @@ std::string describe_spread(float spread_deg, float limit_deg) {
 // Per-point working arrays, kept per thread between calls: a scan is a
 // megabyte or two of them, and fresh pages for every scan cost more kernel
 // time than the work itself on a loaded machine.
+// Clouds beyond a million points (map crops) give their arrays back, so a
+// thread keeps at most ~20 MB.
 struct Scratch {
   Polar polar;
   std::vector<std::uint32_t> indices;
   std::vector<int> rings[2];
+};
+
+constexpr std::size_t kKeptScratchPoints = std::size_t{1} << 20;
+
+struct ReleaseLargeScratch {
+  Scratch& scratch;
+  ~ReleaseLargeScratch() {
+    if (scratch.polar.azimuth.capacity() > kKeptScratchPoints) scratch = Scratch{};
+  }
 };
 
 Scratch& thread_scratch() {
@@ -354,6 +365,7 @@ ScanLines derive_scan_lines(const std::vector<Eigen::Vector3f>& points,
                             const ScanLineOptions& options) {
   ScanLines lines;
   Scratch& scratch = thread_scratch();
+  const ReleaseLargeScratch release{scratch};
   polar_coordinates(points, options.min_range_m, scratch.polar);
   usable_indices(scratch.polar, scratch.indices);
   const Polar& polar = scratch.polar;

@@ -92,6 +92,16 @@ struct BuildScratch {
   std::vector<std::uint32_t> begin;
 };
 
+// Clouds beyond a million points (maps) give their arrays back afterwards.
+constexpr std::size_t kKeptScratchPoints = std::size_t{1} << 20;
+
+struct ReleaseLargeScratch {
+  BuildScratch& scratch;
+  ~ReleaseLargeScratch() {
+    if (scratch.kept_point.capacity() > kKeptScratchPoints) scratch = BuildScratch{};
+  }
+};
+
 BuildScratch& build_scratch() {
   thread_local BuildScratch scratch;
   return scratch;
@@ -120,6 +130,7 @@ PointGrid::PointGrid(const std::vector<Eigen::Vector3f>& points, const PointGrid
   // of the cell's 64-bit occupancy mask); the first point of a voxel is kept.
   KeyTable table(points.size() / 16);
   BuildScratch& scratch = build_scratch();
+  const ReleaseLargeScratch release{scratch};
   std::vector<std::uint64_t>& occupied = scratch.occupied;
   std::vector<std::uint32_t>& kept_cell = scratch.kept_cell;
   std::vector<std::uint32_t>& kept_point = scratch.kept_point;
