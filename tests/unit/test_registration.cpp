@@ -291,7 +291,9 @@ TEST(RegistrationSim, ConvergedMeansRightOnLargeOffsets) {
     const Eigen::Matrix4d truth = (pose(c.target).inverse() * pose(0)).matrix();
     const RegisterResult r = register_clouds(first, target);
     const PoseError e = error(r.transform, truth);
-    if (c.must_converge) EXPECT_TRUE(r.converged) << "frame " << c.target << ": " << r.reason;
+    if (c.must_converge) {
+      EXPECT_TRUE(r.converged) << "frame " << c.target << ": " << r.reason;
+    }
     if (r.converged) {
       EXPECT_LT(e.translation_m, 0.2) << "frame " << c.target << " via " << r.method;
       EXPECT_LT(e.rotation_deg, 1.0) << "frame " << c.target << " via " << r.method;
