@@ -29,6 +29,7 @@
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <numbers>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -91,6 +92,10 @@ struct Sequence {
   std::string ground_truth;
   std::vector<PointCloud> scans;
   Pose gt = Pose::Identity();  // last scan's pose in the first scan's frame
+  // A second, independent reference where the data has one (the hdl32 pair's
+  // two references disagree by 1.9 cm / 0.22 deg).
+  std::optional<Pose> alt_gt;
+  std::string alt_ground_truth;
   OdometryConfig config;
   double target_t_cm = 0.0;
   double target_r_deg = 0.0;
@@ -126,6 +131,8 @@ Sequence hdl32(const fs::path& root) {
   s.ground_truth = "relative.txt (authors' registration)";
   s.scans = {load(root / "251370668.pcd"), load(root / "251371071.pcd")};
   s.gt = pose_from_rows(numbers_in(read_text(root / "relative.txt")), 0);
+  s.alt_gt = pose_from_rows(numbers_in(read_text(root / "T_target_source.txt")), 0);
+  s.alt_ground_truth = "T_target_source.txt (small_gicp's registration)";
   s.config = OdometryConfig::spinning();
   s.config.range_image.rows = 32;
   s.config.range_image.cols = 2048;
@@ -173,6 +180,7 @@ struct RunStats {
   std::vector<double> frame_ms;      // registered frames, wall time
   std::vector<double> frame_cpu_ms;  // the same frames, CPU time of the thread
   std::vector<double> first_ms;      // map-starting frames
+  std::vector<double> first_cpu_ms;
   Pose last = Pose::Identity();
   std::size_t failed = 0;
   std::size_t degenerate = 0;
@@ -200,7 +208,20 @@ Json stats_json(const RunStats& r, const Sequence& s) {
     j["cpu_ms_per_frame_p99"] = percentile(r.frame_cpu_ms, 0.99);
   }
   j["ms_first_frame_median"] = percentile(r.first_ms, 0.5);
+  if (!r.first_cpu_ms.empty()) {
+    j["cpu_ms_first_frame_median"] = percentile(r.first_cpu_ms, 0.5);
+    // Every frame, the map-starting ones included.
+    std::vector<double> all = r.frame_cpu_ms;
+    all.insert(all.end(), r.first_cpu_ms.begin(), r.first_cpu_ms.end());
+    j["cpu_ms_all_frames_median"] = percentile(all, 0.5);
+    j["cpu_ms_all_frames_p99"] = percentile(all, 0.99);
+  }
   j.update(errors_json(s.gt, r.last));
+  if (s.alt_gt) {
+    const Json alt = errors_json(*s.alt_gt, r.last);
+    j["t_err_cm_alt_reference"] = alt["t_err_cm"];
+    j["r_err_deg_alt_reference"] = alt["r_err_deg"];
+  }
   Json transform = Json::array();
   for (int row = 0; row < 4; ++row) {
     for (int col = 0; col < 4; ++col) transform.push_back(r.last.matrix()(row, col));
@@ -225,6 +246,7 @@ RunStats run_waymark(const Sequence& s, const OdometryConfig& config, int reps, 
       if (r.has(waymark::odometry::kDegenerate)) ++stats.degenerate;
       if (r.has(waymark::odometry::kFirstFrame)) {
         stats.first_ms.push_back(r.ms.total_ms);
+        stats.first_cpu_ms.push_back(r.ms.cpu_ms);
       } else {
         stats.frame_ms.push_back(r.ms.total_ms);
         stats.frame_cpu_ms.push_back(r.ms.cpu_ms);
@@ -290,6 +312,7 @@ RunStats run_gicp(const Sequence& s, int reps) {
         previous = current;
         stats.first_ms.push_back(
             std::chrono::duration<double, std::milli>(Clock::now() - start).count());
+        stats.first_cpu_ms.push_back(thread_cpu_ms() - cpu_start);
         continue;
       }
       pcl::GeneralizedIterativeClosestPoint<pcl::PointXYZ, pcl::PointXYZ> gicp;
@@ -397,6 +420,46 @@ Json normals_json(const Sequence& s, int reps) {
                          {"k", s.config.knn_normals.neighbours}};
   return j;
 }
+
+// How well a transform lays the last scan onto the first: the median
+// distance from each last-scan point (1..100 m, full resolution) to its
+// nearest first-scan point. A referee independent of either reference: it
+// shows which candidate transform the data itself prefers.
+class AlignmentResidual {
+ public:
+  explicit AlignmentResidual(const Sequence& s) : tree_(new pcl::search::KdTree<pcl::PointXYZ>) {
+    PclCloud::Ptr first(new PclCloud);
+    for (const auto& p : s.scans.front().xyz) {
+      if (usable(p)) first->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+    }
+    tree_->setInputCloud(first);
+    for (const auto& p : s.scans.back().xyz) {
+      if (usable(p)) last_.push_back(p);
+    }
+  }
+  double median_cm(const Pose& first_T_last) const {
+    const Eigen::Matrix3f r = first_T_last.linear().cast<float>();
+    const Eigen::Vector3f t = first_T_last.translation().cast<float>();
+    std::vector<int> index(1);
+    std::vector<float> distance_sq(1);
+    std::vector<double> distances;
+    distances.reserve(last_.size());
+    for (const auto& p : last_) {
+      const Eigen::Vector3f q = r * p + t;
+      if (tree_->nearestKSearch(pcl::PointXYZ(q.x(), q.y(), q.z()), 1, index, distance_sq) == 1)
+        distances.push_back(std::sqrt(static_cast<double>(distance_sq[0])));
+    }
+    return 100.0 * percentile(distances, 0.5);
+  }
+
+ private:
+  static bool usable(const Eigen::Vector3f& p) {
+    const float r2 = p.squaredNorm();
+    return p.allFinite() && r2 >= 1.0f && r2 <= 1e4f;
+  }
+  pcl::search::KdTree<pcl::PointXYZ>::Ptr tree_;
+  std::vector<Eigen::Vector3f> last_;
+};
 
 // --set KEY=VALUE overrides of the per-sequence configuration, for sweeps.
 void apply_override(OdometryConfig& c, const std::string& assignment) {
@@ -524,6 +587,14 @@ int main(int argc, char** argv) {
     j["target"] = {{"t_err_cm", s.target_t_cm},
                    {"r_err_deg", s.target_r_deg},
                    {"source", "KISS-ICP, issue 4"}};
+    const AlignmentResidual residual(s);
+    Json referee = {{"what", "median NN distance, last scan onto first, full resolution"},
+                    {"reference_cm", residual.median_cm(s.gt)},
+                    {"identity_cm", residual.median_cm(Pose::Identity())}};
+    if (s.alt_gt) {
+      j["alt_ground_truth"] = s.alt_ground_truth;
+      referee["alt_reference_cm"] = residual.median_cm(*s.alt_gt);
+    }
 
     const RunStats base = run_waymark(s, s.config, reps, verbose);
     Json w = stats_json(base, s);
@@ -532,6 +603,7 @@ int main(int argc, char** argv) {
     w["mean_source_points"] = base.mean_source_points;
     w["mean_inlier_ratio"] = base.mean_inlier_ratio;
     w["map_points"] = base.map_points;
+    referee["waymark_cm"] = residual.median_cm(base.last);
     j["waymark"] = w;
 
     if (variants) {
@@ -547,11 +619,14 @@ int main(int argc, char** argv) {
 
     j["normals"] = normals_json(s, std::max(1, reps / 2));
     if (peer) {
-      Json g = stats_json(run_gicp(s, std::max(1, reps / 5)), s);
+      const RunStats gicp = run_gicp(s, std::max(1, reps / 5));
+      Json g = stats_json(gicp, s);
+      referee["pcl_gicp_cm"] = residual.median_cm(gicp.last);
       g["voxel_leaf_m"] = s.gicp_leaf_m;
       g["method"] = "pcl::GeneralizedIterativeClosestPoint, scan-to-scan, constant-velocity guess";
       j["pcl_gicp"] = g;
     }
+    j["alignment_residual"] = referee;
     sequences[name] = j;
   }
   out["sequences"] = sequences;

@@ -45,7 +45,12 @@ struct OdometryConfig {
   double max_range_m = 100.0;
   double voxel_size_m = 1.0;          // the local map's voxel
   double map_sample_factor = 0.5;     // the map takes the scan at voxel * this
-  double source_sample_factor = 1.5;  // ICP registers the scan at voxel * this
+  // ICP registers the scan at voxel * this. KISS-ICP's 1.5 leaves ~1900
+  // points of a KITTI scan and ~600 of an HDL-32 one; 0.75 doubles that to
+  // 2.5x, which on the real pairs and the hand-held run cuts the rotation
+  // error by up to half (bench_odometry) while ICP stays a minor share of
+  // the frame time.
+  double source_sample_factor = 0.75;
   DeskewConfig deskew;
   // Registration deskews again (and refines) when the motion it found moves
   // a point 30 m away by more than this over the sweep, compared with the
