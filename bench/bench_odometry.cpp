@@ -421,6 +421,98 @@ Json normals_json(const Sequence& s, int reps) {
   return j;
 }
 
+// Normals of one scan's map-grid sample by one method; only the points that
+// got a normal.
+struct SampledNormals {
+  std::vector<Eigen::Vector3f> points;
+  std::vector<Eigen::Vector3f> normals;
+};
+
+enum class NormalSource { kRangeImage, kGridKnn, kPclKdTree };
+
+SampledNormals sampled_normals(const PointCloud& scan, const OdometryConfig& config,
+                               NormalSource method) {
+  using namespace waymark::odometry;
+  std::vector<std::uint32_t> valid;
+  for (std::uint32_t i = 0; i < scan.size(); ++i) {
+    const float r2 = scan.xyz[i].squaredNorm();
+    if (scan.xyz[i].allFinite() && r2 >= 1.0f && r2 <= 1e4f) valid.push_back(i);
+  }
+  VoxelIndexTable table;
+  const auto queries = voxel_downsample(
+      scan.xyz, valid, static_cast<float>(config.voxel_size_m * config.map_sample_factor), table);
+  std::vector<Eigen::Vector3f> normals;
+  if (method == NormalSource::kRangeImage) {
+    RangeImage image;
+    image.build(scan.xyz, valid, config.range_image);
+    range_image_normals(image, scan.xyz, queries, config.range_normals, normals);
+  } else if (method == NormalSource::kGridKnn) {
+    knn_normals(scan.xyz, valid, queries, config.knn_normals, normals);
+  } else {
+    PclCloud::Ptr surface(new PclCloud);
+    PclCloud::Ptr query_cloud(new PclCloud);
+    for (const auto i : valid)
+      surface->push_back(pcl::PointXYZ(scan.xyz[i].x(), scan.xyz[i].y(), scan.xyz[i].z()));
+    for (const auto i : queries)
+      query_cloud->push_back(pcl::PointXYZ(scan.xyz[i].x(), scan.xyz[i].y(), scan.xyz[i].z()));
+    pcl::NormalEstimation<pcl::PointXYZ, pcl::Normal> estimation;
+    estimation.setSearchMethod(
+        pcl::search::KdTree<pcl::PointXYZ>::Ptr(new pcl::search::KdTree<pcl::PointXYZ>));
+    estimation.setSearchSurface(surface);
+    estimation.setInputCloud(query_cloud);
+    estimation.setKSearch(config.knn_normals.neighbours);
+    pcl::PointCloud<pcl::Normal> out;
+    estimation.compute(out);
+    normals.assign(queries.size(), Eigen::Vector3f::Zero());
+    for (std::size_t k = 0; k < queries.size(); ++k) {
+      const Eigen::Vector3f n(out[k].normal_x, out[k].normal_y, out[k].normal_z);
+      if (n.allFinite() && out[k].curvature < config.knn_normals.max_curvature) normals[k] = n;
+    }
+  }
+  SampledNormals result;
+  for (std::size_t k = 0; k < queries.size(); ++k) {
+    if (normals[k].isZero()) continue;
+    result.points.push_back(scan.xyz[queries[k]]);
+    result.normals.push_back(normals[k]);
+  }
+  return result;
+}
+
+// Repeatability of a normal method across viewpoints: the last scan's
+// normals, moved into the first scan by the reference transform, against
+// the first scan's normals at the same place (nearest sample within 15 cm).
+// Neither method is the judge: the same surface seen from two poses (with
+// different ring patterns on it) should get the same normal, and errors
+// that follow the scan pattern rather than the surface show up here.
+Json normal_repeatability_json(const Sequence& s, NormalSource method) {
+  const SampledNormals first = sampled_normals(s.scans.front(), s.config, method);
+  const SampledNormals last = sampled_normals(s.scans.back(), s.config, method);
+  Json j;
+  if (first.points.empty() || last.points.empty()) return j;
+  PclCloud::Ptr cloud(new PclCloud);
+  for (const auto& p : first.points) cloud->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+  pcl::search::KdTree<pcl::PointXYZ> tree;
+  tree.setInputCloud(cloud);
+  const Eigen::Matrix3f r = s.gt.linear().cast<float>();
+  const Eigen::Vector3f t = s.gt.translation().cast<float>();
+  std::vector<int> index(1);
+  std::vector<float> distance_sq(1);
+  std::vector<double> angles;
+  for (std::size_t k = 0; k < last.points.size(); ++k) {
+    const Eigen::Vector3f q = r * last.points[k] + t;
+    if (tree.nearestKSearch(pcl::PointXYZ(q.x(), q.y(), q.z()), 1, index, distance_sq) != 1 ||
+        distance_sq[0] > 0.15f * 0.15f)
+      continue;
+    const Eigen::Vector3f& n = first.normals[static_cast<std::size_t>(index[0])];
+    const double c = std::abs(static_cast<double>(n.dot(r * last.normals[k])));
+    angles.push_back(std::acos(std::min(c, 1.0)) * 180.0 / std::numbers::pi);
+  }
+  j["pairs"] = angles.size();
+  j["median_angle_deg"] = percentile(angles, 0.5);
+  j["p90_angle_deg"] = percentile(angles, 0.9);
+  return j;
+}
+
 // How well a transform lays the last scan onto the first: the median
 // distance from each last-scan point (1..100 m, full resolution) to its
 // nearest first-scan point. A referee independent of either reference: it
@@ -618,6 +710,12 @@ int main(int argc, char** argv) {
     }
 
     j["normals"] = normals_json(s, std::max(1, reps / 2));
+    j["normals"]["repeatability_across_scans"] = {
+        {"what",
+         "angle between the first and last scan's normals at the same place, reference-aligned"},
+        {"range_image", normal_repeatability_json(s, NormalSource::kRangeImage)},
+        {"grid_knn_pca", normal_repeatability_json(s, NormalSource::kGridKnn)},
+        {"pcl_kdtree_pca", normal_repeatability_json(s, NormalSource::kPclKdTree)}};
     if (peer) {
       const RunStats gicp = run_gicp(s, std::max(1, reps / 5));
       Json g = stats_json(gicp, s);

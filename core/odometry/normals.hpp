@@ -25,7 +25,11 @@ struct RangeNormalConfig {
   float link_centre = 2.5f;     // jump / expected jump where the link strength is one half
   float link_width = 0.6f;      // softness of the tanh threshold
   float min_weight = 4.0f;      // total neighbourhood weight (the centre counts 1)
-  float max_curvature = 0.06f;  // smallest eigenvalue over their sum: flatter than this
+  // Smallest eigenvalue over their sum: flatter than this. 0.06 let through
+  // the normals of points at plane junctions; at 0.03 the worst tenth of
+  // the normals agree across viewpoints within 21 degrees instead of 34 on
+  // the real KITTI pair (bench_odometry, repeatability_across_scans).
+  float max_curvature = 0.03f;
 };
 
 // Unit normals, oriented towards the sensor, for points[i] with i in

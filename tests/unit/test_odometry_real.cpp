@@ -65,7 +65,7 @@ OdometryConfig spinning_with_image(int rows, int cols) {
 }
 
 // KITTI 00, 94 -> 95 against the official GT: KISS-ICP's 3.24 cm / 0.030 deg
-// is the bar (measured here 0.84 cm / 0.022 deg).
+// is the bar (measured here 0.99 cm / 0.020 deg).
 TEST(OdometryRealGoals, KittiPairBeatsKissIcpFigure) {
   WAYMARK_SHARED_FILE(scan94, "kitti00/velodyne/000094.bin");
   WAYMARK_SHARED_FILE(scan95, "kitti00/velodyne/000095.bin");
@@ -85,7 +85,7 @@ TEST(OdometryRealGoals, KittiPairBeatsKissIcpFigure) {
 
 // Hand-held Ouster frames 20..29 (2 Hz, up to 29 degrees between frames):
 // no frame fails and frame 29 relative to frame 20 is within KISS-ICP's
-// 1.6 cm / 0.23 deg of the LIO reference (measured 0.90 cm / 0.105 deg).
+// 1.6 cm / 0.23 deg of the LIO reference (measured 1.08 cm / 0.108 deg).
 TEST(OdometryRealGoals, OusterHandheldRunBeatsKissIcpFigure) {
   WAYMARK_SHARED_FILE(pose_file, "ouster-handheld/alidarPose.csv");
   const std::vector<double> v = numbers_in(read_text(pose_file));
@@ -104,7 +104,7 @@ TEST(OdometryRealGoals, OusterHandheldRunBeatsKissIcpFigure) {
 }
 
 // The HDL-32 pair against relative.txt. KISS-ICP's 0.72 cm / 0.24 deg is
-// NOT reached (measured 3.2 cm / 0.36 deg; the pair's two references
+// NOT reached (measured 2.3 cm / 0.38 deg; the pair's two references
 // disagree by 1.9 cm / 0.22 deg, and PCL GICP lands 2.6 cm / 0.51 deg off):
 // this guards the present figure, with margin, against regressions.
 TEST(OdometryRealGoals, Hdl32PairStaysNearReference) {
