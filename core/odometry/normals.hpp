@@ -20,11 +20,11 @@
 namespace waymark::odometry {
 
 struct RangeNormalConfig {
-  int steps = 3;                // pixels walked out along each of the 8 directions
-  float jump_floor = 0.02f;     // range jumps below this fraction of the range count as smooth
-  float link_centre = 2.5f;     // jump / expected jump where the link strength is one half
-  float link_width = 0.6f;      // softness of the tanh threshold
-  float min_weight = 4.0f;      // total neighbourhood weight (the centre counts 1)
+  int steps = 3;             // pixels walked out along each of the 8 directions
+  float jump_floor = 0.02f;  // range jumps below this fraction of the range count as smooth
+  float link_centre = 2.5f;  // jump / expected jump where the link strength is one half
+  float link_width = 0.6f;   // softness of the tanh threshold
+  float min_weight = 4.0f;   // total neighbourhood weight (the centre counts 1)
   // Smallest eigenvalue over their sum: flatter than this. 0.06 let through
   // the normals of points at plane junctions; at 0.03 the worst tenth of
   // the normals agree across viewpoints within 21 degrees instead of 34 on

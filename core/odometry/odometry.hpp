@@ -43,13 +43,13 @@ struct OdometryConfig {
   // Preprocessing.
   double min_range_m = 1.0;
   double max_range_m = 100.0;
-  double voxel_size_m = 1.0;          // the local map's voxel
-  double map_sample_factor = 0.5;     // the map takes the scan at voxel * this
+  double voxel_size_m = 1.0;       // the local map's voxel
+  double map_sample_factor = 0.5;  // the map takes the scan at voxel * this
   // ICP registers the scan at voxel * this. KISS-ICP's 1.5 leaves ~1900
-  // points of a KITTI scan and ~600 of an HDL-32 one; 0.75 doubles that to
-  // 2.5x, which on the real pairs and the hand-held run cuts the rotation
-  // error by up to half (bench_odometry) while ICP stays a minor share of
-  // the frame time.
+  // points of a KITTI scan and ~600 of an HDL-32 one; 0.75 keeps 2.3-2.5 times
+  // as many, which lowered the errors on the real data (bench_odometry:
+  // KITTI 94->95 1.43 -> 0.84 cm, Ouster 20..29 0.223 -> 0.105 deg) for a
+  // few ms more per frame.
   double source_sample_factor = 0.75;
   DeskewConfig deskew;
   // Registration deskews again (and refines) when the motion it found moves
