@@ -45,11 +45,23 @@ std::uint64_t bytes_on_disk(const std::filesystem::path& p) {
   return ec ? 0 : static_cast<std::uint64_t>(n);
 }
 
-ordered_json report_json(const tiles::CloudTilingReport& r) {
+double per_point(std::uint64_t bytes, std::uint64_t points) {
+  return points ? static_cast<double>(bytes) / static_cast<double>(points) : 0.0;
+}
+
+ordered_json report_json(const tiles::CloudTilingReport& r, bool breakdown) {
   ordered_json j;
   j["tiles"] = r.tiles;
   j["bytes"] = r.bytes;
-  j["bytes_per_point"] = static_cast<double>(r.bytes) / static_cast<double>(r.points);
+  j["bytes_per_point"] = per_point(r.bytes, r.points);
+  if (breakdown) {
+    const tiles::TileByteBreakdown& b = r.breakdown;
+    j["bytes_per_point_by_attribute"] = {{"position_with_header", per_point(b.position, r.points)},
+                                         {"rgb", per_point(b.rgb, r.points)},
+                                         {"intensity", per_point(b.intensity, r.points)},
+                                         {"classification", per_point(b.label, r.points)},
+                                         {"session", per_point(b.session, r.points)}};
+  }
   j["encode_mpts_s"] = r.encode_mpts_s();
   j["decode_mpts_s"] = r.decode_mpts_s();
   j["max_error_ft"] = r.max_error;
@@ -79,24 +91,39 @@ ordered_json airborne() {
   j["laz_bytes"] = bytes_on_disk(laz);
   j["laz_bytes_per_point"] = static_cast<double>(bytes_on_disk(laz)) / n;
   j["laz_carries_more"] = "GPS time, returns, scan angle, user data, point source id";
+  j["tiles_carry_more"] = "a session id a point (one session: costs next to nothing)";
 
   tiles::CloudTilingOptions base;
   base.codec.step = cloud.meta.las_scale.x();                      // 0.01 ft
   base.codec.grid_anchor = cloud.meta.las_offset;                  // the file's own grid
   base.lod.voxel_m = {1.0 * kFeetPerMetre, 0.25 * kFeetPerMetre};  // the map's levels, in feet
+  base.timing_passes = 5;
+  using tiles::TileMethod;
+  using tiles::TileOrder;
   struct Variant {
     const char* name;
     double edge_ft;
     bool lod;
-    tiles::TileMethod method;
+    TileMethod method;
+    TileOrder order;
     int speed;
+    bool breakdown;
   };
+  constexpr double k32 = 32.0 * kFeetPerMetre, k128 = 128.0 * kFeetPerMetre, kAll = 1200.0;
   const Variant variants[] = {
-      {"map_tiles_32m_lod", 32.0 * kFeetPerMetre, true, tiles::TileMethod::kSequential, 5},
-      {"map_tiles_32m", 32.0 * kFeetPerMetre, false, tiles::TileMethod::kSequential, 5},
-      {"map_tiles_128m", 128.0 * kFeetPerMetre, false, tiles::TileMethod::kSequential, 5},
-      {"one_tile", 1200.0, false, tiles::TileMethod::kSequential, 5},
-      {"one_tile_kd_tree", 1200.0, false, tiles::TileMethod::kKdTree, 0},
+      {"one_tile", kAll, false, TileMethod::kSequential, TileOrder::kChain, 5, true},
+      {"one_tile_hilbert", kAll, false, TileMethod::kSequential, TileOrder::kHilbert, 5, true},
+      {"one_tile_speed0", kAll, false, TileMethod::kSequential, TileOrder::kChain, 0, false},
+      {"one_tile_speed10", kAll, false, TileMethod::kSequential, TileOrder::kChain, 10, false},
+      {"one_tile_kd_tree_speed0", kAll, false, TileMethod::kKdTree, TileOrder::kChain, 0, true},
+      {"map_tiles_128m", k128, false, TileMethod::kSequential, TileOrder::kChain, 5, true},
+      {"map_tiles_128m_hilbert", k128, false, TileMethod::kSequential, TileOrder::kHilbert, 5,
+       false},
+      {"map_tiles_32m", k32, false, TileMethod::kSequential, TileOrder::kChain, 5, true},
+      {"map_tiles_32m_hilbert", k32, false, TileMethod::kSequential, TileOrder::kHilbert, 5, false},
+      {"map_tiles_32m_lod", k32, true, TileMethod::kSequential, TileOrder::kChain, 5, true},
+      {"map_tiles_32m_lod_hilbert", k32, true, TileMethod::kSequential, TileOrder::kHilbert, 5,
+       true},
   };
   ordered_json results;
   for (const Variant& v : variants) {
@@ -104,11 +131,16 @@ ordered_json airborne() {
     o.tile_edge = v.edge_ft;
     o.levels_of_detail = v.lod;
     o.codec.method = v.method;
+    o.codec.order = v.order;
     o.codec.speed = v.speed;
-    ordered_json r = report_json(tiles::encode_cloud_as_tiles(cloud, o));
+    o.measure_attributes = v.breakdown;
+    ordered_json r = report_json(tiles::encode_cloud_as_tiles(cloud, o), v.breakdown);
     r["edge_ft"] = v.edge_ft;
     r["levels_of_detail"] = v.lod;
-    r["method"] = v.method == tiles::TileMethod::kKdTree ? "kd-tree" : "sequential";
+    r["method"] = v.method == TileMethod::kKdTree ? "kd-tree" : "sequential";
+    if (v.method == TileMethod::kSequential)
+      r["order"] = v.order == TileOrder::kChain ? "chain" : "hilbert";
+    r["draco_speed"] = v.speed;
     r["no_larger_than_laz"] =
         r["bytes"].get<std::uint64_t>() <= j["laz_bytes"].get<std::uint64_t>();
     r["decode_vs_laszip_3mpts"] = r["decode_mpts_s"].get<double>() / kLaszipDecodeMptsHigh;

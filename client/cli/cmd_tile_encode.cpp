@@ -21,13 +21,19 @@ tiles::TileMethod parse_method(const std::string& name) {
   throw UsageError("unknown --method '" + name + "' (sequential or kd-tree)");
 }
 
+tiles::TileOrder parse_order(const std::string& name) {
+  if (name == "chain") return tiles::TileOrder::kChain;
+  if (name == "hilbert") return tiles::TileOrder::kHilbert;
+  throw UsageError("unknown --order '" + name + "' (chain or hilbert)");
+}
+
 }  // namespace
 
 int run_tile_encode(const Args& args) {
   ArgParser parser(
       "tile-encode",
       "FILE [--precision M] [--step S] [--edge M] [--no-lod] [--method sequential|kd-tree] "
-      "[--speed 0..10] [--json]");
+      "[--order chain|hilbert] [--speed 0..10] [--attributes] [--json]");
   parser.flag("json", "print one JSON object on stdout")
       .option("precision", "guaranteed maximum position error per point, in the file's units",
               "0.01")
@@ -35,7 +41,9 @@ int run_tile_encode(const Args& args) {
       .option("edge", "tile edge, in the file's units", "32")
       .flag("no-lod", "one tile per cell instead of a level-of-detail pyramid")
       .option("method", "Draco coding: sequential (default) or kd-tree", "sequential")
+      .option("order", "sequential point order: chain (smallest) or hilbert (faster)", "chain")
       .option("speed", "Draco speed, 0 (smallest) to 10 (fastest)", "5")
+      .flag("attributes", "also measure the bytes each attribute takes")
       .option("format", "read FILE as this format instead of guessing from its extension")
       .positionals(1, 1, "FILE");
   parser.parse(args);
@@ -47,7 +55,9 @@ int run_tile_encode(const Args& args) {
   options.codec.precision_m = parser.get_double("precision", 0.01);
   options.codec.step = parser.get_double("step", 0.0);
   options.codec.method = parse_method(*parser.get("method"));
+  options.codec.order = parse_order(*parser.get("order"));
   options.codec.speed = static_cast<int>(parser.get_int("speed", 5));
+  options.measure_attributes = parser.has("attributes");
   options.tile_edge = parser.get_double("edge", 32.0);
   options.levels_of_detail = !parser.has("no-lod");
   if (!(options.codec.precision_m > 0)) throw UsageError("--precision must be positive");
@@ -80,6 +90,16 @@ int run_tile_encode(const Args& args) {
   j["encode_mpts_s"] = r.encode_mpts_s();
   j["decode_mpts_s"] = r.decode_mpts_s();
   j["fields"] = cloud.field_names();
+  if (options.measure_attributes) {
+    const auto per_point = [&](std::size_t bytes) {
+      return r.points ? static_cast<double>(bytes) / static_cast<double>(r.points) : 0.0;
+    };
+    j["bytes_per_point_by_attribute"] = {{"position_with_header", per_point(r.breakdown.position)},
+                                         {"rgb", per_point(r.breakdown.rgb)},
+                                         {"intensity", per_point(r.breakdown.intensity)},
+                                         {"label", per_point(r.breakdown.label)},
+                                         {"session", per_point(r.breakdown.session)}};
+  }
   if (parser.has("json")) {
     print_json(j);
   } else {

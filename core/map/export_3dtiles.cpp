@@ -73,7 +73,7 @@ json batch_table(const tiles::TileAttributeIds& ids) {
     table[name] = {{"byteOffset", 0}, {"type", "SCALAR"}, {"componentType", component_type(bytes)}};
     properties[name] = id;
   };
-  property("Intensity", ids.intensity, 2);
+  property("Intensity", ids.intensity, ids.intensity_bytes);
   property("Classification", ids.label, ids.label_bytes);
   property("Session", ids.session, ids.session_bytes);
   if (properties.empty()) return json();

@@ -7,6 +7,7 @@
 #include <map>
 #include <unordered_map>
 
+#include "common/error.hpp"
 #include "tiles/tile_builder.hpp"
 #include "tiles/tile_key.hpp"
 
@@ -43,13 +44,13 @@ GridIndex grid_index(const Vec3f& p, double step) {
 
 // The points of one cell, positions relative to its origin.
 TilePoints cell_points(const PointCloud& cloud, const std::vector<std::uint32_t>& members,
-                       const Vec3d& origin, std::uint32_t session) {
+                       const Vec3d& origin, const CloudTilingOptions& options) {
   TilePoints t;
   t.cloud.origin = origin;
   t.cloud.enable(cloud.fields & (kIntensity | kLabel | kRgb));
   t.cloud.reserve(members.size());
-  t.has_session = true;
-  t.session.assign(members.size(), session);
+  t.has_session = options.with_session;
+  if (t.has_session) t.session.assign(members.size(), options.session);
   for (std::uint32_t i : members) {
     t.cloud.xyz.push_back((cloud.position(i) - origin).cast<float>());
     if (t.cloud.has_intensity()) t.cloud.intensity.push_back(cloud.intensity[i]);
@@ -116,7 +117,7 @@ void encode_pass(const PointCloud& cloud, const TileGrid& grid, const CloudTilin
   }
   for (const auto& [cell, members] : cells) {
     const Vec3d origin = grid.cell_origin(cell);
-    TilePoints points = cell_points(cloud, members, origin, options.session);
+    TilePoints points = cell_points(cloud, members, origin, options);
     std::vector<TilePoints> parts;
     if (options.levels_of_detail) {
       parts = split_levels(points, assign_levels(points.cloud, options.lod, origin),
@@ -144,9 +145,10 @@ CloudTilingReport encode_cloud_as_tiles(const PointCloud& cloud,
   CloudTilingReport report;
   std::vector<TilePoints> originals;
   std::vector<std::string> encoded;
-  // Two encoding passes as well, the faster counts (see decoding below).
+  if (options.timing_passes < 1) throw InputError("tile encoding", "timing passes must be >= 1");
+  // Several encoding passes as well, the fastest counts (see decoding below).
   report.encode_seconds = std::numeric_limits<double>::infinity();
-  for (int pass = 0; pass < 2; ++pass) {
+  for (int pass = 0; pass < options.timing_passes; ++pass) {
     originals.clear();
     encoded.clear();
     report.bytes = report.points = 0;
@@ -156,16 +158,28 @@ CloudTilingReport encode_cloud_as_tiles(const PointCloud& cloud,
   }
   report.tiles = encoded.size();
 
-  // Two decoding passes, the faster counts: the first also pays for the
-  // allocator's first touch of fresh memory, which a serving process has not.
+  // Several decoding passes, the fastest counts: the first also pays for the
+  // allocator's first touch of fresh memory, which a serving process has
+  // not, and the others show what the machine's other load leaves us.
   std::vector<TilePoints> decoded(encoded.size());
   report.decode_seconds = std::numeric_limits<double>::infinity();
-  for (int pass = 0; pass < 2; ++pass) {
+  for (int pass = 0; pass < options.timing_passes; ++pass) {
     const double decode_start = thread_seconds();
     for (std::size_t t = 0; t < encoded.size(); ++t) decoded[t] = decode_tile(encoded[t], "tile");
     report.decode_seconds = std::min(report.decode_seconds, thread_seconds() - decode_start);
   }
 
+  if (options.measure_attributes) {
+    for (const TilePoints& tile : originals) {
+      const TileByteBreakdown b = measure_tile_bytes(tile, options.codec);
+      report.breakdown.total += b.total;
+      report.breakdown.position += b.position;
+      report.breakdown.rgb += b.rgb;
+      report.breakdown.intensity += b.intensity;
+      report.breakdown.label += b.label;
+      report.breakdown.session += b.session;
+    }
+  }
   for (std::size_t t = 0; t < originals.size(); ++t) {
     const TileQuantization q = plan_quantization(originals[t].cloud, options.codec);
     report.error_bound = std::max(report.error_bound, q.error_bound);

@@ -17,6 +17,9 @@ struct CloudTilingOptions {
   LodConfig lod;
   TileCodecOptions codec;
   std::uint32_t session = 1;  // session id given to every point (the map keeps one)
+  bool with_session = true;
+  bool measure_attributes = false;  // fill CloudTilingReport::breakdown (encodes each tile 6 times)
+  int timing_passes = 3;            // encode and decode passes; the fastest counts
 };
 
 struct CloudTilingReport {
@@ -26,8 +29,9 @@ struct CloudTilingReport {
   double max_error = 0.0;       // largest distance of a decoded point to its original
   double error_bound = 0.0;     // what the codec guarantees
   std::uint64_t unmatched = 0;  // decoded points with no original in reach (0 unless broken)
+  TileByteBreakdown breakdown;  // summed over tiles, when measure_attributes
   // CPU seconds of the calling thread (one core): tiling, levels and Draco
-  // encoding; Draco decoding into point clouds (the faster of two passes).
+  // encoding; Draco decoding into point clouds (the fastest of the passes).
   double encode_seconds = 0.0;
   double decode_seconds = 0.0;
   double encode_mpts_s() const { return encode_seconds > 0 ? points / encode_seconds / 1e6 : 0.0; }

@@ -1,5 +1,6 @@
 #include "tiles/tile_codec.hpp"
 
+#include <draco/attributes/attribute_quantization_transform.h>
 #include <draco/compression/decode.h>
 #include <draco/compression/encode.h>
 #include <draco/metadata/geometry_metadata.h>
@@ -14,6 +15,7 @@
 
 #include "common/bytes.hpp"
 #include "common/error.hpp"
+#include "tiles/point_order.hpp"
 
 namespace waymark::tiles {
 
@@ -122,6 +124,7 @@ int data_type_bytes(draco::DataType t) {
     case draco::DT_UINT16:
       return 2;
     case draco::DT_UINT32:
+    case draco::DT_INT32:
       return 4;
     case draco::DT_FLOAT32:
       return 4;
@@ -138,56 +141,80 @@ std::vector<std::uint32_t> identity_order(std::size_t n) {
   return order;
 }
 
-// Position along a 3D Hilbert curve of 21-bit coordinates (Skilling's
-// transpose-and-untangle construction). Consecutive points on the curve are
-// always neighbours, which keeps sequential position deltas small.
-std::uint64_t hilbert_key(std::uint32_t x, std::uint32_t y, std::uint32_t z) {
-  constexpr int kBits = 21;
-  std::uint32_t v[3] = {x, y, z};
-  for (std::uint32_t q = 1u << (kBits - 1); q > 1; q >>= 1) {
-    const std::uint32_t p = q - 1;
-    for (int i = 0; i < 3; ++i) {
-      if (v[i] & q) {
-        v[0] ^= p;  // invert the low bits of the first axis
-      } else {
-        const std::uint32_t t = (v[0] ^ v[i]) & p;  // exchange low bits with the first axis
-        v[0] ^= t;
-        v[i] ^= t;
-      }
-    }
-  }
-  for (int i = 1; i < 3; ++i) v[i] ^= v[i - 1];  // Gray decode
-  std::uint32_t t = 0;
-  for (std::uint32_t q = 1u << (kBits - 1); q > 1; q >>= 1) {
-    if (v[2] & q) t ^= q - 1;
-  }
-  for (std::uint32_t& c : v) c ^= t;
-  std::uint64_t key = 0;
-  for (int bit = kBits - 1; bit >= 0; --bit) {
-    for (int i = 0; i < 3; ++i) key = (key << 1) | ((v[i] >> bit) & 1u);
-  }
-  return key;
-}
-
-// Point order for the sequential method: along a Hilbert curve through the
-// quantised positions (on airborne LiDAR 2% smaller than Morton order and
-// than the scan order).
-std::vector<std::uint32_t> curve_order(const PointCloud& cloud, const TileQuantization& q) {
-  const int shift = std::max(0, q.bits - 21);
-  std::vector<std::uint64_t> keys(cloud.size());
+// Each point's position in quantisation steps from the grid corner.
+std::vector<GridPoint> grid_points(const PointCloud& cloud, const TileQuantization& q) {
+  std::vector<GridPoint> points(cloud.size());
+  const double limit = std::exp2(q.bits) - 1.0;
   for (std::size_t i = 0; i < cloud.size(); ++i) {
-    std::uint32_t axis[3];
     for (int a = 0; a < 3; ++a) {
       const double steps =
           std::round((static_cast<double>(cloud.xyz[i][a]) - q.grid_origin[a]) / q.step);
-      axis[a] = static_cast<std::uint32_t>(std::max(steps, 0.0)) >> shift;
+      points[i][a] = static_cast<std::uint32_t>(std::clamp(steps, 0.0, limit));
     }
-    keys[i] = hilbert_key(axis[0], axis[1], axis[2]);
   }
-  std::vector<std::uint32_t> order = identity_order(cloud.size());
-  std::stable_sort(order.begin(), order.end(),
-                   [&](std::uint32_t a, std::uint32_t b) { return keys[a] < keys[b]; });
-  return order;
+  return points;
+}
+
+// The integers a tile stores for its attributes, in the tile's point order
+// (empty vectors: attribute absent).
+struct StoredAttributes {
+  std::vector<std::uint32_t> rgb;  // three a point, divided by rgb_scale
+  int rgb_scale = 1;               // 0: 16-bit colour kept as is
+  std::vector<std::uint32_t> intensity;
+  double intensity_scale = 1.0;
+  std::vector<std::uint32_t> label;
+  std::vector<std::uint32_t> session;
+};
+
+StoredAttributes stored_attributes(const TilePoints& tile, const TileCodecOptions& options) {
+  const PointCloud& cloud = tile.cloud;
+  const std::size_t n = cloud.size();
+  StoredAttributes s;
+  if (cloud.has_rgb()) {
+    s.rgb_scale = choose_rgb_scale(cloud.rgb);
+    if (s.rgb_scale == 0 && options.rgb8) s.rgb_scale = 256;
+    const std::uint32_t divisor = s.rgb_scale == 0 ? 1u : static_cast<std::uint32_t>(s.rgb_scale);
+    s.rgb.resize(3 * n);
+    for (std::size_t i = 0; i < n; ++i) {
+      for (int c = 0; c < 3; ++c) s.rgb[3 * i + c] = cloud.rgb[i][c] / divisor;
+    }
+  }
+  if (cloud.has_intensity()) {
+    s.intensity_scale = choose_intensity_scale(cloud.intensity);
+    s.intensity.resize(n);
+    for (std::size_t i = 0; i < n; ++i)
+      s.intensity[i] = quantise_intensity(cloud.intensity[i], s.intensity_scale);
+  }
+  if (cloud.has_label()) s.label.assign(cloud.label.begin(), cloud.label.end());
+  if (tile.has_session) s.session = tile.session;
+  return s;
+}
+
+// Weights of attribute differences against position differences in the
+// chain order, tuned on airborne LiDAR with colour (autzen_trim): colour
+// changes cost about 1.5 times their log2 in the coded stream, intensity
+// changes half theirs (intensity is noisy whatever the order), and a label
+// or session change a few bits.
+std::vector<OrderChannel> order_channels(const StoredAttributes& s) {
+  constexpr float kColourWeight = 1.5f;
+  constexpr float kIntensityWeight = 0.5f;
+  constexpr float kCategoryChangeBits = 4.0f;
+  std::vector<OrderChannel> channels;
+  if (!s.rgb.empty()) channels.push_back({s.rgb, 3, kColourWeight, false});
+  if (!s.intensity.empty()) channels.push_back({s.intensity, 1, kIntensityWeight, false});
+  if (!s.label.empty()) channels.push_back({s.label, 1, kCategoryChangeBits, true});
+  if (!s.session.empty()) channels.push_back({s.session, 1, kCategoryChangeBits, true});
+  return channels;
+}
+
+std::vector<std::uint32_t> coding_order(TileMethod method, const TileCodecOptions& options,
+                                        const PointCloud& cloud, const TileQuantization& q,
+                                        const StoredAttributes& stored) {
+  // The kd-tree method orders points itself.
+  if (method == TileMethod::kKdTree) return identity_order(cloud.size());
+  const std::vector<GridPoint> points = grid_points(cloud, q);
+  if (options.order == TileOrder::kHilbert) return hilbert_order(points, q.bits);
+  return chain_order(points, q.bits, order_channels(stored));
 }
 
 // Adds an attribute and fills it with `bytes_per_point` bytes a point.
@@ -206,18 +233,27 @@ void put(std::vector<std::uint8_t>& out, std::size_t index, T value) {
   std::memcpy(out.data() + index * sizeof(T), &value, sizeof(T));
 }
 
-// Packs per-point unsigned values into the smallest type that holds them.
-template <typename Get>
-std::vector<std::uint8_t> pack_unsigned(std::size_t n, draco::DataType type, Get&& get) {
+// Packs the values of `values` (components a point) in `order` into the
+// smallest type that holds them.
+std::vector<std::uint8_t> pack_in_order(const std::vector<std::uint32_t>& values, int components,
+                                        draco::DataType type,
+                                        const std::vector<std::uint32_t>& order) {
   const int width = data_type_bytes(type);
-  std::vector<std::uint8_t> out(n * static_cast<std::size_t>(width));
-  for (std::size_t i = 0; i < n; ++i) {
-    const std::uint32_t v = get(i);
-    if (width == 1) put(out, i, static_cast<std::uint8_t>(v));
-    if (width == 2) put(out, i, static_cast<std::uint16_t>(v));
-    if (width == 4) put(out, i, v);
+  std::vector<std::uint8_t> out(values.size() * static_cast<std::size_t>(width));
+  std::size_t k = 0;
+  for (std::uint32_t i : order) {
+    for (int c = 0; c < components; ++c, ++k) {
+      const std::uint32_t v = values[static_cast<std::size_t>(i) * components + c];
+      if (width == 1) put(out, k, static_cast<std::uint8_t>(v));
+      if (width == 2) put(out, k, static_cast<std::uint16_t>(v));
+      if (width == 4) put(out, k, v);
+    }
   }
   return out;
+}
+
+std::uint32_t max_value(const std::vector<std::uint32_t>& values) {
+  return values.empty() ? 0u : *std::max_element(values.begin(), values.end());
 }
 
 void name_attribute(draco::PointCloud& pc, int id, const char* name) {
@@ -335,22 +371,35 @@ const std::uint8_t* value_address(const draco::PointAttribute& att, std::size_t 
   return att.GetAddressOfMappedIndex(draco::PointIndex(static_cast<std::uint32_t>(i)));
 }
 
-// Reads component `c` of point `i` of an unsigned integer attribute.
-std::uint32_t read_unsigned(const draco::PointAttribute& att, std::size_t i, int c) {
-  const std::uint8_t* p = value_address(att, i);
+// Calls store(point, component, value) for every value of the first `n`
+// points, read as T (the attribute's own type, checked by the caller).
+template <typename T, typename Store>
+void for_each_value(const draco::PointAttribute& att, std::size_t n, int components,
+                    Store&& store) {
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::uint8_t* p = value_address(att, i);
+    for (int c = 0; c < components; ++c) {
+      T v;
+      std::memcpy(&v, p + sizeof(T) * static_cast<std::size_t>(c), sizeof(T));
+      store(i, c, v);
+    }
+  }
+}
+
+// The same for an unsigned attribute of 8, 16 or 32 bits, values as uint32.
+template <typename Store>
+void for_each_unsigned(const draco::PointAttribute& att, std::size_t n, int components,
+                       Store&& store) {
   switch (att.data_type()) {
     case draco::DT_UINT8:
-      return p[c];
-    case draco::DT_UINT16: {
-      std::uint16_t v;
-      std::memcpy(&v, p + 2 * c, 2);
-      return v;
-    }
-    default: {
-      std::uint32_t v;
-      std::memcpy(&v, p + 4 * c, 4);
-      return v;
-    }
+      for_each_value<std::uint8_t>(att, n, components, store);
+      break;
+    case draco::DT_UINT16:
+      for_each_value<std::uint16_t>(att, n, components, store);
+      break;
+    default:
+      for_each_value<std::uint32_t>(att, n, components, store);
+      break;
   }
 }
 
@@ -412,22 +461,51 @@ std::string attribute_name(const draco::PointCloud& pc, const draco::PointAttrib
   return name;
 }
 
+void store_position(TilePoints& tile, std::size_t i, int c, float v, const std::string& source) {
+  if (!std::isfinite(v)) throw InputError(source, "Draco tile holds a non-finite position");
+  tile.cloud.xyz[i][c] = v;
+}
+
+// Positions decoded with Draco's quantisation transform skipped: the
+// quantised integers are turned into floats here, in the same float
+// arithmetic as Draco's own dequantisation (q * (range / (2^bits - 1)) + min),
+// so every Draco decoder yields the same coordinates; doing it here saves
+// Draco a pass over the points.
+void dequantise_positions(const draco::PointAttribute& pos, TilePoints& tile,
+                          const std::string& source) {
+  draco::AttributeQuantizationTransform transform;
+  if (!transform.InitFromAttribute(pos) || transform.quantization_bits() < 1 ||
+      transform.quantization_bits() > kMaxQuantizationBits) {
+    throw InputError(source, "Draco POSITION attribute has no valid quantisation");
+  }
+  if (pos.data_type() != draco::DT_INT32 && pos.data_type() != draco::DT_UINT32) {
+    throw InputError(source, "Draco quantised POSITION attribute is not 32-bit integer");
+  }
+  const std::size_t n = tile.cloud.size();
+  check_attribute(pos, n, 3, source, "POSITION");
+  const auto max_quantized = static_cast<float>((1u << transform.quantization_bits()) - 1);
+  const float delta = transform.range() / max_quantized;
+  const float min[3] = {transform.min_value(0), transform.min_value(1), transform.min_value(2)};
+  for_each_value<std::int32_t>(pos, n, 3, [&](std::size_t i, int c, std::int32_t q) {
+    const float scaled = static_cast<float>(q) * delta;
+    store_position(tile, i, c, scaled + min[c], source);
+  });
+}
+
 void read_positions(const draco::PointCloud& pc, TilePoints& tile, const std::string& source) {
   const draco::PointAttribute* pos = pc.GetNamedAttribute(draco::GeometryAttribute::POSITION);
   if (pos == nullptr) throw InputError(source, "Draco tile has no POSITION attribute");
+  if (pos->GetAttributeTransformData() != nullptr) {
+    dequantise_positions(*pos, tile, source);
+    return;
+  }
   if (pos->data_type() != draco::DT_FLOAT32) {
     throw InputError(source, "Draco POSITION attribute is not float");
   }
   const std::size_t n = tile.cloud.size();
   check_attribute(*pos, n, 3, source, "POSITION");
-  for (std::size_t i = 0; i < n; ++i) {
-    float v[3];
-    std::memcpy(v, value_address(*pos, i), sizeof v);
-    if (!std::isfinite(v[0]) || !std::isfinite(v[1]) || !std::isfinite(v[2])) {
-      throw InputError(source, "Draco tile holds a non-finite position");
-    }
-    tile.cloud.xyz[i] = Eigen::Vector3f(v[0], v[1], v[2]);
-  }
+  for_each_value<float>(
+      *pos, n, 3, [&](std::size_t i, int c, float v) { store_position(tile, i, c, v, source); });
 }
 
 void read_color(const draco::PointCloud& pc, const TileMetadata& m, TilePoints& tile,
@@ -439,12 +517,9 @@ void read_color(const draco::PointCloud& pc, const TileMetadata& m, TilePoints& 
   check_attribute(*color, n, 3, source, "COLOR");
   tile.cloud.enable(kRgb);
   const std::uint32_t scale = m.rgb_scale == 0 ? 1u : static_cast<std::uint32_t>(m.rgb_scale);
-  for (std::size_t i = 0; i < n; ++i) {
-    for (int c = 0; c < 3; ++c) {
-      const std::uint32_t v = read_unsigned(*color, i, c) * scale;
-      tile.cloud.rgb[i][c] = static_cast<std::uint16_t>(std::min<std::uint32_t>(v, 65535u));
-    }
-  }
+  for_each_unsigned(*color, n, 3, [&](std::size_t i, int c, std::uint32_t v) {
+    tile.cloud.rgb[i][c] = static_cast<std::uint16_t>(std::min<std::uint32_t>(v * scale, 65535u));
+  });
 }
 
 void read_generic(const draco::PointCloud& pc, const TileMetadata& m, TilePoints& tile,
@@ -458,22 +533,24 @@ void read_generic(const draco::PointCloud& pc, const TileMetadata& m, TilePoints
       require_unsigned(*att, source, "intensity", false);
       check_attribute(*att, n, 1, source, "intensity");
       tile.cloud.enable(kIntensity);
-      for (std::size_t i = 0; i < n; ++i) {
-        tile.cloud.intensity[i] = static_cast<float>(read_unsigned(*att, i, 0) / m.intensity_scale);
-      }
+      const double scale = m.intensity_scale;
+      for_each_unsigned(*att, n, 1, [&](std::size_t i, int, std::uint32_t v) {
+        tile.cloud.intensity[i] = static_cast<float>(v / scale);
+      });
     } else if (name == kLabelName) {
       require_unsigned(*att, source, "label", false);
       check_attribute(*att, n, 1, source, "label");
       tile.cloud.enable(kLabel);
-      for (std::size_t i = 0; i < n; ++i) {
-        tile.cloud.label[i] = static_cast<std::uint16_t>(read_unsigned(*att, i, 0));
-      }
+      for_each_unsigned(*att, n, 1, [&](std::size_t i, int, std::uint32_t v) {
+        tile.cloud.label[i] = static_cast<std::uint16_t>(v);
+      });
     } else if (name == kSessionName) {
       require_unsigned(*att, source, "session", true);
       check_attribute(*att, n, 1, source, "session");
       tile.has_session = true;
       tile.session.resize(n);
-      for (std::size_t i = 0; i < n; ++i) tile.session[i] = read_unsigned(*att, i, 0);
+      for_each_unsigned(*att, n, 1,
+                        [&](std::size_t i, int, std::uint32_t v) { tile.session[i] = v; });
     }
     // Other generic attributes (from other writers) are ignored.
   }
@@ -525,9 +602,9 @@ TileQuantization plan_quantization(const PointCloud& cloud, const TileCodecOptio
   return q;
 }
 
-std::string encode_tile(const TilePoints& tile, const TileCodecOptions& options,
-                        TileAttributeIds* ids) {
-  TileAttributeIds written;
+namespace {
+
+void check_encodable(const TilePoints& tile) {
   const PointCloud& cloud = tile.cloud;
   cloud.check_consistent();
   const std::size_t n = cloud.size();
@@ -542,12 +619,43 @@ std::string encode_tile(const TilePoints& tile, const TileCodecOptions& options,
   if (tile.has_session && tile.session.size() != n) {
     throw InputError("tile codec", "session ids do not match the point count");
   }
-  const TileQuantization q = plan_quantization(cloud, options);
-  const TileMethod method = safe_method(options.method, q, tile);
-  // The kd-tree method orders points itself; the sequential one keeps ours.
-  const std::vector<std::uint32_t> order =
-      method == TileMethod::kSequential ? curve_order(cloud, q) : identity_order(n);
+}
 
+// Everything decided before Draco runs: grid, method, stored values, order.
+struct EncodingPlan {
+  TileQuantization q;
+  TileMethod method = TileMethod::kSequential;
+  StoredAttributes stored;
+  std::vector<std::uint32_t> order;
+};
+
+EncodingPlan plan_encoding(const TilePoints& tile, const TileCodecOptions& options) {
+  check_encodable(tile);
+  EncodingPlan plan;
+  plan.q = plan_quantization(tile.cloud, options);
+  plan.method = safe_method(options.method, plan.q, tile);
+  plan.stored = stored_attributes(tile, options);
+  plan.order = coding_order(plan.method, options, tile.cloud, plan.q, plan.stored);
+  return plan;
+}
+
+// Which stored attributes go into the stream (positions always do).
+struct AttributeSelection {
+  bool rgb = true;
+  bool intensity = true;
+  bool label = true;
+  bool session = true;
+};
+
+std::string encode_planned(const TilePoints& tile, const TileCodecOptions& options,
+                           const EncodingPlan& plan, const AttributeSelection& select,
+                           TileAttributeIds* ids) {
+  TileAttributeIds written;
+  const PointCloud& cloud = tile.cloud;
+  const std::size_t n = cloud.size();
+  const TileQuantization& q = plan.q;
+  const StoredAttributes& stored = plan.stored;
+  const std::vector<std::uint32_t>& order = plan.order;
   draco::PointCloud pc;
   pc.set_num_points(static_cast<std::uint32_t>(n));
   std::vector<std::uint8_t> bytes(n * 12);
@@ -559,58 +667,47 @@ std::string encode_tile(const TilePoints& tile, const TileCodecOptions& options,
   auto metadata = std::make_unique<draco::GeometryMetadata>();
   metadata->AddEntryInt("waymark_tile", kCodecVersion);
   metadata->AddEntryDoubleArray("origin", {cloud.origin.x(), cloud.origin.y(), cloud.origin.z()});
-
-  if (cloud.has_rgb()) {
-    int scale = choose_rgb_scale(cloud.rgb);
-    if (scale == 0 && options.rgb8) scale = 256;
-    const draco::DataType type = scale == 0 ? draco::DT_UINT16 : draco::DT_UINT8;
-    std::vector<std::uint8_t> data(n * 3 * static_cast<std::size_t>(data_type_bytes(type)));
-    for (std::size_t i = 0; i < n; ++i) {
-      for (int c = 0; c < 3; ++c) {
-        const std::uint16_t v = cloud.rgb[order[i]][c];
-        if (scale == 0)
-          put(data, 3 * i + c, v);
-        else
-          put(data, 3 * i + c, static_cast<std::uint8_t>(v / scale));
-      }
-    }
-    written.color = add_attribute(pc, draco::GeometryAttribute::COLOR, 3, type, data);
-    metadata->AddEntryInt("rgb_scale", scale);
+  if (select.rgb && !stored.rgb.empty()) {
+    const draco::DataType type = stored.rgb_scale == 0 ? draco::DT_UINT16 : draco::DT_UINT8;
+    written.color = add_attribute(pc, draco::GeometryAttribute::COLOR, 3, type,
+                                  pack_in_order(stored.rgb, 3, type, order));
+    // Entries at their default (1) are left out: on small tiles metadata
+    // is a noticeable part of the stream.
+    if (stored.rgb_scale != 1) metadata->AddEntryInt("rgb_scale", stored.rgb_scale);
   }
+  if (select.intensity && !stored.intensity.empty() && stored.intensity_scale != 1.0)
+    metadata->AddEntryDouble("intensity_scale", stored.intensity_scale);
   pc.AddMetadata(std::move(metadata));
-  if (cloud.has_intensity()) {
-    const double scale = choose_intensity_scale(cloud.intensity);
-    const auto data = pack_unsigned(n, draco::DT_UINT16, [&](std::size_t i) {
-      return quantise_intensity(cloud.intensity[order[i]], scale);
-    });
-    written.intensity =
-        add_attribute(pc, draco::GeometryAttribute::GENERIC, 1, draco::DT_UINT16, data);
-    name_attribute(pc, written.intensity, kIntensityName);
-    pc.metadata()->AddEntryDouble("intensity_scale", scale);
+  // Generic attributes, named in their metadata; label and session in the
+  // smallest unsigned type that holds them.
+  const auto add_generic = [&](const std::vector<std::uint32_t>& values, draco::DataType type,
+                               const char* name) {
+    const int id = add_attribute(pc, draco::GeometryAttribute::GENERIC, 1, type,
+                                 pack_in_order(values, 1, type, order));
+    name_attribute(pc, id, name);
+    return id;
+  };
+  if (select.intensity && !stored.intensity.empty()) {
+    const draco::DataType type = smallest_unsigned(max_value(stored.intensity));
+    written.intensity = add_generic(stored.intensity, type, kIntensityName);
+    written.intensity_bytes = data_type_bytes(type);
   }
-  if (cloud.has_label()) {
-    const std::uint16_t max_label =
-        n == 0 ? 0 : *std::max_element(cloud.label.begin(), cloud.label.end());
-    const draco::DataType type = smallest_unsigned(max_label);
-    const auto data = pack_unsigned(n, type, [&](std::size_t i) { return cloud.label[order[i]]; });
-    written.label = add_attribute(pc, draco::GeometryAttribute::GENERIC, 1, type, data);
+  if (select.label && !stored.label.empty()) {
+    const draco::DataType type = smallest_unsigned(max_value(stored.label));
+    written.label = add_generic(stored.label, type, kLabelName);
     written.label_bytes = data_type_bytes(type);
-    name_attribute(pc, written.label, kLabelName);
   }
-  if (tile.has_session) {
-    const std::uint32_t max_session =
-        n == 0 ? 0 : *std::max_element(tile.session.begin(), tile.session.end());
-    const draco::DataType type = smallest_unsigned(max_session);
-    const auto data = pack_unsigned(n, type, [&](std::size_t i) { return tile.session[order[i]]; });
-    written.session = add_attribute(pc, draco::GeometryAttribute::GENERIC, 1, type, data);
+  if (select.session && !stored.session.empty()) {
+    const draco::DataType type = smallest_unsigned(max_value(stored.session));
+    written.session = add_generic(stored.session, type, kSessionName);
     written.session_bytes = data_type_bytes(type);
-    name_attribute(pc, written.session, kSessionName);
   }
 
   draco::Encoder encoder;
   encoder.SetSpeedOptions(options.speed, options.speed);
-  encoder.SetEncodingMethod(method == TileMethod::kKdTree ? draco::POINT_CLOUD_KD_TREE_ENCODING
-                                                          : draco::POINT_CLOUD_SEQUENTIAL_ENCODING);
+  encoder.SetEncodingMethod(plan.method == TileMethod::kKdTree
+                                ? draco::POINT_CLOUD_KD_TREE_ENCODING
+                                : draco::POINT_CLOUD_SEQUENTIAL_ENCODING);
   const float grid_origin[3] = {static_cast<float>(q.grid_origin.x()),
                                 static_cast<float>(q.grid_origin.y()),
                                 static_cast<float>(q.grid_origin.z())};
@@ -635,6 +732,28 @@ std::string encode_tile(const TilePoints& tile, const TileCodecOptions& options,
     ids->session = unique(written.session);
   }
   return std::string(buffer.data(), buffer.size());
+}
+
+}  // namespace
+
+std::string encode_tile(const TilePoints& tile, const TileCodecOptions& options,
+                        TileAttributeIds* ids) {
+  return encode_planned(tile, options, plan_encoding(tile, options), {}, ids);
+}
+
+TileByteBreakdown measure_tile_bytes(const TilePoints& tile, const TileCodecOptions& options) {
+  const EncodingPlan plan = plan_encoding(tile, options);
+  TileByteBreakdown b;
+  b.total = encode_planned(tile, options, plan, {}, nullptr).size();
+  b.position = encode_planned(tile, options, plan, {false, false, false, false}, nullptr).size();
+  const auto without = [&](AttributeSelection s) {
+    return b.total - encode_planned(tile, options, plan, s, nullptr).size();
+  };
+  if (!plan.stored.rgb.empty()) b.rgb = without({false, true, true, true});
+  if (!plan.stored.intensity.empty()) b.intensity = without({true, false, true, true});
+  if (!plan.stored.label.empty()) b.label = without({true, true, false, true});
+  if (!plan.stored.session.empty()) b.session = without({true, true, true, false});
+  return b;
 }
 
 DracoStreamInfo inspect_draco(std::string_view bytes, const std::string& source) {
@@ -671,6 +790,8 @@ TilePoints decode_tile(std::string_view bytes, const std::string& source) {
   draco::DecoderBuffer buffer;
   buffer.Init(bytes.data(), bytes.size());
   draco::Decoder decoder;
+  decoder.SetSkipAttributeTransform(
+      draco::GeometryAttribute::POSITION);  // see dequantise_positions
   std::unique_ptr<draco::PointCloud> pc;
   try {
     auto result = decoder.DecodePointCloudFromBuffer(&buffer);

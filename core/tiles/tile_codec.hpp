@@ -4,15 +4,16 @@
 //   POSITION  float, quantised by Draco on an explicit grid chosen from the
 //             precision asked for, relative to the tile origin;
 //   COLOR     uint8 or uint16 x3, when the tile has RGB;
-//   GENERIC   "intensity" (uint16), "label" (uint8/16), "session" (uint8/16/32),
+//   GENERIC   "intensity" (uint8/16), "label" (uint8/16), "session" (uint8/16/32),
 //             named by Draco attribute metadata entries "name".
 // Geometry metadata keeps what a decoder needs to restore our values exactly:
-// "waymark_tile" (codec version), "origin" (3 doubles), "intensity_scale",
-// "rgb_scale".
+// "waymark_tile" (codec version), "origin" (3 doubles), "intensity_scale" and
+// "rgb_scale" (left out when 1).
 //
 // Draco's kd-tree method reorders points, and the sequential method is fed in
-// Hilbert-curve order, so point order is never preserved: every attribute travels
-// as an attribute and a decoded point carries its own values.
+// an order of our choosing (tiles/point_order.hpp), so point order is never
+// preserved: every attribute travels as an attribute and a decoded point
+// carries its own values.
 #include <cstdint>
 #include <string>
 #include <string_view>
@@ -38,8 +39,14 @@ struct TilePoints {
 };
 
 enum class TileMethod {
-  kSequential,  // Draco sequential coding along a Hilbert curve: smaller and faster on our data
+  kSequential,  // Draco sequential coding in a chosen order: smaller and faster on our data
   kKdTree,      // Draco's kd-tree coding of all attributes together
+};
+
+// The point order fed to the sequential method.
+enum class TileOrder {
+  kChain,    // a greedy chain through near, alike points: smallest, slower to encode
+  kHilbert,  // along a 3D Hilbert curve: faster to encode, 5-10% larger
 };
 
 struct TileCodecOptions {
@@ -57,6 +64,7 @@ struct TileCodecOptions {
   // reach 2^22, are coded with the kd-tree method whatever is asked (Draco's
   // sequential coder cannot take such values).
   TileMethod method = TileMethod::kSequential;
+  TileOrder order = TileOrder::kChain;
   // Draco speed 0 (smallest) .. 10 (fastest), for encoding and decoding.
   int speed = 5;
   // Store 16-bit colour as 8-bit (top byte) too: viewers (3D Tiles RGB) want
@@ -72,8 +80,9 @@ struct TileAttributeIds {
   int intensity = -1;
   int label = -1;
   int session = -1;
-  int label_bytes = 0;    // width of the stored label values (1 or 2)
-  int session_bytes = 0;  // width of the stored session ids (1, 2 or 4)
+  int intensity_bytes = 0;  // width of the stored intensity values (1 or 2)
+  int label_bytes = 0;      // width of the stored label values (1 or 2)
+  int session_bytes = 0;    // width of the stored session ids (1, 2 or 4)
 };
 
 // How positions will be quantised for a given cloud.
@@ -92,6 +101,22 @@ TileQuantization plan_quantization(const PointCloud& cloud, const TileCodecOptio
 // non-finite positions or a session array of the wrong length.
 std::string encode_tile(const TilePoints& tile, const TileCodecOptions& options = {},
                         TileAttributeIds* ids = nullptr);
+
+// Where a tile's bytes go: `position` is a stream of positions alone
+// (with the stream header and metadata); each attribute's figure is what
+// leaving it out of the full stream saves, in the same point order. With
+// the sequential method attributes are coded independently, so the parts
+// add up to the total; with the kd-tree method they are coded jointly and
+// the figures are marginal costs.
+struct TileByteBreakdown {
+  std::size_t total = 0;
+  std::size_t position = 0;
+  std::size_t rgb = 0;
+  std::size_t intensity = 0;
+  std::size_t label = 0;
+  std::size_t session = 0;
+};
+TileByteBreakdown measure_tile_bytes(const TilePoints& tile, const TileCodecOptions& options = {});
 
 // Decodes a tile; `source` names it in errors. Throws InputError for anything
 // that is not a Draco point cloud this codec can read.
