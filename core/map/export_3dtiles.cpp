@@ -1,15 +1,20 @@
 // OGC 3D Tiles 1.0 export: one .pnts tile per (cell, level of detail), its
-// points compressed with 3DTILES_draco_point_compression, and a tileset.json
-// in which each cell is a chain of levels refined by ADD (a finer level adds
-// points to the coarser ones, as our voxel pyramid does).
+// points compressed with 3DTILES_draco_point_compression, and a hierarchical
+// tileset.json: a quadtree over the grid cells (each node's box holds its
+// children, so a viewer culls whole blocks at once), and under it each cell
+// a chain of levels refined by ADD (a finer level adds points to the coarser
+// ones, as our voxel pyramid does), each with the geometric error of
+// rendering it without its children.
 //
 // Tile contents are in the map frame relative to their cell origin
 // (RTC_CENTER); when the map has a geodetic origin the root transform takes
 // the map's east-north-up frame to Earth-centred, Earth-fixed coordinates, so
 // CesiumJS places the map on the globe. Without one the tileset stays local
 // (three.js 3D Tiles loaders show it as is).
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 
@@ -152,28 +157,32 @@ class TilesetWriter final : public detail::ExportWriter {
     out.write(tile.data(), static_cast<std::streamsize>(tile.size()));
     out.close();
     if (!out) throw InputError(path, "cannot write the tile");
-    cells_[key.cell][key.level] = {uri, points.cloud.bounds()};
+    // Decoded points lie within the precision of the originals: the box
+    // holds them wherever the quantisation puts them.
+    Bounds bounds = points.cloud.bounds();
+    bounds.min -= Vec3d::Constant(options.precision_m);
+    bounds.max += Vec3d::Constant(options.precision_m);
+    cells_[key.cell][key.level] = {uri, bounds};
     points_ += points.size();
     bytes_ += tile.size();
     ++tiles_;
   }
 
   ExportStats finish() override {
-    json children = json::array();
-    Bounds all;
-    for (const auto& [cell, levels] : cells_) {
-      children.push_back(cell_chain(levels));
-      for (const auto& [level, tile] : levels) all = merge(all, tile.bounds);
-    }
+    std::vector<CellKey> keys;
+    for (const auto& entry : cells_) keys.push_back(entry.first);
+    Node top = keys.empty() ? Node{json::object(), Bounds{}} : block(keys, top_shift(keys));
+    Bounds all = top.bounds;
     if (all.empty) {
       all.min = all.max = Vec3d::Zero();
       all.empty = false;
     }
+    json root = top.tile;
+    root["boundingVolume"] = {{"box", box(all)}};
     const double diagonal = (all.max - all.min).norm();
-    json root = {{"boundingVolume", {{"box", box(all)}}},
-                 {"geometricError", std::max(2.0 * context_.map.tiling.tile_edge_m, diagonal / 4)},
-                 {"refine", "ADD"},
-                 {"children", children}};
+    root["geometricError"] = std::max(
+        {2.0 * context_.map.tiling.tile_edge_m, diagonal / 4, root.value("geometricError", 0.0)});
+    root["refine"] = "ADD";
     if (context_.frame) root["transform"] = enu_to_ecef_transform();
     const json tileset = {
         {"asset", {{"version", "1.0"}, {"generator", "waymark map export"}}},
@@ -192,9 +201,64 @@ class TilesetWriter final : public detail::ExportWriter {
   }
 
  private:
+  struct Node {
+    json tile;  // the tileset node
+    Bounds bounds;
+  };
+
+  // Quadtree blocks count cells from the lowest cell of the map, so that
+  // negative cell indices shift like positive ones.
+  std::pair<std::int64_t, std::int64_t> block_of(const CellKey& k, int shift) const {
+    return {(std::int64_t{k.x} - corner_x_) >> shift, (std::int64_t{k.y} - corner_y_) >> shift};
+  }
+
+  // The quadtree level at which all cells fall in one block.
+  int top_shift(const std::vector<CellKey>& keys) {
+    corner_x_ = corner_y_ = std::numeric_limits<std::int64_t>::max();
+    for (const CellKey& k : keys) {
+      corner_x_ = std::min<std::int64_t>(corner_x_, k.x);
+      corner_y_ = std::min<std::int64_t>(corner_y_, k.y);
+    }
+    int shift = 0;
+    const auto one_block = [&](int s) {
+      return std::all_of(keys.begin(), keys.end(),
+                         [&](const CellKey& k) { return block_of(k, s) == block_of(keys[0], s); });
+    };
+    while (shift < 33 && !one_block(shift)) ++shift;
+    return shift;
+  }
+
+  // The node of a quadtree block of 2^shift x 2^shift cells (all of `keys`
+  // lie in it): its four sub-blocks as children, or at shift 0 the chains of
+  // the cells in that column. A block with one child is that child. Blocks
+  // hold no points: their geometric error is their diagonal, what leaving
+  // everything below out would cost, so a viewer always refines a visible one.
+  Node block(const std::vector<CellKey>& keys, int shift) const {
+    std::vector<Node> children;
+    if (shift == 0) {
+      for (const CellKey& k : keys) children.push_back(cell_chain(cells_.at(k)));
+    } else {
+      std::map<std::pair<std::int64_t, std::int64_t>, std::vector<CellKey>> quarters;
+      for (const CellKey& k : keys) quarters[block_of(k, shift - 1)].push_back(k);
+      for (const auto& entry : quarters) children.push_back(block(entry.second, shift - 1));
+    }
+    if (children.size() == 1) return std::move(children.front());
+    Node node{json::object(), Bounds{}};
+    double child_error = 0.0;
+    node.tile["children"] = json::array();
+    for (Node& child : children) {
+      node.bounds = merge(node.bounds, child.bounds);
+      child_error = std::max(child_error, child.tile["geometricError"].get<double>());
+      node.tile["children"].push_back(std::move(child.tile));
+    }
+    node.tile["boundingVolume"] = {{"box", box(node.bounds)}};
+    node.tile["geometricError"] = std::max(child_error, (node.bounds.max - node.bounds.min).norm());
+    return node;
+  }
+
   // Levels of one cell as a chain: level l's tile has level l + 1 as its
   // child. A node's box covers its own points and all finer levels'.
-  json cell_chain(const std::map<int, WrittenTile>& levels) const {
+  Node cell_chain(const std::map<int, WrittenTile>& levels) const {
     const int last = levels.rbegin()->first;
     const auto& voxels = context_.map.tiling.lod.voxel_m;
     json child;
@@ -214,7 +278,7 @@ class TilesetWriter final : public detail::ExportWriter {
       if (!child.is_null()) node["children"] = json::array({child});
       child = node;
     }
-    return child;
+    return {child, below};
   }
 
   // Column-major 4x4: map ENU -> ECEF at the geodetic origin.
@@ -233,6 +297,8 @@ class TilesetWriter final : public detail::ExportWriter {
   detail::ExportContext context_;
   std::filesystem::path dir_;
   std::map<CellKey, std::map<int, WrittenTile>> cells_;
+  std::int64_t corner_x_ = 0;  // the lowest cell indices (quadtree origin)
+  std::int64_t corner_y_ = 0;
   std::uint64_t points_ = 0;
   std::uint64_t bytes_ = 0;
   std::uint64_t tiles_ = 0;

@@ -7,8 +7,10 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <iterator>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <sstream>
 
 #include "cloud/io.hpp"
@@ -260,6 +262,36 @@ TEST_F(MapExport, ThreeDTilesHaveAValidTilesetAndDracoPnts) {
   EXPECT_NEAR(m[12].get<double>(), ecef.x(), 1e-3);
   EXPECT_NEAR(m[14].get<double>(), ecef.z(), 1e-3);
   EXPECT_NEAR(m[15].get<double>(), 1.0, 0.0);
+}
+
+TEST_F(MapExport, ThreeDTilesOpenInAnIndependentReader) {
+  if (!std::filesystem::exists("/usr/bin/python3")) GTEST_SKIP() << "no /usr/bin/python3";
+  if (capture("command -v draco_decoder").empty())
+    GTEST_SKIP() << "draco_decoder absent (Debian package 'draco')";
+  const std::string out = dir.file("3d-check");
+  const ExportStats stats = run(ExportFormat::k3dTiles, out);
+  const std::string script = std::string(WAYMARK_SOURCE_DIR) + "/tests/tools/tiles_check.py";
+  const json j =
+      json::parse(capture("/usr/bin/python3 '" + script + "' '" + out + "' 2>&1"), nullptr, false);
+  ASSERT_TRUE(j.is_object()) << "tiles_check.py failed";
+  std::cout << "tiles_check.py: " << j.dump() << "\n";
+  EXPECT_EQ(j["points"].get<std::uint64_t>(), total);
+  EXPECT_EQ(j["tiles"].get<std::uint64_t>(), stats.tiles);
+  Bounds got;
+  got.empty = false;
+  for (int a = 0; a < 3; ++a) {
+    got.min[a] = j["bbox_min"][a].get<double>();
+    got.max[a] = j["bbox_max"][a].get<double>();
+  }
+  expect_bounds_near(got, expected, kTolerance);
+  // Hierarchical, not flat: the map has more cells than a quadtree node has
+  // children, and no node has more than four (cells of one column aside).
+  std::set<std::pair<int, int>> columns;
+  for (const auto& t : store->list_tiles(info.id)) columns.insert({t.key.cell.x, t.key.cell.y});
+  ASSERT_GT(columns.size(), 4u) << "the fixture should span more than one quadtree block";
+  const json tileset = json::parse(slurp(out + "/tileset.json"));
+  EXPECT_LE(tileset["root"]["children"].size(), 4u);
+  EXPECT_GE(j["depth"].get<int>(), 4) << "quadtree blocks above the level chains";
 }
 
 TEST_F(MapExport, FiltersSelectPoints) {
