@@ -55,6 +55,7 @@ constexpr std::uint16_t kGeoKeyDirectoryId = 34735;
 constexpr std::uint16_t kGeoDoubleParamsId = 34736;
 constexpr std::uint16_t kGeoAsciiParamsId = 34737;
 constexpr const char* kProjectionUserId = "LASF_Projection";
+constexpr const char* kSpecUserId = "LASF_Spec";
 // The format byte's top bits are not part of the format: LAZ sets bit 7
 // (early LAZ versions bit 6) to stop plain readers from misreading the data.
 constexpr std::uint8_t kCompressionBits = 0xC0;
@@ -503,6 +504,34 @@ std::string wkt_vlr(const std::string& wkt) {
   return vlr;
 }
 
+// The Extra Bytes VLR (LAS 1.4 R15, LASF_Spec record 4): one 192-byte
+// descriptor a field. Ours are unsigned 32-bit (type 5) with no scale,
+// offset, no-data, min or max (options 0).
+constexpr std::uint16_t kExtraBytesRecordId = 4;
+constexpr std::size_t kExtraDescriptorSize = 192;
+constexpr std::uint8_t kExtraTypeUint32 = 5;
+constexpr std::size_t kExtraNameAt = 4;
+constexpr std::size_t kExtraDescriptionAt = 160;
+constexpr std::size_t kExtraTextLength = 32;
+
+std::string extra_bytes_vlr(const std::vector<LasExtraField>& fields) {
+  std::string vlr(kVlrHeaderSize, '\0');
+  std::memcpy(vlr.data() + 2, kSpecUserId, std::strlen(kSpecUserId));
+  store<std::uint16_t>(vlr, 18, kExtraBytesRecordId);
+  store<std::uint16_t>(vlr, 20, static_cast<std::uint16_t>(fields.size() * kExtraDescriptorSize));
+  const std::string description = "Extra Bytes";
+  std::memcpy(vlr.data() + 22, description.data(), description.size());
+  for (const LasExtraField& f : fields) {
+    std::string d(kExtraDescriptorSize, '\0');
+    d[2] = static_cast<char>(kExtraTypeUint32);
+    std::memcpy(d.data() + kExtraNameAt, f.name.data(), std::min(f.name.size(), kExtraTextLength));
+    std::memcpy(d.data() + kExtraDescriptionAt, f.description.data(),
+                std::min(f.description.size(), kExtraTextLength));
+    vlr += d;
+  }
+  return vlr;
+}
+
 bool valid_write_format(int version_minor, int format) {
   if (format >= 0 && format <= 3) return true;
   return version_minor == 4 && format >= 6 && format <= 8;
@@ -723,6 +752,7 @@ struct LasWriter::State {
   LasWriterOptions options;
   std::streampos start = 0;
   std::string vlrs;
+  std::uint32_t vlr_count = 0;
   std::pair<std::uint16_t, std::uint16_t> date{0, 0};
   bool finished = false;
 
@@ -786,9 +816,9 @@ struct LasWriter::State {
     h.header_size = static_cast<std::uint16_t>(options.version_minor == 4 ? kLasHeaderSize14
                                                                           : kLasHeaderSize12);
     h.point_data_offset = static_cast<std::uint32_t>(h.header_size + vlrs.size());
-    h.vlr_count = vlrs.empty() ? 0 : 1;
+    h.vlr_count = vlr_count;
     h.point_format = point_format;
-    h.point_record_length = static_cast<std::uint16_t>(layout.base_size);
+    h.point_record_length = static_cast<std::uint16_t>(record_size());
     h.point_count = count;
     const bool legacy_fits = count <= std::numeric_limits<std::uint32_t>::max();
     h.legacy_point_count = point_format < 6 && legacy_fits ? static_cast<std::uint32_t>(count) : 0;
@@ -804,6 +834,8 @@ struct LasWriter::State {
   }
 
   std::string header_bytes() const { return serialize_header(header(), count); }
+
+  std::size_t record_size() const { return layout.base_size + 4 * options.extra_fields.size(); }
 
   std::int32_t quantise(const PointCloud& chunk, std::size_t i, int axis, double value) const {
     const double steps = std::round((value - offset[axis]) / options.scale[axis]);
@@ -898,7 +930,23 @@ void LasWriter::open(std::ostream& out, const LasWriterOptions& options, const s
   s->set_format(s->format_chosen ? options.point_format : (options.version_minor == 4 ? 6 : 0));
   s->offset_chosen = options.offset.has_value();
   if (options.offset) s->offset = *options.offset;
-  if (!options.crs_wkt.empty()) s->vlrs = wkt_vlr(options.crs_wkt);
+  if (!options.crs_wkt.empty()) {
+    s->vlrs = wkt_vlr(options.crs_wkt);
+    ++s->vlr_count;
+  }
+  if (!options.extra_fields.empty()) {
+    if (options.version_minor != 4) s->fail("extra bytes need LAS 1.4");
+    for (const LasExtraField& f : options.extra_fields) {
+      if (f.name.empty() || f.name.size() > kExtraTextLength ||
+          f.description.size() > kExtraTextLength) {
+        s->fail(
+            "an extra bytes field needs a name of 1-32 characters and a description of 32 "
+            "at most");
+      }
+    }
+    s->vlrs += extra_bytes_vlr(options.extra_fields);
+    ++s->vlr_count;
+  }
   s->date = creation_date();
 
   s->start = out.tellp();
@@ -918,6 +966,19 @@ void LasWriter::write(const PointCloud& chunk) {
 }
 
 void LasWriter::write(const PointCloud& chunk, std::size_t first, std::size_t count) {
+  write_points(chunk, first, count, nullptr);
+}
+
+void LasWriter::write(const PointCloud& chunk, const std::vector<std::uint32_t>& extra) {
+  if (!state_ || state_->finished) throw std::logic_error("LasWriter::write without open()");
+  if (extra.size() != chunk.size() * state_->options.extra_fields.size()) {
+    throw std::invalid_argument("LasWriter::write: one extra value a field and point expected");
+  }
+  write_points(chunk, 0, chunk.size(), extra.data());
+}
+
+void LasWriter::write_points(const PointCloud& chunk, std::size_t first, std::size_t count,
+                             const std::uint32_t* extra) {
   if (!state_ || state_->finished) throw std::logic_error("LasWriter::write without open()");
   if (first > chunk.size() || count > chunk.size() - first) {
     throw std::out_of_range("LasWriter::write: range past the end of the chunk");
@@ -930,12 +991,18 @@ void LasWriter::write(const PointCloud& chunk, std::size_t first, std::size_t co
   if (s.options.version_minor < 4 && s.count + count > std::numeric_limits<std::uint32_t>::max()) {
     s.fail("LAS 1.2 holds at most 4294967295 points; write LAS 1.4");
   }
-  const std::size_t stride = s.layout.base_size;
+  const std::size_t stride = s.record_size();
+  const std::size_t fields = s.options.extra_fields.size();
   for (std::size_t block = first; block < first + count; block += kBlockPoints) {
     const std::size_t n = std::min(kBlockPoints, first + count - block);
     s.records.assign(n * stride, '\0');
-    for (std::size_t k = 0; k < n; ++k)
-      s.encode_point(s.records.data() + k * stride, chunk, block + k);
+    for (std::size_t k = 0; k < n; ++k) {
+      char* rec = s.records.data() + k * stride;
+      s.encode_point(rec, chunk, block + k);
+      if (extra != nullptr) {
+        std::memcpy(rec + s.layout.base_size, extra + (block + k) * fields, 4 * fields);
+      }
+    }
     s.out->write(s.records.data(), static_cast<std::streamsize>(s.records.size()));
     s.check_stream();
   }

@@ -85,6 +85,14 @@ std::vector<LasVlr> parse_las_vlrs(std::string_view bytes, const LasHeader& head
 // or "" when `vlrs` holds no GeoKeyDirectory.
 std::string describe_las_geokeys(const std::vector<LasVlr>& vlrs);
 
+// A per-point value a LAS 1.4 file carries after the standard fields, as
+// "extra bytes" described by the Extra Bytes VLR (LASF_Spec record 4): here
+// always an unsigned 32-bit integer (data type 5).
+struct LasExtraField {
+  std::string name;         // at most 32 characters
+  std::string description;  // at most 32 characters
+};
+
 struct LasWriterOptions {
   // 4: LAS 1.4, point format 6 (7 with RGB). 2: LAS 1.2, formats 0-3.
   int version_minor = 4;
@@ -100,6 +108,8 @@ struct LasWriterOptions {
   std::string generating_software = "waymark";
   // Stored intensity = clamp(round(intensity * intensity_scale), 0, 65535).
   double intensity_scale = 1.0;
+  // LAS 1.4 only: values written after each record, described in the VLR.
+  std::vector<LasExtraField> extra_fields;
 };
 
 // Writes a LAS file point chunk by point chunk. The header is written first
@@ -124,6 +134,10 @@ class LasWriter {
   void write(const PointCloud& chunk);
   // Appends points [first, first + count) of `chunk`.
   void write(const PointCloud& chunk, std::size_t first, std::size_t count);
+  // Appends every point of `chunk` with its extra field values: point-major,
+  // chunk.size() * extra_fields.size() of them. The overloads above write
+  // zeros into the extra fields.
+  void write(const PointCloud& chunk, const std::vector<std::uint32_t>& extra);
 
   // Rewrites the header with the final counts and bounding box and flushes.
   // Closes a file opened by path. Further writes are refused.
@@ -134,6 +148,9 @@ class LasWriter {
   LasHeader header() const;
 
  private:
+  void write_points(const PointCloud& chunk, std::size_t first, std::size_t count,
+                    const std::uint32_t* extra);
+
   struct State;
   std::unique_ptr<State> state_;
 };

@@ -1,6 +1,7 @@
 #pragma once
 // Exporting a map, streaming tile by tile (never the whole map in memory):
-//   las      LAS 1.4, point format 6 (7 with RGB), with a WKT CRS
+//   las      LAS 1.4, point format 6 (7 with RGB), with a WKT CRS and the
+//            session id of every point as extra bytes (Extra Bytes VLR)
 //   ply      binary little-endian PLY (double x y z)
 //   pcd      binary PCD 0.7 (float x y z in map coordinates, double in UTM)
 //   drc      one Draco file per tile plus tiles.json (origins, keys, versions)

@@ -267,7 +267,14 @@ class LasExportWriter final : public detail::ExportWriter {
     if (chunk.has_intensity()) chunk.intensity = points.cloud.intensity;
     if (chunk.has_label()) chunk.label = points.cloud.label;
     if (chunk.has_rgb()) chunk.rgb = points.cloud.rgb;
-    writer_.write(chunk);
+    if (with_session_) {
+      // Tiles of one export agree on fields; a tile without session ids gets 0.
+      std::vector<std::uint32_t> sessions = points.session;
+      sessions.resize(points.size(), 0);
+      writer_.write(chunk, sessions);
+    } else {
+      writer_.write(chunk);
+    }
     ++tiles_;
   }
 
@@ -289,6 +296,10 @@ class LasExportWriter final : public detail::ExportWriter {
     float max_intensity = 0.0f;
     for (float v : first.cloud.intensity) max_intensity = std::max(max_intensity, v);
     options.intensity_scale = first.cloud.has_intensity() && max_intensity <= 1.0f ? 65535.0 : 1.0;
+    // The map keeps a session id a point: LAS has no field for it, so it
+    // travels as extra bytes, described in the Extra Bytes VLR.
+    with_session_ = first.has_session;
+    if (with_session_) options.extra_fields.push_back({"session", "waymark map session id"});
     writer_.open(context_.options.out, options);
     open_ = true;
   }
@@ -296,6 +307,7 @@ class LasExportWriter final : public detail::ExportWriter {
   detail::ExportContext context_;
   io::LasWriter writer_;
   bool open_ = false;
+  bool with_session_ = false;
   std::uint64_t tiles_ = 0;
 };
 

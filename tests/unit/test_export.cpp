@@ -264,6 +264,43 @@ TEST_F(MapExport, ThreeDTilesHaveAValidTilesetAndDracoPnts) {
   EXPECT_NEAR(m[15].get<double>(), 1.0, 0.0);
 }
 
+TEST_F(MapExport, LasKeepsSessionsAsExtraBytesForTheIndependentReader) {
+  if (!std::filesystem::exists("/usr/bin/python3")) GTEST_SKIP() << "no /usr/bin/python3";
+  const std::string script = std::string(WAYMARK_SOURCE_DIR) + "/tests/tools/las_check.py";
+  const auto check = [&](const std::string& path) {
+    return json::parse(capture("/usr/bin/python3 '" + script + "' '" + path + "' 2>&1"), nullptr,
+                       false);
+  };
+  const std::string path = dir.file("sessions.las");
+  run(ExportFormat::kLas, path);
+  const json j = check(path);
+  ASSERT_TRUE(j.is_object()) << "las_check.py failed";
+  EXPECT_EQ(j["points"].get<std::uint64_t>(), total);
+  Bounds got;
+  got.empty = false;
+  for (int a = 0; a < 3; ++a) {
+    got.min[a] = j["bbox_min"][a].get<double>();
+    got.max[a] = j["bbox_max"][a].get<double>();
+  }
+  expect_bounds_near(got, expected, kTolerance);
+  ASSERT_EQ(j["extra_bytes"].size(), 1u);
+  const json& field = j["extra_bytes"][0];
+  EXPECT_EQ(field["name"], "session");
+  EXPECT_EQ(field["data_type"], 5);  // unsigned 32-bit
+  EXPECT_EQ(field["distinct"], json::array({sessions[0], sessions[1]}));
+
+  // A session filter leaves only that session's ids.
+  ExportFilter tuesday;
+  tuesday.sessions = {sessions[1]};
+  run(ExportFormat::kLas, dir.file("tuesday.las"), tuesday);
+  const json t = check(dir.file("tuesday.las"));
+  ASSERT_TRUE(t.is_object());
+  EXPECT_EQ(t["points"].get<std::uint64_t>(), frames[2].cloud.size() + frames[3].cloud.size());
+  EXPECT_EQ(t["extra_bytes"][0]["distinct"], json::array({sessions[1]}));
+  // Our own reader still reads the longer records.
+  EXPECT_EQ(io::read_cloud(dir.file("tuesday.las")).cloud.size(), t["points"].get<std::size_t>());
+}
+
 TEST_F(MapExport, ThreeDTilesOpenInAnIndependentReader) {
   if (!std::filesystem::exists("/usr/bin/python3")) GTEST_SKIP() << "no /usr/bin/python3";
   if (capture("command -v draco_decoder").empty())

@@ -616,6 +616,49 @@ TEST(LasCheck, PythonReaderAgreesOnWriterOutput) {
   expect_python_agrees(path, read_cloud(path).cloud);
 }
 
+TEST(LasCheck, PythonReaderReadsExtraBytes) {
+  if (!std::filesystem::exists("/usr/bin/python3")) GTEST_SKIP() << "no /usr/bin/python3";
+  TempDir dir;
+  const std::string path = dir.file("extra.las");
+  LasWriterOptions options;
+  options.crs_wkt = kTestWkt;
+  options.extra_fields = {{"session", "map session id"}, {"frame", "keyframe"}};
+  LasWriter writer;
+  writer.open(path, options);
+  const PointCloud a = make_cloud(300, {700000.0, 4500000.0, 300.0}, 3);
+  std::vector<std::uint32_t> extra;
+  for (std::size_t i = 0; i < a.size(); ++i) extra.insert(extra.end(), {7u, 1000u + 2 * i});
+  writer.write(a, extra);
+  writer.write(make_cloud(20, {700010.0, 4500000.0, 300.0}, 4));  // zeros in the extra fields
+  EXPECT_THROW(writer.write(a, std::vector<std::uint32_t>(3)), std::invalid_argument);
+  writer.finish();
+  const nlohmann::json j = run_las_check(path);
+  ASSERT_TRUE(j.is_object());
+  EXPECT_EQ(j["points"], 320);
+  ASSERT_EQ(j["extra_bytes"].size(), 2u);
+  EXPECT_EQ(j["extra_bytes"][0]["name"], "session");
+  EXPECT_EQ(j["extra_bytes"][0]["description"], "map session id");
+  EXPECT_EQ(j["extra_bytes"][0]["distinct"], nlohmann::json::array({0, 7}));
+  EXPECT_EQ(j["extra_bytes"][1]["min"], 0);
+  EXPECT_EQ(j["extra_bytes"][1]["max"], 1000 + 2 * 299);
+  // Our reader skips the extra bytes and reads the points as before.
+  expect_python_agrees(path, read_cloud(path).cloud);
+  const LasHeader h = read_las_header(path);
+  EXPECT_EQ(h.point_record_length, las_point_base_size(h.point_format) + 8);
+}
+
+TEST(LasWriter, ExtraBytesNeedLas14AndShortNames) {
+  TempDir dir;
+  LasWriterOptions old;
+  old.version_minor = 2;
+  old.extra_fields = {{"session", ""}};
+  LasWriter writer;
+  EXPECT_THROW(writer.open(dir.file("a.las"), old), InputError);
+  LasWriterOptions long_name;
+  long_name.extra_fields = {{std::string(33, 'n'), ""}};
+  EXPECT_THROW(LasWriter().open(dir.file("b.las"), long_name), InputError);
+}
+
 TEST(LasCheck, PythonReaderAgreesOnAutzenTrim) {
   if (!std::filesystem::exists("/usr/bin/python3")) GTEST_SKIP() << "no /usr/bin/python3";
   WAYMARK_SHARED_FILE(path, "airborne/autzen_trim.las");
