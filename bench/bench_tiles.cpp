@@ -9,6 +9,7 @@
 // 2. A simulated 2 km urban loop (streets, facades, poles) as keyframes in a
 //    store: tiles at 1 cm, then a loop closure moving half the keyframes and
 //    the incremental rebuild (only dirty cells).
+#include <time.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -202,7 +203,13 @@ PointCloud street_scan(std::mt19937& rng, std::size_t n) {
   return c;
 }
 
-ordered_json urban() {
+double thread_cpu_seconds() {
+  timespec t{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) + 1e-9 * static_cast<double>(t.tv_nsec);
+}
+
+ordered_json urban(tiles::TileOrder order) {
   constexpr double kLoopM = 2 * (Street::kWidth + Street::kHeight);
   constexpr double kSpacingM = 10.0;
   constexpr std::size_t kPointsPerKeyframe = 12000;
@@ -237,8 +244,12 @@ ordered_json urban() {
       }
       tx.commit();
     }
-    tiles::TileBuilder builder(store, info.id);
+    tiles::TileBuilderOptions build_options;
+    build_options.order = order;
+    tiles::TileBuilder builder(store, info.id, build_options);
+    double cpu_start = thread_cpu_seconds();
     const tiles::TileBuildStats build = builder.update();
+    const double build_cpu = thread_cpu_seconds() - cpu_start;
     std::uint64_t bytes = 0;
     std::set<tiles::CellKey> cells;
     for (const auto& t : store.list_tiles(info.id)) {
@@ -254,7 +265,9 @@ ordered_json urban() {
     j["tiles"] = build.tiles_written;
     j["bytes"] = bytes;
     j["bytes_per_point"] = static_cast<double>(bytes) / static_cast<double>(points);
+    j["order"] = order == tiles::TileOrder::kChain ? "chain" : "hilbert";
     j["build_s"] = build.ms / 1000.0;
+    j["build_cpu_s"] = build_cpu;
 
     // A loop closure: the second half of the loop bends by up to 0.8 m and 0.3 deg.
     std::vector<std::pair<map::KeyframeId, Eigen::Isometry3d>> moved;
@@ -268,12 +281,14 @@ ordered_json urban() {
       moved.emplace_back(ids[i], correction * store.get_keyframe(ids[i]).pose);
     }
     store.update_poses(moved);
+    cpu_start = thread_cpu_seconds();
     const tiles::TileBuildStats rebuild = builder.update();
+    const double rebuild_cpu = thread_cpu_seconds() - cpu_start;
     j["loop_closure"] = {
         {"keyframes_moved", moved.size()},        {"dirty_keyframes", rebuild.dirty_keyframes},
         {"cells_rebuilt", rebuild.cells_rebuilt}, {"cells_total", cells.size()},
         {"tiles_written", rebuild.tiles_written}, {"rebuild_s", rebuild.ms / 1000.0},
-        {"points_rebuilt", rebuild.points}};
+        {"rebuild_cpu_s", rebuild_cpu},           {"points_rebuilt", rebuild.points}};
   }
   std::error_code ec;
   std::filesystem::remove_all(dir, ec);
@@ -287,7 +302,8 @@ int main() {
     ordered_json out;
     out["benchmark"] = "tiles";
     out["airborne"] = airborne();
-    out["urban_loop"] = urban();
+    out["urban_loop"] = urban(tiles::TileOrder::kChain);
+    out["urban_loop_hilbert"] = urban(tiles::TileOrder::kHilbert);
     std::cout << out.dump(2) << std::endl;
     return 0;
   } catch (const std::exception& e) {

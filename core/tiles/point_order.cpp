@@ -124,19 +124,22 @@ class CellIndex {
     return {p[0] / edge_, p[1] / edge_, p[2] / edge_};
   }
 
-  // Calls visit(point) for every unvisited point in cell c (none when the
-  // cell lies outside the grid or holds no points).
-  template <typename Visit>
-  void for_each_live(const std::array<std::int64_t, 3>& c, Visit&& visit) const {
+  // The index of cell c, or -1 when it lies outside the grid or holds no points.
+  std::int64_t find(const std::array<std::int64_t, 3>& c) const {
     for (std::int64_t v : c) {
-      if (v < 0 || v >= kCellLimit) return;
+      if (v < 0 || v >= kCellLimit) return -1;
     }
     const auto it =
         cells_.find(key_of({static_cast<std::uint32_t>(c[0]), static_cast<std::uint32_t>(c[1]),
                             static_cast<std::uint32_t>(c[2])}));
-    if (it == cells_.end()) return;
-    const std::uint32_t begin = begin_[it->second];
-    for (std::uint32_t i = begin; i < begin + live_[it->second]; ++i) visit(members_[i]);
+    return it == cells_.end() ? std::int64_t{-1} : std::int64_t{it->second};
+  }
+
+  // Calls visit(point) for every unvisited point of cell `index`.
+  template <typename Visit>
+  void for_each_live(std::uint32_t index, Visit&& visit) const {
+    const std::uint32_t begin = begin_[index];
+    for (std::uint32_t i = begin; i < begin + live_[index]; ++i) visit(members_[i]);
   }
 
   void remove(std::uint32_t point) {
@@ -178,7 +181,9 @@ class StepCost {
       const std::uint32_t* u = ch.values.data() + static_cast<std::size_t>(a) * ch.components;
       const std::uint32_t* v = ch.values.data() + static_cast<std::size_t>(b) * ch.components;
       if (ch.categorical) {
-        cost += std::equal(u, u + ch.components, v) ? 0.0f : ch.weight;
+        bool same = true;
+        for (int c = 0; c < ch.components; ++c) same = same && u[c] == v[c];
+        cost += same ? 0.0f : ch.weight;
         continue;
       }
       float bits = 0.0f;
@@ -231,6 +236,8 @@ std::vector<std::uint32_t> chain_order(const std::vector<GridPoint>& points, int
   order.reserve(points.size());
   std::size_t next_on_curve = 0;
   std::uint32_t current = curve[0];
+  std::array<std::uint32_t, 3> near_home{};
+  std::vector<std::uint32_t> near;  // occupied cells around near_home
   for (;;) {
     visited[current] = true;
     cells.remove(current);
@@ -249,16 +256,32 @@ std::vector<std::uint32_t> chain_order(const std::vector<GridPoint>& points, int
         found = true;
       }
     };
-    // The 27 cells around the point first; the next shell only when those are spent.
-    for (int reach = 1; reach <= 2 && !found; ++reach) {
-      for (int dx = -reach; dx <= reach; ++dx) {
-        for (int dy = -reach; dy <= reach; ++dy) {
-          for (int dz = -reach; dz <= reach; ++dz) {
-            if (reach == 2 && std::max({std::abs(dx), std::abs(dy), std::abs(dz)}) < 2) continue;
-            cells.for_each_live({std::int64_t{home[0]} + dx, std::int64_t{home[1]} + dy,
-                                 std::int64_t{home[2]} + dz},
-                                consider);
+    // The 27 cells around the point first (looked up once for each home
+    // cell: the chain stays in one for several steps); the next shell only
+    // when those are spent.
+    if (home != near_home || near.empty()) {
+      near.clear();
+      near_home = home;
+      for (int dx = -1; dx <= 1; ++dx) {
+        for (int dy = -1; dy <= 1; ++dy) {
+          for (int dz = -1; dz <= 1; ++dz) {
+            const std::int64_t c =
+                cells.find({std::int64_t{home[0]} + dx, std::int64_t{home[1]} + dy,
+                            std::int64_t{home[2]} + dz});
+            if (c >= 0) near.push_back(static_cast<std::uint32_t>(c));
           }
+        }
+      }
+    }
+    for (std::uint32_t c : near) cells.for_each_live(c, consider);
+    const bool search_shell = !found;
+    for (int dx = -2; dx <= 2 && search_shell; ++dx) {
+      for (int dy = -2; dy <= 2; ++dy) {
+        for (int dz = -2; dz <= 2; ++dz) {
+          if (std::max({std::abs(dx), std::abs(dy), std::abs(dz)}) < 2) continue;
+          const std::int64_t c = cells.find(
+              {std::int64_t{home[0]} + dx, std::int64_t{home[1]} + dy, std::int64_t{home[2]} + dz});
+          if (c >= 0) cells.for_each_live(static_cast<std::uint32_t>(c), consider);
         }
       }
     }

@@ -162,6 +162,7 @@ TileBuildStats TileBuilder::build(bool everything) {
   TileCodecOptions codec;
   codec.precision_m = info.tiling.precision_m;
   codec.method = options_.method;
+  codec.order = options_.order;
   codec.speed = options_.speed;
   for (const CellKey& cell : cells) {
     // Keyframes that stay where they were keep feeding the cell; dirty ones

@@ -51,6 +51,7 @@ std::vector<TilePoints> split_levels(const TilePoints& points,
 
 struct TileBuilderOptions {
   TileMethod method = TileMethod::kSequential;
+  TileOrder order = TileOrder::kChain;  // kHilbert: about 4x faster to encode, a little larger
   int speed = 5;
   std::size_t keyframe_cache = 64;  // keyframe clouds held in memory while building
 };
