@@ -12,7 +12,7 @@ target_link_libraries(waymark_cloud PUBLIC Eigen3::Eigen PRIVATE waymark_warning
 # keyframe cloud blobs): outside bytes too, kept apart so their fuzz targets
 # do not build the whole core.
 set(WAYMARK_STORE_CODEC_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/tiles/tile_codec.cpp
-    ${CMAKE_CURRENT_SOURCE_DIR}/map/cloud_blob.cpp)
+    ${CMAKE_CURRENT_SOURCE_DIR}/tiles/point_order.cpp ${CMAKE_CURRENT_SOURCE_DIR}/map/cloud_blob.cpp)
 add_library(waymark_store_codecs STATIC ${WAYMARK_STORE_CODEC_SOURCES})
 target_link_libraries(waymark_store_codecs PUBLIC waymark_cloud PRIVATE waymark_warnings draco::draco)
 

@@ -12,6 +12,7 @@ packages=(
   libsqlite3-dev sqlite3 nlohmann-json3-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
+  draco  # draco_decoder: an independent reader of our 3D Tiles in the tests
 )
 
 missing=()
