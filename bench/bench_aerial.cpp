@@ -10,11 +10,12 @@
 // confident_wrong: converged but not located, the failure that matters.
 //
 // Sections: autzen_trim, autzen-thin (real, ../shared/data/airborne),
-// synthetic (a generated scene, no data needed), large (one synthetic pair
-// of about a million points each, runtime only). Times are this thread's
+// synthetic (a generated scene, no data needed), simulated (the simulator's
+// UAV cloud against its HDL-64 street map), large (synthetic pairs of about
+// 110k and 1M points in each cloud, runtime only). Times are this thread's
 // CPU time (the machine may be shared) and wall time.
 //
-//   bench_aerial [--trials N] [--fpfh-trials M] [--data DIR] [--only NAME]
+//   bench_aerial [--trials N] [--fpfh-trials M] [--sim-trials K] [--data DIR] [--only NAME]
 //                [--no-large] [--verbose]
 #include <Eigen/LU>
 #include <algorithm>
@@ -77,6 +78,7 @@ struct Method {
 struct Outcome {
   bool converged = false, success = false, located = false;
   aerial::TrialErrors errors;
+  aerial::TrialErrors coarse;  // of the coarse estimate, before refinement
   double ms = 0.0, cpu_ms = 0.0;
   std::string reason;
 };
@@ -91,26 +93,30 @@ Outcome run_one(const aerial::Trial& trial, const Method& method, bool verbose,
   o.converged = r.converged;
   o.reason = r.reason;
   o.errors = aerial::trial_errors(trial, r.transform);
+  o.coarse = aerial::trial_errors(trial, r.coarse);
   const aerial::TrialErrors& e = o.errors;
   o.success = r.converged && e.scale < 0.01 && e.rotation_deg < 1.0 && e.translation_m < 1.0;
   o.located = r.converged && e.scale < 0.05 && e.rotation_deg < 5.0 && e.translation_m < 10.0;
   if (verbose) {
     const aerial::TrialErrors c = aerial::trial_errors(trial, r.coarse);
+    const aerial::TrialErrors sf = aerial::trial_errors(trial, r.after_surface);
     std::fprintf(
         stderr,
         "%s %s conv=%d ok=%d ds=%.5f rot=%.4f tr=%.4f | coarse ds=%.4f rot=%.3f tr=%.3f | "
+        "surface ds=%.4f rot=%.3f tr=%.3f | "
         "kp %zu/%zu cand %zu inl %zu corr %.3f fit %.2f rms %.3f obs %.4f | %.0f ms cpu %.0f "
         "(coarse %.0f refine %.0f) %s\n",
         label.c_str(), method.name.c_str(), r.converged, o.success, e.scale, e.rotation_deg,
-        e.translation_m, c.scale, c.rotation_deg, c.translation_m, r.source_keypoints,
-        r.target_keypoints, r.candidate_matches, r.matches, r.correlation, r.fitness, r.rms,
-        r.observability, r.ms, o.cpu_ms, r.coarse_ms, r.refine_ms, r.reason.c_str());
+        e.translation_m, c.scale, c.rotation_deg, c.translation_m, sf.scale, sf.rotation_deg,
+        sf.translation_m, r.source_keypoints, r.target_keypoints, r.candidate_matches, r.matches,
+        r.correlation, r.fitness, r.rms, r.observability, r.ms, o.cpu_ms, r.coarse_ms, r.refine_ms,
+        r.reason.c_str());
   }
   return o;
 }
 
 Json summarise(const std::vector<Outcome>& outcomes) {
-  std::vector<double> ds, rot, trans, ms, cpu, located_trans;
+  std::vector<double> ds, rot, trans, ms, cpu, located_trans, coarse_ds, coarse_rot, coarse_trans;
   int successes = 0, converged = 0, located = 0;
   std::map<std::string, int> reasons;
   for (const Outcome& o : outcomes) {
@@ -125,6 +131,9 @@ Json summarise(const std::vector<Outcome>& outcomes) {
     ds.push_back(o.errors.scale);
     rot.push_back(o.errors.rotation_deg);
     trans.push_back(o.errors.translation_m);
+    coarse_ds.push_back(o.coarse.scale);
+    coarse_rot.push_back(o.coarse.rotation_deg);
+    coarse_trans.push_back(o.coarse.translation_m);
   }
   const double n = static_cast<double>(std::max<std::size_t>(1, outcomes.size()));
   Json j;
@@ -141,6 +150,11 @@ Json summarise(const std::vector<Outcome>& outcomes) {
   j["translation_m_mean"] = mean(trans);
   j["translation_m_max"] = max_of(trans);
   j["located_translation_m_median"] = median(located_trans);
+  // The coarse stage alone (before refinement), over the same successes:
+  // where the two paths differ, as the paper's tables compare them.
+  j["coarse_ds_mean"] = mean(coarse_ds);
+  j["coarse_rotation_deg_mean"] = mean(coarse_rot);
+  j["coarse_translation_m_mean"] = mean(coarse_trans);
   j["cpu_ms_median"] = median(cpu);
   j["cpu_ms_max"] = max_of(cpu);
   j["wall_ms_median"] = median(ms);
@@ -234,8 +248,8 @@ std::vector<Method> methods() {
 }  // namespace
 
 int main(int argc, char** argv) {
-  int trials = 30, fpfh_trials = 30;
-  bool verbose = false, large = true;
+  int trials = 30, fpfh_trials = 30, sim_trials = 5;
+  bool verbose = false, large = true, sim_hm_only = false;
   std::string data, only;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -243,17 +257,23 @@ int main(int argc, char** argv) {
       trials = std::atoi(argv[++i]);
     } else if (a == "--fpfh-trials" && i + 1 < argc) {
       fpfh_trials = std::atoi(argv[++i]);
+    } else if (a == "--sim-trials" && i + 1 < argc) {
+      sim_trials = std::atoi(argv[++i]);
     } else if (a == "--data" && i + 1 < argc) {
       data = argv[++i];
     } else if (a == "--only" && i + 1 < argc) {
       only = argv[++i];
     } else if (a == "--no-large") {
       large = false;
+    } else if (a == "--sim-hm-only") {
+      sim_hm_only = true;
     } else if (a == "--verbose") {
       verbose = true;
     } else {
-      std::cerr << "usage: bench_aerial [--trials N] [--fpfh-trials M] [--data DIR] [--only NAME] "
-                   "[--no-large] [--verbose]\n";
+      std::cerr
+          << "usage: bench_aerial [--trials N] [--fpfh-trials M] [--sim-trials K] [--data DIR] "
+             "[--only NAME] "
+             "[--no-large] [--verbose]\n";
       return 2;
     }
   }
@@ -294,42 +314,59 @@ int main(int argc, char** argv) {
   }
 
   if (only.empty() || only == "simulated") {
-    std::vector<Outcome> outcomes;
+    std::vector<std::vector<Outcome>> outcomes(all.size());
     std::vector<double> source_points, target_points;
-    for (int t = 0; t < std::min(trials, 3); ++t) {
+    for (int t = 0; t < sim_trials; ++t) {
       const aerial::Trial trial = simulated_trial(static_cast<std::uint64_t>(t + 1));
       source_points.push_back(static_cast<double>(trial.source.size()));
       target_points.push_back(static_cast<double>(trial.target.size()));
-      outcomes.push_back(run_one(trial, all[0], verbose, "simulated#" + std::to_string(t + 1)));
+      for (std::size_t m = 0; m < all.size(); ++m) {
+        Method method = all[m];
+        if (sim_hm_only && method.name != "height_map") continue;
+        outcomes[m].push_back(
+            run_one(trial, method, verbose, "simulated#" + std::to_string(t + 1)));
+      }
     }
     Json j;
     j["what"] = "simulated UAV cloud vs simulated HDL-64 street map, urban scene";
     j["source_points_median"] = median(source_points);
     j["target_points_median"] = median(target_points);
-    j["height_map"] = summarise(outcomes);
+    for (std::size_t m = 0; m < all.size(); ++m)
+      if (!outcomes[m].empty()) j[all[m].name] = summarise(outcomes[m]);
     out["simulated"] = j;
   }
 
   if (large && (only.empty() || only == "large")) {
-    aerial::SyntheticSceneOptions so;
-    so.width = 1300.0;
-    so.depth = 900.0;
-    so.density = 2.6;
-    so.buildings = 500;
-    so.trees = 700;
-    const PointCloud cloud = aerial::synthetic_airborne(7, so);
-    const aerial::Trial trial = aerial::make_trial(cloud, 1);
-    Json j;
-    j["source_points"] = trial.source.size();
-    j["target_points"] = trial.target.size();
-    const Outcome o = run_one(trial, all[0], verbose, "large#1");
-    j["converged"] = o.converged;
-    j["ds"] = o.errors.scale;
-    j["rotation_deg"] = o.errors.rotation_deg;
-    j["translation_m"] = o.errors.translation_m;
-    j["cpu_ms"] = o.cpu_ms;
-    j["wall_ms"] = o.ms;
-    out["large"] = j;
+    // Runtime only: synthetic pairs of about 110k and 1M points in EACH
+    // cloud (the recipe of make_trial, but without the irregular thinning,
+    // so the source keeps as many points as the target).
+    Json sizes = Json::array();
+    for (const double side : {390.0, 1300.0}) {
+      aerial::SyntheticSceneOptions so;
+      so.width = side;
+      so.depth = side * 0.7;
+      so.density = 2.6;
+      so.buildings = static_cast<int>(side * side * 0.7 / 2400.0);
+      so.trees = static_cast<int>(side * side * 0.7 / 1700.0);
+      const PointCloud cloud = aerial::synthetic_airborne(7, so);
+      aerial::TrialOptions to;
+      to.keep_min = to.keep_max = 1.0;
+      const aerial::Trial trial = aerial::make_trial(cloud, 1, to);
+      Json j;
+      j["source_points"] = trial.source.size();
+      j["target_points"] = trial.target.size();
+      for (int repeat = 0; repeat < 2; ++repeat) {  // the second run shows the spread
+        const Outcome o = run_one(trial, all[0], verbose, "large#" + std::to_string(side));
+        j["converged"] = o.converged;
+        j["ds"] = o.errors.scale;
+        j["rotation_deg"] = o.errors.rotation_deg;
+        j["translation_m"] = o.errors.translation_m;
+        j["cpu_ms"].push_back(o.cpu_ms);
+        j["wall_ms"].push_back(o.ms);
+      }
+      sizes.push_back(j);
+    }
+    out["large"] = sizes;
   }
   out["load_average_end"] = load_average();
   std::cout << out.dump(2) << std::endl;

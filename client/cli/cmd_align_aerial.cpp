@@ -101,6 +101,8 @@ int run_align_aerial(const Args& args) {
   } else {
     print_human(r);
   }
+  // Exit 1 with the reason on stderr too, so a script sees why without --json.
+  if (!r.converged) std::fprintf(stderr, "align-aerial: not converged: %s\n", r.reason.c_str());
   return r.converged ? 0 : 1;
 }
 

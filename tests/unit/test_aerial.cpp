@@ -359,6 +359,19 @@ TEST(AerialCli, AlignAerialFailsWithExitOneAndAReason) {
   const auto j = nlohmann::json::parse(run.out);
   EXPECT_FALSE(j["converged"].get<bool>());
   EXPECT_FALSE(j["reason"].get<std::string>().empty());
+  EXPECT_NE(run.err.find("not converged"), std::string::npos) << run.err;
+  // An empty cloud file: exit 1 and a reason, not a crash.
+  io::write_cloud(dir.file("empty.ply"), PointCloud{});
+  const test::CommandResult empty = test::run_cli("align-aerial " + dir.file("empty.ply") + " " +
+                                                  dir.file("lidar.ply") + " --json");
+  EXPECT_EQ(empty.exit_code, 1) << empty.err;
+  if (empty.out.find('{') != std::string::npos) {
+    const auto e = nlohmann::json::parse(empty.out);
+    EXPECT_FALSE(e["converged"].get<bool>());
+    EXPECT_NE(e["reason"].get<std::string>().find("0 valid points"), std::string::npos);
+  } else {
+    EXPECT_FALSE(empty.err.empty());  // refused at reading, with the file named
+  }
   EXPECT_EQ(test::run_cli("align-aerial " + dir.file("uav.ply")).exit_code, 2);
   EXPECT_EQ(test::run_cli("align-aerial " + dir.file("missing.ply") + " " + dir.file("lidar.ply"))
                 .exit_code,
