@@ -8,37 +8,6 @@
 
 namespace waymark::aerial {
 
-Eigen::Matrix4d Similarity::matrix() const {
-  Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
-  m.topLeftCorner<3, 3>() = scale * rotation;
-  m.topRightCorner<3, 1>() = translation;
-  return m;
-}
-
-Similarity Similarity::inverse() const {
-  Similarity inv;
-  inv.scale = 1.0 / scale;
-  inv.rotation = rotation.transpose();
-  inv.translation = -inv.scale * (inv.rotation * translation);
-  return inv;
-}
-
-Similarity Similarity::compose(const Similarity& other) const {
-  Similarity out;
-  out.scale = scale * other.scale;
-  out.rotation = rotation * other.rotation;
-  out.translation = scale * (rotation * other.translation) + translation;
-  return out;
-}
-
-double Similarity::tilt() const {
-  return std::acos(std::clamp(rotation(2, 2), -1.0, 1.0));
-}
-
-double Similarity::heading() const {
-  return std::atan2(rotation(1, 0), rotation(0, 0));
-}
-
 bool umeyama(const std::vector<Eigen::Vector3d>& source, const std::vector<Eigen::Vector3d>& target,
              const std::vector<int>& subset, Similarity& out) {
   const std::size_t n = subset.empty() ? std::min(source.size(), target.size()) : subset.size();

@@ -7,27 +7,12 @@
 #include <cstdint>
 #include <vector>
 
+#include "common/similarity.hpp"
+
 namespace waymark::aerial {
 
 // p_target = scale * rotation * p_source + translation.
-struct Similarity {
-  double scale = 1.0;
-  Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();
-  Eigen::Vector3d translation = Eigen::Vector3d::Zero();
-
-  Eigen::Vector3d apply(const Eigen::Vector3d& p) const {
-    return scale * (rotation * p) + translation;
-  }
-  // 4x4 with the scale in the upper-left 3x3.
-  Eigen::Matrix4d matrix() const;
-  Similarity inverse() const;
-  // this * other: apply `other` first.
-  Similarity compose(const Similarity& other) const;
-  // Angle between the rotated and the original up axis, radians.
-  double tilt() const;
-  // Heading of the rotation about the up axis, radians.
-  double heading() const;
-};
+using waymark::Similarity;
 
 // Least-squares similarity mapping source[i] onto target[i] over the listed
 // indices (all when `subset` is empty). False for fewer than 3 pairs or a

@@ -72,29 +72,6 @@ bool sample_point(const Scene& scene, const UavOptions& o, Rng& rng, Sample* out
 
 }  // namespace
 
-Eigen::Matrix4d Similarity::matrix() const {
-  Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
-  m.topLeftCorner<3, 3>() = scale * rotation;
-  m.topRightCorner<3, 1>() = translation;
-  return m;
-}
-
-Similarity Similarity::inverse() const {
-  Similarity inv;
-  inv.scale = 1.0 / scale;
-  inv.rotation = rotation.transpose();
-  inv.translation = -inv.scale * (inv.rotation * translation);
-  return inv;
-}
-
-Similarity Similarity::compose(const Similarity& other) const {
-  Similarity s;
-  s.scale = scale * other.scale;
-  s.rotation = rotation * other.rotation;
-  s.translation = scale * (rotation * other.translation) + translation;
-  return s;
-}
-
 Similarity random_similarity(std::uint64_t seed) {
   Rng rng(hash_key(seed, 0x51A1ull));
   Similarity s;

@@ -8,23 +8,12 @@
 #include <Eigen/Geometry>
 
 #include "cloud/point_cloud.hpp"
+#include "common/similarity.hpp"
 #include "sim/scene.hpp"
 
 namespace waymark::sim {
 
-struct Similarity {
-  double scale = 1.0;
-  Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();
-  Eigen::Vector3d translation = Eigen::Vector3d::Zero();
-
-  Eigen::Vector3d apply(const Eigen::Vector3d& p) const {
-    return scale * (rotation * p) + translation;
-  }
-  Eigen::Matrix4d matrix() const;
-  Similarity inverse() const;
-  // this * other (apply other first).
-  Similarity compose(const Similarity& other) const;
-};
+using waymark::Similarity;
 
 // A random similarity: scale 0.7..1.4, any heading, a little tilt, offsets
 // of hundreds of metres.
