@@ -314,9 +314,15 @@ bool Odometry::prepare(const PointCloud& scan, const Pose& initial, Prepared& pr
   }
   deskew(prepared, have_pose_ ? Pose(last_pose_.inverse() * initial) : Pose::Identity());
 
+  // The sensor's vertical field of view, from every finite point (a sample):
+  // the range crop would make it follow the scene (a depth camera seeing
+  // only the floor within 3.5 m) and flag a sensor change that is not one.
   float min_elevation = std::numeric_limits<float>::max();
   float max_elevation = std::numeric_limits<float>::lowest();
-  for (const Eigen::Vector3f& p : prepared.map_raw) {
+  const std::size_t stride = std::max<std::size_t>(1, positions.size() / 8192);
+  for (std::size_t i = 0; i < positions.size(); i += stride) {
+    const Eigen::Vector3f& p = positions[i];
+    if (!p.allFinite() || p.isZero()) continue;
     const float e = fast_atan2(p.z(), std::sqrt(p.x() * p.x() + p.y() * p.y()));
     min_elevation = std::min(min_elevation, e);
     max_elevation = std::max(max_elevation, e);

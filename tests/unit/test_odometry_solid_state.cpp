@@ -1,0 +1,185 @@
+// The solid-state (hand-held depth camera) profile with bad input, and
+// degenerate geometry beyond the corridor: an open field for the spinning
+// profile, a bare wall filling the camera's 3.5 m crop for the solid-state one.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <numbers>
+
+#include "odometry/odometry.hpp"
+#include "test_odometry_scenes.hpp"
+
+namespace waymark::odometry {
+namespace {
+
+using test::pose_xyz_yaw;
+using test::rotation_error_deg;
+using test::translation_error;
+
+test::ScannerModel depth_camera() {
+  test::ScannerModel cam;
+  cam.rows = 120;
+  cam.cols = 160;
+  cam.min_elevation_deg = -27.0;
+  cam.max_elevation_deg = 27.0;
+  cam.horizontal_fov_deg = 70.0;
+  cam.max_range = 5.0;
+  cam.noise_m = 0.003;
+  return cam;
+}
+
+double yaw_deg(const Pose& pose) {
+  return std::atan2(pose.linear()(1, 0), pose.linear()(0, 0)) * 180.0 / std::numbers::pi;
+}
+
+// A hand-held session in the furnished room: two good frames, `bad`, then a
+// good frame that must still track (the bad one dead-reckoned in between).
+class SolidStateBadInput : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const FrameResult a = odometry_.register_scan(frame(0, 1.0 / 30));
+    const FrameResult b = odometry_.register_scan(frame(1, 2.0 / 30));
+    ASSERT_FALSE(a.failed()) << a.error;
+    ASSERT_FALSE(b.failed()) << b.error;
+  }
+
+  Pose truth(int k) const {
+    Pose pose = pose_xyz_yaw(-0.5, 0.2, 0.1, -20);
+    for (int i = 0; i < k; ++i) pose = pose * pose_xyz_yaw(0.02, 0.01, 0.0, 2.0);
+    return pose;
+  }
+  Pose expected(int k) const { return truth(0).inverse() * truth(k); }
+  PointCloud frame(int k, double timestamp) const {
+    return test::scan_at(room_, truth(k), depth_camera(), 20 + k, timestamp);
+  }
+
+  // The bad frame is rejected with `error`; the session goes on.
+  FrameResult expect_rejected_then_tracks(const PointCloud& bad, const std::string& error) {
+    const FrameResult r = odometry_.register_scan(bad);
+    EXPECT_TRUE(r.failed());
+    EXPECT_TRUE(r.has(kRejected));
+    EXPECT_NE(r.error.find(error), std::string::npos) << r.error;
+    const FrameResult after = odometry_.register_scan(frame(3, 4.0 / 30));
+    EXPECT_FALSE(after.failed()) << after.error;
+    EXPECT_LT(translation_error(expected(3), after.pose), 0.01);
+    EXPECT_LT(rotation_error_deg(expected(3), after.pose), 0.2);
+    return r;
+  }
+
+  test::Scene room_ = test::room_scene();
+  Odometry odometry_{OdometryConfig::solid_state()};
+};
+
+TEST_F(SolidStateBadInput, EmptyScan) {
+  PointCloud empty;
+  empty.timestamp = 3.0 / 30;
+  expect_rejected_then_tracks(empty, "empty");
+}
+
+TEST_F(SolidStateBadInput, TenPoints) {
+  PointCloud tiny;
+  tiny.timestamp = 3.0 / 30;
+  for (int i = 0; i < 10; ++i) tiny.xyz.emplace_back(1.0f + 0.1f * static_cast<float>(i), 0, 0);
+  const FrameResult r = expect_rejected_then_tracks(tiny, "10 valid points");
+  EXPECT_EQ(r.input_points, 10u);
+}
+
+TEST_F(SolidStateBadInput, AllNaN) {
+  PointCloud nan_scan;
+  nan_scan.timestamp = 3.0 / 30;
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  nan_scan.xyz.assign(19200, Eigen::Vector3f(nan, nan, nan));
+  const FrameResult r = expect_rejected_then_tracks(nan_scan, "no finite points");
+  EXPECT_TRUE(r.has(kInvalidPoints));
+}
+
+TEST_F(SolidStateBadInput, PointsBeyondTheCropOnly) {
+  // Everything beyond the 3.5 m crop: nothing to register, said plainly.
+  PointCloud far;
+  far.timestamp = 3.0 / 30;
+  for (int i = 0; i < 5000; ++i) far.xyz.emplace_back(6.0f, 0.001f * static_cast<float>(i), 0);
+  expect_rejected_then_tracks(far, "within the range crop");
+}
+
+TEST_F(SolidStateBadInput, RepeatedTimestamp) {
+  PointCloud repeated = frame(2, 2.0 / 30);  // the previous frame's stamp
+  const FrameResult r = odometry_.register_scan(repeated);
+  EXPECT_TRUE(r.failed());
+  EXPECT_TRUE(r.has(kBadTimestamp));
+  EXPECT_NE(r.error.find("does not advance"), std::string::npos) << r.error;
+  const FrameResult next = odometry_.register_scan(frame(2, 3.0 / 30));
+  EXPECT_FALSE(next.failed()) << next.error;
+  EXPECT_LT(translation_error(expected(2), next.pose), 0.01);
+}
+
+TEST_F(SolidStateBadInput, DifferentSensorMidSessionIsFlagged) {
+  // A spinning 16-beam scan (full circle, +-15 degrees) in the middle of a
+  // depth-camera session: flagged, and the session goes on.
+  test::ScannerModel spinning;
+  spinning.rows = 16;
+  spinning.cols = 900;
+  spinning.min_elevation_deg = -15.0;
+  spinning.max_elevation_deg = 15.0;
+  spinning.max_range = 5.0;
+  PointCloud other = test::scan_at(room_, truth(2), spinning, 77, 3.0 / 30);
+  other.fields = 0;
+  other.ring.clear();
+  const FrameResult r = odometry_.register_scan(other);
+  EXPECT_TRUE(r.has(kSensorChanged)) << "flags " << r.flags;
+  const FrameResult after = odometry_.register_scan(frame(3, 4.0 / 30));
+  EXPECT_FALSE(after.failed()) << after.error;
+  EXPECT_LT(translation_error(expected(3), after.pose), 0.02);
+}
+
+// An open field: only the ground is in range. Nothing fixes x, y or yaw;
+// those keep the prior while height, roll and pitch are corrected.
+TEST(OdometryDegeneracy, OpenFieldKeepsThePriorInThePlane) {
+  test::Scene field;
+  field.boxes.push_back({{-5000, -5000, -1.7}, {5000, 5000, 3000}, true});  // walls out of range
+  OdometryConfig config = OdometryConfig::spinning();
+  config.voxel_size_m = 0.5;
+  config.range_image.rows = 32;
+  config.range_image.cols = 1024;
+  Odometry odometry(config);
+  test::ScannerModel lidar;
+  lidar.min_elevation_deg = -25.0;
+  lidar.max_elevation_deg = -2.0;  // looking at the ground only
+  ASSERT_TRUE(
+      odometry.register_scan(test::scan_at(field, Pose::Identity(), lidar, 1)).has(kFirstFrame));
+  const Pose truth = pose_xyz_yaw(1.0, 0.3, 0.0, 2.0);
+  Pose prior = pose_xyz_yaw(0.6, 0.5, 0.08, 5.0);  // 8 cm too high as well
+  const FrameResult r = odometry.register_scan(test::scan_at(field, truth, lidar, 2), prior);
+  ASSERT_FALSE(r.failed()) << r.error;
+  EXPECT_TRUE(r.has(kDegenerate));
+  EXPECT_NEAR(r.pose.translation().x(), 0.6, 0.01) << "slid in the plane";
+  EXPECT_NEAR(r.pose.translation().y(), 0.5, 0.01) << "slid in the plane";
+  EXPECT_NEAR(yaw_deg(r.pose), 5.0, 0.1) << "turned in the plane";
+  EXPECT_NEAR(r.pose.translation().z(), 0.0, 0.01) << "height is observed";
+  // Three weak directions (x, y, yaw), three strong ones.
+  EXPECT_LT(r.information[2], config.icp.degeneracy_threshold);
+  EXPECT_GT(r.information[3], config.icp.degeneracy_threshold);
+}
+
+// A bare wall filling the depth camera's crop (the sub-map sees nothing
+// else): motion parallel to the wall is unobservable and must keep the
+// prediction; the distance to the wall is still measured.
+TEST(OdometryDegeneracy, SolidStateBareWallKeepsThePriorAlongIt) {
+  test::Scene wall;
+  wall.boxes.push_back({{-50, -50, -50}, {2.0, 50, 50}, true});  // the wall at x = 2 m
+  Odometry odometry(OdometryConfig::solid_state());
+  ASSERT_TRUE(odometry.register_scan(test::scan_at(wall, Pose::Identity(), depth_camera(), 1, 0.1))
+                  .has(kFirstFrame));
+  const Pose truth = pose_xyz_yaw(0.05, 0.04, 0.0, 0.0);
+  const Pose prior = pose_xyz_yaw(0.02, 0.01, 0.02, 0.0);
+  const FrameResult r =
+      odometry.register_scan(test::scan_at(wall, truth, depth_camera(), 2, 0.2), prior);
+  ASSERT_FALSE(r.failed()) << r.error;
+  EXPECT_TRUE(r.has(kDegenerate));
+  EXPECT_NEAR(r.pose.translation().x(), 0.05, 0.005) << "the distance to the wall is observed";
+  EXPECT_NEAR(r.pose.translation().y(), 0.01, 0.005) << "slid along the wall";
+  EXPECT_NEAR(r.pose.translation().z(), 0.02, 0.005) << "slid along the wall";
+}
+
+}  // namespace
+}  // namespace waymark::odometry
