@@ -45,7 +45,7 @@ PlaneIcpResult plane_icp(const std::vector<Eigen::Vector3f>& source, const Point
       const Eigen::Vector3f q = rotation * p + translation;
       const int j = target.nearest(q, distance);
       Eigen::Vector3f n;
-      if (j < 0 || !target.normal(static_cast<std::size_t>(j), n)) continue;
+      if (j < 0 || !target.surface_normal(static_cast<std::size_t>(j), n)) continue;
       const double r = n.dot(q - target.point(static_cast<std::size_t>(j)));
       const double g = scale_sq + r * r;
       const double w = scale_sq * scale_sq / (g * g);

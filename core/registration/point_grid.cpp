@@ -256,6 +256,10 @@ int PointGrid::nearest(const Eigen::Vector3f& q, float max_distance, float* dist
   return best;
 }
 
+// A surface patch, not a line: the second axis of the neighbourhood spreads
+// at least a quarter as far (in standard deviation) as the first.
+constexpr float kMinSurfaceSpread = 0.0625f;
+
 bool PointGrid::normal(std::size_t i, Eigen::Vector3f& n) const {
   if (i >= points_.size()) return false;
   if (normal_state_[i] == 0) {
@@ -282,13 +286,20 @@ bool PointGrid::normal(std::size_t i, Eigen::Vector3f& n) const {
       // A plane is thin in one direction only; a line or blob is not.
       if (values(0) < 0.25f * values(1)) {
         normals_[i] = solver.eigenvectors().col(0).normalized();
-        normal_state_[i] = 1;
+        // Spread along a line (one scan ring crossing the ground, the usual
+        // case for 16 beams): the plane through it turns freely about the
+        // line, and range noise along the rays tilts it towards them.
+        normal_state_[i] = values(1) >= kMinSurfaceSpread * values(2) ? 1 : 3;
       }
     }
   }
-  if (normal_state_[i] != 1) return false;
+  if (normal_state_[i] != 1 && normal_state_[i] != 3) return false;
   n = normals_[i];
   return true;
+}
+
+bool PointGrid::surface_normal(std::size_t i, Eigen::Vector3f& n) const {
+  return normal(i, n) && normal_state_[i] == 1;
 }
 
 std::vector<std::uint32_t> PointGrid::sample(float spacing) const {

@@ -40,6 +40,11 @@ class PointGrid {
   // false where they do not form a plane. Cached after the first call (so the
   // grid is not safe to share between threads).
   bool normal(std::size_t i, Eigen::Vector3f& n) const;
+  // As normal(), but only where the neighbours spread over a surface, not
+  // along one line (a sparse scan ring): the normal of a line is unreliable,
+  // and ICP drifts on it. (The alignment check keeps normal(): its fitness
+  // is calibrated on those.)
+  bool surface_normal(std::size_t i, Eigen::Vector3f& n) const;
 
   // Indices of kept points, one per cube of side `spacing` (a voxel sample).
   std::vector<std::uint32_t> sample(float spacing) const;
@@ -63,8 +68,9 @@ class PointGrid {
   std::vector<std::uint64_t> slot_keys_;
   std::vector<std::uint32_t> slot_cells_;
   std::uint64_t slot_mask_ = 0;
-  std::unique_ptr<Eigen::Vector3f[]> normals_;      // valid where normal_state_ is 1
-  mutable std::vector<std::uint8_t> normal_state_;  // 0 unknown, 1 planar, 2 not planar
+  std::unique_ptr<Eigen::Vector3f[]> normals_;  // valid where normal_state_ is 1 or 3
+  mutable std::vector<std::uint8_t>
+      normal_state_;  // 0 unknown, 1 planar, 2 not, 3 along a line
 };
 
 }  // namespace waymark::registration

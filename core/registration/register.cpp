@@ -1,5 +1,6 @@
 #include "registration/register.hpp"
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -331,6 +332,91 @@ Candidate pcl_local_candidate(const Workspace& ws, const Eigen::Matrix4d& start,
   return c;
 }
 
+// Point-to-plane refinement is biased where one cloud samples a surface
+// sparsely (16-beam ground rings metres apart hold roll and pitch weakly), and
+// the bias follows which cloud supplies the planes. So a converged pose is
+// refined again the other way round (target samples onto source planes): the
+// two must agree (a pose they disagree on is refused, not returned as
+// converged). Where they agree their midpoint is kept, as it draws on the
+// planes of both clouds.
+struct ReverseCheck {
+  bool solved = false;  // the reverse refinement had enough correspondences
+  bool agree = false;
+  double rotation_deg = 0.0;
+  double translation_m = 0.0;
+  Eigen::Matrix4d midpoint = Eigen::Matrix4d::Identity();
+};
+
+Eigen::Matrix4d halfway(const Eigen::Matrix4d& a, const Eigen::Matrix4d& b) {
+  const Eigen::Matrix4d delta = a.inverse() * b;
+  const Eigen::AngleAxisd turn(Eigen::Matrix3d(delta.topLeftCorner<3, 3>()));
+  Eigen::Matrix4d half = Eigen::Matrix4d::Identity();
+  half.topLeftCorner<3, 3>() =
+      Eigen::AngleAxisd(0.5 * turn.angle(), turn.axis()).toRotationMatrix();
+  half.topRightCorner<3, 1>() = 0.5 * delta.topRightCorner<3, 1>();
+  return a * half;
+}
+
+// Largest disagreement still taken as one answer: half the success bar the
+// benchmarks hold registration to (1 degree, 0.2 m), so that each direction
+// alone is within it.
+constexpr double kMaxDisagreementDeg = 0.5;
+constexpr double kMaxDisagreementVoxels = 0.5;
+
+ReverseCheck reverse_check(const Workspace& ws, const Eigen::Matrix4d& forward,
+                           RegisterResult& result) {
+  const auto t0 = Clock::now();
+  std::vector<Eigen::Vector3f> target_samples;
+  for (std::uint32_t i : ws.target_grid.sample(static_cast<float>(kSampleVoxels * ws.voxel))) {
+    target_samples.push_back(ws.target_grid.point(i));
+  }
+  PlaneIcpOptions icp;
+  icp.max_correspondence_m = static_cast<float>(kIcpFirstVoxels * ws.voxel);
+  icp.min_correspondence_m = static_cast<float>(kIcpLastVoxels * ws.voxel);
+  icp.translation_epsilon_m = 0.005 * ws.voxel;
+  icp.rotation_epsilon_rad = 1e-4;
+  icp.max_iterations = 30;
+  const PlaneIcpResult back = plane_icp(target_samples, ws.source_grid, forward.inverse(), icp);
+  result.refine_ms += ms_since(t0);
+  result.refine_iterations += back.iterations;
+  ReverseCheck check;
+  if (back.degenerate) return check;
+  check.solved = true;
+  const Eigen::Matrix4d backward = back.transform.inverse();
+  const Eigen::Matrix4d delta = forward.inverse() * backward;
+  const double c = std::clamp((delta.topLeftCorner<3, 3>().trace() - 1.0) / 2.0, -1.0, 1.0);
+  check.rotation_deg = std::acos(c) * 180.0 / M_PI;
+  check.translation_m = delta.topRightCorner<3, 1>().norm();
+  check.agree = check.rotation_deg <= kMaxDisagreementDeg &&
+                check.translation_m <= kMaxDisagreementVoxels * ws.voxel;
+  check.midpoint = halfway(forward, backward);
+  return check;
+}
+
+// Judges a refined candidate; a converged one must also pass the reverse check.
+void judge_refined(const Workspace& ws, Candidate candidate, const RegisterOptions& options,
+                   RegisterResult& result) {
+  judge(ws, candidate, options, result);
+  if (!result.converged) return;
+  const ReverseCheck check = reverse_check(ws, candidate.transform, result);
+  if (!check.solved) {
+    result.converged = false;
+    result.reason = "inconsistent refinement: target->source found too few correspondences";
+    return;
+  }
+  if (!check.agree) {
+    result.converged = false;
+    result.reason = "inconsistent refinement: source->target and target->source disagree by " +
+                    fixed(check.rotation_deg, 2) + " deg and " + fixed(check.translation_m, 2) +
+                    " m (sparse surfaces, such as 16-beam ground rings, hold the pose weakly)";
+    return;
+  }
+  candidate.transform = check.midpoint;
+  const RegisterResult forward = result;
+  judge(ws, candidate, options, result);
+  if (!result.converged) result = forward;  // keep the forward pose if the midpoint fails
+}
+
 // Runs a global candidate through refinement and the check.
 RegisterResult finish_global(const Workspace& ws, Candidate candidate,
                              const RegisterOptions& options, RegisterResult result) {
@@ -338,6 +424,8 @@ RegisterResult finish_global(const Workspace& ws, Candidate candidate,
     result.has_coarse = true;
     result.coarse_transform = ws.to_absolute(candidate.transform);
     candidate.transform = refine(ws, candidate.transform, result);
+    judge_refined(ws, std::move(candidate), options, result);
+    return result;
   }
   judge(ws, candidate, options, result);
   return result;
@@ -452,7 +540,7 @@ RegisterResult register_clouds(const PointCloud& source, const PointCloud& targe
         local.method = "icp-plane";
         local.transform = refine(ws, initial, base);
         result = base;
-        judge(ws, local, options, result);
+        judge_refined(ws, local, options, result);
         if (result.converged || !options.allow_global_fallback) break;
         RegisterResult global = base;
         global.refine_ms = result.refine_ms;

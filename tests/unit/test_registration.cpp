@@ -301,6 +301,47 @@ TEST(RegistrationSim, ConvergedMeansRightOnLargeOffsets) {
   }
 }
 
+// Simulated 16-beam drive (the bench's sim_vlp16 pairs): sparse rings give
+// the ground no surface normals and hold roll/pitch weakly, so these pairs
+// once came out converged but 1.1-3 degrees off. Each must now be right or
+// refused with a reason; a near pair must still converge.
+TEST(RegistrationSim, SparseVlp16PairsAreRightOrRefused) {
+  sim::SimConfig config;
+  config.scene = "urban";
+  config.sensor = "vlp16";
+  config.trajectory = "loop";
+  config.length_m = 700.0;
+  config.seed = 1;
+  config.deskew = true;
+  config.threads = 1;
+  sim::Simulation sim(config);
+  ASSERT_GT(sim.frame_count(), 1010u);
+  const auto pose = [&](std::size_t i) { return sim.trajectory().at(sim.frame_time(i)); };
+  struct Case {
+    std::size_t source, target;
+    bool must_converge;
+  };
+  // Once wrong: 147->166 (15 m, 1.07 deg off), 337->350 (6 m, 1.19 deg),
+  // 384->800 (7 m opposite, 0.67 m and 3.0 deg), 468->732 (6 m opposite,
+  // 1.17 deg), 194->1001 (5 m opposite, 1.12 deg).
+  for (const Case c : {Case{0, 1, true}, Case{147, 166, false}, Case{337, 350, false},
+                       Case{384, 800, false}, Case{468, 732, false}, Case{194, 1001, false}}) {
+    const PointCloud source = sim.frame(c.source).cloud;
+    const PointCloud target = sim.frame(c.target).cloud;
+    const Eigen::Matrix4d truth = (pose(c.target).inverse() * pose(c.source)).matrix();
+    const RegisterResult r = register_clouds(source, target);
+    const PoseError e = error(r.transform, truth);
+    const std::string label = std::to_string(c.source) + " -> " + std::to_string(c.target);
+    if (c.must_converge) EXPECT_TRUE(r.converged) << label << ": " << r.reason;
+    if (r.converged) {
+      EXPECT_LT(e.translation_m, 0.2) << label << " via " << r.method;
+      EXPECT_LT(e.rotation_deg, 1.0) << label << " via " << r.method;
+    } else {
+      EXPECT_FALSE(r.reason.empty()) << label;
+    }
+  }
+}
+
 TEST(RegistrationKitti, FitnessThresholdSeparatesRightFromWrong) {
   WAYMARK_SHARED_FILE(dir, "kitti00");
   const KittiPair pair = load_kitti(dir);
