@@ -419,8 +419,9 @@ TEST(OdometryPipeline, SolidStateProfileRecoversFromAFailedPrior) {
   EXPECT_LT(odometry.local_map().point_count(), 4u * 7000u);
 }
 
-// The real KITTI pair against the official ground truth. Measured 1.58 cm /
-// 0.030 degrees; asserted with margin.
+// The real KITTI pair against the official ground truth, asserted with a
+// loose margin (bench_odometry measures about 1 cm / 0.02 degrees;
+// test_odometry_real.cpp holds the tighter goals).
 TEST(OdometryReal, KittiPair94To95MatchesGroundTruth) {
   WAYMARK_SHARED_FILE(scan94, "kitti00/velodyne/000094.bin");
   WAYMARK_SHARED_FILE(scan95, "kitti00/velodyne/000095.bin");
