@@ -296,7 +296,17 @@ struct TrialStats {
   std::vector<double> rotation_deg;
   std::vector<std::string> methods;
   std::vector<std::string> failures;
+  // Final fitness of each attempt, split by whether the pose is right: the
+  // data the fitness threshold is calibrated on.
+  std::vector<double> fitness_right;
+  std::vector<double> fitness_wrong;
 };
+
+std::vector<double> sorted_rounded(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  for (double& x : v) x = std::round(x * 1e3) / 1e3;
+  return v;
+}
 
 Json stats_json(const TrialStats& s) {
   Json j;
@@ -312,6 +322,8 @@ Json stats_json(const TrialStats& s) {
   j["translation_error_m_median"] = round_to(median(s.translation_m), 1e-4);
   j["rotation_error_deg_median"] = round_to(median(s.rotation_deg), 1e-4);
   if (!s.failures.empty()) j["failures"] = s.failures;
+  j["fitness_right_sorted"] = sorted_rounded(s.fitness_right);
+  j["fitness_wrong_sorted"] = sorted_rounded(s.fitness_wrong);
   std::vector<std::string> methods = s.methods;
   std::sort(methods.begin(), methods.end());
   methods.erase(std::unique(methods.begin(), methods.end()), methods.end());
@@ -326,6 +338,7 @@ struct Attempt {
   bool converged;
   std::string method;
   std::string reason;
+  double fitness = 0.0;
 };
 using Registrar = std::function<Attempt(const PointCloud& moved, const PointCloud& target)>;
 
@@ -334,7 +347,7 @@ Registrar with_method(reg::Method method) {
     reg::RegisterOptions options;
     options.method = method;
     const reg::RegisterResult r = reg::register_clouds(moved, target, options);
-    return Attempt{r.transform, r.converged, r.method, r.reason};
+    return Attempt{r.transform, r.converged, r.method, r.reason, r.fitness};
   };
 }
 
@@ -352,7 +365,7 @@ Registrar pcl_prerejective(double working_voxel) {
     options.allow_global_fallback = false;
     const reg::RegisterResult r = reg::register_clouds(moved, target, options);
     return Attempt{r.transform, coarse.ok && r.converged, "pcl-prerejective",
-                   coarse.problem + r.reason};
+                   coarse.problem + r.reason, r.fitness};
   };
 }
 
@@ -379,6 +392,7 @@ TrialStats run_trials(const PointCloud& source, const PointCloud& target,
     stats.successes += success(e);
     stats.converged += r.converged;
     stats.confident_wrong += r.converged && !success(e);
+    (success(e) ? stats.fitness_right : stats.fitness_wrong).push_back(r.fitness);
     stats.translation_m.push_back(e.translation_m);
     stats.rotation_deg.push_back(e.rotation_deg);
     stats.methods.push_back(r.method);
@@ -501,6 +515,7 @@ void record(TrialStats& stats, const Attempt& r, const PoseError& e, double wall
   stats.successes += success(e);
   stats.converged += r.converged;
   stats.confident_wrong += r.converged && !success(e);
+  (success(e) ? stats.fitness_right : stats.fitness_wrong).push_back(r.fitness);
   stats.ms.push_back(wall_ms);
   stats.cpu_ms.push_back(cpu_ms);
   stats.translation_m.push_back(e.translation_m);

@@ -90,7 +90,11 @@ int run_register(const Args& args) {
   if (const auto init = parser.get("init")) options.initial = parse_transform(*init);
   options.voxel_m = parser.get_double("voxel", 0.0);
   if (options.voxel_m < 0.0) throw UsageError("--voxel must be positive");
-  options.min_fitness = parser.get_double("min-fitness", options.min_fitness);
+  if (parser.has("min-fitness")) {
+    // An explicit threshold holds for every pose, two-way checked or not.
+    options.min_fitness = parser.get_double("min-fitness", options.min_fitness);
+    options.min_fitness_two_way = options.min_fitness;
+  }
 
   const std::string& source_path = parser.positional()[0];
   const std::string& target_path = parser.positional()[1];

@@ -159,9 +159,10 @@ Eigen::Matrix4d refine(const Workspace& ws, const Eigen::Matrix4d& start, Regist
   return refined.degenerate ? start : refined.transform;
 }
 
-// Fills the result from the alignment check of a working-frame pose.
+// Fills the result from the alignment check of a working-frame pose, with
+// `min_fitness` as the fitness floor.
 void judge(const Workspace& ws, const Candidate& candidate, const RegisterOptions& options,
-           RegisterResult& result) {
+           double min_fitness, RegisterResult& result) {
   AlignmentCheckOptions check;
   check.inlier_distance_m = static_cast<float>(kInlierVoxels * ws.voxel);
   const AlignmentQuality q =
@@ -191,8 +192,8 @@ void judge(const Workspace& ws, const Candidate& candidate, const RegisterOption
     result.reason = "the matched surfaces leave the pose unconstrained (constraint " +
                     scientific(q.constraint) + " < " + scientific(options.min_constraint) +
                     "): flat, one wall or a corridor";
-  } else if (q.fitness < options.min_fitness) {
-    result.reason = "low fitness " + fixed(q.fitness, 3) + " < " + fixed(options.min_fitness, 3) +
+  } else if (q.fitness < min_fitness) {
+    result.reason = "low fitness " + fixed(q.fitness, 3) + " < " + fixed(min_fitness, 3) +
                     ": the clouds do not overlap at this pose";
   } else {
     result.converged = true;
@@ -396,7 +397,9 @@ ReverseCheck reverse_check(const Workspace& ws, const Eigen::Matrix4d& forward,
 // Judges a refined candidate; a converged one must also pass the reverse check.
 void judge_refined(const Workspace& ws, Candidate candidate, const RegisterOptions& options,
                    RegisterResult& result) {
-  judge(ws, candidate, options, result);
+  // The lower floor is only reached through the reverse check below.
+  const double floor = std::min(options.min_fitness, options.min_fitness_two_way);
+  judge(ws, candidate, options, floor, result);
   if (!result.converged) return;
   const ReverseCheck check = reverse_check(ws, candidate.transform, result);
   if (!check.solved) {
@@ -413,7 +416,7 @@ void judge_refined(const Workspace& ws, Candidate candidate, const RegisterOptio
   }
   candidate.transform = check.midpoint;
   const RegisterResult forward = result;
-  judge(ws, candidate, options, result);
+  judge(ws, candidate, options, floor, result);
   if (!result.converged) result = forward;  // keep the forward pose if the midpoint fails
 }
 
@@ -427,7 +430,7 @@ RegisterResult finish_global(const Workspace& ws, Candidate candidate,
     judge_refined(ws, std::move(candidate), options, result);
     return result;
   }
-  judge(ws, candidate, options, result);
+  judge(ws, candidate, options, options.min_fitness, result);
   return result;
 }
 
@@ -498,7 +501,7 @@ RegisterResult evaluate_registration(const PointCloud& source, const PointCloud&
   given.found = true;
   given.method = "given";
   given.transform = ws.to_work(transform);
-  judge(ws, given, options, result);
+  judge(ws, given, options, options.min_fitness, result);
   result.ms = ms_since(start);
   return result;
 }
@@ -530,7 +533,7 @@ RegisterResult register_clouds(const PointCloud& source, const PointCloud& targe
     case Method::kGicp: {
       const Candidate c = pcl_local_candidate(ws, initial, options.method == Method::kGicp, base);
       result = base;
-      judge(ws, c, options, result);
+      judge(ws, c, options, options.min_fitness, result);
       break;
     }
     case Method::kAuto: {

@@ -45,6 +45,15 @@ struct RegisterOptions {
   double voxel_m = 0.0;
   // Decision thresholds (see alignment.hpp).
   double min_fitness = 0.4;
+  // Applies instead of min_fitness to a refined pose that source->target and
+  // target->source refinement agree on (every global and `auto` result).
+  // Structure fitness drops with sparse rings and with the overlap of scans
+  // metres apart, while the two-way agreement already refuses near misses;
+  // this floor only has to refuse gross errors. Calibrated on the bench's
+  // sim pairs (5-20 m apart): right poses 0.09-0.79 (vlp16 and hdl64),
+  // gross errors (> 1 m or > 3 degrees) at most 0.091 (vlp16) and 0.054
+  // (hdl64); KITTI right 0.85+. Set it to min_fitness to disable.
+  double min_fitness_two_way = 0.15;
   double min_constraint = 1e-3;
   std::size_t min_structure_samples = 25;  // on each of the two structure axes
   // LinK3D path.

@@ -344,6 +344,55 @@ TEST(RegistrationSim, SparseVlp16PairsAreRightOrRefused) {
   }
 }
 
+// Sparse 16-beam pairs metres apart score a structure fitness below the
+// 64-beam threshold even when right (the bench's sim_vlp16: 0.09-0.7). A
+// refined pose that both refinement directions agree on is held to the lower
+// two-way floor instead; with the floor raised to min_fitness the same pose is
+// refused for its fitness, and a gross error stays below the floor.
+TEST(RegistrationSim, TwoWayFloorAcceptsRightSparsePairsBelowMinFitness) {
+  sim::SimConfig config;
+  config.scene = "urban";
+  config.sensor = "vlp16";
+  config.trajectory = "loop";
+  config.length_m = 700.0;
+  config.seed = 1;
+  config.deskew = true;
+  config.threads = 1;
+  sim::Simulation sim(config);
+  ASSERT_GT(sim.frame_count(), 1010u);
+  const auto pose = [&](std::size_t i) { return sim.trajectory().at(sim.frame_time(i)); };
+  const RegisterOptions defaults;
+  ASSERT_LT(defaults.min_fitness_two_way, defaults.min_fitness);
+  // Measured: 63 -> 101 (17 m, 67 deg) fitness 0.28, 358 -> 389 (15 m,
+  // 42 deg) 0.36, both right to 2 cm and 0.1 degree.
+  for (const auto& [s, t] :
+       std::vector<std::pair<std::size_t, std::size_t>>{{63, 101}, {358, 389}}) {
+    const std::string label = std::to_string(s) + " -> " + std::to_string(t);
+    const PointCloud source = sim.frame(s).cloud;
+    const PointCloud target = sim.frame(t).cloud;
+    const Eigen::Matrix4d truth = (pose(t).inverse() * pose(s)).matrix();
+    const RegisterResult r = register_clouds(source, target);
+    ASSERT_TRUE(r.converged) << label << ": " << r.reason;
+    const PoseError e = error(r.transform, truth);
+    EXPECT_LT(e.translation_m, 0.2) << label;
+    EXPECT_LT(e.rotation_deg, 1.0) << label;
+    EXPECT_LT(r.fitness, defaults.min_fitness) << label;
+    EXPECT_GE(r.fitness, defaults.min_fitness_two_way) << label;
+
+    RegisterOptions one_floor;
+    one_floor.min_fitness_two_way = one_floor.min_fitness;
+    const RegisterResult strict = register_clouds(source, target, one_floor);
+    EXPECT_FALSE(strict.converged) << label;
+    EXPECT_NE(strict.reason.find("fitness"), std::string::npos) << label << ": " << strict.reason;
+
+    for (const Eigen::Matrix4d& wrong :
+         {motion(90.0, 0, 0, {0, 2.0, 0}), motion(0, 0, 0, {3.0, 0, 0})}) {
+      const RegisterResult off = evaluate_registration(source, target, wrong * truth);
+      EXPECT_LT(off.fitness, defaults.min_fitness_two_way) << label;
+    }
+  }
+}
+
 TEST(RegistrationKitti, FitnessThresholdSeparatesRightFromWrong) {
   WAYMARK_SHARED_FILE(dir, "kitti00");
   const KittiPair pair = load_kitti(dir);
