@@ -137,6 +137,8 @@ OdometryConfig config_for(const Options& o, const waymark::sim::SensorModel& sen
       c.voxel_size_m = v;
     else if (key == "max_range")
       c.max_range_m = v;
+    else if (key == "wide_max_range")
+      c.wide_max_range_m = v;
     else if (key == "min_range")
       c.min_range_m = v;
     else if (key == "degeneracy_threshold")

@@ -31,7 +31,7 @@ LocalMapConfig map_config(const OdometryConfig& c) {
   LocalMapConfig m;
   m.voxel_size = c.voxel_size_m;
   m.max_points_per_voxel = c.max_points_per_voxel;
-  m.max_distance = c.max_range_m;
+  m.max_distance = std::max(c.max_range_m, c.wide_max_range_m);
   m.max_voxels = c.max_voxels;
   m.max_age_frames = c.map_max_age_frames;
   return m;
@@ -54,6 +54,7 @@ OdometryConfig OdometryConfig::solid_state() {
   c.profile = Profile::kSolidState;
   c.min_range_m = 0.1;
   c.max_range_m = 3.5;
+  c.wide_max_range_m = 10.0;  // past an L515's 9 m
   // The scan is thinned on a 3 cm grid; the map hashes 10 cm cells (of up
   // to 12 points, 3 cm apart) so partner searches reach past a few
   // centimetres of hand-held motion.
@@ -70,6 +71,11 @@ OdometryConfig OdometryConfig::solid_state() {
   c.min_motion_m = 0.005;
   c.min_threshold_m = 0.01;
   c.min_points = 100;
+  // With tens of thousands of points even a direction only 0.2% of whose
+  // point motion the planes see is measured far better than a constant
+  // velocity predicts a hand-held camera (simulated 60 s indoor walk: 0.01
+  // left 200 of 300 frames on the prediction and drifted metres).
+  c.icp.degeneracy_threshold = 0.002;
   // Hand-held frames overlap almost fully: a registration leaving 40% of
   // the scan without partners is suspect (the prior may have failed), so
   // FPFH + RANSAC gets a try and the better result is kept.
@@ -102,6 +108,7 @@ std::vector<std::string> flag_names(std::uint32_t flags) {
       {kSensorChanged, "sensor_changed"},
       {kInvalidPoints, "invalid_points"},
       {kBadTimestamp, "bad_timestamp"},
+      {kWideRange, "wide_range"},
   };
   std::vector<std::string> names;
   for (const auto& [flag, name] : kNames) {
@@ -132,7 +139,8 @@ struct Odometry::Prepared {
 Odometry::Odometry(const OdometryConfig& config)
     : config_(config),
       map_(map_config(config)),
-      threshold_(config.initial_threshold_m, config.min_motion_m, config.max_range_m) {}
+      threshold_(config.initial_threshold_m, config.min_motion_m,
+                 std::max(config.max_range_m, config.wide_max_range_m)) {}
 
 void Odometry::reset() {
   *this = Odometry(config_);
@@ -159,7 +167,8 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<
   if (prior) out.flags |= kUsedPrior;
 
   Prepared prepared;
-  const bool usable = prepare(scan, initial, prepared, out);
+  const double crop = wide_ ? config_.wide_max_range_m : config_.max_range_m;
+  const bool usable = prepare(scan, initial, crop, prepared, out);
   out.ms.preprocess_ms = elapsed_ms(start);
   if (!usable) {
     // Dead-reckon through the unusable scan so the next one is predicted
@@ -177,6 +186,13 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<
   } else {
     const auto registration_start = Clock::now();
     register_frame(prepared, initial, out);
+    if (out.has(kDegenerate) && !wide_ && config_.wide_max_range_m > config_.max_range_m) {
+      // The scene needs more than the crop: from now on the session uses the
+      // wide one, so the map fills with the far points the next frames need.
+      wide_ = true;
+      register_wide(scan, initial, prepared, out);
+    }
+    if (wide_) out.flags |= kWideRange;
     pose = out.pose;
     out.ms.registration_ms = elapsed_ms(registration_start);
   }
@@ -248,8 +264,26 @@ void Odometry::deskew(Prepared& prepared, const Pose& frame_motion) const {
                 config_.deskew.reference);
 }
 
-bool Odometry::prepare(const PointCloud& scan, const Pose& initial, Prepared& prepared,
-                       FrameResult& out) {
+void Odometry::register_wide(const PointCloud& scan, const Pose& initial, Prepared& prepared,
+                             FrameResult& out) {
+  Prepared wide;
+  FrameResult wide_out = out;
+  wide_out.flags &= ~(kDegenerate | kNotConverged | kGlobalInit);
+  if (!prepare(scan, initial, config_.wide_max_range_m, wide, wide_out)) return;
+  register_frame(wide, initial, wide_out);
+  // The map holds only the crop so far and the wide frame may find too few
+  // partners: then the crop's pose stands, but the map takes the wide points
+  // either way so the next frames find theirs.
+  const bool better = !wide_out.failed() &&
+                      (!wide_out.has(kDegenerate) || wide_out.information[0] > out.information[0]);
+  if (better) out = wide_out;
+  const bool shifted = wide.positions == &wide.shifted;
+  prepared = std::move(wide);
+  if (shifted) prepared.positions = &prepared.shifted;  // it pointed into `wide`
+}
+
+bool Odometry::prepare(const PointCloud& scan, const Pose& initial, double max_range_m,
+                       Prepared& prepared, FrameResult& out) {
   if (scan.empty()) {
     out.error = "scan is empty";
     return false;
@@ -264,7 +298,7 @@ bool Odometry::prepare(const PointCloud& scan, const Pose& initial, Prepared& pr
   }
   const std::vector<Eigen::Vector3f>& positions = *prepared.positions;
   const auto min_sq = static_cast<float>(config_.min_range_m * config_.min_range_m);
-  const auto max_sq = static_cast<float>(config_.max_range_m * config_.max_range_m);
+  const auto max_sq = static_cast<float>(max_range_m * max_range_m);
   prepared.valid.reserve(positions.size());
   for (std::size_t i = 0; i < positions.size(); ++i) {
     const Eigen::Vector3f& p = positions[i];

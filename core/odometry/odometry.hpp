@@ -43,6 +43,12 @@ struct OdometryConfig {
   // Preprocessing.
   double min_range_m = 1.0;
   double max_range_m = 100.0;
+  // > max_range_m: once a frame's registration within the crop is
+  // degenerate, it and the rest of the session are registered with this
+  // wider crop (a depth camera's 3.5 m crop in a room can leave only the
+  // floor and one wall; the far walls pin down the rest). The map keeps
+  // points out to this range.
+  double wide_max_range_m = 0.0;
   double voxel_size_m = 1.0;       // the local map's voxel
   double map_sample_factor = 0.5;  // the map takes the scan at voxel * this
   // ICP registers the scan at voxel * this. KISS-ICP's 1.5 leaves ~1900
@@ -113,6 +119,7 @@ enum FrameFlag : std::uint32_t {
   kSensorChanged = 1u << 8,  // fields or field of view differ from the session's first scan
   kInvalidPoints = 1u << 9,  // NaN / Inf points were skipped
   kBadTimestamp = 1u << 10,  // timestamp does not advance
+  kWideRange = 1u << 11,     // registered with wide_max_range_m (the crop was degenerate)
 };
 
 // Names of the flags set in `flags`, e.g. {"degenerate", "deskewed"}.
@@ -172,7 +179,10 @@ class Odometry {
   struct Prepared;
 
   bool check_timestamp(const PointCloud& scan, FrameResult& out);
-  bool prepare(const PointCloud& scan, const Pose& initial, Prepared& prepared, FrameResult& out);
+  bool prepare(const PointCloud& scan, const Pose& initial, double max_range_m, Prepared& prepared,
+               FrameResult& out);
+  void register_wide(const PointCloud& scan, const Pose& initial, Prepared& prepared,
+                     FrameResult& out);
   Pose predict(const PointCloud& scan) const;
   double sweep_ratio(const PointCloud& scan, const Prepared& prepared) const;
   void deskew(Prepared& prepared, const Pose& frame_motion) const;
@@ -197,6 +207,7 @@ class Odometry {
   bool have_timestamp_ = false;
   bool have_pose_ = false;
   std::uint32_t map_stamp_ = 0;
+  bool wide_ = false;  // a frame was degenerate within the crop: use wide_max_range_m
 
   Pose last_keyframe_pose_ = Pose::Identity();
   int frames_since_keyframe_ = 0;

@@ -181,5 +181,39 @@ TEST(OdometryDegeneracy, SolidStateBareWallKeepsThePriorAlongIt) {
   EXPECT_NEAR(r.pose.translation().z(), 0.02, 0.005) << "slid along the wall";
 }
 
+// Within the 3.5 m crop only the floor is in view (x, y and yaw free); the
+// wall and the pillar behind it are 4-4.5 m away. The profile widens its
+// crop once a frame is degenerate, and the later frames are fully measured.
+TEST(OdometryDegeneracy, SolidStateWidensTheCropWhenTheFloorIsAllItSees) {
+  test::Scene scene;
+  // Floor at z = -1, walls at x = 4.5 and y = 2.5 (seen only beyond 4.3 m).
+  scene.boxes.push_back({{-50, -50, -1}, {4.5, 2.5, 50}, true});
+  const Pose step = pose_xyz_yaw(0.02, 0.015, 0.0, 0.5);
+  const auto run = [&](const OdometryConfig& config) {
+    Odometry odometry(config);
+    Pose truth = Pose::Identity();
+    FrameResult previous, r;
+    for (int frame = 0; frame < 4; ++frame) {
+      if (frame > 0) truth = truth * step;
+      previous = r;
+      r = odometry.register_scan(test::scan_at(scene, truth, depth_camera(), 30 + frame));
+      EXPECT_FALSE(r.failed()) << "frame " << frame << ": " << r.error;
+    }
+    // The last step: earlier degenerate frames kept the prediction.
+    return std::pair{r, Pose(previous.pose.inverse() * r.pose)};
+  };
+  const auto [wide, wide_step] = run(OdometryConfig::solid_state());
+  EXPECT_TRUE(wide.has(kWideRange));
+  EXPECT_FALSE(wide.has(kDegenerate));
+  EXPECT_LT(translation_error(step, wide_step), 0.003);
+  EXPECT_LT(rotation_error_deg(step, wide_step), 0.1);
+
+  OdometryConfig cropped = OdometryConfig::solid_state();
+  cropped.wide_max_range_m = 0.0;
+  const auto [narrow, unused] = run(cropped);
+  EXPECT_FALSE(narrow.has(kWideRange));
+  EXPECT_TRUE(narrow.has(kDegenerate)) << "the floor alone cannot fix x, y and yaw";
+}
+
 }  // namespace
 }  // namespace waymark::odometry
