@@ -15,38 +15,15 @@
 #include "features/angles.hpp"
 #include "features/link3d.hpp"
 #include "features/scan_lines.hpp"
+#include "kitti_truth.hpp"
 #include "test_support.hpp"
 
 namespace waymark::features {
 namespace {
 
-Eigen::Matrix4d read_3x4(std::istream& in) {
-  Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
-  for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 4; ++c) in >> m(r, c);
-  }
-  return m;
-}
-
 // T_94_95 (maps scan 95 into scan 94) from the official poses and Tr.
 Eigen::Matrix4d kitti_truth(const std::filesystem::path& dir) {
-  std::ifstream poses(dir / "poses_00.txt");
-  std::string line, p94, p95;
-  for (int i = 0; i <= 95 && std::getline(poses, line); ++i) {
-    if (i == 94) p94 = line;
-    if (i == 95) p95 = line;
-  }
-  std::ifstream calib(dir / "calib_00.txt");
-  Eigen::Matrix4d tr = Eigen::Matrix4d::Identity();
-  while (std::getline(calib, line)) {
-    if (line.rfind("Tr:", 0) == 0) {
-      std::istringstream in(line.substr(3));
-      tr = read_3x4(in);
-    }
-  }
-  std::istringstream a(p94), b(p95);
-  const Eigen::Matrix4d pa = read_3x4(a), pb = read_3x4(b);
-  return tr.inverse() * pa.inverse() * pb * tr;
+  return test::kitti_lidar_relative_pose(dir, 94, 95).matrix();
 }
 
 std::vector<Eigen::Vector3f> rotated(const std::vector<Eigen::Vector3f>& points,

@@ -20,6 +20,7 @@
 #include "odometry/se3.hpp"
 #include "odometry/voxel_hash.hpp"
 #include "test_odometry_scenes.hpp"
+#include "kitti_truth.hpp"
 #include "test_support.hpp"
 
 namespace waymark::odometry {
@@ -427,12 +428,7 @@ TEST(OdometryReal, KittiPair94To95MatchesGroundTruth) {
   WAYMARK_SHARED_FILE(scan95, "kitti00/velodyne/000095.bin");
   WAYMARK_SHARED_FILE(poses_file, "kitti00/poses_00.txt");
   WAYMARK_SHARED_FILE(calib_file, "kitti00/calib_00.txt");
-  const auto poses = eval::read_trajectory(poses_file.string(), eval::PoseFormat::kKitti);
-  std::ifstream calib_in(calib_file);
-  std::stringstream calib;
-  calib << calib_in.rdbuf();
-  const Pose tr = eval::parse_kitti_calib_tr(calib.str(), calib_file.string());
-  const Pose gt = tr.inverse() * poses.poses.at(94).inverse() * poses.poses.at(95) * tr;
+  const Pose gt = test::kitti_lidar_relative_pose(poses_file.parent_path(), 94, 95);
 
   OdometryConfig config = OdometryConfig::spinning();
   config.range_image.rows = 64;

@@ -21,6 +21,7 @@
 #include "registration/register.hpp"
 #include "registration/rigid.hpp"
 #include "sim/simulator.hpp"
+#include "kitti_truth.hpp"
 #include "test_support.hpp"
 
 namespace waymark::registration {
@@ -28,32 +29,9 @@ namespace {
 
 constexpr double kDeg = M_PI / 180.0;
 
-Eigen::Matrix4d read_3x4(std::istream& in) {
-  Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
-  for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 4; ++c) in >> m(r, c);
-  }
-  return m;
-}
-
+// T_94_95 (maps scan 95 into scan 94) from the official poses and Tr.
 Eigen::Matrix4d kitti_truth(const std::filesystem::path& dir) {
-  std::ifstream poses(dir / "poses_00.txt");
-  std::string line, p94, p95;
-  for (int i = 0; i <= 95 && std::getline(poses, line); ++i) {
-    if (i == 94) p94 = line;
-    if (i == 95) p95 = line;
-  }
-  std::ifstream calib(dir / "calib_00.txt");
-  Eigen::Matrix4d tr = Eigen::Matrix4d::Identity();
-  while (std::getline(calib, line)) {
-    if (line.rfind("Tr:", 0) == 0) {
-      std::istringstream in(line.substr(3));
-      tr = read_3x4(in);
-    }
-  }
-  std::istringstream a(p94), b(p95);
-  const Eigen::Matrix4d pa = read_3x4(a), pb = read_3x4(b);
-  return tr.inverse() * pa.inverse() * pb * tr;
+  return test::kitti_lidar_relative_pose(dir, 94, 95).matrix();
 }
 
 struct PoseError {
@@ -334,7 +312,9 @@ TEST(RegistrationSim, SparseVlp16PairsAreRightOrRefused) {
     const RegisterResult r = register_clouds(source, target);
     const PoseError e = error(r.transform, truth);
     const std::string label = std::to_string(c.source) + " -> " + std::to_string(c.target);
-    if (c.must_converge) EXPECT_TRUE(r.converged) << label << ": " << r.reason;
+    if (c.must_converge) {
+      EXPECT_TRUE(r.converged) << label << ": " << r.reason;
+    }
     if (r.converged) {
       EXPECT_LT(e.translation_m, 0.2) << label << " via " << r.method;
       EXPECT_LT(e.rotation_deg, 1.0) << label << " via " << r.method;
