@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <ostream>
 #include <string>
 
 #include "map/map_store.hpp"
@@ -21,6 +22,12 @@ struct StoreBackend {
   // same dir again must reach the same data.
   std::function<std::unique_ptr<map::MapStore>(const std::filesystem::path& dir)> open;
 };
+
+// gtest prints a parameter into the test's listing; without this it would be
+// the struct's raw bytes.
+inline void PrintTo(const StoreBackend& backend, std::ostream* os) {
+  *os << backend.name;
+}
 
 inline std::string backend_name(const ::testing::TestParamInfo<StoreBackend>& info) {
   return info.param.name;

@@ -6,8 +6,10 @@
 #include <cmath>
 #include <fstream>
 #include <map>
+#include <ostream>
 #include <random>
 #include <set>
+#include <string>
 
 #include "common/error.hpp"
 #include "map_fixtures.hpp"
@@ -133,6 +135,16 @@ struct CodecCase {
   double precision;
 };
 
+std::string codec_case_name(const ::testing::TestParamInfo<CodecCase>& info) {
+  const char* method = info.param.method == TileMethod::kSequential ? "Sequential" : "KdTree";
+  return std::string(method) + "_" + std::to_string(std::lround(info.param.precision * 1000)) +
+         "mm";
+}
+
+void PrintTo(const CodecCase& c, std::ostream* os) {
+  *os << codec_case_name(::testing::TestParamInfo<CodecCase>(c, 0));
+}
+
 class TileCodecError : public ::testing::TestWithParam<CodecCase> {};
 
 TEST_P(TileCodecError, EveryPointWithinThePrecision) {
@@ -155,7 +167,8 @@ INSTANTIATE_TEST_SUITE_P(Precisions, TileCodecError,
                          ::testing::Values(CodecCase{TileMethod::kSequential, 0.01},
                                            CodecCase{TileMethod::kKdTree, 0.01},
                                            CodecCase{TileMethod::kSequential, 0.001},
-                                           CodecCase{TileMethod::kKdTree, 0.05}));
+                                           CodecCase{TileMethod::kKdTree, 0.05}),
+                         codec_case_name);
 
 TEST(TileCodec, ExplicitStepKeepsGridPointsExactly) {
   // Points on a 0.01 grid relative to the origin, as LAS stores them.
