@@ -305,8 +305,8 @@ bool PointGrid::surface_normal(std::size_t i, Eigen::Vector3f& n) const {
 std::vector<std::uint32_t> PointGrid::sample(float spacing) const {
   std::vector<std::uint32_t> picked;
   if (!(spacing > 0.0f)) {
-    picked.resize(points_.size());
-    for (std::size_t i = 0; i < points_.size(); ++i) picked[i] = static_cast<std::uint32_t>(i);
+    picked.reserve(points_.size());
+    for (std::size_t i = 0; i < points_.size(); ++i) picked.push_back(static_cast<std::uint32_t>(i));
     return picked;
   }
   const float inv = 1.0f / spacing;
