@@ -1,9 +1,10 @@
 # libwaymark_core: algorithms and data. No network or server code here.
 #
-# waymark_cloud (cloud/ and common/) is the small, dependency-light part that
-# decodes outside bytes; the fuzz targets link only it.
+# waymark_cloud (cloud/, common/ and the pose-file parser) is the small,
+# dependency-light part that decodes outside bytes; the fuzz targets link only it.
 file(GLOB WAYMARK_CLOUD_SOURCES CONFIGURE_DEPENDS
      ${CMAKE_CURRENT_SOURCE_DIR}/cloud/*.cpp ${CMAKE_CURRENT_SOURCE_DIR}/common/*.cpp)
+list(APPEND WAYMARK_CLOUD_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/eval/trajectory.cpp)
 add_library(waymark_cloud STATIC ${WAYMARK_CLOUD_SOURCES})
 target_include_directories(waymark_cloud PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(waymark_cloud PUBLIC Eigen3::Eigen PRIVATE waymark_warnings)

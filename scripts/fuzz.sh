@@ -6,7 +6,7 @@ set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 build_dir="$root/build-fuzz"
 seconds="${FUZZ_SECONDS:-20}"
-targets=(kitti nclt pcd ply las tile cloud_blob)
+targets=(kitti nclt pcd ply las trajectory tile cloud_blob)
 export CCACHE_BASEDIR="$root" CCACHE_NOHASHDIR=1
 
 CC=clang CXX=clang++ cmake -S "$root" -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \

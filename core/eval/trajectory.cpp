@@ -49,6 +49,19 @@ bool to_rotation(const Eigen::Matrix3d& m, Eigen::Matrix3d& r) {
   return true;
 }
 
+// TUM files are read by people and by tools that expect fixed decimals; a
+// value too large for that (the fixed form would run to hundreds of digits)
+// is written exactly in the shortest round-trip form instead.
+std::string fixed_or_exact(double value, int decimals) {
+  char text[64];
+  if (std::abs(value) < 1e12) {
+    std::snprintf(text, sizeof text, "%.*f", decimals, value);
+  } else {
+    std::snprintf(text, sizeof text, "%.17g", value);
+  }
+  return text;
+}
+
 std::string where(const std::string& source, std::size_t line) {
   return source + ":" + std::to_string(line);
 }
@@ -118,26 +131,41 @@ Trajectory read_trajectory(const std::string& path, PoseFormat format) {
   return parse_trajectory(buffer.str(), format, path);
 }
 
+namespace {
+
+std::string kitti_line(const Pose& p) {
+  const Eigen::Matrix3d r = p.linear();
+  const Eigen::Vector3d t = p.translation();
+  char line[256];  // 12 numbers of at most 16 characters each in %.9e
+  std::snprintf(line, sizeof line, "%.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e\n",
+                r(0, 0), r(0, 1), r(0, 2), t.x(), r(1, 0), r(1, 1), r(1, 2), t.y(), r(2, 0),
+                r(2, 1), r(2, 2), t.z());
+  return line;
+}
+
+std::string tum_line(double stamp, const Pose& p) {
+  const Eigen::Quaterniond q(p.linear());
+  const Eigen::Vector3d t = p.translation();
+  std::string line = fixed_or_exact(stamp, 6);
+  for (const double v : {t.x(), t.y(), t.z(), q.x(), q.y(), q.z(), q.w()}) {
+    line += ' ';
+    line += fixed_or_exact(v, 9);
+  }
+  return line + '\n';
+}
+
+}  // namespace
+
 std::string format_trajectory(const Trajectory& trajectory, PoseFormat format) {
   std::string out;
-  char line[512];
   for (std::size_t i = 0; i < trajectory.poses.size(); ++i) {
-    const Pose& p = trajectory.poses[i];
-    const Eigen::Matrix3d r = p.linear();
-    const Eigen::Vector3d t = p.translation();
     if (format == PoseFormat::kKitti) {
-      std::snprintf(line, sizeof line,
-                    "%.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e\n", r(0, 0),
-                    r(0, 1), r(0, 2), t.x(), r(1, 0), r(1, 1), r(1, 2), t.y(), r(2, 0), r(2, 1),
-                    r(2, 2), t.z());
+      out += kitti_line(trajectory.poses[i]);
     } else {
-      const Eigen::Quaterniond q(r);
       const double stamp =
           i < trajectory.stamps.size() ? trajectory.stamps[i] : static_cast<double>(i);
-      std::snprintf(line, sizeof line, "%.6f %.9f %.9f %.9f %.9f %.9f %.9f %.9f\n", stamp, t.x(),
-                    t.y(), t.z(), q.x(), q.y(), q.z(), q.w());
+      out += tum_line(stamp, trajectory.poses[i]);
     }
-    out += line;
   }
   return out;
 }

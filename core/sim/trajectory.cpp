@@ -5,9 +5,9 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
-#include <sstream>
 
 #include "common/error.hpp"
+#include "eval/trajectory.hpp"
 #include "sim/random.hpp"
 
 namespace waymark::sim {
@@ -20,7 +20,6 @@ constexpr double kStep = 0.25;          // route sample spacing, metres
 constexpr double kVehicleMount = 1.73;  // KITTI's HDL-64E sits 1.73 m above the road
 constexpr double kWalkerMount = 1.4;
 constexpr double kBoatMount = 1.5;  // above the water
-constexpr std::size_t kMaxKittiPoses = 10'000'000;
 
 struct Dynamics {
   double cruise, lateral_accel, longitudinal_accel;
@@ -556,45 +555,9 @@ std::shared_ptr<HeightRaster> raster_from_route(const RoutePlan& plan) {
 }
 
 std::vector<Pose> read_kitti_poses(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw InputError(path, "cannot open KITTI pose file");
-  std::vector<Pose> poses;
-  std::string line;
-  std::size_t line_no = 0;
-  while (std::getline(in, line)) {
-    ++line_no;
-    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-    std::istringstream ls(line);
-    double v[12];
-    int n = 0;
-    while (n < 12 && ls >> v[n]) ++n;
-    std::string extra;
-    if (n != 12 || (ls >> extra)) {
-      throw InputError(path,
-                       "line " + std::to_string(line_no) + " is not 12 numbers (KITTI 3x4 pose)");
-    }
-    Pose p = Pose::Identity();
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 4; ++c) {
-        if (!std::isfinite(v[r * 4 + c])) {
-          throw InputError(path, "line " + std::to_string(line_no) + " has a non-finite number");
-        }
-        p.matrix()(r, c) = v[r * 4 + c];
-      }
-    }
-    // Re-orthonormalise: files carry 6-7 significant digits.
-    const Eigen::JacobiSVD<Eigen::Matrix3d> svd(p.linear(),
-                                                Eigen::ComputeFullU | Eigen::ComputeFullV);
-    Eigen::Matrix3d r = svd.matrixU() * svd.matrixV().transpose();
-    if (r.determinant() < 0) {
-      throw InputError(path, "line " + std::to_string(line_no) + " is not a rotation (reflection)");
-    }
-    p.linear() = r;
-    poses.push_back(p);
-    if (poses.size() > kMaxKittiPoses) throw InputError(path, "more than 10 million poses");
-  }
-  if (poses.empty()) throw InputError(path, "no poses in the file");
-  return poses;
+  const eval::Trajectory trajectory = eval::read_trajectory(path, eval::PoseFormat::kKitti);
+  if (trajectory.poses.empty()) throw InputError(path, "no poses in the file");
+  return trajectory.poses;
 }
 
 std::string kitti_pose_line(const Pose& pose) {

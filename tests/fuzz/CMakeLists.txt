@@ -1,7 +1,7 @@
 # Fuzz targets for every decoder of outside bytes.
 #   WAYMARK_FUZZ=ON (clang): real libFuzzer binaries, run by scripts/fuzz.sh.
 #   otherwise: the same targets linked with mutate_main.cpp, run by CTest.
-set(WAYMARK_FUZZ_TARGETS kitti nclt pcd ply las tile cloud_blob)
+set(WAYMARK_FUZZ_TARGETS kitti nclt pcd ply las trajectory tile cloud_blob)
 
 add_executable(fuzz_seeds seeds.cpp)
 target_link_libraries(fuzz_seeds PRIVATE waymark_cloud)

@@ -55,8 +55,9 @@ int main(int argc, char** argv) {
   }
   namespace io = waymark::io;
   const std::filesystem::path root = argv[1];
-  const auto small = sample_cloud(12, waymark::kIntensity | waymark::kRing | waymark::kTime |
-                                          waymark::kRgb | waymark::kLabel, 1);
+  const auto small = sample_cloud(
+      12, waymark::kIntensity | waymark::kRing | waymark::kTime | waymark::kRgb | waymark::kLabel,
+      1);
   const auto plain = sample_cloud(5, 0, 2);
   for (const char* enc : {"ascii", "binary", "binary_compressed"}) {
     seed(root / "pcd", std::string("small_") + enc + ".pcd",
@@ -74,5 +75,18 @@ int main(int argc, char** argv) {
   std::string nclt;
   for (int i = 0; i < 16; ++i) nclt += std::string("\x10\x4e\x20\x4e\x30\x4e\x05\x01", 8);
   write(root / "nclt", "small.bin", nclt);
+  // Pose files, as `waymark eval` and the simulator read them.
+  write(
+      root / "trajectory", "kitti.txt",
+      "1 0 0 0 0 1 0 0 0 0 1 0\n"
+      "9.99e-01 -3.4e-02 1.2e-03 0.51 3.4e-02 9.99e-01 -2.1e-03 -0.02 -1.1e-03 2.2e-03 1 1.0e-2\n");
+  write(root / "trajectory", "tum.txt",
+        "# timestamp tx ty tz qx qy qz qw\n"
+        "1305031102.175304 1.3405 0.6266 1.6575 0.6574 0.6126 -0.2949 -0.3248\n"
+        "1305031102.211214 1.3303 0.6256 1.6464 0.6579 0.6161 -0.2932 -0.3189\n");
+  write(root / "trajectory", "calib.txt",
+        "P0: 718.856 0 607.1928 0 0 718.856 185.2157 0 0 0 1 0\n"
+        "Tr: 4.27e-04 -9.999e-01 -8.08e-03 -1.198e-02 -7.21e-03 8.08e-03 -9.999e-01 -5.40e-02 "
+        "9.999e-01 4.85e-04 -7.21e-03 -2.92e-01\n");
   return 0;
 }

@@ -130,6 +130,23 @@ TEST(EvalTrajectory, KittiAndTumRoundTrip) {
   }
 }
 
+TEST(EvalTrajectory, HugeTumValuesSurviveTheRoundTrip) {
+  // A fixed-decimal TUM line of a 1e300 coordinate would be hundreds of
+  // characters; it must still be written whole and read back exactly.
+  Trajectory t;
+  t.poses.push_back(make_pose(1e300, -2.5e15, 0.125, 0.3));
+  t.stamps.push_back(4.0e13);
+  t.poses.push_back(make_pose(1.0, 2.0, 3.0, 0.0));
+  t.stamps.push_back(4.0e13 + 1);
+  const Trajectory back =
+      parse_trajectory(format_trajectory(t, PoseFormat::kTum), PoseFormat::kTum, "memory");
+  ASSERT_EQ(back.size(), 2u);
+  EXPECT_EQ(back.poses[0].translation().x(), 1e300);
+  EXPECT_EQ(back.poses[0].translation().y(), -2.5e15);
+  EXPECT_EQ(back.stamps[1], 4.0e13 + 1);
+  EXPECT_TRUE(back.poses[1].matrix().isApprox(t.poses[1].matrix(), 1e-8));
+}
+
 TEST(EvalTrajectory, BadLinesNameTheLine) {
   const std::string good = "1 0 0 0 0 1 0 0 0 0 1 0\n";
   try {
