@@ -1,9 +1,10 @@
 #include "eval/metrics.hpp"
 
-#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+
+#include "common/point_fit.hpp"
 
 namespace waymark::eval {
 
@@ -70,23 +71,21 @@ Pose align_rigid(const std::vector<Eigen::Vector3d>& src, const std::vector<Eige
   Pose t = Pose::Identity();
   const std::size_t n = std::min(src.size(), dst.size());
   if (n == 0) return t;
-  Eigen::Vector3d cs = Eigen::Vector3d::Zero();
-  Eigen::Vector3d cd = Eigen::Vector3d::Zero();
+  PointFit fit;
+  Eigen::Vector3d shift = Eigen::Vector3d::Zero();
   for (std::size_t i = 0; i < n; ++i) {
-    cs += src[i];
-    cd += dst[i];
+    fit.add(src[i], dst[i]);
+    shift += dst[i] - src[i];
   }
-  cs /= static_cast<double>(n);
-  cd /= static_cast<double>(n);
-  if (n >= 3) {
-    Eigen::Matrix3d cross = Eigen::Matrix3d::Zero();
-    for (std::size_t i = 0; i < n; ++i) cross += (dst[i] - cd) * (src[i] - cs).transpose();
-    const Eigen::JacobiSVD<Eigen::Matrix3d> svd(cross, Eigen::ComputeFullU | Eigen::ComputeFullV);
-    Eigen::Matrix3d fix = Eigen::Matrix3d::Identity();
-    if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0) fix(2, 2) = -1.0;
-    t.linear() = svd.matrixU() * fix * svd.matrixV().transpose();
+  Eigen::Matrix3d rotation;
+  Eigen::Vector3d translation;
+  if (fit.rigid(rotation, translation)) {
+    t.linear() = rotation;
+    t.translation() = translation;
+  } else {
+    // Too few or collinear positions fix no rotation: align the centroids.
+    t.translation() = shift / static_cast<double>(n);
   }
-  t.translation() = cd - t.linear() * cs;
   return t;
 }
 
