@@ -61,7 +61,7 @@ KittiError kitti_relative_error(const std::vector<Pose>& gt, const std::vector<P
     }
   }
   if (result.segments == 0) return result;
-  const double count = static_cast<double>(result.segments);
+  const auto count = static_cast<double>(result.segments);
   result.t_rel_pct = 100.0 * t_sum / count;
   result.r_rel_deg_per_100m = (r_sum / count) * 180.0 / std::numbers::pi * 100.0;
   return result;
@@ -96,8 +96,8 @@ AbsoluteError absolute_trajectory_error(const std::vector<Pose>& gt, const std::
   std::vector<Eigen::Vector3d> src;
   std::vector<Eigen::Vector3d> dst;
   for (std::size_t i = 0; i < n; ++i) {
-    src.push_back(est[i].translation());
-    dst.push_back(gt[i].translation());
+    src.emplace_back(est[i].translation());
+    dst.emplace_back(gt[i].translation());
   }
   result.alignment = align_rigid(src, dst);
   double sum = 0.0;

@@ -40,7 +40,7 @@ void filter_points(TilePoints& points, const ExportFilter& filter) {
                 (p.array() <= filter.bbox->max.array()).all();
     }
     if (keep[i] && !sessions.empty() && points.has_session)
-      keep[i] = sessions.count(points.session[i]) > 0;
+      keep[i] = sessions.contains(points.session[i]);
   }
   if (points.has_session) {
     std::size_t out = 0;
@@ -117,7 +117,7 @@ void export_from_keyframes(MapStore& store, const MapInfo& map, const ExportFilt
   tiles::KeyframeCache cache(store, grid, 64);
   std::map<CellKey, std::vector<KeyframeId>> contributors;
   for (const KeyframeMeta& k : store.list_keyframes(map.id, range)) {
-    if (!sessions.empty() && !sessions.count(k.session)) continue;
+    if (!sessions.empty() && !sessions.contains(k.session)) continue;
     // A tiled keyframe's recorded cells are current; a moved one is placed anew.
     const std::vector<CellKey> cells = k.tiled ? store.keyframe_cells(k.id) : cache.get(k.id).cells;
     for (const CellKey& c : cells) {
@@ -177,7 +177,7 @@ Vec3d detail::ExportContext::output_position(const Vec3d& map_point) const {
   return Vec3d(u.easting_m, u.northing_m, u.h_m);
 }
 
-void detail::ExportWriter::add_stored(const TileMeta&, std::string_view) {
+void detail::ExportWriter::add_stored(const TileMeta& /*meta*/, std::string_view /*bytes*/) {
   throw std::logic_error("this export writer does not take stored tiles");
 }
 

@@ -55,7 +55,8 @@ GnssSimulator::Sky GnssSimulator::probe_sky(const Eigen::Vector3d& enu, const Sc
       sky.zenith_blocked = true;
     }
   }
-  double blocked = 0.0, total = 0.0;
+  double blocked = 0.0;
+  double total = 0.0;
   for (int e = 0; e < 2; ++e) {
     const double el = kElevationsDeg[e] * M_PI / 180.0;
     for (int k = 0; k < kAzimuths; ++k) {
@@ -112,8 +113,8 @@ std::optional<GnssFix> GnssSimulator::fix(double t, const Eigen::Vector3d& enu,
   Eigen::Vector3d error = inflate * bias;
   for (int i = 0; i < 3; ++i) error[i] += inflate * model.white_sigma[i] * rng.normal();
   if (rng.chance(outlier_chance)) {
-    const double a = rng.uniform(0, 2 * M_PI),
-                 m = rng.uniform(outlier_range.x(), outlier_range.y());
+    const double a = rng.uniform(0, 2 * M_PI);
+    const double m = rng.uniform(outlier_range.x(), outlier_range.y());
     error += Eigen::Vector3d(m * std::cos(a), m * std::sin(a), rng.uniform(-0.4, 0.4) * m);
     f.truth_outlier = true;
     ++outliers_;

@@ -46,7 +46,7 @@ class Rng {
   bool chance(double p) { return uniform() < p; }
   // Uniform integer in [lo, hi].
   int integer(int lo, int hi) {
-    const auto span = static_cast<std::uint64_t>(hi - lo + 1);
+    const auto span = static_cast<std::uint64_t>(static_cast<std::int64_t>(hi) - lo + 1);
     return lo + static_cast<int>(next() % span);
   }
   // Standard normal (Box-Muller; one value per call keeps the stream simple).
