@@ -13,7 +13,7 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 option(WAYMARK_BUILD_TESTS "Build the test suite" ON)
 option(WAYMARK_BUILD_BENCH "Build the benchmarks under bench/" ON)
 option(WAYMARK_BUILD_SERVER "Build waymarkd and the gRPC API" ON)
-option(WAYMARK_WITH_POSTGRES "Build the PostgreSQL map store backend" OFF)
+option(WAYMARK_WITH_POSTGRES "Build the PostgreSQL map store backend (libpq)" ON)
 option(WAYMARK_FUZZ "Build fuzz targets with libFuzzer (needs clang)" OFF)
 set(WAYMARK_SANITIZE "" CACHE STRING "Sanitizers to build with, e.g. address,undefined")
 

@@ -3,6 +3,9 @@ find_package(Threads REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3.10 REQUIRED)
 find_package(SQLite3 REQUIRED)
+if(WAYMARK_WITH_POSTGRES)
+  find_package(PostgreSQL REQUIRED)  # libpq-dev
+endif()
 find_package(Ceres REQUIRED)
 find_package(draco REQUIRED)
 

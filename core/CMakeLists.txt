@@ -19,6 +19,9 @@ target_link_libraries(waymark_store_codecs PUBLIC waymark_cloud PRIVATE waymark_
 
 file(GLOB_RECURSE WAYMARK_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 list(REMOVE_ITEM WAYMARK_CORE_SOURCES ${WAYMARK_CLOUD_SOURCES} ${WAYMARK_STORE_CODEC_SOURCES})
+if(NOT WAYMARK_WITH_POSTGRES)
+  list(REMOVE_ITEM WAYMARK_CORE_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/store/postgres_store.cpp)
+endif()
 add_library(waymark_core STATIC ${WAYMARK_CORE_SOURCES})
 target_include_directories(waymark_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(waymark_core
@@ -26,3 +29,8 @@ target_link_libraries(waymark_core
   PRIVATE waymark_warnings nlohmann_json::nlohmann_json waymark_geographiclib waymark_pcl)
 # The map store (SQLite) and the tile codec (Draco) stay private to core.
 target_link_libraries(waymark_core PRIVATE SQLite::SQLite3 draco::draco)
+if(WAYMARK_WITH_POSTGRES)
+  # libpq, for the shared store; the server binaries are only for its tests.
+  target_link_libraries(waymark_core PRIVATE PostgreSQL::PostgreSQL)
+  set_source_files_properties(store/open_store.cpp PROPERTIES COMPILE_DEFINITIONS WAYMARK_WITH_POSTGRES=1)
+endif()

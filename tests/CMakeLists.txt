@@ -11,4 +11,24 @@ target_compile_definitions(waymark_tests PRIVATE
   WAYMARK_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
   WAYMARK_CLI_PATH="$<TARGET_FILE:waymark>")
 add_dependencies(waymark_tests waymark)
-gtest_discover_tests(waymark_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+if(WAYMARK_WITH_POSTGRES)
+  target_link_libraries(waymark_tests PRIVATE PostgreSQL::PostgreSQL)
+else()
+  list(FILTER WAYMARK_UNIT_TESTS EXCLUDE REGEX "(postgres_server|test_map_store_postgres)\\.cpp$")
+  set_property(TARGET waymark_tests PROPERTY SOURCES ${WAYMARK_UNIT_TESTS})
+endif()
+gtest_discover_tests(waymark_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "-Postgres*"
+                     PROPERTIES TIMEOUT 300)
+
+# The PostgreSQL store tests share one throwaway server, started and stopped
+# around them by a CTest fixture (tests/tools/pg_temp.sh; Unix socket only).
+if(WAYMARK_WITH_POSTGRES)
+  set(pg_state ${CMAKE_CURRENT_BINARY_DIR}/postgres-server)
+  add_test(NAME postgres.start COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/tools/pg_temp.sh start ${pg_state})
+  add_test(NAME postgres.stop COMMAND sh ${CMAKE_CURRENT_SOURCE_DIR}/tools/pg_temp.sh stop ${pg_state})
+  set_tests_properties(postgres.start PROPERTIES FIXTURES_SETUP postgres TIMEOUT 120)
+  set_tests_properties(postgres.stop PROPERTIES FIXTURES_CLEANUP postgres TIMEOUT 120)
+  gtest_discover_tests(waymark_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "Postgres*"
+                       PROPERTIES TIMEOUT 300 FIXTURES_REQUIRED postgres
+                       ENVIRONMENT WAYMARK_TEST_POSTGRES=${pg_state})
+endif()

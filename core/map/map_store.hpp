@@ -122,7 +122,8 @@ struct StoreOptions {
   bool sync_every_commit = true;
 };
 
-// Opens a store from a URI: "sqlite:PATH" or a plain path (SQLite).
+// Opens a store from a URI: "sqlite:PATH" or a plain path (SQLite), or a
+// "postgresql://..." libpq URI (PostgreSQL, when built with it).
 // Throws InputError for an unknown scheme or a store that cannot be opened.
 std::unique_ptr<MapStore> open_map_store(const std::string& uri, const StoreOptions& options = {});
 

@@ -4,13 +4,20 @@
 #include "common/error.hpp"
 #include "map/map_store.hpp"
 #include "store/sqlite_store.hpp"
+#ifdef WAYMARK_WITH_POSTGRES
+#include "store/postgres_store.hpp"
+#endif
 
 namespace waymark::map {
 
 std::unique_ptr<MapStore> open_map_store(const std::string& uri, const StoreOptions& options) {
   const std::string_view text(uri);
   if (text.rfind("postgresql://", 0) == 0 || text.rfind("postgres://", 0) == 0) {
+#ifdef WAYMARK_WITH_POSTGRES
+    return std::make_unique<store::PostgresStore>(uri, options);
+#else
     throw InputError(uri, "the PostgreSQL store backend is not part of this build");
+#endif
   }
   std::string path = uri;
   if (text.rfind("sqlite:", 0) == 0) path = uri.substr(7);

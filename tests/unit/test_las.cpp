@@ -627,7 +627,7 @@ TEST(LasCheck, PythonReaderReadsExtraBytes) {
   writer.open(path, options);
   const PointCloud a = make_cloud(300, {700000.0, 4500000.0, 300.0}, 3);
   std::vector<std::uint32_t> extra;
-  for (std::size_t i = 0; i < a.size(); ++i) extra.insert(extra.end(), {7u, 1000u + 2 * i});
+  for (std::uint32_t i = 0; i < a.size(); ++i) extra.insert(extra.end(), {7u, 1000u + 2 * i});
   writer.write(a, extra);
   writer.write(make_cloud(20, {700010.0, 4500000.0, 300.0}, 4));  // zeros in the extra fields
   EXPECT_THROW(writer.write(a, std::vector<std::uint32_t>(3)), std::invalid_argument);

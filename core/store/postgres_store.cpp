@@ -1,0 +1,756 @@
+#include "store/postgres_store.hpp"
+
+#include <libpq-fe.h>
+
+#include <bit>
+#include <cmath>
+#include <cstring>
+#include <set>
+#include <stdexcept>
+
+#include "common/error.hpp"
+#include "map/cloud_blob.hpp"
+#include "store/row_codec.hpp"
+
+namespace waymark::store {
+
+using namespace waymark::map;
+
+namespace {
+
+// Every integer column is BIGINT and every real DOUBLE PRECISION, so that
+// binary results always carry 8 bytes of a known type.
+constexpr const char* kSchema[] = {
+    "CREATE TABLE waymark_schema (version BIGINT NOT NULL, application TEXT NOT NULL)",
+    "CREATE TABLE maps (id BIGSERIAL PRIMARY KEY, name TEXT NOT NULL UNIQUE,"
+    " version BIGINT NOT NULL, origin_lat DOUBLE PRECISION, origin_lon DOUBLE PRECISION,"
+    " origin_h DOUBLE PRECISION, tile_edge DOUBLE PRECISION NOT NULL,"
+    " tile_precision DOUBLE PRECISION NOT NULL, lod TEXT NOT NULL)",
+    "CREATE TABLE sessions (id BIGSERIAL PRIMARY KEY,"
+    " map_id BIGINT NOT NULL REFERENCES maps(id) ON DELETE CASCADE,"
+    " name TEXT NOT NULL, sensor TEXT NOT NULL)",
+    "CREATE INDEX sessions_by_map ON sessions(map_id)",
+    "CREATE TABLE keyframes (id BIGSERIAL PRIMARY KEY,"
+    " session_id BIGINT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,"
+    " map_id BIGINT NOT NULL, sequence BIGINT NOT NULL, timestamp DOUBLE PRECISION NOT NULL,"
+    " pose BYTEA NOT NULL, points BIGINT NOT NULL, cloud BYTEA NOT NULL,"
+    " descriptors BYTEA NOT NULL, gnss BYTEA NOT NULL, tiled BIGINT NOT NULL DEFAULT 0)",
+    "CREATE INDEX keyframes_by_map ON keyframes(map_id, timestamp)",
+    "CREATE INDEX keyframes_untiled ON keyframes(map_id) WHERE tiled = 0",
+    "CREATE TABLE scans (session_id BIGINT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,"
+    " sequence BIGINT NOT NULL, timestamp DOUBLE PRECISION NOT NULL,"
+    " keyframe_id BIGINT NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+    " pose BYTEA NOT NULL, PRIMARY KEY (session_id, sequence))",
+    "CREATE TABLE edges (id BIGSERIAL PRIMARY KEY, map_id BIGINT NOT NULL,"
+    " from_kf BIGINT NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+    " to_kf BIGINT NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+    " kind BIGINT NOT NULL, transform BYTEA NOT NULL, information BYTEA NOT NULL)",
+    "CREATE INDEX edges_by_map ON edges(map_id)",
+    "CREATE TABLE tiles (map_id BIGINT NOT NULL REFERENCES maps(id) ON DELETE CASCADE,"
+    " tile_key BIGINT NOT NULL, version BIGINT NOT NULL, points BIGINT NOT NULL,"
+    " data BYTEA NOT NULL, PRIMARY KEY (map_id, tile_key))",
+    "CREATE TABLE keyframe_cells ("
+    " keyframe_id BIGINT NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+    " map_id BIGINT NOT NULL, cell BIGINT NOT NULL, PRIMARY KEY (keyframe_id, cell))",
+    "CREATE INDEX keyframe_cells_by_cell ON keyframe_cells(map_id, cell)",
+};
+
+// Serialises schema creation between processes opening one database.
+constexpr std::int64_t kSchemaLockKey = 0x574D524B;  // 'WMRK'
+
+// PostgreSQL type OIDs of the binary parameters we send.
+constexpr Oid kInt8 = 20;
+constexpr Oid kText = 25;
+constexpr Oid kFloat8 = 701;
+constexpr Oid kBytea = 17;
+
+// Network byte order, as the binary protocol wants it.
+std::uint64_t to_big_endian(std::uint64_t v) {
+  if constexpr (std::endian::native == std::endian::little) return __builtin_bswap64(v);
+  return v;
+}
+
+// The URI without a password, for messages.
+std::string redacted(const std::string& uri) {
+  const std::size_t scheme = uri.find("://");
+  const std::size_t at = uri.find('@');
+  if (scheme == std::string::npos || at == std::string::npos || at < scheme) return uri;
+  const std::size_t colon = uri.find(':', scheme + 3);
+  if (colon == std::string::npos || colon > at) return uri;
+  return uri.substr(0, colon) + ":***" + uri.substr(at);
+}
+
+// Binary parameters of one statement; values are owned here.
+class Params {
+ public:
+  Params& add(std::int64_t v) { return add_word(std::bit_cast<std::uint64_t>(v), kInt8); }
+  Params& add(double v) { return add_word(std::bit_cast<std::uint64_t>(v), kFloat8); }
+  Params& add_text(std::string_view v) { return add_bytes_of(v, kText); }
+  Params& add_bytes(std::string_view v) { return add_bytes_of(v, kBytea); }
+  Params& add_null_int() {
+    values_.emplace_back();
+    types_.push_back(kInt8);
+    null_.push_back(true);
+    return *this;
+  }
+
+  int size() const { return static_cast<int>(values_.size()); }
+  const Oid* types() const { return types_.data(); }
+  // Pointers into values_; valid until the next add.
+  std::vector<const char*> pointers() const {
+    std::vector<const char*> p;
+    for (std::size_t i = 0; i < values_.size(); ++i)
+      p.push_back(null_[i] ? nullptr : values_[i].data());
+    return p;
+  }
+  std::vector<int> lengths() const {
+    std::vector<int> n;
+    for (const std::string& v : values_) n.push_back(static_cast<int>(v.size()));
+    return n;
+  }
+
+ private:
+  Params& add_word(std::uint64_t bits, Oid type) {
+    const std::uint64_t big = to_big_endian(bits);
+    values_.emplace_back(reinterpret_cast<const char*>(&big), sizeof big);
+    types_.push_back(type);
+    null_.push_back(false);
+    return *this;
+  }
+  Params& add_bytes_of(std::string_view v, Oid type) {
+    if (v.size() > static_cast<std::size_t>(std::numeric_limits<int>::max())) {
+      throw InputError("postgres",
+                       "a value of " + std::to_string(v.size()) + " bytes is too large");
+    }
+    values_.emplace_back(v);
+    types_.push_back(type);
+    null_.push_back(false);
+    return *this;
+  }
+
+  std::vector<std::string> values_;
+  std::vector<Oid> types_;
+  std::vector<bool> null_;
+};
+
+// A binary result; columns are read by the types the schema gives them.
+class Result {
+ public:
+  Result(PGresult* result, std::string source) : result_(result), source_(std::move(source)) {}
+  ~Result() { PQclear(result_); }
+  Result(Result&& other) noexcept : result_(other.result_), source_(std::move(other.source_)) {
+    other.result_ = nullptr;
+  }
+  Result(const Result&) = delete;
+  Result& operator=(const Result&) = delete;
+  Result& operator=(Result&&) = delete;
+
+  int rows() const { return PQntuples(result_); }
+  // Rows changed by an UPDATE or DELETE.
+  long changed() const { return std::strtol(PQcmdTuples(result_), nullptr, 10); }
+  bool is_null(int r, int c) const { return PQgetisnull(result_, r, c) != 0; }
+  std::int64_t integer(int r, int c) const { return std::bit_cast<std::int64_t>(word(r, c)); }
+  double real(int r, int c) const { return std::bit_cast<double>(word(r, c)); }
+  std::string_view bytes(int r, int c) const {
+    return {PQgetvalue(result_, r, c), static_cast<std::size_t>(PQgetlength(result_, r, c))};
+  }
+  std::string text(int r, int c) const { return std::string(bytes(r, c)); }
+
+ private:
+  std::uint64_t word(int r, int c) const {
+    if (PQgetlength(result_, r, c) != 8) {
+      throw InputError(source_, "corrupt store: column " + std::to_string(c) + " is not 8 bytes");
+    }
+    std::uint64_t big = 0;
+    std::memcpy(&big, PQgetvalue(result_, r, c), sizeof big);
+    return to_big_endian(big);
+  }
+
+  PGresult* result_;
+  std::string source_;
+};
+
+struct Connection {
+  PGconn* db = nullptr;
+  std::string location;  // the URI without its password
+  int depth = 0;         // transaction nesting
+
+  ~Connection() {
+    if (db != nullptr) PQfinish(db);
+  }
+
+  [[noreturn]] void fail(const std::string& what) const {
+    std::string message = db ? PQerrorMessage(db) : "no connection";
+    while (!message.empty() && (message.back() == '\n' || message.back() == ' '))
+      message.pop_back();
+    throw InputError(location, what + ": " + message);
+  }
+
+  Result run(const char* sql, const Params& params = {}) {
+    const std::vector<const char*> values = params.pointers();
+    const std::vector<int> lengths = params.lengths();
+    const std::vector<int> formats(static_cast<std::size_t>(params.size()), 1);
+    PGresult* r = PQexecParams(db, sql, params.size(), params.types(), values.data(),
+                               lengths.data(), formats.data(), /*resultFormat=*/1);
+    const ExecStatusType status = r ? PQresultStatus(r) : PGRES_FATAL_ERROR;
+    if (status != PGRES_COMMAND_OK && status != PGRES_TUPLES_OK) {
+      std::string message = r ? PQresultErrorMessage(r) : PQerrorMessage(db);
+      PQclear(r);
+      while (!message.empty() && message.back() == '\n') message.pop_back();
+      throw InputError(location,
+                       "PostgreSQL: " + message + " (in: " + std::string(sql).substr(0, 60) + ")");
+    }
+    return Result(r, location);
+  }
+
+  void exec(const std::string& sql) { run(sql.c_str()); }
+
+  void begin() {
+    exec(depth == 0 ? std::string("BEGIN") : "SAVEPOINT wm" + std::to_string(depth));
+    ++depth;
+  }
+
+  void commit() {
+    if (depth == 0) throw std::logic_error("MapStore::commit without begin");
+    --depth;
+    if (depth > 0) {
+      exec("RELEASE SAVEPOINT wm" + std::to_string(depth));
+      return;
+    }
+    try {
+      exec("COMMIT");
+    } catch (...) {
+      rollback_quietly();
+      throw;
+    }
+  }
+
+  void rollback() {
+    if (depth == 0) throw std::logic_error("MapStore::rollback without begin");
+    --depth;
+    if (depth > 0) {
+      const std::string name = "wm" + std::to_string(depth);
+      exec("ROLLBACK TO SAVEPOINT " + name);
+      exec("RELEASE SAVEPOINT " + name);
+    } else {
+      exec("ROLLBACK");
+    }
+  }
+
+  void rollback_quietly() {
+    if (PQtransactionStatus(db) != PQTRANS_IDLE) PQclear(PQexec(db, "ROLLBACK"));
+  }
+};
+
+// Runs a store method as one transaction (a savepoint when nested).
+class WriteScope {
+ public:
+  explicit WriteScope(Connection& c) : c_(c) { c_.begin(); }
+  ~WriteScope() {
+    if (!done_) {
+      try {
+        c_.rollback();
+      } catch (...) {
+        // Already failing; the original exception is the one to report.
+      }
+    }
+  }
+  WriteScope(const WriteScope&) = delete;
+  WriteScope& operator=(const WriteScope&) = delete;
+  void commit() {
+    done_ = true;
+    c_.commit();
+  }
+
+ private:
+  Connection& c_;
+  bool done_ = false;
+};
+
+// The row lock this takes on the map also orders concurrent writers of one
+// map (replicas), so versions never repeat.
+std::int64_t bump_version(Connection& c, MapId map) {
+  Result r = c.run("UPDATE maps SET version = version + 1 WHERE id = $1 RETURNING version",
+                   Params().add(map));
+  if (r.rows() == 0) throw InputError(c.location, "no map with id " + std::to_string(map));
+  return r.integer(0, 0);
+}
+
+constexpr const char* kMapColumns =
+    "SELECT id, name, version, origin_lat, origin_lon, origin_h, tile_edge, tile_precision, lod"
+    " FROM maps";
+
+MapInfo read_map_row(const Result& r, int row, const std::string& source) {
+  MapInfo m;
+  m.id = r.integer(row, 0);
+  m.name = r.text(row, 1);
+  m.version = r.integer(row, 2);
+  if (!r.is_null(row, 3)) m.origin = geo::Geodetic{r.real(row, 3), r.real(row, 4), r.real(row, 5)};
+  m.tiling.tile_edge_m = r.real(row, 6);
+  m.tiling.precision_m = r.real(row, 7);
+  m.tiling.lod = parse_lod(r.text(row, 8), source);
+  check_tiling_config(m.tiling, source + ": map '" + m.name + "'");
+  return m;
+}
+
+MapId owner_map(Connection& c, const char* sql, std::int64_t id, const char* what) {
+  Result r = c.run(sql, Params().add(id));
+  if (r.rows() == 0)
+    throw InputError(c.location, std::string("no ") + what + " with id " + std::to_string(id));
+  return r.integer(0, 0);
+}
+
+MapId session_map(Connection& c, SessionId session) {
+  return owner_map(c, "SELECT map_id FROM sessions WHERE id = $1", session, "session");
+}
+
+MapId keyframe_map(Connection& c, KeyframeId keyframe) {
+  return owner_map(c, "SELECT map_id FROM keyframes WHERE id = $1", keyframe, "keyframe");
+}
+
+void require_map(Connection& c, MapId map) {
+  owner_map(c, "SELECT id FROM maps WHERE id = $1", map, "map");
+}
+
+bool has_schema_table(Connection& c) {
+  Result r = c.run("SELECT to_regclass('waymark_schema') IS NOT NULL");
+  // A boolean in binary is one byte.
+  return r.rows() == 1 && r.bytes(0, 0) == std::string_view("\x01", 1);
+}
+
+// Opening: refuse a database holding another version of the schema, create
+// the schema in an empty one.
+void check_or_create_schema(Connection& c, const StoreOptions& options) {
+  if (!has_schema_table(c)) {
+    if (!options.create) throw InputError(c.location, "no waymark store in this database");
+    WriteScope scope(c);
+    c.run("SELECT pg_advisory_xact_lock($1)", Params().add(kSchemaLockKey));
+    if (!has_schema_table(c)) {  // another process may have created it meanwhile
+      for (const char* sql : kSchema) c.exec(sql);
+      c.run("INSERT INTO waymark_schema (version, application) VALUES ($1, 'waymark')",
+            Params().add(std::int64_t{kPostgresSchemaVersion}));
+    }
+    scope.commit();
+  }
+  Result r = c.run("SELECT version, application FROM waymark_schema");
+  if (r.rows() != 1 || r.text(0, 1) != "waymark") {
+    throw InputError(c.location, "not a waymark store: the schema table is not ours");
+  }
+  const std::int64_t version = r.integer(0, 0);
+  if (version != kPostgresSchemaVersion) {
+    throw InputError(c.location, "store schema version " + std::to_string(version) +
+                                     ", this build reads version " +
+                                     std::to_string(kPostgresSchemaVersion));
+  }
+}
+
+}  // namespace
+
+// ---- PostgresStore --------------------------------------------------------
+
+struct PostgresStore::Impl : Connection {};
+
+PostgresStore::PostgresStore(const std::string& uri, const StoreOptions& options)
+    : impl_(std::make_unique<Impl>()) {
+  impl_->location = redacted(uri);
+  impl_->db = PQconnectdb(uri.c_str());
+  if (impl_->db == nullptr || PQstatus(impl_->db) != CONNECTION_OK) {
+    impl_->fail("cannot connect to the store");
+  }
+  // Quiet notices (e.g. "relation exists") instead of printing to stderr.
+  PQsetNoticeProcessor(
+      impl_->db, [](void*, const char*) {}, nullptr);
+  impl_->exec(options.sync_every_commit ? "SET synchronous_commit = on"
+                                        : "SET synchronous_commit = off");
+  check_or_create_schema(*impl_, options);
+}
+
+PostgresStore::~PostgresStore() = default;
+
+std::string PostgresStore::location() const {
+  return impl_->location;
+}
+
+void PostgresStore::begin() {
+  impl_->begin();
+}
+void PostgresStore::commit() {
+  impl_->commit();
+}
+void PostgresStore::rollback() {
+  impl_->rollback();
+}
+
+MapInfo PostgresStore::create_map(const std::string& name, const TilingConfig& tiling) {
+  if (name.empty()) throw InputError(impl_->location, "a map needs a name");
+  check_tiling_config(tiling, impl_->location + ": map '" + name + "'");
+  WriteScope scope(*impl_);
+  if (find_map(name)) throw InputError(impl_->location, "a map named '" + name + "' exists");
+  Result r = impl_->run(
+      "INSERT INTO maps (name, version, tile_edge, tile_precision, lod)"
+      " VALUES ($1, 1, $2, $3, $4) RETURNING id",
+      Params()
+          .add_text(name)
+          .add(tiling.tile_edge_m)
+          .add(tiling.precision_m)
+          .add_text(lod_text(tiling.lod)));
+  const MapId id = r.integer(0, 0);
+  scope.commit();
+  return get_map(id);
+}
+
+std::optional<MapInfo> PostgresStore::find_map(const std::string& name) {
+  Result r =
+      impl_->run((std::string(kMapColumns) + " WHERE name = $1").c_str(), Params().add_text(name));
+  if (r.rows() == 0) return std::nullopt;
+  return read_map_row(r, 0, impl_->location);
+}
+
+MapInfo PostgresStore::get_map(MapId map) {
+  Result r = impl_->run((std::string(kMapColumns) + " WHERE id = $1").c_str(), Params().add(map));
+  if (r.rows() == 0) throw InputError(impl_->location, "no map with id " + std::to_string(map));
+  return read_map_row(r, 0, impl_->location);
+}
+
+std::vector<MapInfo> PostgresStore::list_maps() {
+  Result r = impl_->run((std::string(kMapColumns) + " ORDER BY id").c_str());
+  std::vector<MapInfo> maps;
+  for (int i = 0; i < r.rows(); ++i) maps.push_back(read_map_row(r, i, impl_->location));
+  return maps;
+}
+
+void PostgresStore::set_geodetic_origin(MapId map, const geo::Geodetic& origin) {
+  if (!std::isfinite(origin.lat_deg) || !std::isfinite(origin.lon_deg) ||
+      !std::isfinite(origin.h_m) || std::abs(origin.lat_deg) > 90.0 ||
+      std::abs(origin.lon_deg) > 180.0) {
+    throw InputError(impl_->location, "geodetic origin out of range");
+  }
+  WriteScope scope(*impl_);
+  impl_->run("UPDATE maps SET origin_lat = $1, origin_lon = $2, origin_h = $3 WHERE id = $4",
+             Params().add(origin.lat_deg).add(origin.lon_deg).add(origin.h_m).add(map));
+  bump_version(*impl_, map);
+  scope.commit();
+}
+
+SessionInfo PostgresStore::create_session(MapId map, const std::string& name,
+                                          const std::string& sensor) {
+  WriteScope scope(*impl_);
+  require_map(*impl_, map);
+  Result r =
+      impl_->run("INSERT INTO sessions (map_id, name, sensor) VALUES ($1, $2, $3) RETURNING id",
+                 Params().add(map).add_text(name).add_text(sensor));
+  const SessionInfo info{r.integer(0, 0), map, name, sensor};
+  bump_version(*impl_, map);
+  scope.commit();
+  return info;
+}
+
+SessionInfo PostgresStore::get_session(SessionId session) {
+  Result r = impl_->run("SELECT id, map_id, name, sensor FROM sessions WHERE id = $1",
+                        Params().add(session));
+  if (r.rows() == 0) {
+    throw InputError(impl_->location, "no session with id " + std::to_string(session));
+  }
+  return {r.integer(0, 0), r.integer(0, 1), r.text(0, 2), r.text(0, 3)};
+}
+
+std::vector<SessionInfo> PostgresStore::list_sessions(MapId map) {
+  Result r =
+      impl_->run("SELECT id, map_id, name, sensor FROM sessions WHERE map_id = $1 ORDER BY id",
+                 Params().add(map));
+  std::vector<SessionInfo> out;
+  for (int i = 0; i < r.rows(); ++i) {
+    out.push_back({r.integer(i, 0), r.integer(i, 1), r.text(i, 2), r.text(i, 3)});
+  }
+  return out;
+}
+
+KeyframeId PostgresStore::add_keyframe(const Keyframe& keyframe) {
+  check_pose(keyframe.pose, impl_->location + ": keyframe");
+  if (!std::isfinite(keyframe.timestamp)) {
+    throw InputError(impl_->location, "keyframe timestamp is not finite");
+  }
+  const std::string cloud = encode_cloud_blob(keyframe.cloud);
+  WriteScope scope(*impl_);
+  const MapId map = session_map(*impl_, keyframe.session);
+  Result r = impl_->run(
+      "INSERT INTO keyframes (session_id, map_id, sequence, timestamp, pose, points, cloud,"
+      " descriptors, gnss, tiled) VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, 0) RETURNING id",
+      Params()
+          .add(keyframe.session)
+          .add(map)
+          .add(keyframe.sequence)
+          .add(keyframe.timestamp)
+          .add_bytes(pose_blob(keyframe.pose))
+          .add(static_cast<std::int64_t>(keyframe.cloud.size()))
+          .add_bytes(cloud)
+          .add_bytes(keyframe.descriptors)
+          .add_bytes(gnss_blob(keyframe.gnss)));
+  const KeyframeId id = r.integer(0, 0);
+  bump_version(*impl_, map);
+  scope.commit();
+  return id;
+}
+
+Keyframe PostgresStore::get_keyframe(KeyframeId keyframe) {
+  Result r = impl_->run(
+      "SELECT session_id, sequence, timestamp, pose, cloud, descriptors, gnss"
+      " FROM keyframes WHERE id = $1",
+      Params().add(keyframe));
+  if (r.rows() == 0) {
+    throw InputError(impl_->location, "no keyframe with id " + std::to_string(keyframe));
+  }
+  const std::string source = impl_->location + ": keyframe " + std::to_string(keyframe);
+  Keyframe k;
+  k.id = keyframe;
+  k.session = r.integer(0, 0);
+  k.sequence = r.integer(0, 1);
+  k.timestamp = r.real(0, 2);
+  k.pose = blob_pose(r.bytes(0, 3), source);
+  k.cloud = decode_cloud_blob(r.bytes(0, 4), source);
+  k.descriptors = std::string(r.bytes(0, 5));
+  k.gnss = blob_gnss(r.bytes(0, 6), source);
+  return k;
+}
+
+std::vector<KeyframeMeta> PostgresStore::list_keyframes(MapId map, const KeyframeFilter& filter) {
+  Params params;
+  params.add(map);
+  if (filter.session) {
+    params.add(*filter.session);
+  } else {
+    params.add_null_int();
+  }
+  params.add(filter.time_min).add(filter.time_max);
+  Result r = impl_->run(
+      "SELECT id, session_id, sequence, timestamp, pose, points, tiled FROM keyframes"
+      " WHERE map_id = $1 AND ($2::bigint IS NULL OR session_id = $2)"
+      " AND timestamp >= $3 AND timestamp <= $4 ORDER BY id",
+      params);
+  std::vector<KeyframeMeta> out;
+  for (int i = 0; i < r.rows(); ++i) {
+    KeyframeMeta m;
+    m.id = r.integer(i, 0);
+    m.session = r.integer(i, 1);
+    m.sequence = r.integer(i, 2);
+    m.timestamp = r.real(i, 3);
+    m.pose = blob_pose(r.bytes(i, 4), impl_->location + ": keyframe " + std::to_string(m.id));
+    m.points = static_cast<std::uint64_t>(r.integer(i, 5));
+    m.tiled = r.integer(i, 6) != 0;
+    out.push_back(m);
+  }
+  return out;
+}
+
+void PostgresStore::update_poses(
+    const std::vector<std::pair<KeyframeId, Eigen::Isometry3d>>& poses) {
+  WriteScope scope(*impl_);
+  std::set<MapId> maps;
+  for (const auto& [id, pose] : poses) {
+    check_pose(pose, impl_->location + ": keyframe " + std::to_string(id));
+    maps.insert(keyframe_map(*impl_, id));
+    impl_->run("UPDATE keyframes SET pose = $1, tiled = 0 WHERE id = $2",
+               Params().add_bytes(pose_blob(pose)).add(id));
+  }
+  for (const MapId map : maps) bump_version(*impl_, map);
+  scope.commit();
+}
+
+void PostgresStore::put_scans(SessionId session, const std::vector<ScanPose>& scans) {
+  WriteScope scope(*impl_);
+  const MapId map = session_map(*impl_, session);
+  for (const ScanPose& scan : scans) {
+    check_pose(scan.keyframe_T_scan, impl_->location + ": scan");
+    if (keyframe_map(*impl_, scan.keyframe) != map) {
+      throw InputError(impl_->location, "scan anchored to a keyframe of another map");
+    }
+    impl_->run(
+        "INSERT INTO scans (session_id, sequence, timestamp, keyframe_id, pose)"
+        " VALUES ($1, $2, $3, $4, $5) ON CONFLICT (session_id, sequence) DO UPDATE SET"
+        " timestamp = excluded.timestamp, keyframe_id = excluded.keyframe_id,"
+        " pose = excluded.pose",
+        Params()
+            .add(session)
+            .add(scan.sequence)
+            .add(scan.timestamp)
+            .add(scan.keyframe)
+            .add_bytes(pose_blob(scan.keyframe_T_scan)));
+  }
+  bump_version(*impl_, map);
+  scope.commit();
+}
+
+std::vector<ScanPose> PostgresStore::list_scans(SessionId session) {
+  Result r = impl_->run(
+      "SELECT sequence, timestamp, keyframe_id, pose FROM scans WHERE session_id = $1"
+      " ORDER BY sequence",
+      Params().add(session));
+  std::vector<ScanPose> out;
+  for (int i = 0; i < r.rows(); ++i) {
+    out.push_back({r.integer(i, 0), r.real(i, 1), r.integer(i, 2),
+                   blob_pose(r.bytes(i, 3), impl_->location + ": scan")});
+  }
+  return out;
+}
+
+EdgeId PostgresStore::add_edge(const Edge& edge) {
+  check_pose(edge.from_T_to, impl_->location + ": edge");
+  if (!edge.information.allFinite()) {
+    throw InputError(impl_->location, "edge information is not finite");
+  }
+  WriteScope scope(*impl_);
+  const MapId map = keyframe_map(*impl_, edge.from);
+  if (keyframe_map(*impl_, edge.to) != map) {
+    throw InputError(impl_->location, "an edge must join keyframes of one map");
+  }
+  Result r = impl_->run(
+      "INSERT INTO edges (map_id, from_kf, to_kf, kind, transform, information)"
+      " VALUES ($1, $2, $3, $4, $5, $6) RETURNING id",
+      Params()
+          .add(map)
+          .add(edge.from)
+          .add(edge.to)
+          .add(static_cast<std::int64_t>(edge.kind))
+          .add_bytes(pose_blob(edge.from_T_to))
+          .add_bytes(doubles_blob(edge.information.data(), 36)));
+  const EdgeId id = r.integer(0, 0);
+  bump_version(*impl_, map);
+  scope.commit();
+  return id;
+}
+
+std::vector<Edge> PostgresStore::list_edges(MapId map) {
+  Result r = impl_->run(
+      "SELECT id, from_kf, to_kf, kind, transform, information FROM edges WHERE map_id = $1"
+      " ORDER BY id",
+      Params().add(map));
+  std::vector<Edge> out;
+  for (int i = 0; i < r.rows(); ++i) {
+    const std::string source = impl_->location + ": edge " + std::to_string(r.integer(i, 0));
+    Edge e;
+    e.id = r.integer(i, 0);
+    e.from = r.integer(i, 1);
+    e.to = r.integer(i, 2);
+    const std::int64_t kind = r.integer(i, 3);
+    if (kind != 0 && kind != 1) throw InputError(source, "corrupt store: unknown edge kind");
+    e.kind = static_cast<EdgeKind>(kind);
+    e.from_T_to = blob_pose(r.bytes(i, 4), source);
+    const std::vector<double> info =
+        blob_doubles(r.bytes(i, 5), 36, source, "an information matrix");
+    std::memcpy(e.information.data(), info.data(), 36 * sizeof(double));
+    out.push_back(e);
+  }
+  return out;
+}
+
+void PostgresStore::remove_edge(EdgeId edge) {
+  WriteScope scope(*impl_);
+  Result found = impl_->run("DELETE FROM edges WHERE id = $1 RETURNING map_id", Params().add(edge));
+  if (found.rows() == 0) {
+    throw InputError(impl_->location, "no edge with id " + std::to_string(edge));
+  }
+  bump_version(*impl_, found.integer(0, 0));
+  scope.commit();
+}
+
+std::int64_t PostgresStore::put_tile(MapId map, const tiles::TileKey& key, std::string_view data,
+                                     std::uint64_t points) {
+  const std::int64_t packed = tiles::pack_tile_key(key);
+  WriteScope scope(*impl_);
+  const std::int64_t version = bump_version(*impl_, map);
+  impl_->run(
+      "INSERT INTO tiles (map_id, tile_key, version, points, data) VALUES ($1, $2, $3, $4, $5)"
+      " ON CONFLICT (map_id, tile_key) DO UPDATE SET version = excluded.version,"
+      " points = excluded.points, data = excluded.data",
+      Params()
+          .add(map)
+          .add(packed)
+          .add(version)
+          .add(static_cast<std::int64_t>(points))
+          .add_bytes(data));
+  scope.commit();
+  return version;
+}
+
+std::optional<TileRecord> PostgresStore::get_tile(MapId map, const tiles::TileKey& key) {
+  Result r =
+      impl_->run("SELECT version, points, data FROM tiles WHERE map_id = $1 AND tile_key = $2",
+                 Params().add(map).add(tiles::pack_tile_key(key)));
+  if (r.rows() == 0) return std::nullopt;
+  TileRecord t;
+  t.meta.key = key;
+  t.meta.version = r.integer(0, 0);
+  t.meta.points = static_cast<std::uint64_t>(r.integer(0, 1));
+  t.data = std::string(r.bytes(0, 2));
+  t.meta.bytes = t.data.size();
+  return t;
+}
+
+std::vector<TileMeta> PostgresStore::list_tiles(MapId map) {
+  Result r = impl_->run(
+      "SELECT tile_key, version, points, octet_length(data)::bigint FROM tiles WHERE map_id = $1"
+      " ORDER BY tile_key",
+      Params().add(map));
+  std::vector<TileMeta> out;
+  for (int i = 0; i < r.rows(); ++i) {
+    TileMeta m;
+    m.key = tiles::unpack_tile_key(r.integer(i, 0), impl_->location);
+    m.version = r.integer(i, 1);
+    m.points = static_cast<std::uint64_t>(r.integer(i, 2));
+    m.bytes = static_cast<std::uint64_t>(r.integer(i, 3));
+    out.push_back(m);
+  }
+  return out;
+}
+
+void PostgresStore::remove_tile(MapId map, const tiles::TileKey& key) {
+  WriteScope scope(*impl_);
+  Result r = impl_->run("DELETE FROM tiles WHERE map_id = $1 AND tile_key = $2",
+                        Params().add(map).add(tiles::pack_tile_key(key)));
+  if (r.changed() > 0) bump_version(*impl_, map);
+  scope.commit();
+}
+
+std::vector<KeyframeId> PostgresStore::untiled_keyframes(MapId map) {
+  Result r = impl_->run("SELECT id FROM keyframes WHERE map_id = $1 AND tiled = 0 ORDER BY id",
+                        Params().add(map));
+  std::vector<KeyframeId> out;
+  for (int i = 0; i < r.rows(); ++i) out.push_back(r.integer(i, 0));
+  return out;
+}
+
+std::vector<tiles::CellKey> PostgresStore::keyframe_cells(KeyframeId keyframe) {
+  Result r = impl_->run("SELECT cell FROM keyframe_cells WHERE keyframe_id = $1 ORDER BY cell",
+                        Params().add(keyframe));
+  std::vector<tiles::CellKey> out;
+  for (int i = 0; i < r.rows(); ++i) {
+    out.push_back(tiles::unpack_cell_key(r.integer(i, 0), impl_->location));
+  }
+  return out;
+}
+
+std::vector<KeyframeId> PostgresStore::cell_keyframes(MapId map, const tiles::CellKey& cell) {
+  Result r = impl_->run(
+      "SELECT keyframe_id FROM keyframe_cells WHERE map_id = $1 AND cell = $2 ORDER BY keyframe_id",
+      Params().add(map).add(tiles::pack_cell_key(cell)));
+  std::vector<KeyframeId> out;
+  for (int i = 0; i < r.rows(); ++i) out.push_back(r.integer(i, 0));
+  return out;
+}
+
+void PostgresStore::set_keyframe_cells(KeyframeId keyframe,
+                                       const std::vector<tiles::CellKey>& cells) {
+  WriteScope scope(*impl_);
+  const MapId map = keyframe_map(*impl_, keyframe);
+  impl_->run("DELETE FROM keyframe_cells WHERE keyframe_id = $1", Params().add(keyframe));
+  for (const tiles::CellKey& cell : cells) {
+    impl_->run(
+        "INSERT INTO keyframe_cells (keyframe_id, map_id, cell) VALUES ($1, $2, $3)"
+        " ON CONFLICT DO NOTHING",
+        Params().add(keyframe).add(map).add(tiles::pack_cell_key(cell)));
+  }
+  impl_->run("UPDATE keyframes SET tiled = 1 WHERE id = $1", Params().add(keyframe));
+  scope.commit();
+}
+
+}  // namespace waymark::store

@@ -1,0 +1,82 @@
+#pragma once
+// The shared map store: one PostgreSQL database that several server
+// replicas use at once. Same schema and values as the SQLite backend (see
+// row_codec.hpp), held to the same contract test suite.
+//
+// The database is named by a libpq connection URI, e.g.
+// postgresql://user@host/dbname or postgresql:///dbname?host=/run/postgresql.
+// An empty database gets the schema on first open (serialised by an
+// advisory lock, so replicas starting together create it once); a database
+// with a waymark schema of another version is refused with InputError.
+// libpq stays out of this header.
+#include <memory>
+#include <string>
+
+#include "map/map_store.hpp"
+
+namespace waymark::store {
+
+// The schema this build reads and writes.
+inline constexpr int kPostgresSchemaVersion = 1;
+
+class PostgresStore final : public map::MapStore {
+ public:
+  // Connects to `uri`; with options.create, creates the schema when the
+  // database has none.
+  explicit PostgresStore(const std::string& uri, const map::StoreOptions& options = {});
+  ~PostgresStore() override;
+  PostgresStore(const PostgresStore&) = delete;
+  PostgresStore& operator=(const PostgresStore&) = delete;
+
+  std::string location() const override;
+  // The convenience overloads of MapStore (default tiling, no filter).
+  using map::MapStore::create_map;
+  using map::MapStore::list_keyframes;
+
+  void begin() override;
+  void commit() override;
+  void rollback() override;
+
+  map::MapInfo create_map(const std::string& name, const map::TilingConfig& tiling) override;
+  std::optional<map::MapInfo> find_map(const std::string& name) override;
+  map::MapInfo get_map(map::MapId map) override;
+  std::vector<map::MapInfo> list_maps() override;
+  void set_geodetic_origin(map::MapId map, const geo::Geodetic& origin) override;
+
+  map::SessionInfo create_session(map::MapId map, const std::string& name,
+                                  const std::string& sensor) override;
+  map::SessionInfo get_session(map::SessionId session) override;
+  std::vector<map::SessionInfo> list_sessions(map::MapId map) override;
+
+  map::KeyframeId add_keyframe(const map::Keyframe& keyframe) override;
+  map::Keyframe get_keyframe(map::KeyframeId keyframe) override;
+  std::vector<map::KeyframeMeta> list_keyframes(map::MapId map,
+                                                const map::KeyframeFilter& filter) override;
+  void update_poses(
+      const std::vector<std::pair<map::KeyframeId, Eigen::Isometry3d>>& poses) override;
+
+  void put_scans(map::SessionId session, const std::vector<map::ScanPose>& scans) override;
+  std::vector<map::ScanPose> list_scans(map::SessionId session) override;
+
+  map::EdgeId add_edge(const map::Edge& edge) override;
+  std::vector<map::Edge> list_edges(map::MapId map) override;
+  void remove_edge(map::EdgeId edge) override;
+
+  std::int64_t put_tile(map::MapId map, const tiles::TileKey& key, std::string_view data,
+                        std::uint64_t points) override;
+  std::optional<map::TileRecord> get_tile(map::MapId map, const tiles::TileKey& key) override;
+  std::vector<map::TileMeta> list_tiles(map::MapId map) override;
+  void remove_tile(map::MapId map, const tiles::TileKey& key) override;
+
+  std::vector<map::KeyframeId> untiled_keyframes(map::MapId map) override;
+  std::vector<tiles::CellKey> keyframe_cells(map::KeyframeId keyframe) override;
+  std::vector<map::KeyframeId> cell_keyframes(map::MapId map, const tiles::CellKey& cell) override;
+  void set_keyframe_cells(map::KeyframeId keyframe,
+                          const std::vector<tiles::CellKey>& cells) override;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace waymark::store

@@ -1,0 +1,34 @@
+#pragma once
+// How the map's values are laid out in a store's columns, shared by every
+// backend so that a map moved between SQLite and PostgreSQL reads the same:
+// poses as 12 little-endian doubles (row-major 3x4), information matrices as
+// 36, GNSS fixes as 7 doubles each, the level-of-detail list as text
+// ("1,0.25" or "1,0.25;0.05" with the map resolution). Readers check sizes
+// and finiteness and throw InputError("corrupt store: ...") naming `source`.
+#include <Eigen/Geometry>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "map/map_types.hpp"
+#include "tiles/lod.hpp"
+
+namespace waymark::store {
+
+std::string doubles_blob(const double* values, std::size_t n);
+// `expected` doubles (any number when 0).
+std::vector<double> blob_doubles(std::string_view blob, std::size_t expected,
+                                 const std::string& source, const char* what);
+
+std::string pose_blob(const Eigen::Isometry3d& pose);
+Eigen::Isometry3d blob_pose(std::string_view blob, const std::string& source);
+// Refuses a pose with a non-finite entry before it is stored.
+void check_pose(const Eigen::Isometry3d& pose, const std::string& source);
+
+std::string gnss_blob(const std::vector<map::GnssFix>& fixes);
+std::vector<map::GnssFix> blob_gnss(std::string_view blob, const std::string& source);
+
+std::string lod_text(const tiles::LodConfig& lod);
+tiles::LodConfig parse_lod(const std::string& text, const std::string& source);
+
+}  // namespace waymark::store

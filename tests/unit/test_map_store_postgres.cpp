@@ -1,0 +1,129 @@
+// The PostgreSQL backend: the whole MapStore contract on a real server, and
+// what only a shared database has (several connections writing one map, a
+// schema guarded against other versions, connection errors).
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <functional>
+#include <set>
+#include <string>
+#include <thread>
+
+#include "common/error.hpp"
+#include "map_fixtures.hpp"
+#include "map_store_contract.hpp"
+#include "postgres_server.hpp"
+#include "store/postgres_store.hpp"
+
+namespace waymark::test {
+namespace {
+
+// One database per test directory: opening the same directory again reaches
+// the same data, as the contract needs.
+std::string database_for(const std::filesystem::path& dir) {
+  return "wm_" + std::to_string(std::hash<std::string>{}(dir.string()));
+}
+
+StoreBackend postgres_backend() {
+  return {"Postgres", [](const std::filesystem::path& dir) -> std::unique_ptr<map::MapStore> {
+            return map::open_map_store(postgres_database(database_for(dir)));
+          }};
+}
+
+INSTANTIATE_TEST_SUITE_P(Postgres, MapStoreContract, ::testing::Values(postgres_backend()),
+                         backend_name);
+
+class PostgresStore : public ::testing::Test {
+ protected:
+  std::string uri() { return postgres_database(database_for(dir_.path())); }
+
+ private:
+  TempDir dir_;
+};
+
+TEST_F(PostgresStore, ReplicasWritingOneMapNeverShareAVersion) {
+  // Two server replicas are two connections to one database; tile versions
+  // come from the map's counter under its row lock, so they stay unique.
+  map::MapId map_id = 0;
+  {
+    store::PostgresStore setup(uri());
+    map_id = setup.create_map("shared").id;
+  }
+  constexpr int kWritesEach = 40;
+  std::vector<std::int64_t> versions[2];
+  std::atomic<int> failures{0};
+  auto writer = [&](int replica) {
+    try {
+      store::PostgresStore store(uri());
+      for (int i = 0; i < kWritesEach; ++i) {
+        const tiles::TileKey key{{replica, i, 0}, 0};
+        versions[replica].push_back(store.put_tile(map_id, key, "tile", 1));
+      }
+    } catch (const std::exception&) {
+      ++failures;
+    }
+  };
+  std::thread a(writer, 0);
+  std::thread b(writer, 1);
+  a.join();
+  b.join();
+  ASSERT_EQ(failures.load(), 0);
+  std::set<std::int64_t> all(versions[0].begin(), versions[0].end());
+  all.insert(versions[1].begin(), versions[1].end());
+  EXPECT_EQ(all.size(), 2u * kWritesEach);
+  for (const auto& v : versions) EXPECT_TRUE(std::is_sorted(v.begin(), v.end()));
+  store::PostgresStore reader(uri());
+  EXPECT_EQ(reader.list_tiles(map_id).size(), 2u * kWritesEach);
+  EXPECT_EQ(reader.get_map(map_id).version, *all.rbegin());
+}
+
+TEST_F(PostgresStore, ACommitIsSeenByAnotherConnectionAndARollbackIsNot) {
+  store::PostgresStore writer(uri());
+  store::PostgresStore reader(uri());
+  const map::MapId map_id = writer.create_map("m").id;
+  const map::SessionId session = writer.create_session(map_id, "s", "spinning").id;
+  {
+    map::Transaction t(writer);
+    writer.add_keyframe(synthetic_keyframe(session, 0, pose_at(0, 0), 100, 1));
+    EXPECT_TRUE(reader.list_keyframes(map_id).empty()) << "seen before commit";
+    t.commit();
+  }
+  EXPECT_EQ(reader.list_keyframes(map_id).size(), 1u);
+  {
+    map::Transaction t(writer);
+    writer.add_keyframe(synthetic_keyframe(session, 1, pose_at(1, 0), 100, 2));
+  }  // rolled back
+  EXPECT_EQ(reader.list_keyframes(map_id).size(), 1u);
+}
+
+TEST_F(PostgresStore, AnotherSchemaVersionIsRefusedByName) {
+  { store::PostgresStore create(uri()); }
+  postgres_exec(uri(), "UPDATE waymark_schema SET version = 99");
+  try {
+    store::PostgresStore reopened(uri());
+    FAIL() << "opened a store of schema version 99";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("schema version 99"), std::string::npos) << e.what();
+  }
+}
+
+TEST_F(PostgresStore, AnEmptyDatabaseIsNotCreatedWhenCreateIsOff) {
+  map::StoreOptions options;
+  options.create = false;
+  EXPECT_THROW(store::PostgresStore(uri(), options), InputError);
+}
+
+TEST(PostgresStoreUri, AnUnreachableServerIsAClearErrorWithoutThePassword) {
+  try {
+    store::PostgresStore store(
+        "postgresql://waymark:s3cret@/nodb?host=/nonexistent-waymark-socket-dir&connect_timeout=2");
+    FAIL() << "connected to nothing";
+  } catch (const InputError& e) {
+    const std::string message = e.what();
+    EXPECT_NE(message.find("cannot connect"), std::string::npos) << message;
+    EXPECT_EQ(message.find("s3cret"), std::string::npos) << message;
+  }
+}
+
+}  // namespace
+}  // namespace waymark::test
