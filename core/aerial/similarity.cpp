@@ -1,54 +1,27 @@
 #include "aerial/similarity.hpp"
 
 #include <Eigen/LU>
-#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <random>
+
+#include "common/point_fit.hpp"
 
 namespace waymark::aerial {
 
 bool umeyama(const std::vector<Eigen::Vector3d>& source, const std::vector<Eigen::Vector3d>& target,
              const std::vector<int>& subset, Similarity& out) {
-  const std::size_t n = subset.empty() ? std::min(source.size(), target.size()) : subset.size();
-  if (n < 3) return false;
-  auto index = [&](std::size_t k) {
-    return subset.empty() ? k : static_cast<std::size_t>(subset[k]);
-  };
-
-  Eigen::Vector3d mean_s = Eigen::Vector3d::Zero(), mean_t = Eigen::Vector3d::Zero();
-  for (std::size_t k = 0; k < n; ++k) {
-    mean_s += source[index(k)];
-    mean_t += target[index(k)];
+  PointFit fit;
+  if (subset.empty()) {
+    for (std::size_t i = 0; i < std::min(source.size(), target.size()); ++i) {
+      fit.add(source[i], target[i]);
+    }
+  } else {
+    for (const int i : subset) {
+      fit.add(source[static_cast<std::size_t>(i)], target[static_cast<std::size_t>(i)]);
+    }
   }
-  mean_s /= static_cast<double>(n);
-  mean_t /= static_cast<double>(n);
-
-  Eigen::Matrix3d cross = Eigen::Matrix3d::Zero();
-  double spread_s = 0.0;
-  for (std::size_t k = 0; k < n; ++k) {
-    const Eigen::Vector3d ds = source[index(k)] - mean_s;
-    cross += (target[index(k)] - mean_t) * ds.transpose();
-    spread_s += ds.squaredNorm();
-  }
-  cross /= static_cast<double>(n);
-  spread_s /= static_cast<double>(n);
-  if (!(spread_s > 0.0)) return false;
-
-  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(cross, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  const Eigen::Vector3d sv = svd.singularValues();
-  // Collinear points leave the rotation about their line undetermined.
-  if (!(sv(1) > 1e-9 * std::max(sv(0), 1e-300))) return false;
-  Eigen::Vector3d sign(1.0, 1.0, 1.0);
-  if (svd.matrixU().determinant() * svd.matrixV().determinant() < 0.0) sign(2) = -1.0;
-
-  Similarity s;
-  s.rotation = svd.matrixU() * sign.asDiagonal() * svd.matrixV().transpose();
-  s.scale = sv.dot(sign) / spread_s;
-  if (!(s.scale > 0.0) || !std::isfinite(s.scale)) return false;
-  s.translation = mean_t - s.scale * (s.rotation * mean_s);
-  out = s;
-  return true;
+  return fit.similarity(out);
 }
 
 bool umeyama_level(const std::vector<Eigen::Vector3d>& source,

@@ -1,12 +1,12 @@
 #include "odometry/global_init.hpp"
 
-#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <numbers>
 #include <random>
 
+#include "common/point_fit.hpp"
 #include "odometry/normals.hpp"
 #include "odometry/voxel_hash.hpp"
 
@@ -148,25 +148,15 @@ std::size_t count_inliers(const Pose& t, const std::vector<Eigen::Vector3d>& src
 }  // namespace
 
 Pose fit_rigid(const std::vector<Eigen::Vector3d>& src, const std::vector<Eigen::Vector3d>& dst) {
+  PointFit fit;
+  for (std::size_t i = 0; i < std::min(src.size(), dst.size()); ++i) fit.add(src[i], dst[i]);
+  Eigen::Matrix3d rotation;
+  Eigen::Vector3d translation;
   Pose t = Pose::Identity();
-  const std::size_t n = std::min(src.size(), dst.size());
-  if (n < 3) return t;
-  Eigen::Vector3d cs = Eigen::Vector3d::Zero();
-  Eigen::Vector3d cd = Eigen::Vector3d::Zero();
-  for (std::size_t i = 0; i < n; ++i) {
-    cs += src[i];
-    cd += dst[i];
+  if (fit.rigid(rotation, translation)) {
+    t.linear() = rotation;
+    t.translation() = translation;
   }
-  cs /= static_cast<double>(n);
-  cd /= static_cast<double>(n);
-  Eigen::Matrix3d cross = Eigen::Matrix3d::Zero();
-  for (std::size_t i = 0; i < n; ++i) cross += (src[i] - cs) * (dst[i] - cd).transpose();
-  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(cross, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Eigen::Matrix3d fix = Eigen::Matrix3d::Identity();
-  // A reflection is not a rotation: flip the weakest axis when det < 0.
-  if ((svd.matrixV() * svd.matrixU().transpose()).determinant() < 0.0) fix(2, 2) = -1.0;
-  t.linear() = svd.matrixV() * fix * svd.matrixU().transpose();
-  t.translation() = cd - t.linear() * cs;
   return t;
 }
 

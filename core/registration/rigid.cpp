@@ -5,6 +5,8 @@
 #include <cmath>
 #include <random>
 
+#include "common/point_fit.hpp"
+
 namespace waymark::registration {
 
 namespace {
@@ -14,38 +16,17 @@ bool solve_rigid(const std::vector<Eigen::Vector3f>& source,
                  const std::vector<Eigen::Vector3f>& target, const std::uint32_t* indices,
                  std::size_t count, Eigen::Matrix4d& transform) {
   const std::size_t n = std::min(source.size(), target.size());
-  const auto index = [&](std::size_t k) { return indices ? indices[k] : k; };
-  std::size_t used = 0;
-  Eigen::Vector3d mean_s = Eigen::Vector3d::Zero();
-  Eigen::Vector3d mean_t = Eigen::Vector3d::Zero();
+  PointFit fit;
   for (std::size_t k = 0; k < count; ++k) {
-    const std::size_t i = index(k);
-    if (i >= n) continue;
-    mean_s += source[i].cast<double>();
-    mean_t += target[i].cast<double>();
-    ++used;
+    const std::size_t i = indices ? indices[k] : k;
+    if (i < n) fit.add(source[i].cast<double>(), target[i].cast<double>());
   }
-  if (used < 3) return false;
-  mean_s /= static_cast<double>(used);
-  mean_t /= static_cast<double>(used);
-  Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
-  for (std::size_t k = 0; k < count; ++k) {
-    const std::size_t i = index(k);
-    if (i >= n) continue;
-    covariance +=
-        (target[i].cast<double>() - mean_t) * (source[i].cast<double>() - mean_s).transpose();
-  }
-  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(covariance,
-                                              Eigen::ComputeFullU | Eigen::ComputeFullV);
-  const Eigen::Vector3d singular = svd.singularValues();
-  // Collinear (or coincident) points leave the rotation about their line free.
-  if (!(singular(1) > 1e-9 * std::max(1.0, singular(0)))) return false;
-  Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
-  if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0) d(2, 2) = -1.0;
-  const Eigen::Matrix3d rotation = svd.matrixU() * d * svd.matrixV().transpose();
+  Eigen::Matrix3d rotation;
+  Eigen::Vector3d translation;
+  if (!fit.rigid(rotation, translation)) return false;
   transform.setIdentity();
   transform.topLeftCorner<3, 3>() = rotation;
-  transform.topRightCorner<3, 1>() = mean_t - rotation * mean_s;
+  transform.topRightCorner<3, 1>() = translation;
   return true;
 }
 
