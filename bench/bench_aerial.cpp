@@ -16,7 +16,14 @@
 // CPU time (the machine may be shared) and wall time.
 //
 //   bench_aerial [--trials N] [--fpfh-trials M] [--sim-trials K] [--data DIR] [--only NAME]
-//                [--no-large] [--verbose]
+//                [--no-large] [--sim-hm-only] [--min-contrast X] [--candidates N]
+//                [--from-truth] [--dump DIR] [--no-surface-stage] [--no-point-stage]
+//                [--verbose]
+// (--min-contrast and --candidates override the height-map path's keypoint
+// contrast floor and candidates per keypoint, for experiments; --from-truth
+// skips its coarse stage and refines from the true similarity, to show what
+// the refinement itself reaches; --dump DIR writes the simulated trials'
+// height maps as PGM images instead of aligning them.)
 #include <Eigen/LU>
 #include <algorithm>
 #include <cstdio>
@@ -32,6 +39,7 @@
 #include <vector>
 
 #include "aerial/align_aerial.hpp"
+#include "aerial/features.hpp"
 #include "aerial/trials.hpp"
 #include "sim/simulator.hpp"
 
@@ -73,6 +81,7 @@ double max_of(const std::vector<double>& v) {
 struct Method {
   std::string name;
   aerial::AerialOptions options;
+  bool from_truth = false;  // refinement only, started at the true similarity
 };
 
 struct Outcome {
@@ -86,7 +95,9 @@ struct Outcome {
 Outcome run_one(const aerial::Trial& trial, const Method& method, bool verbose,
                 const std::string& label) {
   const double cpu_start = thread_cpu_ms();
-  const aerial::AerialResult r = aerial::align_aerial(trial.source, trial.target, method.options);
+  aerial::AerialOptions options = method.options;
+  if (method.from_truth) options.initial = trial.truth;
+  const aerial::AerialResult r = aerial::align_aerial(trial.source, trial.target, options);
   Outcome o;
   o.cpu_ms = thread_cpu_ms() - cpu_start;
   o.ms = r.ms;
@@ -102,15 +113,15 @@ Outcome run_one(const aerial::Trial& trial, const Method& method, bool verbose,
     const aerial::TrialErrors sf = aerial::trial_errors(trial, r.after_surface);
     std::fprintf(
         stderr,
-        "%s %s conv=%d ok=%d ds=%.5f rot=%.4f tr=%.4f | coarse ds=%.4f rot=%.3f tr=%.3f | "
+        "%s %s conv=%d ok=%d ds=%.5f rot=%.4f tr=%.4f (h %.4f) | coarse ds=%.4f rot=%.3f tr=%.3f | "
         "surface ds=%.4f rot=%.3f tr=%.3f | "
         "kp %zu/%zu cand %zu inl %zu corr %.3f fit %.2f rms %.3f obs %.4f | %.0f ms cpu %.0f "
         "(coarse %.0f refine %.0f) %s\n",
         label.c_str(), method.name.c_str(), r.converged, o.success, e.scale, e.rotation_deg,
-        e.translation_m, c.scale, c.rotation_deg, c.translation_m, sf.scale, sf.rotation_deg,
-        sf.translation_m, r.source_keypoints, r.target_keypoints, r.candidate_matches, r.matches,
-        r.correlation, r.fitness, r.rms, r.observability, r.ms, o.cpu_ms, r.coarse_ms, r.refine_ms,
-        r.reason.c_str());
+        e.translation_m, e.horizontal_m, c.scale, c.rotation_deg, c.translation_m, sf.scale,
+        sf.rotation_deg, sf.translation_m, r.source_keypoints, r.target_keypoints,
+        r.candidate_matches, r.matches, r.correlation, r.fitness, r.rms, r.observability, r.ms,
+        o.cpu_ms, r.coarse_ms, r.refine_ms, r.reason.c_str());
   }
   return o;
 }
@@ -226,14 +237,59 @@ aerial::Trial simulated_trial(std::uint64_t seed) {
   return trial;
 }
 
+// Writes a cloud's height map as an 8-bit PGM (heights stretched between
+// their 2nd and 98th percentiles, empty cells black), for looking at what
+// the method sees.
+void dump_height_map(const PointCloud& cloud, const std::string& path) {
+  std::vector<Eigen::Vector3d> points;
+  points.reserve(cloud.size());
+  for (std::size_t i = 0; i < cloud.size(); ++i)
+    points.push_back((cloud.position(i) - cloud.origin));
+  const aerial::HeightMapFeatures f = aerial::build_surface(points);
+  const aerial::HeightMap& m = f.map;
+  std::vector<float> seen;
+  for (std::size_t k = 0; k < m.z.size(); ++k)
+    if (m.state[k] != aerial::CellState::kEmpty) seen.push_back(m.z[k]);
+  if (seen.empty()) return;
+  std::sort(seen.begin(), seen.end());
+  const float lo = seen[seen.size() / 50], hi = seen[seen.size() * 49 / 50];
+  std::ofstream out(path, std::ios::binary);
+  out << "P5\n" << m.width << " " << m.height << "\n255\n";
+  for (int y = m.height - 1; y >= 0; --y)
+    for (int x = 0; x < m.width; ++x) {
+      const std::size_t k = m.index(x, y);
+      int v = 0;
+      if (m.state[k] != aerial::CellState::kEmpty)
+        v = 1 + static_cast<int>(254.0f *
+                                 std::clamp((m.z[k] - lo) / std::max(hi - lo, 1e-6f), 0.0f, 1.0f));
+      out.put(static_cast<char>(v));
+    }
+  std::cerr << path << ": " << cloud.size() << " points, spacing " << f.spacing << ", cell "
+            << m.cell << ", " << m.width << "x" << m.height << "\n";
+}
+
 std::filesystem::path data_dir(const std::string& given) {
   if (!given.empty()) return given;
   if (const char* env = std::getenv("WAYMARK_SHARED_DATA")) return env;
   return std::filesystem::path(WAYMARK_SOURCE_DIR) / ".." / "shared" / "data";
 }
 
-std::vector<Method> methods() {
+// Overrides from the command line for experiments (negative: keep the default).
+struct Tuning {
+  double min_contrast_noise = -1.0;
+  int candidates = -1;
+  bool from_truth = false;
+  bool surface_stage = true, point_stage = true;
+};
+
+std::vector<Method> methods(const Tuning& tuning) {
   Method hm{"height_map", {}};
+  if (tuning.min_contrast_noise >= 0.0)
+    hm.options.features.keypoints.min_contrast_noise = tuning.min_contrast_noise;
+  if (tuning.candidates > 0) hm.options.candidates_per_keypoint = tuning.candidates;
+  hm.from_truth = tuning.from_truth;
+  hm.options.surface_stage = tuning.surface_stage;
+  hm.options.point_stage = tuning.point_stage;
   Method fpfh{"fpfh_3d", {}};
   fpfh.options.method = aerial::AerialMethod::kFpfh;
   // The 3D path as others run it: no gravity prior, the best consensus
@@ -250,7 +306,8 @@ std::vector<Method> methods() {
 int main(int argc, char** argv) {
   int trials = 30, fpfh_trials = 30, sim_trials = 5;
   bool verbose = false, large = true, sim_hm_only = false;
-  std::string data, only;
+  std::string data, only, dump;
+  Tuning tuning;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     if (a == "--trials" && i + 1 < argc) {
@@ -263,6 +320,18 @@ int main(int argc, char** argv) {
       data = argv[++i];
     } else if (a == "--only" && i + 1 < argc) {
       only = argv[++i];
+    } else if (a == "--min-contrast" && i + 1 < argc) {
+      tuning.min_contrast_noise = std::atof(argv[++i]);
+    } else if (a == "--candidates" && i + 1 < argc) {
+      tuning.candidates = std::atoi(argv[++i]);
+    } else if (a == "--dump" && i + 1 < argc) {
+      dump = argv[++i];
+    } else if (a == "--no-surface-stage") {
+      tuning.surface_stage = false;
+    } else if (a == "--no-point-stage") {
+      tuning.point_stage = false;
+    } else if (a == "--from-truth") {
+      tuning.from_truth = true;
     } else if (a == "--no-large") {
       large = false;
     } else if (a == "--sim-hm-only") {
@@ -273,11 +342,12 @@ int main(int argc, char** argv) {
       std::cerr
           << "usage: bench_aerial [--trials N] [--fpfh-trials M] [--sim-trials K] [--data DIR] "
              "[--only NAME] "
-             "[--no-large] [--verbose]\n";
+             "[--no-large] [--sim-hm-only] [--min-contrast X] [--candidates N] [--from-truth] "
+             "[--dump DIR] [--no-surface-stage] [--no-point-stage] [--verbose]\n";
       return 2;
     }
   }
-  const std::vector<Method> all = methods();
+  const std::vector<Method> all = methods(tuning);
   Json out;
   out["benchmark"] = "aerial";
   out["success"] = "converged, |s/s_true-1| < 0.01, rotation < 1 deg, translation < 1 m";
@@ -318,6 +388,12 @@ int main(int argc, char** argv) {
     std::vector<double> source_points, target_points;
     for (int t = 0; t < sim_trials; ++t) {
       const aerial::Trial trial = simulated_trial(static_cast<std::uint64_t>(t + 1));
+      if (!dump.empty()) {
+        const std::string stem = dump + "/simulated" + std::to_string(t + 1);
+        dump_height_map(trial.source, stem + "_uav.pgm");
+        dump_height_map(trial.target, stem + "_map.pgm");
+        continue;
+      }
       source_points.push_back(static_cast<double>(trial.source.size()));
       target_points.push_back(static_cast<double>(trial.target.size()));
       for (std::size_t m = 0; m < all.size(); ++m) {

@@ -1,5 +1,6 @@
 #include "aerial/align_aerial.hpp"
 
+#include <Eigen/LU>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -69,6 +70,13 @@ void set_model(AerialResult& result, const Similarity& absolute) {
 double angle_between(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
   const double c = 0.5 * ((a.transpose() * b).trace() - 1.0);
   return std::acos(std::clamp(c, -1.0, 1.0));
+}
+
+// Whether a refined model is still the coarse one, improved: within 10 %
+// in scale, max_tilt_deg in rotation.
+bool stays_near(const Similarity& refined, const Similarity& coarse, const AerialOptions& options) {
+  return std::abs(std::log(refined.scale / coarse.scale)) <= 0.1 &&
+         angle_between(refined.rotation, coarse.rotation) <= options.max_tilt_deg * M_PI / 180.0;
 }
 
 SimilarityRansacOptions ransac_options(const AerialOptions& options, double threshold,
@@ -199,6 +207,31 @@ Coarse coarse_fpfh(const LocalCloud& source, const LocalCloud& target, const Aer
   return coarse;
 }
 
+// The caller's estimate in place of the coarse stage (see AerialOptions::initial).
+Coarse coarse_given(const LocalCloud& source, const LocalCloud& target,
+                    const AerialOptions& options, AerialResult& result) {
+  Coarse coarse;
+  coarse.source = build_surface(source.points, options.features);
+  coarse.target = build_surface(target.points, options.features);
+  result.source_cell = coarse.source.map.cell;
+  result.target_cell = coarse.target.map.cell;
+  const Eigen::Matrix4d& m = *options.initial;
+  Similarity absolute;
+  absolute.scale = std::cbrt(m.topLeftCorner<3, 3>().determinant());
+  if (!(absolute.scale > 0.0)) {
+    result.reason = "the initial transform is not a similarity";
+    return coarse;
+  }
+  absolute.rotation = m.topLeftCorner<3, 3>() / absolute.scale;
+  absolute.translation = m.topRightCorner<3, 1>();
+  // Between the local frames: p_t - c_t = s R (p_s - c_s) + (s R c_s + t - c_t).
+  coarse.model = absolute;
+  coarse.model.translation =
+      absolute.translation + absolute.scale * (absolute.rotation * source.centre) - target.centre;
+  coarse.ok = true;
+  return coarse;
+}
+
 // Scale-aware point-to-plane refinement; false (with the reason) when it
 // cannot be trusted.
 bool refine(const LocalCloud& source, const LocalCloud& target, const Coarse& coarse,
@@ -206,7 +239,9 @@ bool refine(const LocalCloud& source, const LocalCloud& target, const Coarse& co
   const auto start = Clock::now();
   if (options.surface_stage) {
     const SurfaceRefineResult sr = refine_surfaces(coarse.source, coarse.target, model);
-    if (sr.ok) model = sr.model;
+    // A stage that runs off (sparse surfaces give it little grip) is dropped,
+    // not trusted: the point stage and the checks then start from the coarse model.
+    if (sr.ok && stays_near(sr.model, model, options)) model = sr.model;
     result.after_surface = to_absolute(model, source, target).matrix();
     if (!options.point_stage) {
       result.refine_ms = elapsed_ms(start);
@@ -261,7 +296,8 @@ void align(const PointCloud& source_cloud, const PointCloud& target_cloud,
   }
 
   const auto coarse_start = Clock::now();
-  const Coarse coarse = options.method == AerialMethod::kFpfh
+  const Coarse coarse = options.initial ? coarse_given(source, target, options, result)
+                        : options.method == AerialMethod::kFpfh
                             ? coarse_fpfh(source, target, options, result)
                             : coarse_height_map(source, target, options, result);
   result.coarse_ms = elapsed_ms(coarse_start);

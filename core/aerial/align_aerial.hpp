@@ -33,6 +33,7 @@
 // refinement) is selectable for benchmarks; its features need no gravity.
 #include <Eigen/Core>
 #include <cstdint>
+#include <optional>
 #include <string>
 
 #include "aerial/features.hpp"
@@ -64,6 +65,10 @@ struct AerialOptions {
   double min_observability = 3e-4;  // see RefineResult::observability
   std::size_t min_points = 500;     // per cloud
   std::uint64_t seed = 1;
+  // Skip the coarse stage and refine from this T_target_source (absolute
+  // coordinates, a similarity): refinement only, and the benchmark's measure
+  // of what the refinement reaches from the truth.
+  std::optional<Eigen::Matrix4d> initial;
 };
 
 struct AerialResult {

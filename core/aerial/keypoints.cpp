@@ -84,9 +84,10 @@ ScaleSpace build_scale_space(const HeightMap& map, const ScaleSpaceOptions& opti
   if (map.empty()) return space;
 
   const std::size_t n = map.z.size();
-  // Heights are interpolated from observed cells only (normalised
-  // convolution); the footprint (observed or hole-filled cells) decides
-  // where the result counts as data.
+  // Heights are smoothed by normalised convolution over the observed cells
+  // and, with filled_as_data (see ScaleSpaceOptions), the hole-filled ones;
+  // the footprint (observed or hole-filled cells) decides where the result
+  // counts as data.
   std::vector<float> weighted(n), weight(n), footprint(n);
   // Heights relative to their mean keep float sums well conditioned.
   double mean = 0.0;
@@ -98,7 +99,8 @@ ScaleSpace build_scale_space(const HeightMap& map, const ScaleSpaceOptions& opti
     }
   mean = observed ? mean / static_cast<double>(observed) : 0.0;
   for (std::size_t k = 0; k < n; ++k) {
-    const bool seen = map.state[k] == CellState::kObserved;
+    const bool seen = map.state[k] == CellState::kObserved ||
+                      (options.filled_as_data && map.state[k] == CellState::kFilled);
     weight[k] = seen ? 1.0f : 0.0f;
     weighted[k] = seen ? static_cast<float>(static_cast<double>(map.z[k]) - mean) : 0.0f;
     footprint[k] = map.state[k] != CellState::kEmpty ? 1.0f : 0.0f;

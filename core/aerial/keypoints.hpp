@@ -31,6 +31,13 @@ struct ScaleSpaceOptions {
   double sigma0 = 1.0;  // finest blur, cells
   int levels_per_octave = 3;
   double max_sigma = 24.0;  // cells; also limited by the raster size
+  // Smooth the hole-filled cells with the observed ones, every cell of the
+  // footprint weighted alike. Smoothing the observed cells alone weights the
+  // surface by point density: where a cloud is thinned unevenly that shifts
+  // its smoothed edges and slopes by about sigma^2 times the density's log
+  // gradient, metres at a few point spacings, and biases any alignment of
+  // two such surfaces.
+  bool filled_as_data = true;
 };
 
 ScaleSpace build_scale_space(const HeightMap& map, const ScaleSpaceOptions& options);

@@ -269,15 +269,16 @@ TEST(AerialAlign, AutzenTrimDisjointPartsAreDeclined) {
   std::cout << "disjoint parts: " << r.reason << "\n";
 }
 
-// autzen-thin: a point every ~15 m. The method may decline or be imprecise,
-// but a converged answer must be at the right place.
-TEST(AerialAlign, AutzenThinIsNeverConfidentlyWrong) {
+// autzen-thin: a point every ~15 m. The answer is found at the right place
+// (seed 2 was declined while the raster smoothing weighted by density), but
+// only to metres: the refinement started at the truth ends as far off.
+TEST(AerialAlign, AutzenThinIsLocated) {
   WAYMARK_SHARED_FILE(path, "airborne/autzen-thin.las");
   const PointCloud cloud = load_airborne_metres(path.string());
   for (std::uint64_t seed : {1u, 2u, 3u}) {
     const Trial trial = make_trial(cloud, seed);
     const AerialResult r = align_aerial(trial.source, trial.target);
-    if (!r.converged) continue;
+    ASSERT_TRUE(r.converged) << "seed " << seed << ": " << r.reason;
     const TrialErrors e = trial_errors(trial, r.transform);
     EXPECT_LT(e.translation_m, 10.0) << seed;
     EXPECT_LT(e.rotation_deg, 2.0) << seed;
