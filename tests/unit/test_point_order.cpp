@@ -40,9 +40,9 @@ TilePoints two_colour_ground(std::size_t side, unsigned seed) {
 std::vector<GridPoint> grid_of(const TilePoints& t, double step) {
   std::vector<GridPoint> g;
   for (const auto& p : t.cloud.xyz) {
-    g.push_back({static_cast<std::uint32_t>(std::lround((p.x() + 1.0) / step)),
-                 static_cast<std::uint32_t>(std::lround((p.y() + 1.0) / step)),
-                 static_cast<std::uint32_t>(std::lround((p.z() + 1.0) / step))});
+    g.push_back({static_cast<std::uint32_t>(std::lround((double{p.x()} + 1.0) / step)),
+                 static_cast<std::uint32_t>(std::lround((double{p.y()} + 1.0) / step)),
+                 static_cast<std::uint32_t>(std::lround((double{p.z()} + 1.0) / step))});
   }
   return g;
 }
