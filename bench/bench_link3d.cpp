@@ -2,7 +2,9 @@
 // beside PCL FPFH + RANSAC on the same trials. Prints one JSON object.
 //
 //   bench_link3d [--trials N] [--fpfh-trials N] [--prerejective-trials N]
-//                [--moved-trials N] [--quick]
+//                [--moved-trials N] [--quick] [--only kitti,kitti16,moved,hdl32,sim]
+//                [--sim-pairs N] [--sim-fpfh-pairs N] [--sim-sensors hdl64,vlp16]
+//                [--sim-methods auto,link3d,bev,pcl_fpfh_ransac] [--details]
 //
 // Data (../shared/data): kitti00 frames 95 -> 94 with the official GT, the
 // hdl32-pair with its reference transform. Sections:
@@ -284,11 +286,20 @@ Json pair_section(const PointCloud& source, const PointCloud& target, const Eige
   return j;
 }
 
+// --details: every attempt's outcome and notes (what auto tried), for
+// calibrating the acceptance on right and wrong candidates.
+bool g_details = false;
+// --sim-methods: the sim contenders to run (comma list of auto, link3d, bev,
+// pcl_fpfh_ransac); all when empty.
+std::string g_sim_methods;
+
 struct TrialStats {
+  std::vector<std::string> details;
   int trials = 0;
   int successes = 0;
   int converged = 0;
   int confident_wrong = 0;  // converged but outside the success bar
+  int converged_right = 0;  // converged and within the bar: the figure that counts
   std::vector<double> ms;
   std::vector<double> cpu_ms;
   std::vector<double> page_faults;
@@ -314,7 +325,9 @@ Json stats_json(const TrialStats& s) {
   j["success_rate"] = s.trials ? round_to(double(s.successes) / s.trials, 1e-3) : 0.0;
   j["successes"] = s.successes;
   j["converged"] = s.converged;
+  j["converged_and_right"] = s.converged_right;
   j["converged_but_wrong"] = s.confident_wrong;
+  j["refused"] = s.trials - s.converged;
   j["ms_median"] = round_to(median(s.ms), 0.01);
   j["cpu_ms_median"] = round_to(median(s.cpu_ms), 0.01);
   j["page_faults_median"] = median(s.page_faults);
@@ -322,6 +335,7 @@ Json stats_json(const TrialStats& s) {
   j["translation_error_m_median"] = round_to(median(s.translation_m), 1e-4);
   j["rotation_error_deg_median"] = round_to(median(s.rotation_deg), 1e-4);
   if (!s.failures.empty()) j["failures"] = s.failures;
+  if (!s.details.empty()) j["details"] = s.details;
   j["fitness_right_sorted"] = sorted_rounded(s.fitness_right);
   j["fitness_wrong_sorted"] = sorted_rounded(s.fitness_wrong);
   std::vector<std::string> methods = s.methods;
@@ -339,6 +353,7 @@ struct Attempt {
   std::string method;
   std::string reason;
   double fitness = 0.0;
+  std::string notes;
 };
 using Registrar = std::function<Attempt(const PointCloud& moved, const PointCloud& target)>;
 
@@ -347,7 +362,7 @@ Registrar with_method(reg::Method method) {
     reg::RegisterOptions options;
     options.method = method;
     const reg::RegisterResult r = reg::register_clouds(moved, target, options);
-    return Attempt{r.transform, r.converged, r.method, r.reason, r.fitness};
+    return Attempt{r.transform, r.converged, r.method, r.reason, r.fitness, r.notes};
   };
 }
 
@@ -392,6 +407,7 @@ TrialStats run_trials(const PointCloud& source, const PointCloud& target,
     stats.successes += success(e);
     stats.converged += r.converged;
     stats.confident_wrong += r.converged && !success(e);
+    stats.converged_right += r.converged && success(e);
     (success(e) ? stats.fitness_right : stats.fitness_wrong).push_back(r.fitness);
     stats.translation_m.push_back(e.translation_m);
     stats.rotation_deg.push_back(e.rotation_deg);
@@ -515,16 +531,25 @@ void record(TrialStats& stats, const Attempt& r, const PoseError& e, double wall
   stats.successes += success(e);
   stats.converged += r.converged;
   stats.confident_wrong += r.converged && !success(e);
+  stats.converged_right += r.converged && success(e);
   (success(e) ? stats.fitness_right : stats.fitness_wrong).push_back(r.fitness);
   stats.ms.push_back(wall_ms);
   stats.cpu_ms.push_back(cpu_ms);
   stats.translation_m.push_back(e.translation_m);
   stats.rotation_deg.push_back(e.rotation_deg);
   stats.methods.push_back(r.method);
+  if (g_details) {
+    std::ostringstream line;
+    line << label << ": " << r.method
+         << (r.converged ? (success(e) ? " RIGHT" : " WRONG") : " refused") << " err "
+         << e.translation_m << " m " << e.rotation_deg << " deg fitness " << r.fitness << " cpu "
+         << cpu_ms << " [" << r.notes << "]";
+    stats.details.push_back(line.str());
+  }
   if (!success(e)) {
     std::ostringstream why;
     why << label << ": " << r.method << " err " << e.translation_m << " m " << e.rotation_deg
-        << " deg, converged " << r.converged << " " << r.reason;
+        << " deg, converged " << r.converged << " " << r.reason << " [" << r.notes << "]";
     stats.failures.push_back(why.str());
   }
 }
@@ -563,6 +588,7 @@ Json sim_section(const std::string& sensor, int pair_count, int fpfh_pairs) {
   std::vector<Contender> contenders;
   contenders.push_back({"auto", with_method(reg::Method::kAuto), pair_count, {}});
   contenders.push_back({"link3d", with_method(reg::Method::kLink3d), pair_count, {}});
+  contenders.push_back({"bev", with_method(reg::Method::kBev), pair_count, {}});
   if (fpfh_pairs > 0) {
     contenders.push_back({"pcl_fpfh_ransac", with_method(reg::Method::kFpfh), fpfh_pairs, {}});
   }
@@ -579,6 +605,10 @@ Json sim_section(const std::string& sensor, int pair_count, int fpfh_pairs) {
           << std::setprecision(1) << p.distance_m << " m, " << p.heading_change_deg << " deg"
           << (p.opposite ? ", opposite" : "") << ")";
     for (Contender& c : contenders) {
+      if (!g_sim_methods.empty() &&
+          ("," + g_sim_methods + ",").find("," + c.name + ",") == std::string::npos) {
+        continue;
+      }
       // The peer runs on an even spread of the pairs (both directions).
       if (c.limit < pair_count && k % std::max<std::size_t>(1, pairs.size() / c.limit) != 0) {
         continue;
@@ -618,8 +648,10 @@ Json sim_section(const std::string& sensor, int pair_count, int fpfh_pairs) {
     Json cj = stats_json(c.trials.all);
     cj["same_direction"] = stats_json(c.trials.same);
     cj["opposite_direction"] = stats_json(c.trials.opposite);
-    cj["same_direction"].erase("failures");
-    cj["opposite_direction"].erase("failures");
+    for (const char* bulky : {"failures", "details"}) {
+      cj["same_direction"].erase(bulky);
+      cj["opposite_direction"].erase(bulky);
+    }
     j[c.name] = cj;
   }
   return j;
@@ -635,6 +667,7 @@ int main(int argc, char** argv) {
   int repeats = 20;
   int sim_pairs = 50;
   int sim_fpfh_pairs = 10;
+  std::string sim_sensors = "hdl64,vlp16";
   // Sections to run (comma list of kitti, kitti16, moved, hdl32, sim); all by default.
   std::string only;
   for (int i = 1; i < argc; ++i) {
@@ -647,6 +680,9 @@ int main(int argc, char** argv) {
     if (a == "--sim-pairs") sim_pairs = next();
     if (a == "--sim-fpfh-pairs") sim_fpfh_pairs = next();
     if (a == "--only" && i + 1 < argc) only = argv[++i];
+    if (a == "--details") g_details = true;
+    if (a == "--sim-methods" && i + 1 < argc) g_sim_methods = argv[++i];
+    if (a == "--sim-sensors" && i + 1 < argc) sim_sensors = argv[++i];
     if (a == "--quick") {
       trials = 10;
       fpfh_trials = 2;
@@ -718,8 +754,12 @@ int main(int argc, char** argv) {
     }
   }
   if (wanted("sim") && sim_pairs > 0) {
-    out["sim_hdl64"] = sim_section("hdl64", sim_pairs, sim_fpfh_pairs);
-    out["sim_vlp16"] = sim_section("vlp16", sim_pairs, sim_fpfh_pairs);
+    for (const char* sensor : {"hdl64", "vlp16"}) {
+      if (("," + sim_sensors + ",").find(std::string(",") + sensor + ",") == std::string::npos) {
+        continue;
+      }
+      out[std::string("sim_") + sensor] = sim_section(sensor, sim_pairs, sim_fpfh_pairs);
+    }
   }
   out["total_s"] = round_to(std::chrono::duration<double>(Clock::now() - bench_start).count(), 0.1);
   out["load_after"] = load_average();

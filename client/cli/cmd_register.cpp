@@ -65,10 +65,10 @@ PointCloud read(const std::string& path, const ArgParser& parser) {
 
 int run_register(const Args& args) {
   ArgParser parser("register",
-                   "SOURCE TARGET [--method link3d|icp|gicp|fpfh|auto] [--init \"16 numbers\"] "
+                   "SOURCE TARGET [--method link3d|bev|icp|gicp|fpfh|auto] [--init \"16 numbers\"] "
                    "[--voxel M] [--min-fitness F] [--json]");
   parser.flag("json", "print one JSON object on stdout")
-      .option("method", "link3d, icp, gicp, fpfh or auto", std::string("auto"))
+      .option("method", "link3d, bev, icp, gicp, fpfh or auto", std::string("auto"))
       .option("init", "initial T_target_source, 16 numbers row-major (local methods start here)")
       .option("voxel", "working resolution in metres (default: from the clouds)")
       .option("min-fitness", "structure overlap needed to report convergence (default 0.4)")

@@ -22,7 +22,8 @@ const std::vector<Command>& commands() {
       {"eval", "KITTI t_rel/r_rel, ATE and RPE of a trajectory against ground truth", &run_eval},
       {"simulate", "simulate LiDAR scans with ground truth (KITTI layout)", &run_simulate},
       {"features", "LinK3D keypoints of a scan: keypoints, edge points, time", &run_features},
-      {"register", "register SOURCE onto TARGET (link3d|icp|gicp|fpfh|auto): T_target_source", &run_register},
+      {"register", "register SOURCE onto TARGET (link3d|bev|icp|gicp|fpfh|auto): T_target_source",
+       &run_register},
   };
   return kCommands;
 }

@@ -8,6 +8,7 @@
 
 #include "common/error.hpp"
 #include "registration/alignment.hpp"
+#include "registration/bev.hpp"
 #include "registration/pcl_methods.hpp"
 #include "registration/plane_icp.hpp"
 #include "registration/point_grid.hpp"
@@ -21,6 +22,8 @@ const char* method_name(Method method) {
       return "auto";
     case Method::kLink3d:
       return "link3d";
+    case Method::kBev:
+      return "bev";
     case Method::kFpfh:
       return "fpfh";
     case Method::kIcp:
@@ -32,7 +35,8 @@ const char* method_name(Method method) {
 }
 
 std::optional<Method> method_from_name(std::string_view name) {
-  for (Method m : {Method::kAuto, Method::kLink3d, Method::kFpfh, Method::kIcp, Method::kGicp}) {
+  for (Method m :
+       {Method::kAuto, Method::kLink3d, Method::kBev, Method::kFpfh, Method::kIcp, Method::kGicp}) {
     if (name == method_name(m)) return m;
   }
   return std::nullopt;
@@ -396,9 +400,10 @@ ReverseCheck reverse_check(const Workspace& ws, const Eigen::Matrix4d& forward,
 
 // Judges a refined candidate; a converged one must also pass the reverse check.
 void judge_refined(const Workspace& ws, Candidate candidate, const RegisterOptions& options,
-                   RegisterResult& result) {
+                   RegisterResult& result, std::optional<double> two_way_floor = std::nullopt) {
   // The lower floor is only reached through the reverse check below.
-  const double floor = std::min(options.min_fitness, options.min_fitness_two_way);
+  const double floor =
+      std::min(options.min_fitness, two_way_floor.value_or(options.min_fitness_two_way));
   judge(ws, candidate, options, floor, result);
   if (!result.converged) return;
   const ReverseCheck check = reverse_check(ws, candidate.transform, result);
@@ -462,30 +467,133 @@ RegisterResult run_link3d(const Workspace& ws, const RegisterOptions& options,
   return finish_global(ws, std::move(candidate), options, std::move(result));
 }
 
+// Wide point-to-plane ICP from a BEV pose: half-metre cells and one-degree
+// yaw bins leave up to a metre and a couple of degrees (more at 40 m range),
+// beyond refine()'s first stage. Wide searches are costly, so this stage
+// runs on every other sample and only until the pose is within refine()'s reach.
+constexpr double kBevIcpFirstVoxels = 10.0;
+
+Eigen::Matrix4d pull_in(const Workspace& ws, const Eigen::Matrix4d& start, RegisterResult& result) {
+  const auto t0 = Clock::now();
+  std::vector<Eigen::Vector3f> half;
+  half.reserve(ws.sample_points.size() / 2 + 1);
+  for (std::size_t i = 0; i < ws.sample_points.size(); i += 2) half.push_back(ws.sample_points[i]);
+  PlaneIcpOptions icp;
+  icp.max_correspondence_m = static_cast<float>(kBevIcpFirstVoxels * ws.voxel);
+  icp.min_correspondence_m = static_cast<float>(kIcpFirstVoxels * ws.voxel);
+  icp.translation_epsilon_m = 0.05 * ws.voxel;
+  icp.rotation_epsilon_rad = 1e-3;
+  icp.max_iterations = 10;
+  const PlaneIcpResult pulled = plane_icp(half, ws.target_grid, start, icp);
+  result.refine_ms += ms_since(t0);
+  result.refine_iterations += pulled.iterations;
+  return pulled.degenerate ? start : pulled.transform;
+}
+
+// BEV distances are set for street scans (0.2 m working voxel); other scales
+// keep the same sizes in voxels.
+BevOptions scaled_bev(const Workspace& ws, const RegisterOptions& options) {
+  BevOptions bev = options.bev;
+  const float scale = static_cast<float>(ws.voxel / 0.2);
+  bev.cell_m *= scale;
+  bev.crop_m *= scale;
+  bev.max_shift_m *= scale;
+  return bev;
+}
+
+// Stage timings and keypoint counts go on from one attempt to the next, so
+// the result auto returns accounts for everything it ran.
+void carry_costs(const RegisterResult& from, RegisterResult& to) {
+  to.features_ms = from.features_ms;
+  to.matching_ms = from.matching_ms;
+  to.ransac_ms = from.ransac_ms;
+  to.refine_ms = from.refine_ms;
+  to.refine_iterations = from.refine_iterations;
+  to.notes = from.notes;
+}
+
+constexpr double kBevSharpnessShare = 0.6;
+
+// Every BEV candidate (sharpest first) is pulled in, refined and judged; the
+// converged one with the highest fitness is kept (a wrong yaw that happens to
+// pass scores below the right one, which lines up more structure).
+RegisterResult run_bev(const Workspace& ws, const RegisterOptions& options, RegisterResult base) {
+  auto t0 = Clock::now();
+  const std::vector<std::uint32_t> target_samples =
+      ws.target_grid.sample(static_cast<float>(kSampleVoxels * ws.voxel));
+  const std::vector<BevCandidate> found = bev_candidates(ws.source_grid, ws.samples, ws.target_grid,
+                                                         target_samples, scaled_bev(ws, options));
+  base.features_ms += ms_since(t0);
+  if (found.empty()) {
+    Candidate none;
+    none.method = "bev";
+    none.problem = "no vertical structure (walls, poles) for a bird's-eye view";
+    judge(ws, none, options, options.min_fitness, base);
+    return base;
+  }
+  const double runner_up = found.size() > 1 ? found[1].sharpness : 0.0;
+  RegisterResult running = base;
+  RegisterResult best;
+  bool have = false;
+  for (const BevCandidate& bev : found) {
+    const bool sure = &bev == &found.front() && bev.sharpness >= options.bev_sure_sharpness &&
+                      bev.sharpness >= options.bev_sure_ratio * runner_up;
+    // A correlation peak much flatter than the sharpest is a side lobe or a
+    // repeated facade: not worth a refinement, and a chance for a wrong pose
+    // to pass where the right one (the sharp peak) was refused.
+    if (bev.sharpness < kBevSharpnessShare * found.front().sharpness) continue;
+    RegisterResult attempt = running;
+    Candidate c;
+    c.found = true;
+    c.method = "bev";
+    attempt.has_coarse = true;
+    attempt.coarse_transform = ws.to_absolute(bev.transform);
+    c.transform = refine(ws, pull_in(ws, bev.transform, attempt), attempt);
+    // Without a sure peak the rasters vouch for nothing: a straight street
+    // turned by 180 degrees and shifted passed the two-way check at 0.186 on
+    // the bench (sharpness 10.1), so such a pose is held to min_fitness.
+    judge_refined(ws, c, options, attempt,
+                  sure ? std::min(options.min_fitness_bev_sure, options.min_fitness_two_way)
+                       : options.min_fitness);
+    add_note(attempt, std::string(sure ? "sure " : "") + "bev yaw " +
+                          fixed(bev.yaw_rad * 180.0 / M_PI, 1) + " sharpness " +
+                          fixed(bev.sharpness, 1) + " fitness " + fixed(attempt.fitness, 3) +
+                          (attempt.converged ? " passed" : " refused: " + attempt.reason));
+    carry_costs(attempt, running);
+    best = have ? better(best, attempt) : attempt;
+    have = true;
+  }
+  carry_costs(running, best);
+  return best;
+}
+
+// auto without a guess: link3d, then bev, then fpfh, each only when the
+// previous one is refused; the first converged result wins, else the best.
 RegisterResult run_global(const Workspace& ws, const RegisterOptions& options,
                           RegisterResult base) {
   bool sensor_frames = false;
   RegisterResult link3d = run_link3d(ws, options, base, &sensor_frames);
   if (sensor_frames && link3d.converged) return link3d;
-  RegisterResult fallback = base;
-  fallback.features_ms = link3d.features_ms;
-  fallback.matching_ms = link3d.matching_ms;
-  fallback.ransac_ms = link3d.ransac_ms;
-  fallback.refine_ms = link3d.refine_ms;
-  fallback.source_keypoints = link3d.source_keypoints;
-  fallback.target_keypoints = link3d.target_keypoints;
-  fallback.notes = link3d.notes;
-  if (sensor_frames) add_note(fallback, "link3d failed: " + link3d.reason);
-  Candidate candidate = fpfh_candidate(ws, options, fallback);
-  RegisterResult fpfh = finish_global(ws, std::move(candidate), options, fallback);
-  if (!sensor_frames) return fpfh;
-  RegisterResult best = better(link3d, fpfh);
-  best.notes = fpfh.notes;
-  best.features_ms = fpfh.features_ms;
-  best.matching_ms = fpfh.matching_ms;
-  best.ransac_ms = fpfh.ransac_ms;
-  best.refine_ms = fpfh.refine_ms;
-  return best;
+  RegisterResult next = base;
+  carry_costs(link3d, next);
+  next.source_keypoints = link3d.source_keypoints;
+  next.target_keypoints = link3d.target_keypoints;
+  if (sensor_frames) add_note(next, "link3d failed: " + link3d.reason);
+  std::optional<RegisterResult> best;
+  if (sensor_frames) best = link3d;
+  if (options.auto_bev) {
+    RegisterResult bev = run_bev(ws, options, next);
+    if (bev.converged) return bev;
+    carry_costs(bev, next);
+    add_note(next, "bev failed: " + bev.reason);
+    best = best ? better(*best, bev) : bev;
+  }
+  Candidate candidate = fpfh_candidate(ws, options, next);
+  RegisterResult fpfh = finish_global(ws, std::move(candidate), options, next);
+  if (!best) return fpfh;
+  RegisterResult chosen = better(*best, fpfh);
+  carry_costs(fpfh, chosen);
+  return chosen;
 }
 
 }  // namespace
@@ -523,6 +631,9 @@ RegisterResult register_clouds(const PointCloud& source, const PointCloud& targe
   switch (options.method) {
     case Method::kLink3d:
       result = run_link3d(ws, options, base, nullptr);
+      break;
+    case Method::kBev:
+      result = run_bev(ws, options, base);
       break;
     case Method::kFpfh: {
       Candidate candidate = fpfh_candidate(ws, options, base);

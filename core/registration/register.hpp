@@ -9,12 +9,18 @@
 //   fpfh    PCL FPFH features on a downsampled copy -> mutual feature matches
 //           -> RANSAC (Kabsch) -> point-to-plane ICP. Global and general (any
 //           cloud), but tens of times slower than link3d.
+//   bev     bird's-eye view (bev.hpp): yaw from the directions of wall
+//           normals, shift by phase correlation of height-range rasters ->
+//           wide point-to-plane ICP -> the usual refinement. Global for
+//           clouds with z up (roll/pitch within a few degrees), any offset
+//           within ~40 m; the path for scans metres apart and sparse rings.
 //   icp     PCL point-to-point ICP from the initial guess (identity if none).
 //   gicp    PCL generalized ICP from the initial guess.
 //   auto    with an initial guess: point-to-plane ICP from it (and the global
 //           path if that fails, unless allow_global_fallback is off); without
-//           one: link3d when both clouds are sensor-frame scans, else (or when
-//           link3d fails) fpfh.
+//           one: link3d when both clouds are sensor-frame scans; when that is
+//           refused (or the clouds are not scans) bev; when that is refused
+//           too, fpfh. The first pose that passes the check is returned.
 // Every method ends with the same alignment check (alignment.hpp), which
 // decides `converged`: a result that fails it says why in `reason`, and its
 // transform is the best found but not to be trusted.
@@ -25,13 +31,14 @@
 
 #include "cloud/point_cloud.hpp"
 #include "features/link3d.hpp"
+#include "registration/bev.hpp"
 
 namespace waymark::registration {
 
-enum class Method { kAuto, kLink3d, kFpfh, kIcp, kGicp };
+enum class Method { kAuto, kLink3d, kBev, kFpfh, kIcp, kGicp };
 
 const char* method_name(Method method);
-// "auto", "link3d", "fpfh", "icp", "gicp"; nullopt for anything else.
+// "auto", "link3d", "bev", "fpfh", "icp", "gicp"; nullopt for anything else.
 std::optional<Method> method_from_name(std::string_view name);
 
 struct RegisterOptions {
@@ -60,6 +67,18 @@ struct RegisterOptions {
   features::Link3dOptions link3d;
   double ransac_threshold_m = 0.5;
   int ransac_iterations = 2000;
+  // BEV path (bev.hpp); auto tries it after link3d.
+  BevOptions bev;
+  bool auto_bev = true;
+  // A BEV pose whose correlation peak is this sharp and this distinct (over
+  // the next candidate's) has its horizontal pose from the rasters; its
+  // structure fitness only has to show overlap, not separate right from wrong
+  // (16-beam pairs metres apart score 0.02-0.15 when right). Calibrated on
+  // the bench's sim pairs: right peaks 10-79, wrong ones <= 11.6. A BEV
+  // pose without a sure peak is held to min_fitness.
+  double bev_sure_sharpness = 20.0;
+  double bev_sure_ratio = 1.6;
+  double min_fitness_bev_sure = 0.05;
   // FPFH path (PCL features, RANSAC over their matches). 0: 5 voxels.
   double fpfh_voxel_m = 0.0;
   int fpfh_iterations = 50000;

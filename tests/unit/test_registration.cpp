@@ -361,6 +361,7 @@ TEST(RegistrationSim, TwoWayFloorAcceptsRightSparsePairsBelowMinFitness) {
 
     RegisterOptions one_floor;
     one_floor.min_fitness_two_way = one_floor.min_fitness;
+    one_floor.min_fitness_bev_sure = one_floor.min_fitness;  // the BEV path's own floor
     const RegisterResult strict = register_clouds(source, target, one_floor);
     EXPECT_FALSE(strict.converged) << label;
     EXPECT_NE(strict.reason.find("fitness"), std::string::npos) << label << ": " << strict.reason;
@@ -370,6 +371,44 @@ TEST(RegistrationSim, TwoWayFloorAcceptsRightSparsePairsBelowMinFitness) {
       const RegisterResult off = evaluate_registration(source, target, wrong * truth);
       EXPECT_LT(off.fitness, defaults.min_fitness_two_way) << label;
     }
+  }
+}
+
+// 16-beam pairs 12-16 m apart along a street: LinK3D finds no consistent
+// matches, the BEV rasters find the pose with a sharp, distinct peak, and the
+// refined pose is right while its structure fitness (0.055-0.06 measured) is
+// below even the two-way floor. The BEV floor is what accepts it: with the
+// sharpness bar out of reach the same pose is refused.
+TEST(RegistrationSim, SharpBevPeakAcceptsARightSparsePairBelowTheTwoWayFloor) {
+  sim::SimConfig config;
+  config.scene = "urban";
+  config.sensor = "vlp16";
+  config.trajectory = "loop";
+  config.length_m = 700.0;
+  config.seed = 1;
+  config.deskew = true;
+  config.threads = 1;
+  sim::Simulation sim(config);
+  ASSERT_GT(sim.frame_count(), 200u);
+  const auto pose = [&](std::size_t i) { return sim.trajectory().at(sim.frame_time(i)); };
+  for (const auto& [s, t] :
+       std::vector<std::pair<std::size_t, std::size_t>>{{126, 146}, {168, 184}}) {
+    const std::string label = std::to_string(s) + " -> " + std::to_string(t);
+    const PointCloud source = sim.frame(s).cloud;
+    const PointCloud target = sim.frame(t).cloud;
+    const Eigen::Matrix4d truth = (pose(t).inverse() * pose(s)).matrix();
+    const RegisterResult r = register_clouds(source, target);
+    ASSERT_TRUE(r.converged) << label << ": " << r.reason << " / " << r.notes;
+    EXPECT_EQ(r.method, "bev") << label;
+    const PoseError e = error(r.transform, truth);
+    EXPECT_LT(e.translation_m, 0.2) << label;
+    EXPECT_LT(e.rotation_deg, 1.0) << label;
+    EXPECT_LT(r.fitness, RegisterOptions{}.min_fitness_two_way) << label;
+
+    RegisterOptions no_sure_peak;
+    no_sure_peak.bev_sure_sharpness = 1e9;
+    const RegisterResult strict = register_clouds(source, target, no_sure_peak);
+    EXPECT_FALSE(strict.converged) << label << " via " << strict.method;
   }
 }
 
@@ -404,7 +443,8 @@ TEST(RegistrationKitti, AutoNoticesAMovedScanAndUsesTheGeneralPath) {
   const RegisterResult r = register_clouds(transformed(pair.source, m), pair.target);
   EXPECT_NE(r.notes.find("not a sensor-frame scan"), std::string::npos) << r.notes;
   ASSERT_TRUE(r.converged) << r.reason;
-  EXPECT_EQ(r.method, "fpfh");
+  // One of the general paths: the bird's-eye view (z is still up) or FPFH.
+  EXPECT_TRUE(r.method == "bev" || r.method == "fpfh") << r.method;
   const PoseError e = error(r.transform, pair.truth * m.inverse());
   EXPECT_LT(e.translation_m, 0.1);
   EXPECT_LT(e.rotation_deg, 0.2);
