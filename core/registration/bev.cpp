@@ -67,7 +67,7 @@ std::vector<float> yaw_histogram(const PointGrid& grid, const std::vector<std::u
   Eigen::Vector3f n;
   for (std::uint32_t i : samples) {
     if (!grid.normal(i, n) || std::fabs(n.z()) > options.vertical_normal_z) continue;
-    double a = std::atan2(n.y(), n.x()) * 180.0 / M_PI;
+    double a = std::atan2(double{n.y()}, double{n.x()}) * 180.0 / M_PI;
     a = std::fmod(a + 360.0, 180.0);
     raw[static_cast<int>(a) % kYawBins] += 1.0f;
   }
@@ -86,7 +86,8 @@ std::vector<double> yaw_peaks(const std::vector<float>& source, const std::vecto
                               int count) {
   std::vector<double> score(kYawBins, 0.0);
   for (int shift = 0; shift < kYawBins; ++shift) {
-    for (int b = 0; b < kYawBins; ++b) score[shift] += target[(b + shift) % kYawBins] * source[b];
+    for (int b = 0; b < kYawBins; ++b)
+      score[shift] += double{target[(b + shift) % kYawBins]} * double{source[b]};
   }
   std::vector<int> maxima;
   for (int s = 0; s < kYawBins; ++s) {
@@ -194,8 +195,8 @@ Peak find_peak(Value at, const BevOptions& o) {
   for (int dy = -reach; dy <= reach; ++dy) {
     for (int dx = -reach; dx <= reach; ++dx) {
       const float v = at(dy, dx);
-      sum += v;
-      sum_sq += static_cast<double>(v) * v;
+      sum += double{v};
+      sum_sq += double{v} * double{v};
       ++count;
       if (v > best) {
         best = v;
@@ -214,9 +215,9 @@ Peak find_peak(Value at, const BevOptions& o) {
   const double fx = vertex(at(best_y, best_x - 1), best, at(best_y, best_x + 1));
   const double fy = vertex(at(best_y - 1, best_x), best, at(best_y + 1, best_x));
   Peak peak;
-  peak.dx_m = (best_x + fx) * o.cell_m;
-  peak.dy_m = (best_y + fy) * o.cell_m;
-  peak.sharpness = (best - mean) / spread;
+  peak.dx_m = (best_x + fx) * double{o.cell_m};
+  peak.dy_m = (best_y + fy) * double{o.cell_m};
+  peak.sharpness = (double{best} - mean) / spread;
   return peak;
 }
 
