@@ -3,7 +3,11 @@
 // in the same process on the same scans. Prints one JSON object.
 //
 //   bench_odometry [--reps N] [--only NAME] [--no-peer] [--no-variants] [--verbose]
-//                  [--set KEY=VALUE]...
+//                  [--turns N] [--set KEY=VALUE]...
+//
+// --turns N also registers each sequence N more times with both scans turned
+// about z by k * 90 / N degrees (waymark_sampling_spread): what changes with
+// the turn is sampling luck, what stays is bias.
 //
 // Pairs and ground truth (see ../shared/data/README.md):
 //   kitti00_94_95    frames 94 -> 95, GT = Tr^-1 P94^-1 P95 Tr (poses_00, calib_00)
@@ -189,6 +193,8 @@ struct RunStats {
   double mean_source_points = 0.0;
   double mean_inlier_ratio = 0.0;
   std::size_t map_points = 0;
+  double voxel_m = 0.0;  // the session's grid (min_source_points may refine it)
+  double source_factor = 0.0;
 };
 
 Json errors_json(const Pose& gt, const Pose& est) {
@@ -269,6 +275,8 @@ RunStats run_waymark(const Sequence& s, const OdometryConfig& config, int reps, 
       stats.last = r.pose;
     }
     stats.map_points = odometry.local_map().point_count();
+    stats.voxel_m = odometry.config().voxel_size_m;
+    stats.source_factor = odometry.config().source_sample_factor;
   }
   if (registered) {
     stats.mean_iterations = iterations / static_cast<double>(registered);
@@ -553,6 +561,59 @@ class AlignmentResidual {
   std::vector<Eigen::Vector3f> last_;
 };
 
+// The same sequence with both scans turned about the sensor's vertical axis
+// by `yaw_rad`: the scene and the motion are unchanged, only where the voxel
+// grids cut the scene moves. Errors that change with the turn come from
+// sampling; an error every turn shares is a bias of the method (or of the
+// reference). Poses are turned back before they are compared.
+Sequence turned(const Sequence& s, double yaw_rad) {
+  Sequence t = s;
+  const Eigen::Matrix3f r =
+      Eigen::AngleAxisf(static_cast<float>(yaw_rad), Eigen::Vector3f::UnitZ()).toRotationMatrix();
+  for (PointCloud& scan : t.scans) {
+    for (Eigen::Vector3f& p : scan.xyz) p = r * p;
+  }
+  return t;
+}
+
+Json sampling_spread_json(const Sequence& s, int turns) {
+  using waymark::odometry::rotation_angle;
+  std::vector<double> t_err;
+  std::vector<double> r_err;
+  std::vector<double> yaw;
+  Json per_turn = Json::array();
+  for (int k = 0; k < turns; ++k) {
+    // The voxel grids repeat every quarter turn.
+    const double a = 0.5 * std::numbers::pi * k / turns;
+    const RunStats run = run_waymark(turned(s, a), s.config, 1, false);
+    Pose turn = Pose::Identity();
+    turn.linear() = Eigen::AngleAxisd(a, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+    const Pose back = turn.inverse() * run.last * turn;
+    const Pose error = s.gt.inverse() * back;
+    t_err.push_back(100.0 * error.translation().norm());
+    r_err.push_back(rotation_angle(error) * 180.0 / std::numbers::pi);
+    yaw.push_back(std::atan2(back.linear()(1, 0), back.linear()(0, 0)) * 180.0 / std::numbers::pi);
+    per_turn.push_back({{"turn_deg", a * 180.0 / std::numbers::pi},
+                        {"t_err_cm", t_err.back()},
+                        {"r_err_deg", r_err.back()},
+                        {"yaw_deg", yaw.back()},
+                        {"failed_frames", run.failed}});
+  }
+  const Pose& gt = s.gt;
+  Json j;
+  j["what"] = "both scans turned about z by k * 90 / turns deg; errors vs the reference";
+  j["turns"] = turns;
+  j["t_err_cm_median"] = percentile(t_err, 0.5);
+  j["t_err_cm_max"] = percentile(t_err, 1.0);
+  j["r_err_deg_median"] = percentile(r_err, 0.5);
+  j["r_err_deg_max"] = percentile(r_err, 1.0);
+  j["yaw_deg_median"] = percentile(yaw, 0.5);
+  j["reference_yaw_deg"] =
+      std::atan2(gt.linear()(1, 0), gt.linear()(0, 0)) * 180.0 / std::numbers::pi;
+  j["per_turn"] = per_turn;
+  return j;
+}
+
 // --set KEY=VALUE overrides of the per-sequence configuration, for sweeps.
 void apply_override(OdometryConfig& c, const std::string& assignment) {
   const auto eq = assignment.find('=');
@@ -589,6 +650,10 @@ void apply_override(OdometryConfig& c, const std::string& assignment) {
     c.min_range_m = v;
   else if (key == "degeneracy")
     c.icp.degeneracy_threshold = v;
+  else if (key == "min_source")
+    c.min_source_points = static_cast<std::size_t>(v);
+  else if (key == "reassociate")
+    c.icp.reassociate_m = v;
   else if (key == "converged_t")
     c.icp.converged_translation_m = v;
   else if (key == "converged_r")
@@ -619,6 +684,7 @@ int main(int argc, char** argv) {
   bool peer = true;
   bool verbose = false;
   bool variants = true;
+  int turns = 0;
   std::vector<std::string> overrides;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -632,11 +698,13 @@ int main(int argc, char** argv) {
       verbose = true;
     else if (a == "--no-variants")
       variants = false;
+    else if (a == "--turns" && i + 1 < argc)
+      turns = std::max(0, std::atoi(argv[++i]));
     else if (a == "--set" && i + 1 < argc)
       overrides.emplace_back(argv[++i]);
     else {
       std::cerr << "usage: bench_odometry [--reps N] [--only NAME] [--no-peer] [--no-variants] "
-                   "[--verbose] "
+                   "[--verbose] [--turns N] "
                    "[--set KEY=VALUE]...\n";
       return 2;
     }
@@ -682,7 +750,10 @@ int main(int argc, char** argv) {
     const AlignmentResidual residual(s);
     Json referee = {{"what", "median NN distance, last scan onto first, full resolution"},
                     {"reference_cm", residual.median_cm(s.gt)},
-                    {"identity_cm", residual.median_cm(Pose::Identity())}};
+                    {"identity_cm", residual.median_cm(Pose::Identity())},
+                    // The reference read the other way round: if this were
+                    // the smaller, the comparison would be inverted.
+                    {"inverse_reference_cm", residual.median_cm(s.gt.inverse())}};
     if (s.alt_gt) {
       j["alt_ground_truth"] = s.alt_ground_truth;
       referee["alt_reference_cm"] = residual.median_cm(*s.alt_gt);
@@ -695,8 +766,11 @@ int main(int argc, char** argv) {
     w["mean_source_points"] = base.mean_source_points;
     w["mean_inlier_ratio"] = base.mean_inlier_ratio;
     w["map_points"] = base.map_points;
+    w["session_voxel_m"] = base.voxel_m;
+    w["session_source_factor"] = base.source_factor;
     referee["waymark_cm"] = residual.median_cm(base.last);
     j["waymark"] = w;
+    if (turns > 0) j["waymark_sampling_spread"] = sampling_spread_json(s, turns);
 
     if (variants) {
       OdometryConfig projective = s.config;

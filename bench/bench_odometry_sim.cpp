@@ -163,6 +163,8 @@ OdometryConfig config_for(const Options& o, const waymark::sim::SensorModel& sen
       c.icp.max_iterations = static_cast<int>(v);
     else if (key == "min_kernel_scale_m")
       c.icp.min_kernel_scale_m = v;
+    else if (key == "min_source_points")
+      c.min_source_points = static_cast<std::size_t>(v);
     else if (key == "global_init")
       c.global_init_on_failure = v != 0.0;
     else

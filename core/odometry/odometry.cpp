@@ -46,7 +46,9 @@ std::string percent(double ratio) {
 }  // namespace
 
 OdometryConfig OdometryConfig::spinning() {
-  return OdometryConfig{};
+  OdometryConfig c;
+  c.min_source_points = 4500;
+  return c;
 }
 
 OdometryConfig OdometryConfig::solid_state() {
@@ -137,13 +139,14 @@ struct Odometry::Prepared {
 };
 
 Odometry::Odometry(const OdometryConfig& config)
-    : config_(config),
+    : requested_(config),
+      config_(config),
       map_(map_config(config)),
       threshold_(config.initial_threshold_m, config.min_motion_m,
                  std::max(config.max_range_m, config.wide_max_range_m)) {}
 
 void Odometry::reset() {
-  *this = Odometry(config_);
+  *this = Odometry(requested_);
 }
 
 FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<Pose>& prior) {
@@ -322,13 +325,11 @@ bool Odometry::prepare(const PointCloud& scan, const Pose& initial, double max_r
     return false;
   }
 
-  const double voxel = config_.voxel_size_m;
-  prepared.map_indices =
-      voxel_downsample(positions, prepared.valid,
-                       static_cast<float>(voxel * config_.map_sample_factor), scratch_table_);
-  prepared.source_indices =
-      voxel_downsample(positions, prepared.map_indices,
-                       static_cast<float>(voxel * config_.source_sample_factor), scratch_table_);
+  sample(prepared);
+  if (!grid_fixed_) {
+    fit_grid_to_scan(prepared);
+    grid_fixed_ = true;
+  }
   auto gather = [&](const std::vector<std::uint32_t>& indices) {
     std::vector<Eigen::Vector3f> points;
     points.reserve(indices.size());
@@ -363,6 +364,40 @@ bool Odometry::prepare(const PointCloud& scan, const Pose& initial, double max_r
   }
   prepared.fov_rad = max_elevation - min_elevation;
   return true;
+}
+
+void Odometry::sample(Prepared& prepared) {
+  const std::vector<Eigen::Vector3f>& positions = *prepared.positions;
+  const double voxel = config_.voxel_size_m;
+  prepared.map_indices =
+      voxel_downsample(positions, prepared.valid,
+                       static_cast<float>(voxel * config_.map_sample_factor), scratch_table_);
+  prepared.source_indices =
+      voxel_downsample(positions, prepared.map_indices,
+                       static_cast<float>(voxel * config_.source_sample_factor), scratch_table_);
+}
+
+void Odometry::fit_grid_to_scan(Prepared& prepared) {
+  // Never more than 1 in 8 of the scan's points: a near-empty first scan
+  // must not put the whole session on the finest grid.
+  const std::size_t wanted = std::min(config_.min_source_points, prepared.valid.size() / 8);
+  if (wanted == 0 || prepared.source_indices.size() >= wanted) return;
+  // Steps of 0.9: the grid lands within ~10% of the coarsest one that
+  // keeps enough points; a few downsamplings of one scan, once a session.
+  constexpr double kStep = 0.9;
+  const double finest_voxel = 0.25 * config_.voxel_size_m;
+  while (prepared.source_indices.size() < wanted) {
+    if (config_.source_sample_factor > config_.map_sample_factor) {
+      config_.source_sample_factor =
+          std::max(config_.map_sample_factor, kStep * config_.source_sample_factor);
+    } else if (config_.voxel_size_m > finest_voxel) {
+      config_.voxel_size_m = std::max(finest_voxel, kStep * config_.voxel_size_m);
+    } else {
+      break;  // a small scene: the finest grid is as far as this goes
+    }
+    sample(prepared);
+  }
+  map_ = LocalMap(map_config(config_));  // still empty: the first scan has not gone in
 }
 
 void Odometry::check_sensor(const PointCloud& scan, const Prepared& prepared, FrameResult& out) {

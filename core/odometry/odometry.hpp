@@ -57,6 +57,19 @@ struct OdometryConfig {
   // KITTI 94->95 1.43 -> 0.84 cm, Ouster 20..29 0.223 -> 0.105 deg) for a
   // few ms more per frame.
   double source_sample_factor = 0.75;
+  // > 0: when the session's first usable scan leaves fewer points than this
+  // to register, the session registers on a finer grid: the source factor
+  // comes down to the map's, then the voxel shrinks (down to a quarter),
+  // until the scan keeps this many. Sparse sensors need it: at the default
+  // grid a 32-beam HDL-32E scan keeps ~1400 points and its registration
+  // over-rotates (the real hdl32 pair's yaw -0.95 deg against the references'
+  // -0.62 / -0.70, about the same whichever way the grid cuts the scene;
+  // bench_odometry --turns). The error falls steadily with more points
+  // registered, while a denser map alone does not change it.
+  // A 64-beam KITTI scan keeps ~4700, a 128-beam Ouster one ~2200; the
+  // spinning profile asks for 4500, so a KITTI scan keeps the 1 m grid
+  // (and its speed) and the others get ~5000 (docs/odometry-real-data.md).
+  std::size_t min_source_points = 0;
   DeskewConfig deskew;
   // Registration deskews again (and refines) when the motion it found moves
   // a point 30 m away by more than this over the sweep, compared with the
@@ -179,6 +192,8 @@ class Odometry {
   struct Prepared;
 
   bool check_timestamp(const PointCloud& scan, FrameResult& out);
+  void sample(Prepared& prepared);
+  void fit_grid_to_scan(Prepared& prepared);
   bool prepare(const PointCloud& scan, const Pose& initial, double max_range_m, Prepared& prepared,
                FrameResult& out);
   void register_wide(const PointCloud& scan, const Pose& initial, Prepared& prepared,
@@ -193,7 +208,9 @@ class Odometry {
   bool is_keyframe(const Pose& pose);
   void advance(const Pose& pose, const PointCloud& scan, bool measured);
 
+  OdometryConfig requested_;  // as given; config_ may hold a finer grid (min_source_points)
   OdometryConfig config_;
+  bool grid_fixed_ = false;  // the session's grid is chosen (first usable scan)
   LocalMap map_;
   AdaptiveThreshold threshold_;
   VoxelIndexTable scratch_table_;

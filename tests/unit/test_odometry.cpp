@@ -268,6 +268,58 @@ TEST(OdometryPipeline, TracksSyntheticDriveWithConstantVelocity) {
   EXPECT_GT(odometry.local_map().point_count(), 1000u);
 }
 
+// A sparse scan (16 beams) leaves too few points at the configured grid:
+// the session's grid is made finer until it keeps min_source_points, once,
+// at the first usable scan; a dense one (64 beams) keeps the grid it was
+// given, and a near-empty first scan does not drive the grid to its finest.
+TEST(OdometryPipeline, GridIsRefinedForSparseScansOnly) {
+  const test::Scene scene = test::hall_scene();
+  const Pose pose = pose_xyz_yaw(-4, 1, 0, 10);
+  OdometryConfig config = synthetic_config();
+  config.voxel_size_m = 1.0;
+  config.min_source_points = 3500;
+
+  // 32k points: ~2300 left on the 1 m grid.
+  test::ScannerModel sparse;
+  sparse.rows = 16;
+  sparse.cols = 2048;
+  Odometry refined(config);
+  const FrameResult first = refined.register_scan(test::scan_at(scene, pose, sparse, 1, 0.1));
+  ASSERT_FALSE(first.failed()) << first.error;
+  EXPECT_GE(first.source_points, 3500u);
+  EXPECT_LT(refined.config().source_sample_factor, config.source_sample_factor);
+  const double session_factor = refined.config().source_sample_factor;
+  const FrameResult second = refined.register_scan(
+      test::scan_at(scene, pose * pose_xyz_yaw(0.2, 0, 0, 1), sparse, 2, 0.2));
+  EXPECT_FALSE(second.failed()) << second.error;
+  EXPECT_DOUBLE_EQ(refined.config().source_sample_factor, session_factor)
+      << "fixed for the session";
+  refined.reset();
+  EXPECT_DOUBLE_EQ(refined.config().source_sample_factor, config.source_sample_factor)
+      << "reset returns to the grid asked for";
+
+  test::ScannerModel dense;
+  dense.rows = 64;
+  dense.cols = 2048;
+  // 131k points: ~3800 left on the 1 m grid.
+  config.min_source_points = 3500;
+  Odometry kept(config);
+  const FrameResult r = kept.register_scan(test::scan_at(scene, pose, dense, 3, 0.1));
+  ASSERT_FALSE(r.failed()) << r.error;
+  EXPECT_GE(r.source_points, 3500u);
+  EXPECT_DOUBLE_EQ(kept.config().voxel_size_m, 1.0);
+  EXPECT_DOUBLE_EQ(kept.config().source_sample_factor, config.source_sample_factor);
+
+  PointCloud tiny = test::scan_at(scene, pose, sparse, 4, 0.1);
+  tiny.xyz.resize(400);
+  tiny.ring.resize(400);
+  config.min_source_points = 100000;
+  Odometry guarded(config);
+  guarded.register_scan(tiny);
+  EXPECT_GT(guarded.config().voxel_size_m, 0.25 * config.voxel_size_m + 1e-9)
+      << "400 points must not put the session on the finest grid";
+}
+
 // 10 m/s and 20 deg/s: 1 m and 2 degrees of motion within every sweep.
 // With per-point time the drift is millimetres; without deskew it is
 // centimetres and grows.

@@ -85,7 +85,7 @@ TEST(OdometryRealGoals, KittiPairBeatsKissIcpFigure) {
 
 // Hand-held Ouster frames 20..29 (2 Hz, up to 29 degrees between frames):
 // no frame fails and frame 29 relative to frame 20 is within KISS-ICP's
-// 1.6 cm / 0.23 deg of the LIO reference (measured 1.08 cm / 0.108 deg).
+// 1.6 cm / 0.23 deg of the LIO reference (measured 0.82 cm / 0.075 deg).
 TEST(OdometryRealGoals, OusterHandheldRunBeatsKissIcpFigure) {
   WAYMARK_SHARED_FILE(pose_file, "ouster-handheld/alidarPose.csv");
   const std::vector<double> v = numbers_in(read_text(pose_file));
@@ -103,11 +103,14 @@ TEST(OdometryRealGoals, OusterHandheldRunBeatsKissIcpFigure) {
   EXPECT_LT(rotation_error_deg(gt, last.pose), 0.23);
 }
 
-// The HDL-32 pair against relative.txt. KISS-ICP's 0.72 cm / 0.24 deg is
-// NOT reached (measured 2.3 cm / 0.38 deg; the pair's two references
-// disagree by 1.9 cm / 0.22 deg, and PCL GICP lands 2.6 cm / 0.51 deg off):
-// this guards the present figure, with margin, against regressions.
-TEST(OdometryRealGoals, Hdl32PairStaysNearReference) {
+// The HDL-32 pair against relative.txt. At the default grid a 32-beam scan
+// leaves ~1400 points to register and the pose over-rotates (0.38 deg off,
+// yaw -0.96 deg against the references' -0.62 / -0.70); min_source_points
+// puts the session on a grid that keeps ~5000 (measured 0.25 deg, yaw
+// -0.83). KISS-ICP's 0.72 cm is NOT reached: every grid from 1 m down to
+// 0.15 m lands 2-3 cm from relative.txt but within ~1 cm of the pair's
+// other reference, T_target_source.txt (the two disagree by 1.9 cm).
+TEST(OdometryRealGoals, Hdl32PairRotationWithinReach) {
   WAYMARK_SHARED_FILE(target, "hdl32-pair/251370668.pcd");
   WAYMARK_SHARED_FILE(source, "hdl32-pair/251371071.pcd");
   WAYMARK_SHARED_FILE(relative, "hdl32-pair/relative.txt");
@@ -117,8 +120,9 @@ TEST(OdometryRealGoals, Hdl32PairStaysNearReference) {
   odometry.register_scan(io::read_cloud(target.string()).cloud);
   const FrameResult r = odometry.register_scan(io::read_cloud(source.string()).cloud);
   ASSERT_FALSE(r.failed()) << r.error;
-  EXPECT_LT(translation_error(gt, r.pose), 0.045);
-  EXPECT_LT(rotation_error_deg(gt, r.pose), 0.5);
+  EXPECT_GE(r.source_points, 4500u);
+  EXPECT_LT(translation_error(gt, r.pose), 0.035);
+  EXPECT_LT(rotation_error_deg(gt, r.pose), 0.30);
 }
 
 }  // namespace
