@@ -6,7 +6,7 @@
 //   bench_odometry_sim --scene urban --sensor hdl64 --trajectory loop --length-m 2000
 //       [--seed N] [--frames N] [--profile spinning|solid-state] [--segments 100,200,...]
 //       [--peer-frames N] [--time-limit-s S] [--sim-threads N] [--set KEY=VALUE]...
-//       [--trajectory kitti:POSES] [--verbose]
+//       [--trajectory kitti:POSES] [--first-frame N] [--verbose]
 //
 // The peer is a scan-to-scan PCL GICP run on the same scans in the same
 // process over the first --peer-frames frames (default 100; 0: none): its
@@ -58,6 +58,7 @@ struct Options {
   std::string profile;  // empty: by the sensor
   std::vector<double> segments;
   long peer_frames = 100;
+  long first_frame = 0;  // start the run at this frame of the simulation
   double time_limit_s = 0.0;
   std::vector<std::pair<std::string, std::string>> sets;
   bool verbose = false;
@@ -99,6 +100,8 @@ Options parse(int argc, char** argv) {
       o.profile = value();
     else if (arg == "--segments")
       o.segments = parse_list(value());
+    else if (arg == "--first-frame")
+      o.first_frame = std::stol(value());
     else if (arg == "--peer-frames")
       o.peer_frames = std::stol(value());
     else if (arg == "--time-limit-s")
@@ -163,6 +166,15 @@ OdometryConfig config_for(const Options& o, const waymark::sim::SensorModel& sen
       c.icp.max_iterations = static_cast<int>(v);
     else if (key == "min_kernel_scale_m")
       c.icp.min_kernel_scale_m = v;
+    else if (key == "deskew")
+      c.deskew.mode =
+          v != 0.0 ? waymark::odometry::DeskewMode::kAuto : waymark::odometry::DeskewMode::kOff;
+    else if (key == "deskew_reference")
+      c.deskew.reference = v;
+    else if (key == "register_at")
+      c.deskew.register_at = v;
+    else if (key == "max_voxels")
+      c.max_voxels = static_cast<std::size_t>(v);
     else if (key == "global_init")
       c.global_init_on_failure = v != 0.0;
     else
@@ -274,8 +286,10 @@ Json run(const Options& o) {
   const auto run_start = Clock::now();
   waymark::sim::SimConfig sim_config = o.sim;
   sim_config.out.clear();  // in memory
+  if (sim_config.max_frames >= 0) sim_config.max_frames += std::max(0L, o.first_frame);
   waymark::sim::Simulation sim(sim_config);
-  const std::size_t frames = sim.frame_count();
+  const std::size_t first = static_cast<std::size_t>(std::max(0L, o.first_frame));
+  const std::size_t frames = sim.frame_count() > first ? sim.frame_count() - first : 0;
   const OdometryConfig config = config_for(o, sim.sensor());
   Odometry odometry(config);
   const bool solid = config.profile == waymark::odometry::Profile::kSolidState;
@@ -295,7 +309,7 @@ Json run(const Options& o) {
       break;
     }
     const auto sim_start = Clock::now();
-    waymark::sim::Scan scan = sim.frame(i);
+    waymark::sim::Scan scan = sim.frame(first + i);
     sim_ms.push_back(wall_ms_since(sim_start));
     if (i == 0) frame0_inverse = scan.pose.inverse();
     scan.cloud.timestamp = scan.time;

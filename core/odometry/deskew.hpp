@@ -30,6 +30,14 @@ struct DeskewConfig {
   // sweep start, the instant per-point times count from and the simulator's
   // ground truth uses.
   double reference = 0.0;
+  // Sweep fraction registration deskews to and solves the pose at (< 0: at
+  // `reference`); the reported pose is then moved to `reference` along the
+  // motion found. Where time runs with elevation (a row-scanned depth
+  // camera), a velocity error in deskewing to the first row shifts the whole
+  // frame and the next prediction carries the error on: the simulated l515
+  // walk's frames were off by up to 6 cm, oscillating with the steps. At
+  // mid-sweep the same error only shears the frame about its middle.
+  double register_at = -1.0;
 };
 
 struct SweepTiming {

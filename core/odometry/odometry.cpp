@@ -61,20 +61,33 @@ OdometryConfig OdometryConfig::solid_state() {
   c.voxel_size_m = 0.1;
   c.map_sample_factor = 0.3;
   c.source_sample_factor = 0.5;
-  c.deskew.mode = DeskewMode::kOff;  // global-shutter depth frames
-  c.normals = NormalMethod::kKnn;    // no spinning geometry to build a range image from
+  // An L515 scans its frame with a MEMS mirror, row by row over most of the
+  // frame time: a hand turning at 70 deg/s rotates the last row 2 deg from
+  // the first. Deskew from per-point time when the scan has it (kAuto leaves
+  // a global-shutter camera's frames, which carry none, as they are).
+  c.deskew.mode = DeskewMode::kAuto;
+  c.deskew.register_at = 0.5;      // solved mid-frame, reported at the first row (reference 0)
+  c.normals = NormalMethod::kKnn;  // no spinning geometry to build a range image from
   c.knn_normals.radius = 0.1f;
   c.knn_normals.neighbours = 12;
   c.max_points_per_voxel = 12;
-  c.map_max_age_frames = 3;
+  // The map is kept for the session, bounded by distance from the sensor
+  // (wide_max_range_m) and by max_voxels, not limited to the last 3 frames:
+  // a hand-held walk comes back to the same rooms all the time and a 3-frame
+  // sub-map gives the drift nothing to close against (simulated 60 s indoor
+  // walk: see docs/odometry-sim.md).
+  c.map_max_age_frames = 0;
+  c.max_voxels = 200000;  // 10 cm voxels of 12 points: ~70 MB at most
   c.initial_threshold_m = 0.1;
   c.min_motion_m = 0.005;
   c.min_threshold_m = 0.01;
   c.min_points = 100;
   // With tens of thousands of points even a direction only 0.2% of whose
-  // point motion the planes see is measured far better than a constant
-  // velocity predicts a hand-held camera (simulated 60 s indoor walk: 0.01
-  // left 200 of 300 frames on the prediction and drifted metres).
+  // point motion the planes see is measured better than a constant velocity
+  // predicts a hand-held camera. On the simulated 60 s indoor walk (smooth
+  // trajectory, deskewed): ATE 3.04 m at 0.002, 3.23 m at 0.005, 3.77 m at
+  // 0.01, all from walking along a corridor whose axis nothing fixes
+  // (docs/odometry-sim.md).
   c.icp.degeneracy_threshold = 0.002;
   // Hand-held frames overlap almost fully: a registration leaving 40% of
   // the scan without partners is suspect (the prior may have failed), so
@@ -85,7 +98,7 @@ OdometryConfig OdometryConfig::solid_state() {
   c.global_init_voxel_m = 0.05;
   c.keyframe_distance_m = 0.3;
   c.keyframe_angle_deg = 15.0;
-  c.keyframe_max_frames = 3;  // one keyframe per 3-frame sub-map
+  c.keyframe_max_frames = 3;  // a keyframe at least every 3 frames (0.1 s)
   return c;
 }
 
@@ -154,7 +167,12 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<
   out.timestamp = scan.timestamp;
   out.input_points = scan.size();
   out.pose = last_pose_;
+  // The frame motion and sweep ratio the reported pose is moved by from the
+  // solve fraction to the reference (the prediction until the scan is read).
+  Pose report_motion = last_motion_;
+  double report_ratio = config_.deskew.sweep_fraction;
   const auto finish = [&]() {
+    out.pose = reported(out.pose, report_motion, report_ratio);
     out.map_points = map_.point_count();
     out.ms.total_ms = elapsed_ms(start);
     out.ms.cpu_ms = thread_cpu_ms() - cpu_start;
@@ -163,7 +181,7 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<
 
   if (!check_timestamp(scan, out)) return finish();
   const Pose predicted = predict(scan);
-  const Pose initial = prior ? *prior : predicted;
+  const Pose initial = prior ? internal_from_reported(*prior) : predicted;
   if (prior) out.flags |= kUsedPrior;
 
   Prepared prepared;
@@ -179,6 +197,7 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<
     return finish();
   }
   check_sensor(scan, prepared, out);
+  if (!prepared.can_deskew()) report_ratio = 0.0;  // no time in the scan: nothing to move by
 
   Pose pose = initial;
   if (map_.empty()) {
@@ -205,6 +224,13 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<
     if (!out.has(kFirstFrame) && !out.has(kGlobalInit)) threshold_.update(initial.inverse() * pose);
     update_map(prepared, pose);
     out.ms.map_update_ms = elapsed_ms(map_start);
+    if (prepared.can_deskew()) {
+      report_motion = prepared.deskew_motion;
+      report_ratio = prepared.sweep_ratio;
+      if (!report_origin_set_ && !out.has(kFirstFrame)) {
+        set_report_origin(report_motion, report_ratio);
+      }
+    }
     out.keyframe = is_keyframe(pose);
   }
   advance(pose, scan, !out.failed());
@@ -258,10 +284,9 @@ void Odometry::deskew(Prepared& prepared, const Pose& frame_motion) const {
   prepared.deskew_motion = frame_motion;
   if (!prepared.can_deskew() || frame_motion.isApprox(Pose::Identity())) return;
   const Pose sweep_motion = scale_motion(frame_motion, prepared.sweep_ratio);
-  deskew_points(prepared.map_points, prepared.map_timing.fractions, sweep_motion,
-                config_.deskew.reference);
+  deskew_points(prepared.map_points, prepared.map_timing.fractions, sweep_motion, solve_fraction());
   deskew_points(prepared.source_points, prepared.source_timing.fractions, sweep_motion,
-                config_.deskew.reference);
+                solve_fraction());
 }
 
 void Odometry::register_wide(const PointCloud& scan, const Pose& initial, Prepared& prepared,
@@ -522,7 +547,7 @@ void Odometry::redeskew_first_frame(const Pose& frame_motion) {
   // The map holds only the first scan: rebuild it from that scan deskewed
   // with the motion the second one revealed (constant velocity).
   deskew_points(pending.points, pending.fractions, scale_motion(frame_motion, pending.sweep_ratio),
-                config_.deskew.reference);
+                solve_fraction());
   map_.clear();
   const Eigen::Matrix3f rotation = pending.pose.linear().cast<float>();
   const Eigen::Vector3f translation = pending.pose.translation().cast<float>();
@@ -562,6 +587,36 @@ void Odometry::advance(const Pose& pose, const PointCloud& scan, bool measured) 
     last_timestamp_ = t;
     have_timestamp_ = true;
   }
+}
+
+double Odometry::solve_fraction() const {
+  return config_.deskew.register_at >= 0.0 ? config_.deskew.register_at : config_.deskew.reference;
+}
+
+Pose Odometry::reported(const Pose& solved, const Pose& frame_motion, double sweep_ratio) const {
+  const double shift = config_.deskew.reference - solve_fraction();
+  if (shift == 0.0) return solved;
+  const Pose to_reference = scale_motion(scale_motion(frame_motion, sweep_ratio), shift);
+  return normalized(report_origin_inverse_ * solved * to_reference);
+}
+
+Pose Odometry::internal_from_reported(const Pose& at_reference) const {
+  const double shift = solve_fraction() - config_.deskew.reference;
+  if (shift == 0.0) return at_reference;
+  // The scan's own motion is not known yet: the last one stands in for it.
+  const Pose to_solve =
+      scale_motion(scale_motion(last_motion_, config_.deskew.sweep_fraction), shift);
+  return normalized(report_origin_ * at_reference * to_solve);
+}
+
+void Odometry::set_report_origin(const Pose& frame_motion, double sweep_ratio) {
+  report_origin_set_ = true;
+  const double shift = config_.deskew.reference - solve_fraction();
+  if (shift == 0.0) return;
+  // The first scan's own motion was not measured: constant velocity gives
+  // it the motion of the first one that was.
+  report_origin_ = scale_motion(scale_motion(frame_motion, sweep_ratio), shift);
+  report_origin_inverse_ = report_origin_.inverse();
 }
 
 }  // namespace waymark::odometry

@@ -98,8 +98,9 @@ struct OdometryConfig {
   // Rotating 64/128-beam (or 16/32) LiDAR, KITTI-like defaults.
   static OdometryConfig spinning();
   // Hand-held depth cameras / solid-state LiDAR (the L515 thesis): range
-  // crop 3.5 m, 3 cm voxels, 3-frame sub-maps, FPFH + RANSAC initialisation
-  // when the motion prior fails.
+  // crop 3.5 m (widened when degenerate), 3 cm voxels, deskew from per-point
+  // time, a session map (the thesis' 3-frame sub-maps are map_max_age_frames
+  // = 3), FPFH + RANSAC initialisation when the motion prior fails.
   static OdometryConfig solid_state();
 };
 
@@ -171,6 +172,7 @@ class Odometry {
 
   const OdometryConfig& config() const { return config_; }
   const LocalMap& local_map() const { return map_; }
+  // The last pose at the solve fraction (deskew.register_at), internal.
   const Pose& pose() const { return last_pose_; }
   std::size_t frames() const { return frame_count_; }
   void reset();
@@ -192,6 +194,14 @@ class Odometry {
   void check_sensor(const PointCloud& scan, const Prepared& prepared, FrameResult& out);
   bool is_keyframe(const Pose& pose);
   void advance(const Pose& pose, const PointCloud& scan, bool measured);
+  double solve_fraction() const;
+  // The internal pose (at the solve fraction, in the frame of the first
+  // scan at that fraction) as reported: at deskew.reference, in the frame of
+  // the first scan at deskew.reference.
+  Pose reported(const Pose& solved, const Pose& frame_motion, double sweep_ratio) const;
+  // A caller's prior (reported convention) as the internal initial value.
+  Pose internal_from_reported(const Pose& at_reference) const;
+  void set_report_origin(const Pose& frame_motion, double sweep_ratio);
 
   OdometryConfig config_;
   LocalMap map_;
@@ -208,6 +218,12 @@ class Odometry {
   bool have_pose_ = false;
   std::uint32_t map_stamp_ = 0;
   bool wide_ = false;  // a frame was degenerate within the crop: use wide_max_range_m
+
+  // World of the reported poses: the first scan at deskew.reference, found
+  // from the first measured motion when the solve fraction differs.
+  Pose report_origin_ = Pose::Identity();
+  Pose report_origin_inverse_ = Pose::Identity();
+  bool report_origin_set_ = false;
 
   Pose last_keyframe_pose_ = Pose::Identity();
   int frames_since_keyframe_ = 0;

@@ -359,6 +359,105 @@ struct Wobble {
   }
 };
 
+// The hand-held pose is sampled this often (poses in between are slerped):
+// a 30 Hz depth camera's rows then see a smooth motion, not the kinks of the
+// 25 cm route samples. Long walks get a coarser step to bound memory.
+constexpr double kWalkerSampleS = 0.005;
+constexpr std::size_t kMaxWalkerSamples = 2'000'000;
+// Sigma of the Gaussian that smooths the walker's path and heading in time:
+// a person rounds a corner over about a second instead of switching from
+// walking straight to turning at 50 deg/s between two samples.
+constexpr double kWalkerSmoothingS = 0.25;
+
+// The walker's base state along the route, before the hand's own motion.
+struct WalkerBase {
+  Vec2d xy;
+  double heading;  // unwrapped, radians
+  double ground_z;
+};
+
+// Piecewise-linear base state at time t over the route samples.
+WalkerBase walker_base_at(const std::vector<double>& times, const std::vector<Vec2d>& xy,
+                          const std::vector<double>& heading, const std::vector<double>& ground_z,
+                          double t) {
+  if (t <= times.front()) return {xy.front(), heading.front(), ground_z.front()};
+  if (t >= times.back()) return {xy.back(), heading.back(), ground_z.back()};
+  const auto it = std::upper_bound(times.begin(), times.end(), t);
+  const std::size_t b = static_cast<std::size_t>(it - times.begin()), a = b - 1;
+  const double u = (t - times[a]) / (times[b] - times[a]);
+  return {(1 - u) * xy[a] + u * xy[b], (1 - u) * heading[a] + u * heading[b],
+          (1 - u) * ground_z[a] + u * ground_z[b]};
+}
+
+// Gaussian smoothing over equally spaced samples, clamped at the ends; a
+// continuous input comes out with continuous derivatives of every order.
+std::vector<WalkerBase> smoothed_in_time(const std::vector<WalkerBase>& in, double step_s,
+                                         double sigma_s) {
+  const int reach = static_cast<int>(std::ceil(3.0 * sigma_s / step_s));
+  std::vector<double> weight(static_cast<std::size_t>(reach) + 1);
+  for (int j = 0; j <= reach; ++j) {
+    const double x = j * step_s / sigma_s;
+    weight[static_cast<std::size_t>(j)] = std::exp(-0.5 * x * x);
+  }
+  const long n = static_cast<long>(in.size());
+  std::vector<WalkerBase> out(in.size());
+  for (long i = 0; i < n; ++i) {
+    WalkerBase sum{Vec2d::Zero(), 0.0, 0.0};
+    double total = 0.0;
+    for (int j = -reach; j <= reach; ++j) {
+      const WalkerBase& s = in[static_cast<std::size_t>(std::clamp(i + j, 0L, n - 1))];
+      const double w = weight[static_cast<std::size_t>(std::abs(j))];
+      sum.xy += w * s.xy;
+      sum.heading += w * s.heading;
+      sum.ground_z += w * s.ground_z;
+      total += w;
+    }
+    out[static_cast<std::size_t>(i)] = {sum.xy / total, sum.heading / total, sum.ground_z / total};
+  }
+  return out;
+}
+
+// Hand-held: walking the route with its corners rounded in time, looking
+// around, tilting, bobbing with each step. Sampled densely (see
+// kWalkerSampleS) so the pose, velocity and angular velocity are continuous
+// to within what slerp between 5 ms samples leaves.
+Trajectory walker_trajectory(const std::vector<Vec2d>& p, const std::vector<double>& times,
+                             const std::vector<double>& ground_z, const Wobble& look,
+                             const Wobble& pitch, const Wobble& roll, const Wobble& sway) {
+  std::vector<double> heading(p.size());
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    const Vec2d t = tangent_at(p, i);
+    heading[i] = std::atan2(t.y(), t.x());
+    if (i > 0) heading[i] = heading[i - 1] + wrap_angle(heading[i] - heading[i - 1]);
+  }
+  const double duration = times.back() - times.front();
+  const double step =
+      std::max(kWalkerSampleS, duration / static_cast<double>(kMaxWalkerSamples - 1));
+  const std::size_t intervals =
+      std::max<std::size_t>(1, static_cast<std::size_t>(std::ceil(duration / step - 1e-9)));
+  std::vector<double> sample_times(intervals + 1);
+  std::vector<WalkerBase> base(intervals + 1);
+  for (std::size_t k = 0; k <= intervals; ++k) {
+    sample_times[k] = std::min(times.front() + step * static_cast<double>(k), times.back());
+    base[k] = walker_base_at(times, p, heading, ground_z, sample_times[k]);
+  }
+  base = smoothed_in_time(base, step, kWalkerSmoothingS);
+
+  constexpr double kStepHz = 1.8;
+  const double mount = mount_height(Platform::kWalker);
+  std::vector<Pose> poses(base.size(), Pose::Identity());
+  for (std::size_t k = 0; k < base.size(); ++k) {
+    const double ti = sample_times[k];
+    const Vec2d left(-std::sin(base[k].heading), std::cos(base[k].heading));
+    const double bob = 0.025 * std::sin(2 * M_PI * kStepHz * ti);
+    poses[k].linear() = rotation_ypr(
+        base[k].heading + look(ti), pitch(ti) + 0.03 * std::sin(2 * M_PI * kStepHz * ti), roll(ti));
+    const Vec2d xy = base[k].xy + sway(ti) * left;
+    poses[k].translation() << xy.x(), xy.y(), base[k].ground_z + mount + bob;
+  }
+  return Trajectory(std::move(sample_times), poses);
+}
+
 }  // namespace
 
 Trajectory::Trajectory(std::vector<double> times, const std::vector<Pose>& poses)
@@ -466,6 +565,9 @@ Trajectory build_trajectory(const RoutePlan& plan, const GroundModel& ground,
   Rng rng(hash_key(seed, 0x7A3ull));
   const Wobble look(rng, 0.35, 0.08), pitch(rng, 0.12, 0.15), roll(rng, 0.07, 0.12);
   const Wobble sway(rng, 0.04, 0.5), waves(rng, 0.05, 0.25);
+  if (plan.platform == Platform::kWalker) {
+    return walker_trajectory(p, times, ground_z, look, pitch, roll, sway);
+  }
   const double mount = mount_height(plan.platform);
   std::vector<Pose> poses;
   poses.reserve(p.size());
@@ -488,16 +590,8 @@ Trajectory build_trajectory(const RoutePlan& plan, const GroundModel& ground,
         pose.translation() << p[i].x(), p[i].y(), ground_z[i] + mount;
         break;
       }
-      case Platform::kWalker: {
-        // Hand-held: looking around, tilting, bobbing with each step.
-        constexpr double kStepHz = 1.8;
-        const double bob = 0.025 * std::sin(2 * M_PI * kStepHz * ti);
-        pose.linear() = rotation_ypr(
-            yaw + look(ti), pitch(ti) + 0.03 * std::sin(2 * M_PI * kStepHz * ti), roll(ti));
-        const Vec2d xy = p[i] + sway(ti) * left;
-        pose.translation() << xy.x(), xy.y(), ground_z[i] + mount + bob;
-        break;
-      }
+      case Platform::kWalker:
+        break;  // walker_trajectory above
       case Platform::kBoat: {
         pose.linear() =
             rotation_ypr(yaw + 0.3 * waves(ti), 0.3 * waves(ti + 1.7), 0.6 * waves(ti + 3.1));

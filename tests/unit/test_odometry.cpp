@@ -416,7 +416,8 @@ TEST(OdometryPipeline, SolidStateProfileRecoversFromAFailedPrior) {
     EXPECT_LT(rotation_error_deg(expected, r.pose), 0.2) << "frame " << frame;
   }
   EXPECT_TRUE(used_global);
-  // The 3-frame sub-map: only the last frames' points are kept.
+  // The session map is bounded by its voxels: the same room seen eight
+  // times does not hold eight frames' points.
   EXPECT_LT(odometry.local_map().point_count(), 4u * 7000u);
 }
 

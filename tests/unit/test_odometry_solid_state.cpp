@@ -6,6 +6,7 @@
 #include <cmath>
 #include <limits>
 #include <numbers>
+#include <random>
 
 #include "odometry/odometry.hpp"
 #include "test_odometry_scenes.hpp"
@@ -213,6 +214,82 @@ TEST(OdometryDegeneracy, SolidStateWidensTheCropWhenTheFloorIsAllItSees) {
   const auto [narrow, unused] = run(cropped);
   EXPECT_FALSE(narrow.has(kWideRange));
   EXPECT_TRUE(narrow.has(kDegenerate)) << "the floor alone cannot fix x, y and yaw";
+}
+
+// A MEMS depth camera (the L515) scans its frame row by row: row r is seen
+// at 0.95 * r / rows of the frame time, from the pose the camera has then,
+// with per-point time since the frame start.
+PointCloud row_scanned(const test::Scene& scene, const Pose& start, const Vector6d& frame_twist,
+                       unsigned seed, double timestamp) {
+  const test::ScannerModel cam = depth_camera();
+  constexpr double kFrameS = 1.0 / 30, kDuty = 0.95;
+  PointCloud cloud;
+  cloud.enable(kTime);
+  cloud.timestamp = timestamp;
+  std::mt19937 random(seed);
+  std::normal_distribution<double> noise(0.0, cam.noise_m);
+  const double fov = cam.horizontal_fov_deg * std::numbers::pi / 180.0;
+  for (int r = 0; r < cam.rows; ++r) {
+    const double s = kDuty * r / cam.rows;
+    const Pose pose = start * se3_exp(s * frame_twist);
+    const double elevation =
+        (cam.max_elevation_deg -
+         (cam.max_elevation_deg - cam.min_elevation_deg) * r / (cam.rows - 1)) *
+        std::numbers::pi / 180.0;
+    for (int c = 0; c < cam.cols; ++c) {
+      const double azimuth = fov / 2.0 - fov * c / (cam.cols - 1);
+      const Eigen::Vector3d dir(std::cos(elevation) * std::cos(azimuth),
+                                std::cos(elevation) * std::sin(azimuth), std::sin(elevation));
+      const double range = test::cast(scene, pose.translation(), pose.linear() * dir);
+      if (!(range < cam.max_range)) continue;
+      cloud.xyz.push_back((dir * (range + noise(random))).cast<float>());
+      cloud.time.push_back(s * kFrameS);
+    }
+  }
+  return cloud;
+}
+
+// Turning ever faster (1 to 2.8 deg a frame, 30 to 84 deg/s), the last row
+// of a frame is seen up to 2.7 deg from the first. The profile deskews by
+// per-point time, solves mid-frame and reports the pose of the first row
+// (the instant the times count from, as in the simulator's ground truth).
+TEST(SolidStateRowScanned, PosesReferToTheFirstRowOfATurningCamera) {
+  const test::Scene room = test::room_scene();
+  Vector6d twist;  // per frame at unit speed: 2 deg yaw, 0.4 deg pitch, 3 cm forward, 1 cm left
+  twist << 0.03, 0.01, 0.004, 0.0, -0.4 * std::numbers::pi / 180.0, 2.0 * std::numbers::pi / 180.0;
+  const Pose start = pose_xyz_yaw(-0.5, 0.2, 0.1, -20);
+  constexpr int kFrames = 10;
+  const auto speed = [](int k) { return 0.5 + 0.2 * k; };
+  const auto truth = [&](int k) {  // frame k's first row, relative to frame 0's
+    Pose pose = Pose::Identity();
+    for (int j = 0; j < k; ++j) pose = pose * se3_exp(speed(j) * twist);
+    return pose;
+  };
+  const auto run = [&](const OdometryConfig& config) {
+    Odometry odometry(config);
+    FrameResult r;
+    for (int k = 0; k < kFrames; ++k) {
+      r = odometry.register_scan(row_scanned(room, start * truth(k), speed(k) * twist,
+                                             40 + static_cast<unsigned>(k), (k + 1) / 30.0));
+      EXPECT_FALSE(r.failed()) << "frame " << k << ": " << r.error;
+    }
+    return r;
+  };
+  const Pose last = truth(kFrames - 1);
+  const FrameResult deskewed = run(OdometryConfig::solid_state());
+  EXPECT_TRUE(deskewed.has(kDeskewed));
+  EXPECT_LT(translation_error(last, deskewed.pose), 0.01);
+  // Deskew assumes constant velocity within a frame; this turn speeds up by
+  // 0.4 deg a frame every frame (360 deg/s^2), which leaves a few tenths.
+  EXPECT_LT(rotation_error_deg(last, deskewed.pose), 0.5);
+
+  OdometryConfig off = OdometryConfig::solid_state();
+  off.deskew.mode = DeskewMode::kOff;
+  const FrameResult skewed = run(off);
+  EXPECT_FALSE(skewed.has(kDeskewed));
+  EXPECT_GT(rotation_error_deg(last, skewed.pose),
+            2 * rotation_error_deg(last, deskewed.pose) + 0.1)
+      << "a skewed frame registers about its middle rows";
 }
 
 }  // namespace

@@ -677,6 +677,65 @@ TEST(SimTrajectory, RandomWalkMovesInSixDegreesOfFreedom) {
   }
 }
 
+// Largest angular rate, angular and linear acceleration and change of the
+// 30 Hz frame-to-frame rotation along a trajectory, from finite differences.
+struct MotionExtremes {
+  double rate_deg_s = 0, angular_accel_deg_s2 = 0, linear_accel_m_s2 = 0, step_change_deg = 0;
+};
+
+MotionExtremes motion_extremes(const Trajectory& trajectory, double frame_s) {
+  constexpr double kH = 0.01;  // differences over 10 ms
+  const auto rate = [&](double t) {
+    const Eigen::AngleAxisd turn(trajectory.at(t).linear().transpose() *
+                                 trajectory.at(t + kH).linear());
+    return Vec3(trajectory.at(t).linear() * turn.axis() * (turn.angle() / kH));  // world frame
+  };
+  const auto velocity = [&](double t) {
+    return Vec3((trajectory.at(t + kH).translation() - trajectory.at(t).translation()) / kH);
+  };
+  const auto step = [&](double t) {
+    return trajectory.at(t).inverse() * trajectory.at(t + frame_s);
+  };
+  constexpr double kDeg = 180.0 / M_PI;
+  MotionExtremes m;
+  for (double t = trajectory.start_time(); t + 2 * frame_s < trajectory.end_time(); t += kH) {
+    m.rate_deg_s = std::max(m.rate_deg_s, rate(t).norm() * kDeg);
+    m.angular_accel_deg_s2 =
+        std::max(m.angular_accel_deg_s2, (rate(t + kH) - rate(t)).norm() / kH * kDeg);
+    m.linear_accel_m_s2 =
+        std::max(m.linear_accel_m_s2, (velocity(t + kH) - velocity(t)).norm() / kH);
+    const Eigen::AngleAxisd change(step(t).linear().transpose() * step(t + frame_s).linear());
+    m.step_change_deg = std::max(m.step_change_deg, change.angle() * kDeg);
+  }
+  return m;
+}
+
+TEST(SimTrajectory, HandHeldMotionIsSmoothAndWithinWhatAHandDoes) {
+  // A hand turns a camera at up to ~100 deg/s and cannot switch its angular
+  // velocity from one instant to the next. The walk used to slerp between
+  // route samples 25 cm (~0.2 s) apart: the angular velocity jumped at every
+  // sample (3800 deg/s^2 over 10 ms, 50 m/s^2), so a 30 Hz frame's rotation
+  // changed by up to 1.4 deg from the frame before, inside a row-scanned frame.
+  for (const char* scene : {"indoor", "urban"}) {
+    for (const std::uint64_t seed : {1u, 2u}) {
+      SimConfig c;
+      c.scene = scene;
+      c.sensor = std::string(scene) == "indoor" ? "l515" : "os0";
+      c.trajectory = "random";
+      c.length_m = 40;
+      c.seed = seed;
+      Simulation sim(c);
+      const MotionExtremes m = motion_extremes(sim.trajectory(), 1.0 / 30.0);
+      SCOPED_TRACE(std::string(scene) + " seed " + std::to_string(seed));
+      EXPECT_LT(m.rate_deg_s, 120.0);
+      EXPECT_GT(m.rate_deg_s, 20.0) << "the walk still turns and looks around";
+      EXPECT_LT(m.angular_accel_deg_s2, 1000.0);
+      EXPECT_LT(m.linear_accel_m_s2, 10.0);
+      EXPECT_LT(m.step_change_deg, 0.6) << "frame-to-frame rotation at 30 Hz changes smoothly";
+    }
+  }
+}
+
 TEST(SimTrajectory, KittiPosesBecomeAForwardLookingSensor) {
   WAYMARK_SHARED_FILE(poses, "kitti00/poses_00.txt");
   const RoutePlan plan =
