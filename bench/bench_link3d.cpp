@@ -380,7 +380,7 @@ Registrar pcl_prerejective(double working_voxel) {
     options.allow_global_fallback = false;
     const reg::RegisterResult r = reg::register_clouds(moved, target, options);
     return Attempt{r.transform, coarse.ok && r.converged, "pcl-prerejective",
-                   coarse.problem + r.reason, r.fitness};
+                   coarse.problem + r.reason, r.fitness, {}};
   };
 }
 
