@@ -81,8 +81,8 @@ TEST(TileGrid, PointsBeyondTheGridAreClearErrors) {
   }
   EXPECT_THROW(grid.cell_of({std::nan(""), 0.0, 0.0}), InputError);
   EXPECT_FALSE(grid.find_cell({0.0, -1e12, 0.0}));
-  EXPECT_THROW(TileGrid(0.0), InputError);
-  EXPECT_THROW(TileGrid(std::numeric_limits<double>::infinity()), InputError);
+  EXPECT_THROW(TileGrid{0.0}, InputError);
+  EXPECT_THROW(TileGrid{std::numeric_limits<double>::infinity()}, InputError);
 }
 
 // ---- codec --------------------------------------------------------------------
