@@ -40,6 +40,7 @@
 
 #include "aerial/align_aerial.hpp"
 #include "aerial/features.hpp"
+#include "aerial/open_ground.hpp"
 #include "aerial/trials.hpp"
 #include "sim/simulator.hpp"
 
@@ -90,6 +91,7 @@ struct Outcome {
   aerial::TrialErrors coarse;  // of the coarse estimate, before refinement
   double ms = 0.0, cpu_ms = 0.0;
   std::string reason;
+  std::string method;  // the path that answered (height_map, open_ground, fpfh)
 };
 
 Outcome run_one(const aerial::Trial& trial, const Method& method, bool verbose,
@@ -103,6 +105,7 @@ Outcome run_one(const aerial::Trial& trial, const Method& method, bool verbose,
   o.ms = r.ms;
   o.converged = r.converged;
   o.reason = r.reason;
+  o.method = r.method;
   o.errors = aerial::trial_errors(trial, r.transform);
   o.coarse = aerial::trial_errors(trial, r.coarse);
   const aerial::TrialErrors& e = o.errors;
@@ -116,12 +119,12 @@ Outcome run_one(const aerial::Trial& trial, const Method& method, bool verbose,
         "%s %s conv=%d ok=%d ds=%.5f rot=%.4f tr=%.4f (h %.4f) | coarse ds=%.4f rot=%.3f tr=%.3f | "
         "surface ds=%.4f rot=%.3f tr=%.3f | "
         "kp %zu/%zu cand %zu inl %zu corr %.3f fit %.2f rms %.3f obs %.4f | %.0f ms cpu %.0f "
-        "(coarse %.0f refine %.0f) %s\n",
+        "(coarse %.0f refine %.0f) [%s] %s\n",
         label.c_str(), method.name.c_str(), r.converged, o.success, e.scale, e.rotation_deg,
         e.translation_m, e.horizontal_m, c.scale, c.rotation_deg, c.translation_m, sf.scale,
         sf.rotation_deg, sf.translation_m, r.source_keypoints, r.target_keypoints,
         r.candidate_matches, r.matches, r.correlation, r.fitness, r.rms, r.observability, r.ms,
-        o.cpu_ms, r.coarse_ms, r.refine_ms, r.reason.c_str());
+        o.cpu_ms, r.coarse_ms, r.refine_ms, r.method.c_str(), r.reason.c_str());
   }
   return o;
 }
@@ -129,8 +132,9 @@ Outcome run_one(const aerial::Trial& trial, const Method& method, bool verbose,
 Json summarise(const std::vector<Outcome>& outcomes) {
   std::vector<double> ds, rot, trans, ms, cpu, located_trans, coarse_ds, coarse_rot, coarse_trans;
   int successes = 0, converged = 0, located = 0;
-  std::map<std::string, int> reasons;
+  std::map<std::string, int> reasons, answered_by;
   for (const Outcome& o : outcomes) {
+    if (o.converged) ++answered_by[o.method];
     ms.push_back(o.ms);
     cpu.push_back(o.cpu_ms);
     converged += o.converged;
@@ -172,6 +176,9 @@ Json summarise(const std::vector<Outcome>& outcomes) {
   Json r = Json::object();
   for (const auto& [k, v] : reasons) r[k] = v;
   j["declined_reasons"] = r;
+  Json by = Json::object();
+  for (const auto& [k, v] : answered_by) by[k] = v;
+  j["converged_by_path"] = by;
   return j;
 }
 
@@ -189,6 +196,7 @@ Json run_section(const std::string& name, int trials, int fpfh_trials,
     target_points.push_back(static_cast<double>(trial.target.size()));
     const std::string label = name + "#" + std::to_string(t + 1);
     for (std::size_t m = 0; m < methods.size(); ++m) {
+      if (methods[m].name == "open_ground") continue;
       if (methods[m].name != "height_map" && t >= fpfh_trials) continue;
       outcomes[m].push_back(run_one(trial, methods[m], verbose, label));
     }
@@ -196,7 +204,8 @@ Json run_section(const std::string& name, int trials, int fpfh_trials,
   Json j;
   j["source_points_median"] = median(source_points);
   j["target_points_median"] = median(target_points);
-  for (std::size_t m = 0; m < methods.size(); ++m) j[methods[m].name] = summarise(outcomes[m]);
+  for (std::size_t m = 0; m < methods.size(); ++m)
+    if (!outcomes[m].empty()) j[methods[m].name] = summarise(outcomes[m]);
   return j;
 }
 
@@ -268,6 +277,29 @@ void dump_height_map(const PointCloud& cloud, const std::string& path) {
             << m.cell << ", " << m.width << "x" << m.height << "\n";
 }
 
+// Writes a cloud's open-ground raster (open_ground.hpp) as an 8-bit PGM:
+// open white, closed grey, unknown black.
+void dump_ground_raster(const PointCloud& cloud, bool street, double cell,
+                        const std::string& path) {
+  std::vector<Eigen::Vector3d> points;
+  points.reserve(cloud.size());
+  for (std::size_t i = 0; i < cloud.size(); ++i) points.push_back(cloud.position(i) - cloud.origin);
+  const aerial::GroundRaster r = street ? aerial::street_ground_raster(points, cell)
+                                        : aerial::aerial_ground_raster(points, cell);
+  std::ofstream out(path, std::ios::binary);
+  out << "P5\n" << r.width << " " << r.height << "\n255\n";
+  for (int y = r.height - 1; y >= 0; --y)
+    for (int x = 0; x < r.width; ++x) {
+      const aerial::GroundCell c = r.cells[r.index(x, y)];
+      out.put(static_cast<char>(c == aerial::GroundCell::kOpen     ? 255
+                                : c == aerial::GroundCell::kClosed ? 110
+                                                                   : 0));
+    }
+  std::cerr << path << ": " << r.width << "x" << r.height << " cell " << r.cell << ", open "
+            << r.count(aerial::GroundCell::kOpen) << ", closed "
+            << r.count(aerial::GroundCell::kClosed) << "\n";
+}
+
 std::filesystem::path data_dir(const std::string& given) {
   if (!given.empty()) return given;
   if (const char* env = std::getenv("WAYMARK_SHARED_DATA")) return env;
@@ -298,7 +330,11 @@ std::vector<Method> methods(const Tuning& tuning) {
   plain.options.method = aerial::AerialMethod::kFpfh;
   plain.options.max_tilt_deg = 180.0;
   plain.options.verify_surfaces = false;
-  return {hm, fpfh, plain};
+  // The open-ground path alone (the height-map path's fallback), for the
+  // simulated street map only.
+  Method open{"open_ground", {}};
+  open.options.method = aerial::AerialMethod::kOpenGround;
+  return {hm, fpfh, plain, open};
 }
 
 }  // namespace
@@ -392,13 +428,15 @@ int main(int argc, char** argv) {
         const std::string stem = dump + "/simulated" + std::to_string(t + 1);
         dump_height_map(trial.source, stem + "_uav.pgm");
         dump_height_map(trial.target, stem + "_map.pgm");
+        dump_ground_raster(trial.source, false, 1.0, stem + "_uav_ground.pgm");
+        dump_ground_raster(trial.target, true, 1.0, stem + "_map_ground.pgm");
         continue;
       }
       source_points.push_back(static_cast<double>(trial.source.size()));
       target_points.push_back(static_cast<double>(trial.target.size()));
       for (std::size_t m = 0; m < all.size(); ++m) {
         Method method = all[m];
-        if (sim_hm_only && method.name != "height_map") continue;
+        if (sim_hm_only && method.name != "height_map" && method.name != "open_ground") continue;
         outcomes[m].push_back(
             run_one(trial, method, verbose, "simulated#" + std::to_string(t + 1)));
       }

@@ -18,7 +18,8 @@ namespace {
 aerial::AerialMethod method_from(const std::string& name) {
   if (name == "heightmap" || name == "height-map") return aerial::AerialMethod::kHeightMap;
   if (name == "fpfh") return aerial::AerialMethod::kFpfh;
-  throw UsageError("unknown --method '" + name + "' (expected heightmap or fpfh)");
+  if (name == "open-ground" || name == "openground") return aerial::AerialMethod::kOpenGround;
+  throw UsageError("unknown --method '" + name + "' (expected heightmap, fpfh or open-ground)");
 }
 
 template <typename Matrix>
@@ -48,9 +49,13 @@ void print_human(const aerial::AerialResult& r) {
 
 int run_align_aerial(const Args& args) {
   ArgParser parser("align-aerial",
-                   "UAV LIDAR [--json] [--method heightmap|fpfh] [--no-refine] [--max-tilt-deg D]");
+                   "UAV LIDAR [--json] [--method heightmap|fpfh|open-ground] [--no-refine] "
+                   "[--max-tilt-deg D]");
   parser.flag("json", "print one JSON object on stdout")
-      .option("method", "heightmap (2D height-map keypoints) or fpfh (3D FPFH features)",
+      .option("method",
+              "heightmap (2D height-map keypoints; falls back to open-ground when it declines), "
+              "fpfh (3D FPFH features) or open-ground (the street network's shape, for a "
+              "street-level LiDAR map)",
               "heightmap")
       .flag("no-refine", "stop after the coarse estimate (no point-to-plane refinement)")
       .option("max-tilt-deg", "largest tilt between the clouds' up axes to accept", "10")

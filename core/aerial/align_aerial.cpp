@@ -1,5 +1,6 @@
 #include "aerial/align_aerial.hpp"
 
+#include <Eigen/Geometry>
 #include <Eigen/LU>
 #include <algorithm>
 #include <chrono>
@@ -7,9 +8,11 @@
 #include <sstream>
 
 #include "aerial/fpfh.hpp"
+#include "aerial/open_ground.hpp"
 #include "aerial/refine.hpp"
 #include "aerial/similarity.hpp"
 #include "aerial/surface_refine.hpp"
+#include "common/point_fit.hpp"
 
 namespace waymark::aerial {
 
@@ -282,9 +285,166 @@ bool refine(const LocalCloud& source, const LocalCloud& target, const Coarse& co
   return true;
 }
 
+// Open-ground path (open_ground.hpp) -------------------------------------
+
+PointCloud pseudo_cloud(const std::vector<Eigen::Vector3d>& points) {
+  PointCloud cloud;
+  cloud.xyz.reserve(points.size());
+  for (const auto& p : points) cloud.xyz.push_back(p.cast<float>());
+  return cloud;
+}
+
+// Raster cell: two point spacings, coarser when the extent would need more
+// than 500 cells across (bounds the morphological ground's cost).
+double ground_cell(const LocalCloud& cloud, double at_least) {
+  Eigen::Vector2d lo = cloud.points.front().head<2>(), hi = lo;
+  for (const auto& p : cloud.points) {
+    lo = lo.cwiseMin(p.head<2>());
+    hi = hi.cwiseMax(p.head<2>());
+  }
+  return std::max({at_least, 2.0 * point_spacing(cloud.points), (hi - lo).maxCoeff() / 500.0});
+}
+
+std::string boundary_problem(const GroundRaster& r, const char* which) {
+  const std::size_t open = r.count(GroundCell::kOpen), closed = r.count(GroundCell::kClosed);
+  if (open >= 100 && closed >= 100) return {};
+  return std::string(which) + " has " + std::to_string(open) + " open and " +
+         std::to_string(closed) + " closed ground cells: no street outline to match";
+}
+
+// Heading, scale and horizontal shift from aligning the two distance fields
+// with the height-map method itself; false with the reason.
+bool open_ground_plan(const GroundRaster& rs, const GroundRaster& rt, const AerialOptions& options,
+                      Similarity& plan, AerialResult& result) {
+  AerialOptions inner = options;
+  inner.method = AerialMethod::kHeightMap;
+  inner.open_ground_fallback = false;
+  inner.initial.reset();
+  inner.point_stage = false;  // the fields' ramps are no surfaces to fit planes on
+  const AerialResult r =
+      align_aerial(pseudo_cloud(rs.distance_points()), pseudo_cloud(rt.distance_points()), inner);
+  result.source_keypoints = r.source_keypoints;
+  result.target_keypoints = r.target_keypoints;
+  result.candidate_matches = r.candidate_matches;
+  result.matches = r.matches;
+  result.coarse_correlation = r.coarse_correlation;
+  result.correlation = r.correlation;
+  result.overlap_cells = r.overlap_cells;
+  if (!r.converged) {
+    result.reason = "open ground: " + r.reason;
+    return false;
+  }
+  // The fields carry no tilt: keep the heading only, the ground gives the rest.
+  const double yaw = std::atan2(r.rotation(1, 0), r.rotation(0, 0));
+  plan.scale = r.scale;
+  plan.rotation = Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  plan.translation = Eigen::Vector3d(r.translation.x(), r.translation.y(), 0.0);
+  return true;
+}
+
+// Vertical shift and tilt: the 3D similarity that puts the source's ground
+// on the target's under the horizontal plan.
+bool fit_ground(const GroundRaster& rs, const GroundRaster& rt, const Similarity& plan,
+                Similarity& model, AerialResult& result) {
+  std::vector<Eigen::Vector3d> from, to;
+  ground_pairs(rs, rt, plan, from, to);
+  PointFit fit;
+  for (std::size_t i = 0; i < from.size(); ++i) fit.add(from[i], to[i]);
+  if (from.size() < 50 || !fit.similarity(model)) {
+    result.reason = "open ground: only " + std::to_string(from.size()) +
+                    " ground cells shared under the horizontal solution";
+    return false;
+  }
+  return true;
+}
+
+// Points within `above` of their own cloud's ground: what both clouds share
+// (ground, wall feet), for the point-to-plane refinement.
+// At most `limit` of them, evenly strided (a street map holds millions).
+std::vector<Eigen::Vector3d> near_ground(const LocalCloud& cloud, const GroundRaster& r,
+                                         double above, std::size_t limit) {
+  std::vector<Eigen::Vector3d> out;
+  const std::size_t stride = std::max<std::size_t>(1, cloud.points.size() / limit);
+  for (std::size_t i = 0; i < cloud.points.size(); i += stride) {
+    const Eigen::Vector3d& p = cloud.points[i];
+    const long k = r.cell_at(p.head<2>());
+    if (k < 0) continue;
+    const float g = r.ground[static_cast<std::size_t>(k)];
+    if (!std::isnan(g) && p.z() - static_cast<double>(g) < above) out.push_back(p);
+  }
+  return out;
+}
+
+// The scale-aware point-to-plane refinement on the shared structure; the
+// model is replaced only when the refinement is trustworthy and stays near.
+void refine_on_ground(const LocalCloud& source, const LocalCloud& target, const GroundRaster& rs,
+                      const GroundRaster& rt, const AerialOptions& options, Similarity& model,
+                      AerialResult& result) {
+  const auto start = Clock::now();
+  const std::vector<Eigen::Vector3d> src = near_ground(source, rs, 3.0 / model.scale, 200000);
+  const std::vector<Eigen::Vector3d> tgt = near_ground(target, rt, 3.0, 200000);
+  if (src.size() < options.min_points || tgt.size() < options.min_points) return;
+  const SurfaceIndex surface(tgt);
+  RefineOptions ro;
+  ro.end_distance = 1.5 * rt.cell;
+  ro.start_distance = 3.0 * rt.cell;
+  ro.blend_width = rt.cell;
+  ro.seed = options.seed;
+  const RefineResult refined = refine_similarity(src, surface, model, ro);
+  result.refine_ms = elapsed_ms(start);
+  result.refine_iterations = refined.iterations;
+  result.fitness = refined.fitness;
+  result.rms = refined.rms;
+  result.observability = refined.observability;
+  if (refined.degenerate || !stays_near(refined.model, model, options) ||
+      refined.observability < options.min_observability)
+    return;
+  model = refined.model;
+}
+
+void align_open_ground(const LocalCloud& source, const LocalCloud& target,
+                       const AerialOptions& options, AerialResult& result) {
+  const auto coarse_start = Clock::now();
+  const GroundRaster rs =
+      aerial_ground_raster(source.points, ground_cell(source, 0.0), options.open_ground);
+  const GroundRaster rt =
+      street_ground_raster(target.points, ground_cell(target, 1.0), options.open_ground);
+  result.source_cell = rs.cell;
+  result.target_cell = rt.cell;
+  for (const std::string& problem :
+       {boundary_problem(rs, "source"), boundary_problem(rt, "target")}) {
+    if (problem.empty()) continue;
+    result.reason = "open ground: " + problem;
+    return;
+  }
+  Similarity plan, model;
+  if (!open_ground_plan(rs, rt, options, plan, result)) return;
+  if (!fit_ground(rs, rt, plan, model, result)) return;
+  result.coarse_ms = elapsed_ms(coarse_start);
+  result.coarse = to_absolute(model, source, target).matrix();
+  if (!stays_near(model, plan, options)) {
+    result.reason = "open ground: the ground fit left the horizontal solution";
+    return;
+  }
+  if (options.refine) refine_on_ground(source, target, rs, rt, options, model, result);
+  result.after_surface = result.coarse;
+  set_model(result, to_absolute(model, source, target));
+  const OpenAgreement a = open_agreement(rs, rt, model);
+  const OpenGroundOptions& og = options.open_ground;
+  if (a.open < og.min_open_agreement || a.open < a.chance + og.min_margin) {
+    result.reason = "open ground: the street map's open cells fall on open UAV cells " +
+                    number(a.open) + " of the time (chance " + number(a.chance) + ", over " +
+                    std::to_string(a.compared) + " cells)";
+    return;
+  }
+  result.converged = true;
+}
+
 void align(const PointCloud& source_cloud, const PointCloud& target_cloud,
            const AerialOptions& options, AerialResult& result) {
-  result.method = options.method == AerialMethod::kFpfh ? "fpfh" : "height_map";
+  result.method = options.method == AerialMethod::kFpfh         ? "fpfh"
+                  : options.method == AerialMethod::kOpenGround ? "open_ground"
+                                                                : "height_map";
   const LocalCloud source = to_local(source_cloud);
   const LocalCloud target = to_local(target_cloud);
   for (const LocalCloud* cloud : {&source, &target}) {
@@ -295,6 +455,10 @@ void align(const PointCloud& source_cloud, const PointCloud& target_cloud,
     return;
   }
 
+  if (options.method == AerialMethod::kOpenGround && !options.initial) {
+    align_open_ground(source, target, options, result);
+    return;
+  }
   const auto coarse_start = Clock::now();
   const Coarse coarse = options.initial ? coarse_given(source, target, options, result)
                         : options.method == AerialMethod::kFpfh
@@ -325,6 +489,18 @@ AerialResult align_aerial(const PointCloud& source_uav, const PointCloud& target
   const auto start = Clock::now();
   AerialResult result;
   align(source_uav, target_lidar, options, result);
+  if (!result.converged && options.open_ground_fallback &&
+      options.method == AerialMethod::kHeightMap && !options.initial &&
+      result.reason.find("valid points") == std::string::npos) {
+    AerialOptions fallback = options;
+    fallback.method = AerialMethod::kOpenGround;
+    AerialResult second;
+    align(source_uav, target_lidar, fallback, second);
+    if (second.converged)
+      result = second;
+    else
+      result.reason += "; " + second.reason;
+  }
   result.ms = elapsed_ms(start);
   return result;
 }

@@ -37,11 +37,15 @@
 #include <string>
 
 #include "aerial/features.hpp"
+#include "aerial/open_ground.hpp"
 #include "cloud/point_cloud.hpp"
 
 namespace waymark::aerial {
 
-enum class AerialMethod { kHeightMap, kFpfh };
+// kOpenGround: the street network's shape (see open_ground.hpp), for a
+// street-level LiDAR map that sees no roofs; also the height-map path's
+// fallback when it declines (AerialOptions::open_ground_fallback).
+enum class AerialMethod { kHeightMap, kFpfh, kOpenGround };
 
 struct AerialOptions {
   AerialMethod method = AerialMethod::kHeightMap;
@@ -65,6 +69,10 @@ struct AerialOptions {
   double min_observability = 3e-4;  // see RefineResult::observability
   std::size_t min_points = 500;     // per cloud
   std::uint64_t seed = 1;
+  // When the height-map path declines, try the open-ground path (a UAV cloud
+  // against a street-level map); the result's `method` says which answered.
+  bool open_ground_fallback = true;
+  OpenGroundOptions open_ground;
   // Skip the coarse stage and refine from this T_target_source (absolute
   // coordinates, a similarity): refinement only, and the benchmark's measure
   // of what the refinement reaches from the truth.

@@ -1,0 +1,250 @@
+#include "aerial/open_ground.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace waymark::aerial {
+
+namespace {
+
+constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+constexpr float kInf = std::numeric_limits<float>::infinity();
+
+// Lowest and highest point per cell over the cloud's extent.
+struct MinMaxGrid {
+  GroundRaster raster;  // geometry only, filled by the callers
+  std::vector<float> low, high;
+};
+
+MinMaxGrid min_max_grid(const std::vector<Eigen::Vector3d>& points, double cell) {
+  MinMaxGrid g;
+  GroundRaster& r = g.raster;
+  r.cell = cell;
+  if (points.empty() || !(cell > 0.0)) return g;
+  Eigen::Vector2d lo = points.front().head<2>(), hi = lo;
+  for (const auto& p : points) {
+    lo = lo.cwiseMin(p.head<2>());
+    hi = hi.cwiseMax(p.head<2>());
+  }
+  r.origin = lo;
+  // Bounded so a stray far point cannot ask for a huge raster.
+  r.width = std::clamp(static_cast<int>((hi.x() - lo.x()) / cell) + 1, 1, 4000);
+  r.height = std::clamp(static_cast<int>((hi.y() - lo.y()) / cell) + 1, 1, 4000);
+  const std::size_t n = static_cast<std::size_t>(r.width) * static_cast<std::size_t>(r.height);
+  g.low.assign(n, kInf);
+  g.high.assign(n, -kInf);
+  for (const auto& p : points) {
+    const long k = r.cell_at(p.head<2>());
+    if (k < 0) continue;
+    const auto i = static_cast<std::size_t>(k);
+    g.low[i] = std::min(g.low[i], static_cast<float>(p.z()));
+    g.high[i] = std::max(g.high[i], static_cast<float>(p.z()));
+  }
+  r.cells.assign(n, GroundCell::kUnknown);
+  r.ground.assign(n, kNaN);
+  r.distance.assign(n, kNaN);
+  return g;
+}
+
+// One pass of a sliding minimum (or maximum, through `better`) of half-width
+// `radius` along rows or columns; `none` marks cells without a value.
+template <typename Better>
+std::vector<float> slide(const std::vector<float>& in, int width, int height, bool rows, int radius,
+                         float none, Better better) {
+  std::vector<float> out(in.size(), none);
+  const int lines = rows ? height : width, length = rows ? width : height;
+  for (int line = 0; line < lines; ++line)
+    for (int i = 0; i < length; ++i) {
+      float best = none;
+      for (int j = std::max(0, i - radius); j <= std::min(length - 1, i + radius); ++j) {
+        const int x = rows ? j : line, y = rows ? line : j;
+        const float v = in[static_cast<std::size_t>(y) * static_cast<std::size_t>(width) +
+                           static_cast<std::size_t>(x)];
+        if (better(v, best)) best = v;
+      }
+      const int x = rows ? i : line, y = rows ? line : i;
+      out[static_cast<std::size_t>(y) * static_cast<std::size_t>(width) +
+          static_cast<std::size_t>(x)] = best;
+    }
+  return out;
+}
+
+// Morphological opening of the lowest heights (erode, then dilate, square
+// window): removes anything narrower than the window (buildings, trees),
+// keeps the ground, including a plain slope, which an erosion alone would
+// lower by half the window's rise.
+std::vector<float> ground_estimate(const std::vector<float>& low, int width, int height,
+                                   int radius) {
+  const auto less = [](float a, float b) { return a < b; };
+  const auto more = [](float a, float b) { return a > b && a < kInf; };
+  std::vector<float> eroded = slide(low, width, height, true, radius, kInf, less);
+  eroded = slide(eroded, width, height, false, radius, kInf, less);
+  for (float& v : eroded)
+    if (v == kInf) v = -kInf;  // no ground in reach: none to spread
+  std::vector<float> opened = slide(eroded, width, height, true, radius, -kInf, more);
+  opened = slide(opened, width, height, false, radius, -kInf, more);
+  for (float& v : opened)
+    if (!std::isfinite(v)) v = kNaN;
+  return opened;
+}
+
+// Chamfer distance (cells) from every cell to the nearest cell of class `to`.
+std::vector<float> chamfer_to(const GroundRaster& r, GroundCell to) {
+  const int w = r.width, h = r.height;
+  std::vector<float> d(r.cells.size(), kInf);
+  for (std::size_t k = 0; k < d.size(); ++k)
+    if (r.cells[k] == to) d[k] = 0.0f;
+  const float diag = std::sqrt(2.0f);
+  const auto relax = [&](int x, int y, int dx, int dy, float step) {
+    const int nx = x + dx, ny = y + dy;
+    if (nx < 0 || ny < 0 || nx >= w || ny >= h) return;
+    float& here = d[r.index(x, y)];
+    here = std::min(here, d[r.index(nx, ny)] + step);
+  };
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) {
+      relax(x, y, -1, 0, 1.0f);
+      relax(x, y, 0, -1, 1.0f);
+      relax(x, y, -1, -1, diag);
+      relax(x, y, 1, -1, diag);
+    }
+  for (int y = h - 1; y >= 0; --y)
+    for (int x = w - 1; x >= 0; --x) {
+      relax(x, y, 1, 0, 1.0f);
+      relax(x, y, 0, 1, 1.0f);
+      relax(x, y, 1, 1, diag);
+      relax(x, y, -1, 1, diag);
+    }
+  return d;
+}
+
+// Signed distance to the boundary: positive in the open, negative in the
+// closed, half a cell at the boundary itself.
+void signed_distance(GroundRaster& r) {
+  const std::vector<float> to_closed = chamfer_to(r, GroundCell::kClosed);
+  const std::vector<float> to_open = chamfer_to(r, GroundCell::kOpen);
+  const auto cell = static_cast<float>(r.cell);
+  for (std::size_t k = 0; k < r.cells.size(); ++k) {
+    if (r.cells[k] == GroundCell::kOpen && std::isfinite(to_closed[k]))
+      r.distance[k] = (to_closed[k] - 0.5f) * cell;
+    else if (r.cells[k] == GroundCell::kClosed && std::isfinite(to_open[k]))
+      r.distance[k] = -(to_open[k] - 0.5f) * cell;
+  }
+}
+
+int window_radius(const OpenGroundOptions& options, double cell) {
+  return std::max(1, static_cast<int>(std::lround(0.5 * options.ground_window / cell)));
+}
+
+}  // namespace
+
+long GroundRaster::cell_at(const Eigen::Vector2d& xy) const {
+  const Eigen::Vector2d c = (xy - origin) / cell;
+  if (!(c.x() >= 0.0 && c.y() >= 0.0 && c.x() < width && c.y() < height)) return -1;
+  return static_cast<long>(index(static_cast<int>(c.x()), static_cast<int>(c.y())));
+}
+
+std::size_t GroundRaster::count(GroundCell c) const {
+  return static_cast<std::size_t>(std::count(cells.begin(), cells.end(), c));
+}
+
+std::vector<Eigen::Vector3d> GroundRaster::distance_points() const {
+  std::vector<Eigen::Vector3d> out;
+  for (int y = 0; y < height; ++y)
+    for (int x = 0; x < width; ++x) {
+      const float d = distance[index(x, y)];
+      if (std::isnan(d)) continue;
+      const Eigen::Vector2d xy = origin + cell * Eigen::Vector2d(x + 0.5, y + 0.5);
+      out.emplace_back(xy.x(), xy.y(), d);
+    }
+  return out;
+}
+
+GroundRaster aerial_ground_raster(const std::vector<Eigen::Vector3d>& points, double cell,
+                                  const OpenGroundOptions& options) {
+  MinMaxGrid g = min_max_grid(points, cell);
+  GroundRaster& r = g.raster;
+  if (r.cells.empty()) return r;
+  r.ground = ground_estimate(g.low, r.width, r.height, window_radius(options, cell));
+  for (std::size_t k = 0; k < r.cells.size(); ++k) {
+    if (g.high[k] == -kInf || std::isnan(r.ground[k])) continue;
+    // From above the top surface is what is seen: a roof or a canopy closes the cell.
+    r.cells[k] = static_cast<double>(g.high[k] - r.ground[k]) < options.open_height
+                     ? GroundCell::kOpen
+                     : GroundCell::kClosed;
+  }
+  signed_distance(r);
+  return r;
+}
+
+GroundRaster street_ground_raster(const std::vector<Eigen::Vector3d>& points, double cell,
+                                  const OpenGroundOptions& options) {
+  MinMaxGrid g = min_max_grid(points, cell);
+  GroundRaster& r = g.raster;
+  if (r.cells.empty()) return r;
+  r.ground = ground_estimate(g.low, r.width, r.height, window_radius(options, cell));
+  for (std::size_t k = 0; k < r.cells.size(); ++k) {
+    if (g.low[k] == kInf || std::isnan(r.ground[k])) continue;
+    // Anything standing above the ground (a wall, a trunk, a car, a canopy)
+    // closes the cell, as it does seen from above; low points alone are open.
+    const bool sees_ground = static_cast<double>(g.low[k] - r.ground[k]) < options.open_height;
+    const bool stands = static_cast<double>(g.high[k] - r.ground[k]) > options.open_height;
+    r.cells[k] = sees_ground && !stands ? GroundCell::kOpen : GroundCell::kClosed;
+  }
+  signed_distance(r);
+  return r;
+}
+
+OpenAgreement open_agreement(const GroundRaster& source, const GroundRaster& target,
+                             const Similarity& model) {
+  OpenAgreement a;
+  const Similarity back = model.inverse();
+  std::size_t open_on_open = 0, target_open = 0;
+  for (int y = 0; y < target.height; ++y)
+    for (int x = 0; x < target.width; ++x) {
+      const GroundCell t = target.cells[target.index(x, y)];
+      if (t == GroundCell::kUnknown) continue;
+      const Eigen::Vector2d xy = target.origin + target.cell * Eigen::Vector2d(x + 0.5, y + 0.5);
+      const double z = target.ground[target.index(x, y)];
+      const Eigen::Vector3d p = back.apply(Eigen::Vector3d(xy.x(), xy.y(), std::isnan(z) ? 0 : z));
+      const long k = source.cell_at(p.head<2>());
+      if (k < 0) continue;
+      const GroundCell s = source.cells[static_cast<std::size_t>(k)];
+      if (s == GroundCell::kUnknown) continue;
+      ++a.compared;
+      if (t != GroundCell::kOpen) continue;
+      ++target_open;
+      open_on_open += s == GroundCell::kOpen;
+    }
+  if (a.compared == 0 || target_open == 0) return a;
+  a.open = static_cast<double>(open_on_open) / static_cast<double>(target_open);
+  // Chance: the source's open share over all its classified cells. (Not
+  // over the cells compared: where the street map lies, the right answer
+  // makes those mostly open.)
+  const std::size_t open = source.count(GroundCell::kOpen);
+  a.chance = static_cast<double>(open) / static_cast<double>(std::max<std::size_t>(
+                                             1, open + source.count(GroundCell::kClosed)));
+  return a;
+}
+
+void ground_pairs(const GroundRaster& source, const GroundRaster& target, const Similarity& model,
+                  std::vector<Eigen::Vector3d>& source_points,
+                  std::vector<Eigen::Vector3d>& target_points) {
+  for (int y = 0; y < source.height; ++y)
+    for (int x = 0; x < source.width; ++x) {
+      const std::size_t i = source.index(x, y);
+      if (source.cells[i] != GroundCell::kOpen || std::isnan(source.ground[i])) continue;
+      const Eigen::Vector2d xy = source.origin + source.cell * Eigen::Vector2d(x + 0.5, y + 0.5);
+      const Eigen::Vector3d p(xy.x(), xy.y(), source.ground[i]);
+      const Eigen::Vector3d q = model.apply(p);
+      const long k = target.cell_at(q.head<2>());
+      if (k < 0) continue;
+      const auto j = static_cast<std::size_t>(k);
+      if (target.cells[j] != GroundCell::kOpen || std::isnan(target.ground[j])) continue;
+      source_points.push_back(p);
+      target_points.emplace_back(q.x(), q.y(), target.ground[j]);
+    }
+}
+
+}  // namespace waymark::aerial

@@ -1,0 +1,143 @@
+// The open-ground rasters (core/aerial/open_ground.hpp): a UAV cloud and a
+// street-level map of the same blocks give the same open/closed outline,
+// and the agreement check used to accept an alignment fails for a wrong
+// placement.
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <cmath>
+#include <iostream>
+#include <random>
+
+#include "aerial/open_ground.hpp"
+
+namespace waymark::aerial {
+namespace {
+
+// Blocks of 40 x 30 m with 15 m streets between them, heights 8-20 m, on a
+// gently sloping ground, over 220 x 200 m. Block (i, j) spans
+// x in [i*55, i*55+40), y in [j*45, j*45+30).
+struct Blocks {
+  double ground(double x, double y) const { return 0.02 * x - 0.01 * y; }
+  // Roof height above the ground, or 0 in the street.
+  double building(double x, double y) const {
+    const double bx = std::fmod(x, 55.0), by = std::fmod(y, 45.0);
+    if (x < 0 || y < 0 || bx >= 40.0 || by >= 30.0) return 0.0;
+    const int i = static_cast<int>(x / 55.0), j = static_cast<int>(y / 45.0);
+    return 8.0 + 3.0 * ((i * 7 + j * 3) % 5);
+  }
+};
+
+// Seen from above: the top surface, 2 points per square metre.
+std::vector<Eigen::Vector3d> uav_cloud(const Blocks& b) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> ux(0.0, 220.0), uy(0.0, 200.0);
+  std::vector<Eigen::Vector3d> out;
+  for (int k = 0; k < 88000; ++k) {
+    const double x = ux(rng), y = uy(rng);
+    out.emplace_back(x, y, b.ground(x, y) + b.building(x, y));
+  }
+  return out;
+}
+
+// Seen from the street: the ground outside the blocks and the walls up to
+// 3 m, nothing of the roofs.
+std::vector<Eigen::Vector3d> street_cloud(const Blocks& b) {
+  std::mt19937 rng(6);
+  std::uniform_real_distribution<double> ux(0.0, 220.0), uy(0.0, 200.0), uz(0.0, 3.0);
+  std::vector<Eigen::Vector3d> out;
+  for (int k = 0; k < 300000; ++k) {
+    const double x = ux(rng), y = uy(rng);
+    if (b.building(x, y) > 0.0) {
+      // A wall point where the ray from the street meets the block's side.
+      const double bx = std::fmod(x, 55.0), by = std::fmod(y, 45.0);
+      if (bx > 0.4 && bx < 39.6 && by > 0.4 && by < 29.6) continue;
+      out.emplace_back(x, y, b.ground(x, y) + uz(rng));
+      continue;
+    }
+    out.emplace_back(x, y, b.ground(x, y));
+  }
+  return out;
+}
+
+GroundCell at(const GroundRaster& r, double x, double y) {
+  const long k = r.cell_at(Eigen::Vector2d(x, y));
+  return k < 0 ? GroundCell::kUnknown : r.cells[static_cast<std::size_t>(k)];
+}
+
+TEST(AerialOpenGround, UavRasterIsOpenInTheStreetsAndClosedOnTheBlocks) {
+  const Blocks b;
+  const GroundRaster r = aerial_ground_raster(uav_cloud(b), 1.0);
+  EXPECT_EQ(at(r, 47.5, 20.0), GroundCell::kOpen);    // a street between blocks
+  EXPECT_EQ(at(r, 20.0, 37.5), GroundCell::kOpen);    // the cross street
+  EXPECT_EQ(at(r, 75.0, 60.0), GroundCell::kClosed);  // a roof
+  EXPECT_EQ(at(r, 130.0, 60.0), GroundCell::kClosed);
+  // (A block in the raster's corner, with no street within the ground
+  // window on two sides, is taken for ground: the opening's limit.)
+  // The signed distance grows into the street and falls into the block.
+  const long street = r.cell_at(Eigen::Vector2d(102.5, 60.0));
+  const long roof = r.cell_at(Eigen::Vector2d(75.0, 60.0));
+  ASSERT_GE(street, 0);
+  ASSERT_GE(roof, 0);
+  EXPECT_NEAR(r.distance[static_cast<std::size_t>(street)], 7.0, 1.5);
+  EXPECT_LT(r.distance[static_cast<std::size_t>(roof)], -10.0);
+}
+
+TEST(AerialOpenGround, StreetRasterClosesTheWallFeetAndLeavesBlocksUnknown) {
+  const Blocks b;
+  const GroundRaster r = street_ground_raster(street_cloud(b), 1.0);
+  EXPECT_EQ(at(r, 47.5, 20.0), GroundCell::kOpen);
+  EXPECT_EQ(at(r, 40.0 - 0.3, 20.0), GroundCell::kClosed);  // the wall of block (0, 0)
+  EXPECT_EQ(at(r, 20.0, 15.0), GroundCell::kUnknown);       // inside: never seen
+}
+
+TEST(AerialOpenGround, AgreementHoldsAtTheTruthAndFailsWhenMisplaced) {
+  const Blocks b;
+  // The UAV cloud in its own frame: p_uav = s R p_world + t.
+  Similarity uav_from_world;
+  uav_from_world.scale = 1.3;
+  uav_from_world.rotation = Eigen::AngleAxisd(0.7, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  uav_from_world.translation = Eigen::Vector3d(300.0, -120.0, 40.0);
+  std::vector<Eigen::Vector3d> uav = uav_cloud(b);
+  for (auto& p : uav) p = uav_from_world.apply(p);
+  const OpenGroundOptions options;
+  const GroundRaster source = aerial_ground_raster(uav, 1.3, options);
+  const GroundRaster target = street_ground_raster(street_cloud(b), 1.0, options);
+  const Similarity truth = uav_from_world.inverse();
+
+  const OpenAgreement right = open_agreement(source, target, truth);
+  EXPECT_GT(right.compared, 10000u);
+  EXPECT_GE(right.open, options.min_open_agreement);
+  EXPECT_GE(right.open, right.chance + options.min_margin);
+
+  // Half a street off, a quarter turn, a 10 % scale error: each fails.
+  Similarity shifted = truth, turned = truth, scaled = truth;
+  shifted.translation += Eigen::Vector3d(8.0, 0.0, 0.0);
+  // (turned about the middle of the street map, so it still overlaps)
+  const Eigen::Matrix3d quarter =
+      Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  const Eigen::Vector3d middle(110.0, 100.0, 0.0);
+  turned.rotation = quarter * truth.rotation;
+  turned.translation = quarter * (truth.translation - middle) + middle;
+  scaled.scale *= 1.1;
+  for (const Similarity* wrong : {&shifted, &turned, &scaled}) {
+    const OpenAgreement a = open_agreement(source, target, *wrong);
+    EXPECT_GT(a.compared, 5000u);
+    EXPECT_LT(a.open, options.min_open_agreement) << "chance " << a.chance;
+    std::cout << "misplaced: open agreement " << a.open << " (chance " << a.chance << ")\n";
+  }
+  std::cout << "truth: open agreement " << right.open << " (chance " << right.chance << ")\n";
+}
+
+TEST(AerialOpenGround, FlatGroundHasNoOutline) {
+  std::vector<Eigen::Vector3d> flat;
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(0.0, 100.0);
+  for (int k = 0; k < 20000; ++k) flat.emplace_back(u(rng), u(rng), 0.0);
+  const GroundRaster r = aerial_ground_raster(flat, 1.0);
+  EXPECT_EQ(r.count(GroundCell::kClosed), 0u);
+  EXPECT_GT(r.count(GroundCell::kOpen), 5000u);
+}
+
+}  // namespace
+}  // namespace waymark::aerial
