@@ -9,7 +9,11 @@
 #include <iostream>
 #include <random>
 
+#include "aerial/align_aerial.hpp"
 #include "aerial/open_ground.hpp"
+#include "aerial/trials.hpp"
+#include "sim/simulator.hpp"
+#include "sim/uav.hpp"
 
 namespace waymark::aerial {
 namespace {
@@ -137,6 +141,61 @@ TEST(AerialOpenGround, FlatGroundHasNoOutline) {
   const GroundRaster r = aerial_ground_raster(flat, 1.0);
   EXPECT_EQ(r.count(GroundCell::kClosed), 0u);
   EXPECT_GT(r.count(GroundCell::kOpen), 5000u);
+}
+
+// The simulator's urban scene: a street map from an HDL-64 driving a 150 m
+// loop (every 10th sweep, every 4th point) and, when `uav` is set, a UAV
+// cloud over the route in its own frame.
+Trial street_scene(std::uint64_t seed, bool uav) {
+  sim::SimConfig c;
+  c.scene = "urban";
+  c.sensor = "hdl64";
+  c.trajectory = "loop";
+  c.length_m = 150.0;
+  c.seed = seed;
+  c.threads = 1;
+  sim::Simulation simulation(c);
+  Trial trial;
+  for (std::size_t i = 0; i < simulation.frame_count(); i += 10) {
+    const sim::Scan scan = simulation.frame(i);
+    for (std::size_t k = 0; k < scan.cloud.size(); k += 4)
+      trial.target.xyz.push_back((scan.pose * scan.cloud.position(k)).cast<float>());
+  }
+  if (!uav) return trial;
+  Eigen::Vector2d lo = simulation.trajectory().positions().front().head<2>(), hi = lo;
+  for (const auto& p : simulation.trajectory().positions()) {
+    lo = lo.cwiseMin(p.head<2>());
+    hi = hi.cwiseMax(p.head<2>());
+  }
+  sim::UavOptions o;
+  o.area_lo = lo - Eigen::Vector2d(30.0, 30.0);
+  o.area_hi = hi + Eigen::Vector2d(30.0, 30.0);
+  o.density_per_m2 = 4.0;
+  o.seed = seed + 1000;
+  const sim::Similarity uav_from_world = sim::random_similarity(seed);
+  trial.source = sim::simulate_uav(simulation.scene(), o, uav_from_world, 1);
+  trial.truth = uav_from_world.inverse().matrix();
+  trial.truth_scale = 1.0 / uav_from_world.scale;
+  return trial;
+}
+
+TEST(AerialOpenGround, SimulatedUavCloudOnAStreetMapAndNotOnAnotherStreet) {
+  const Trial trial = street_scene(3, true);
+  const AerialResult r = align_aerial(trial.source, trial.target);
+  ASSERT_TRUE(r.converged) << r.reason;
+  EXPECT_EQ(r.method, "open_ground");
+  const TrialErrors e = trial_errors(trial, r.transform);
+  EXPECT_LT(e.scale, 0.01);
+  EXPECT_LT(e.rotation_deg, 1.0);
+  EXPECT_LT(e.translation_m, 1.0);
+  std::cout << "simulated: ds " << e.scale << ", " << e.rotation_deg << " deg, " << e.translation_m
+            << " m\n";
+
+  // The same UAV cloud against the street map of another town: declined.
+  const Trial other = street_scene(11, false);
+  const AerialResult wrong = align_aerial(trial.source, other.target);
+  EXPECT_FALSE(wrong.converged) << "scale " << wrong.scale;
+  std::cout << "another town: " << wrong.reason << "\n";
 }
 
 }  // namespace
