@@ -29,6 +29,11 @@
 // needs both clouds seen from above. A cloud lying on its side is out of
 // scope.
 //
+// When the height maps share nothing (a street-level LiDAR map has no
+// roofs), the open-ground path (open_ground.hpp) matches the street
+// network's shape instead; the height-map path falls back to it when it
+// declines, and the result's `method` says which answered.
+//
 // A 3D comparison path (PCL FPFH features with the same RANSAC, checks and
 // refinement) is selectable for benchmarks; its features need no gravity.
 #include <Eigen/Core>
