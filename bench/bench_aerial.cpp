@@ -11,7 +11,9 @@
 //
 // Sections: autzen_trim, autzen-thin (real, ../shared/data/airborne),
 // synthetic (a generated scene, no data needed), simulated (the simulator's
-// UAV cloud against its HDL-64 street map), large (synthetic pairs of about
+// UAV cloud against its HDL-64 street map; the height-map path there answers
+// through its open-ground fallback, and the open-ground path also runs alone
+// as "open_ground"), large (synthetic pairs of about
 // 110k and 1M points in each cloud, runtime only). Times are this thread's
 // CPU time (the machine may be shared) and wall time.
 //
@@ -23,7 +25,8 @@
 // contrast floor and candidates per keypoint, for experiments; --from-truth
 // skips its coarse stage and refines from the true similarity, to show what
 // the refinement itself reaches; --dump DIR writes the simulated trials'
-// height maps as PGM images instead of aligning them.)
+// height maps and open-ground rasters as PGM images instead of aligning
+// them; --sim-hm-only runs only height_map and open_ground there.)
 #include <Eigen/LU>
 #include <algorithm>
 #include <cstdio>
