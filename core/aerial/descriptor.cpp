@@ -108,7 +108,7 @@ bool describe(const ScaleSpace& space, const Keypoint& kp, const DescriptorOptio
       const std::size_t k = static_cast<std::size_t>(r) * A + a;
       const bool ok = s > 0.5f;
       if (!ok) ++missing;
-      height.values[k] = v;
+      height.values[k] = double{v};
       slope.values[k] = 0.5 * static_cast<double>(std::hypot(vx1 - vx0, vy1 - vy0));
       height.valid[k] = slope.valid[k] = ok;
     }

@@ -87,7 +87,7 @@ double surface_correlation(const HeightMapFeatures& source, const HeightMapFeatu
       source.space.sample(ls, x, y, zs, ws);
       if (ws < 0.9f) continue;
       const Eigen::Vector2d xy = source.map.to_xy(Eigen::Vector2d(x + 0.5, y + 0.5));
-      const Eigen::Vector3d q = model.apply(Eigen::Vector3d(xy.x(), xy.y(), zs));
+      const Eigen::Vector3d q = model.apply(Eigen::Vector3d(xy.x(), xy.y(), double{zs}));
       const Eigen::Vector2d c = target.map.to_cell(q.head<2>()) - Eigen::Vector2d(0.5, 0.5);
       float zt, wt;
       target.space.sample(lt, c.x(), c.y(), zt, wt);

@@ -55,7 +55,7 @@ double smoothed_edge(const std::vector<Eigen::Vector3d>& points, bool filled_as_
       space.sample(level, x - 1, y, a, wa);
       space.sample(level, x, y, b, wb);
       if (a < 5.0f && b >= 5.0f) {
-        const double t = (5.0 - a) / static_cast<double>(b - a);
+        const double t = (5.0 - double{a}) / static_cast<double>(b - a);
         sum += map.to_xy(Eigen::Vector2d(x - 1 + t + 0.5, y + 0.5)).x();
         ++rows;
         break;
