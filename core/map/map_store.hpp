@@ -90,31 +90,37 @@ class MapStore {
                                   const std::vector<tiles::CellKey>& cells) = 0;
 };
 
-// Groups store calls into one transaction; rolls back unless committed.
-class Transaction {
+// Groups calls into one transaction; rolls back unless committed. Works on
+// anything with begin/commit/rollback: a MapStore, or a backend's own
+// connection inside its implementation.
+template <class Target>
+class ScopedTransaction {
  public:
-  explicit Transaction(MapStore& store) : store_(store) { store_.begin(); }
-  ~Transaction() {
+  explicit ScopedTransaction(Target& target) : target_(target) { target_.begin(); }
+  ~ScopedTransaction() {
     if (open_) {
       try {
-        store_.rollback();
+        target_.rollback();
       } catch (...) {
-        // A destructor must not throw; the store reports the failure on its next call.
+        // A destructor must not throw; the failure that unwound us is the one
+        // to report, and the store reports its own state on the next call.
       }
     }
   }
-  Transaction(const Transaction&) = delete;
-  Transaction& operator=(const Transaction&) = delete;
+  ScopedTransaction(const ScopedTransaction&) = delete;
+  ScopedTransaction& operator=(const ScopedTransaction&) = delete;
 
   void commit() {
     open_ = false;
-    store_.commit();
+    target_.commit();
   }
 
  private:
-  MapStore& store_;
+  Target& target_;
   bool open_ = true;
 };
+
+using Transaction = ScopedTransaction<MapStore>;
 
 struct StoreOptions {
   bool create = true;  // create the store when it does not exist

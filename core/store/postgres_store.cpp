@@ -243,29 +243,7 @@ struct Connection {
 };
 
 // Runs a store method as one transaction (a savepoint when nested).
-class WriteScope {
- public:
-  explicit WriteScope(Connection& c) : c_(c) { c_.begin(); }
-  ~WriteScope() {
-    if (!done_) {
-      try {
-        c_.rollback();
-      } catch (...) {
-        // Already failing; the original exception is the one to report.
-      }
-    }
-  }
-  WriteScope(const WriteScope&) = delete;
-  WriteScope& operator=(const WriteScope&) = delete;
-  void commit() {
-    done_ = true;
-    c_.commit();
-  }
-
- private:
-  Connection& c_;
-  bool done_ = false;
-};
+using WriteScope = ScopedTransaction<Connection>;
 
 // The row lock this takes on the map also orders concurrent writers of one
 // map (replicas), so versions never repeat.

@@ -181,29 +181,7 @@ class Statement {
 };
 
 // Runs a store method as one transaction (a savepoint when nested).
-class WriteScope {
- public:
-  explicit WriteScope(Connection& impl) : impl_(impl) { impl_.begin(); }
-  ~WriteScope() {
-    if (!done_) {
-      try {
-        impl_.rollback();
-      } catch (...) {
-        // Already failing; the original exception is the one to report.
-      }
-    }
-  }
-  WriteScope(const WriteScope&) = delete;
-  WriteScope& operator=(const WriteScope&) = delete;
-  void commit() {
-    done_ = true;
-    impl_.commit();
-  }
-
- private:
-  Connection& impl_;
-  bool done_ = false;
-};
+using WriteScope = ScopedTransaction<Connection>;
 
 std::int64_t bump_version(Connection& impl, MapId map) {
   Statement s(impl, "UPDATE maps SET version = version + 1 WHERE id = ? RETURNING version");
