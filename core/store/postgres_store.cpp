@@ -398,11 +398,7 @@ std::vector<MapInfo> PostgresStore::list_maps() {
 }
 
 void PostgresStore::set_geodetic_origin(MapId map, const geo::Geodetic& origin) {
-  if (!std::isfinite(origin.lat_deg) || !std::isfinite(origin.lon_deg) ||
-      !std::isfinite(origin.h_m) || std::abs(origin.lat_deg) > 90.0 ||
-      std::abs(origin.lon_deg) > 180.0) {
-    throw InputError(impl_->location, "geodetic origin out of range");
-  }
+  check_origin(origin, impl_->location);
   WriteScope scope(*impl_);
   impl_->run("UPDATE maps SET origin_lat = $1, origin_lon = $2, origin_h = $3 WHERE id = $4",
              Params().add(origin.lat_deg).add(origin.lon_deg).add(origin.h_m).add(map));
@@ -444,10 +440,7 @@ std::vector<SessionInfo> PostgresStore::list_sessions(MapId map) {
 }
 
 KeyframeId PostgresStore::add_keyframe(const Keyframe& keyframe) {
-  check_pose(keyframe.pose, impl_->location + ": keyframe");
-  if (!std::isfinite(keyframe.timestamp)) {
-    throw InputError(impl_->location, "keyframe timestamp is not finite");
-  }
+  check_keyframe(keyframe, impl_->location);
   const std::string cloud = encode_cloud_blob(keyframe.cloud);
   WriteScope scope(*impl_);
   const MapId map = session_map(*impl_, keyframe.session);
@@ -572,10 +565,7 @@ std::vector<ScanPose> PostgresStore::list_scans(SessionId session) {
 }
 
 EdgeId PostgresStore::add_edge(const Edge& edge) {
-  check_pose(edge.from_T_to, impl_->location + ": edge");
-  if (!edge.information.allFinite()) {
-    throw InputError(impl_->location, "edge information is not finite");
-  }
+  check_edge(edge, impl_->location);
   WriteScope scope(*impl_);
   const MapId map = keyframe_map(*impl_, edge.from);
   if (keyframe_map(*impl_, edge.to) != map) {

@@ -67,6 +67,25 @@ void check_pose(const Eigen::Isometry3d& pose, const std::string& source) {
   if (!pose.matrix().allFinite()) throw InputError(source, "pose is not finite");
 }
 
+void check_keyframe(const map::Keyframe& keyframe, const std::string& store) {
+  check_pose(keyframe.pose, store + ": keyframe");
+  if (!std::isfinite(keyframe.timestamp))
+    throw InputError(store, "keyframe timestamp is not finite");
+}
+
+void check_edge(const map::Edge& edge, const std::string& store) {
+  check_pose(edge.from_T_to, store + ": edge");
+  if (!edge.information.allFinite()) throw InputError(store, "edge information is not finite");
+}
+
+void check_origin(const geo::Geodetic& origin, const std::string& store) {
+  if (!std::isfinite(origin.lat_deg) || !std::isfinite(origin.lon_deg) ||
+      !std::isfinite(origin.h_m) || std::abs(origin.lat_deg) > 90.0 ||
+      std::abs(origin.lon_deg) > 180.0) {
+    throw InputError(store, "geodetic origin out of range");
+  }
+}
+
 constexpr std::size_t kGnssDoubles = 7;
 
 std::string gnss_blob(const std::vector<GnssFix>& fixes) {

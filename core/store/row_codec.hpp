@@ -22,8 +22,14 @@ std::vector<double> blob_doubles(std::string_view blob, std::size_t expected,
 
 std::string pose_blob(const Eigen::Isometry3d& pose);
 Eigen::Isometry3d blob_pose(std::string_view blob, const std::string& source);
-// Refuses a pose with a non-finite entry before it is stored.
+// What every backend refuses before storing (InputError naming `store`): a
+// pose with a non-finite entry, a keyframe with a bad pose or timestamp, an
+// edge with a bad transform or information matrix, a geodetic origin off
+// the ellipsoid's ranges.
 void check_pose(const Eigen::Isometry3d& pose, const std::string& source);
+void check_keyframe(const map::Keyframe& keyframe, const std::string& store);
+void check_edge(const map::Edge& edge, const std::string& store);
+void check_origin(const geo::Geodetic& origin, const std::string& store);
 
 std::string gnss_blob(const std::vector<map::GnssFix>& fixes);
 std::vector<map::GnssFix> blob_gnss(std::string_view blob, const std::string& source);

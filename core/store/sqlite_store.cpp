@@ -386,11 +386,7 @@ std::vector<MapInfo> SqliteStore::list_maps() {
 }
 
 void SqliteStore::set_geodetic_origin(MapId map, const geo::Geodetic& origin) {
-  if (!std::isfinite(origin.lat_deg) || !std::isfinite(origin.lon_deg) ||
-      !std::isfinite(origin.h_m) || std::abs(origin.lat_deg) > 90.0 ||
-      std::abs(origin.lon_deg) > 180.0) {
-    throw InputError(impl_->path, "geodetic origin out of range");
-  }
+  check_origin(origin, impl_->path);
   WriteScope scope(*impl_);
   Statement s(*impl_, "UPDATE maps SET origin_lat = ?, origin_lon = ?, origin_h = ? WHERE id = ?");
   s.bind(1, origin.lat_deg).bind(2, origin.lon_deg).bind(3, origin.h_m).bind(4, map).run();
@@ -428,9 +424,7 @@ std::vector<SessionInfo> SqliteStore::list_sessions(MapId map) {
 }
 
 KeyframeId SqliteStore::add_keyframe(const Keyframe& keyframe) {
-  check_pose(keyframe.pose, impl_->path + ": keyframe");
-  if (!std::isfinite(keyframe.timestamp))
-    throw InputError(impl_->path, "keyframe timestamp is not finite");
+  check_keyframe(keyframe, impl_->path);
   const std::string cloud = encode_cloud_blob(keyframe.cloud);
   WriteScope scope(*impl_);
   const MapId map = session_map(*impl_, keyframe.session);
@@ -548,9 +542,7 @@ std::vector<ScanPose> SqliteStore::list_scans(SessionId session) {
 }
 
 EdgeId SqliteStore::add_edge(const Edge& edge) {
-  check_pose(edge.from_T_to, impl_->path + ": edge");
-  if (!edge.information.allFinite())
-    throw InputError(impl_->path, "edge information is not finite");
+  check_edge(edge, impl_->path);
   WriteScope scope(*impl_);
   const MapId map = keyframe_map(*impl_, edge.from);
   if (keyframe_map(*impl_, edge.to) != map) {
