@@ -45,7 +45,6 @@
 #include "aerial/features.hpp"
 #include "aerial/open_ground.hpp"
 #include "aerial/trials.hpp"
-#include "sim/simulator.hpp"
 
 namespace {
 
@@ -210,43 +209,6 @@ Json run_section(const std::string& name, int trials, int fpfh_trials,
   for (std::size_t m = 0; m < methods.size(); ++m)
     if (!outcomes[m].empty()) j[methods[m].name] = summarise(outcomes[m]);
   return j;
-}
-
-// The simulator's urban scene seen twice: a UAV photogrammetry cloud over
-// the route (in its own frame, under the simulator's random similarity) and a
-// LiDAR map from a car-mounted HDL-64 driving the route (every 5th sweep,
-// every 4th point, in the world frame).
-aerial::Trial simulated_trial(std::uint64_t seed) {
-  sim::SimConfig c;
-  c.scene = "urban";
-  c.sensor = "hdl64";
-  c.trajectory = "loop";
-  c.length_m = 150.0;
-  c.seed = seed;
-  c.deskew = true;
-  c.threads = 1;
-  sim::Simulation simulation(c);
-  aerial::Trial trial;
-  for (std::size_t i = 0; i < simulation.frame_count(); i += 5) {
-    const sim::Scan scan = simulation.frame(i);
-    for (std::size_t k = 0; k < scan.cloud.size(); k += 4)
-      trial.target.xyz.push_back((scan.pose * scan.cloud.position(k)).cast<float>());
-  }
-  Eigen::Vector2d lo = simulation.trajectory().positions().front().head<2>(), hi = lo;
-  for (const auto& p : simulation.trajectory().positions()) {
-    lo = lo.cwiseMin(p.head<2>());
-    hi = hi.cwiseMax(p.head<2>());
-  }
-  sim::UavOptions o;
-  o.area_lo = lo - Eigen::Vector2d(30.0, 30.0);
-  o.area_hi = hi + Eigen::Vector2d(30.0, 30.0);
-  o.density_per_m2 = 4.0;
-  o.seed = seed + 1000;
-  const sim::Similarity uav_from_world = sim::random_similarity(seed);
-  trial.source = sim::simulate_uav(simulation.scene(), o, uav_from_world, 1);
-  trial.truth = uav_from_world.inverse().matrix();
-  trial.truth_scale = 1.0 / uav_from_world.scale;
-  return trial;
 }
 
 // Writes a cloud's height map as an 8-bit PGM (heights stretched between
@@ -426,7 +388,7 @@ int main(int argc, char** argv) {
     std::vector<std::vector<Outcome>> outcomes(all.size());
     std::vector<double> source_points, target_points;
     for (int t = 0; t < sim_trials; ++t) {
-      const aerial::Trial trial = simulated_trial(static_cast<std::uint64_t>(t + 1));
+      const aerial::Trial trial = aerial::simulated_street_trial(static_cast<std::uint64_t>(t + 1));
       if (!dump.empty()) {
         const std::string stem = dump + "/simulated" + std::to_string(t + 1);
         dump_height_map(trial.source, stem + "_uav.pgm");

@@ -13,6 +13,8 @@
 
 #include "cloud/io.hpp"
 #include "common/error.hpp"
+#include "sim/simulator.hpp"
+#include "sim/uav.hpp"
 
 namespace waymark::aerial {
 
@@ -382,6 +384,40 @@ TrialErrors trial_errors(const Trial& trial, const Eigen::Matrix4d& estimate) {
   e.translation_m = d.norm();
   e.horizontal_m = d.head<2>().norm();
   return e;
+}
+
+Trial simulated_street_trial(std::uint64_t seed, const StreetTrialOptions& options) {
+  sim::SimConfig c;
+  c.scene = "urban";
+  c.sensor = "hdl64";
+  c.trajectory = "loop";
+  c.length_m = 150.0;
+  c.seed = seed;
+  c.deskew = options.deskew;
+  c.threads = 1;
+  sim::Simulation simulation(c);
+  Trial trial;
+  for (std::size_t i = 0; i < simulation.frame_count(); i += options.sweep_step) {
+    const sim::Scan scan = simulation.frame(i);
+    for (std::size_t k = 0; k < scan.cloud.size(); k += 4)
+      trial.target.xyz.push_back((scan.pose * scan.cloud.position(k)).cast<float>());
+  }
+  if (!options.with_uav) return trial;
+  Eigen::Vector2d lo = simulation.trajectory().positions().front().head<2>(), hi = lo;
+  for (const auto& p : simulation.trajectory().positions()) {
+    lo = lo.cwiseMin(p.head<2>());
+    hi = hi.cwiseMax(p.head<2>());
+  }
+  sim::UavOptions o;
+  o.area_lo = lo - Eigen::Vector2d(30.0, 30.0);
+  o.area_hi = hi + Eigen::Vector2d(30.0, 30.0);
+  o.density_per_m2 = 4.0;
+  o.seed = seed + 1000;
+  const sim::Similarity uav_from_world = sim::random_similarity(seed);
+  trial.source = sim::simulate_uav(simulation.scene(), o, uav_from_world, 1);
+  trial.truth = uav_from_world.inverse().matrix();
+  trial.truth_scale = 1.0 / uav_from_world.scale;
+  return trial;
 }
 
 }  // namespace waymark::aerial

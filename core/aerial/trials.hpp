@@ -85,4 +85,17 @@ struct TrialErrors {
 
 TrialErrors trial_errors(const Trial& trial, const Eigen::Matrix4d& estimate);
 
+struct StreetTrialOptions {
+  std::size_t sweep_step = 5;  // every Nth HDL-64 sweep goes into the street map
+  bool deskew = true;
+  bool with_uav = true;  // false: the street map alone (source stays empty)
+};
+
+// The simulator's urban scene seen twice: a LiDAR map from a car-mounted
+// HDL-64 driving a 150 m loop (every `sweep_step`th sweep, every 4th point,
+// in the world frame) and a UAV photogrammetry cloud over the route (30 m
+// margin, 4 points/m^2) in its own frame under the simulator's random
+// similarity for `seed`. Deterministic for a seed.
+Trial simulated_street_trial(std::uint64_t seed, const StreetTrialOptions& options = {});
+
 }  // namespace waymark::aerial

@@ -12,8 +12,6 @@
 #include "aerial/align_aerial.hpp"
 #include "aerial/open_ground.hpp"
 #include "aerial/trials.hpp"
-#include "sim/simulator.hpp"
-#include "sim/uav.hpp"
 
 namespace waymark::aerial {
 namespace {
@@ -143,40 +141,14 @@ TEST(AerialOpenGround, FlatGroundHasNoOutline) {
   EXPECT_GT(r.count(GroundCell::kOpen), 5000u);
 }
 
-// The simulator's urban scene: a street map from an HDL-64 driving a 150 m
-// loop (every 10th sweep, every 4th point) and, when `uav` is set, a UAV
-// cloud over the route in its own frame.
+// A street map from every 10th sweep (no deskew), with or without the UAV
+// cloud over the route.
 Trial street_scene(std::uint64_t seed, bool uav) {
-  sim::SimConfig c;
-  c.scene = "urban";
-  c.sensor = "hdl64";
-  c.trajectory = "loop";
-  c.length_m = 150.0;
-  c.seed = seed;
-  c.threads = 1;
-  sim::Simulation simulation(c);
-  Trial trial;
-  for (std::size_t i = 0; i < simulation.frame_count(); i += 10) {
-    const sim::Scan scan = simulation.frame(i);
-    for (std::size_t k = 0; k < scan.cloud.size(); k += 4)
-      trial.target.xyz.push_back((scan.pose * scan.cloud.position(k)).cast<float>());
-  }
-  if (!uav) return trial;
-  Eigen::Vector2d lo = simulation.trajectory().positions().front().head<2>(), hi = lo;
-  for (const auto& p : simulation.trajectory().positions()) {
-    lo = lo.cwiseMin(p.head<2>());
-    hi = hi.cwiseMax(p.head<2>());
-  }
-  sim::UavOptions o;
-  o.area_lo = lo - Eigen::Vector2d(30.0, 30.0);
-  o.area_hi = hi + Eigen::Vector2d(30.0, 30.0);
-  o.density_per_m2 = 4.0;
-  o.seed = seed + 1000;
-  const sim::Similarity uav_from_world = sim::random_similarity(seed);
-  trial.source = sim::simulate_uav(simulation.scene(), o, uav_from_world, 1);
-  trial.truth = uav_from_world.inverse().matrix();
-  trial.truth_scale = 1.0 / uav_from_world.scale;
-  return trial;
+  StreetTrialOptions options;
+  options.sweep_step = 10;
+  options.deskew = false;
+  options.with_uav = uav;
+  return simulated_street_trial(seed, options);
 }
 
 TEST(AerialOpenGround, SimulatedUavCloudOnAStreetMapAndNotOnAnotherStreet) {
