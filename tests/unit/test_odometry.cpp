@@ -11,6 +11,7 @@
 
 #include "cloud/io.hpp"
 #include "eval/trajectory.hpp"
+#include "kitti_truth.hpp"
 #include "odometry/deskew.hpp"
 #include "odometry/global_init.hpp"
 #include "odometry/local_map.hpp"
@@ -20,7 +21,6 @@
 #include "odometry/se3.hpp"
 #include "odometry/voxel_hash.hpp"
 #include "test_odometry_scenes.hpp"
-#include "kitti_truth.hpp"
 #include "test_support.hpp"
 
 namespace waymark::odometry {
@@ -389,18 +389,6 @@ TEST(OdometryPipeline, PoseSourcePriorIsTheInitialValue) {
   EXPECT_LT(rotation_error_deg(truth, r.pose), 0.2);
 }
 
-test::ScannerModel depth_camera() {
-  test::ScannerModel cam;
-  cam.rows = 120;
-  cam.cols = 160;
-  cam.min_elevation_deg = -27.0;
-  cam.max_elevation_deg = 27.0;
-  cam.horizontal_fov_deg = 70.0;
-  cam.max_range = 5.0;
-  cam.noise_m = 0.003;
-  return cam;
-}
-
 TEST(OdometryGlobalInit, FpfhRansacFindsALargeRotation) {
   const test::Scene room = test::room_scene();
   const Pose a = pose_xyz_yaw(-0.4, 0.25, 0.1, -5);
@@ -423,8 +411,8 @@ TEST(OdometryGlobalInit, FpfhRansacFindsALargeRotation) {
     knn_normals(o.points, own, own, normal_config, o.normals);
     return o;
   };
-  const OrientedPoints target = oriented(test::scan_at(room, a, depth_camera(), 1));
-  const OrientedPoints source = oriented(test::scan_at(room, b, depth_camera(), 2));
+  const OrientedPoints target = oriented(test::scan_at(room, a, test::depth_camera(), 1));
+  const OrientedPoints source = oriented(test::scan_at(room, b, test::depth_camera(), 2));
   GlobalInitConfig config;
   config.voxel_m = 0.08;
   const auto match = match_fpfh(source, target, config);
@@ -457,7 +445,7 @@ TEST(OdometryPipeline, SolidStateProfileRecoversFromAFailedPrior) {
   for (int frame = 0; frame < 8; ++frame) {
     if (frame > 0) truth = truth * pose_xyz_yaw(0.02, 0.01, 0, frame == 6 ? 35.0 : 3.0);
     const FrameResult r =
-        odometry.register_scan(test::scan_at(room, truth, depth_camera(), 10 + frame));
+        odometry.register_scan(test::scan_at(room, truth, test::depth_camera(), 10 + frame));
     ASSERT_FALSE(r.failed()) << "frame " << frame << ": " << r.error;
     if (frame == 6) {
       EXPECT_TRUE(r.has(kGlobalInit));

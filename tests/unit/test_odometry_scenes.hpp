@@ -99,6 +99,20 @@ struct ScannerModel {
   double horizontal_fov_deg = 360.0;  // less: a camera looking along +x
 };
 
+// A hand-held depth camera (the solid-state profile's sensor), 160x120 over
+// 70 x 54 degrees, 5 m range.
+inline ScannerModel depth_camera() {
+  ScannerModel cam;
+  cam.rows = 120;
+  cam.cols = 160;
+  cam.min_elevation_deg = -27.0;
+  cam.max_elevation_deg = 27.0;
+  cam.horizontal_fov_deg = 70.0;
+  cam.max_range = 5.0;
+  cam.noise_m = 0.003;
+  return cam;
+}
+
 // One sweep. The sensor pose at sweep fraction s is start * exp(s * twist)
 // (world_T_sensor); each point is in the sensor frame at its own firing
 // time, with per-point time relative to the sweep start, like a raw driver.

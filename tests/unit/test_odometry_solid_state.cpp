@@ -18,18 +18,6 @@ using test::pose_xyz_yaw;
 using test::rotation_error_deg;
 using test::translation_error;
 
-test::ScannerModel depth_camera() {
-  test::ScannerModel cam;
-  cam.rows = 120;
-  cam.cols = 160;
-  cam.min_elevation_deg = -27.0;
-  cam.max_elevation_deg = 27.0;
-  cam.horizontal_fov_deg = 70.0;
-  cam.max_range = 5.0;
-  cam.noise_m = 0.003;
-  return cam;
-}
-
 double yaw_deg(const Pose& pose) {
   return std::atan2(pose.linear()(1, 0), pose.linear()(0, 0)) * 180.0 / std::numbers::pi;
 }
@@ -52,7 +40,7 @@ class SolidStateBadInput : public ::testing::Test {
   }
   Pose expected(int k) const { return truth(0).inverse() * truth(k); }
   PointCloud frame(int k, double timestamp) const {
-    return test::scan_at(room_, truth(k), depth_camera(), 20 + k, timestamp);
+    return test::scan_at(room_, truth(k), test::depth_camera(), 20 + k, timestamp);
   }
 
   // The bad frame is rejected with `error`; the session goes on.
@@ -169,12 +157,13 @@ TEST(OdometryDegeneracy, SolidStateBareWallKeepsThePriorAlongIt) {
   test::Scene wall;
   wall.boxes.push_back({{-50, -50, -50}, {2.0, 50, 50}, true});  // the wall at x = 2 m
   Odometry odometry(OdometryConfig::solid_state());
-  ASSERT_TRUE(odometry.register_scan(test::scan_at(wall, Pose::Identity(), depth_camera(), 1, 0.1))
-                  .has(kFirstFrame));
+  ASSERT_TRUE(
+      odometry.register_scan(test::scan_at(wall, Pose::Identity(), test::depth_camera(), 1, 0.1))
+          .has(kFirstFrame));
   const Pose truth = pose_xyz_yaw(0.05, 0.04, 0.0, 0.0);
   const Pose prior = pose_xyz_yaw(0.02, 0.01, 0.02, 0.0);
   const FrameResult r =
-      odometry.register_scan(test::scan_at(wall, truth, depth_camera(), 2, 0.2), prior);
+      odometry.register_scan(test::scan_at(wall, truth, test::depth_camera(), 2, 0.2), prior);
   ASSERT_FALSE(r.failed()) << r.error;
   EXPECT_TRUE(r.has(kDegenerate));
   EXPECT_NEAR(r.pose.translation().x(), 0.05, 0.005) << "the distance to the wall is observed";
@@ -197,7 +186,7 @@ TEST(OdometryDegeneracy, SolidStateWidensTheCropWhenTheFloorIsAllItSees) {
     for (int frame = 0; frame < 4; ++frame) {
       if (frame > 0) truth = truth * step;
       previous = r;
-      r = odometry.register_scan(test::scan_at(scene, truth, depth_camera(), 30 + frame));
+      r = odometry.register_scan(test::scan_at(scene, truth, test::depth_camera(), 30 + frame));
       EXPECT_FALSE(r.failed()) << "frame " << frame << ": " << r.error;
     }
     // The last step: earlier degenerate frames kept the prediction.
@@ -221,7 +210,7 @@ TEST(OdometryDegeneracy, SolidStateWidensTheCropWhenTheFloorIsAllItSees) {
 // with per-point time since the frame start.
 PointCloud row_scanned(const test::Scene& scene, const Pose& start, const Vector6d& frame_twist,
                        unsigned seed, double timestamp) {
-  const test::ScannerModel cam = depth_camera();
+  const test::ScannerModel cam = test::depth_camera();
   constexpr double kFrameS = 1.0 / 30, kDuty = 0.95;
   PointCloud cloud;
   cloud.enable(kTime);
