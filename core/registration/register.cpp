@@ -147,16 +147,23 @@ struct Candidate {
   std::string problem;
 };
 
-Eigen::Matrix4d refine(const Workspace& ws, const Eigen::Matrix4d& start, RegisterResult& result) {
-  const auto t0 = Clock::now();
+// The refinement's ICP, the same both ways (forward and the reverse check)
+// so that the two directions are comparable.
+PlaneIcpOptions refinement_icp(double voxel) {
   PlaneIcpOptions icp;
-  icp.max_correspondence_m = static_cast<float>(kIcpFirstVoxels * ws.voxel);
-  icp.min_correspondence_m = static_cast<float>(kIcpLastVoxels * ws.voxel);
+  icp.max_correspondence_m = static_cast<float>(kIcpFirstVoxels * voxel);
+  icp.min_correspondence_m = static_cast<float>(kIcpLastVoxels * voxel);
   // Settled once a step moves less than half a percent of a voxel and 0.006
   // degrees: finer steps are correspondence noise (they wander, not converge).
-  icp.translation_epsilon_m = 0.005 * ws.voxel;
+  icp.translation_epsilon_m = 0.005 * voxel;
   icp.rotation_epsilon_rad = 1e-4;
   icp.max_iterations = 30;
+  return icp;
+}
+
+Eigen::Matrix4d refine(const Workspace& ws, const Eigen::Matrix4d& start, RegisterResult& result) {
+  const auto t0 = Clock::now();
+  const PlaneIcpOptions icp = refinement_icp(ws.voxel);
   const PlaneIcpResult refined = plane_icp(ws.sample_points, ws.target_grid, start, icp);
   result.refine_ms += ms_since(t0);
   result.refine_iterations += refined.iterations;
@@ -375,12 +382,7 @@ ReverseCheck reverse_check(const Workspace& ws, const Eigen::Matrix4d& forward,
   for (std::uint32_t i : ws.target_grid.sample(static_cast<float>(kSampleVoxels * ws.voxel))) {
     target_samples.push_back(ws.target_grid.point(i));
   }
-  PlaneIcpOptions icp;
-  icp.max_correspondence_m = static_cast<float>(kIcpFirstVoxels * ws.voxel);
-  icp.min_correspondence_m = static_cast<float>(kIcpLastVoxels * ws.voxel);
-  icp.translation_epsilon_m = 0.005 * ws.voxel;
-  icp.rotation_epsilon_rad = 1e-4;
-  icp.max_iterations = 30;
+  const PlaneIcpOptions icp = refinement_icp(ws.voxel);
   const PlaneIcpResult back = plane_icp(target_samples, ws.source_grid, forward.inverse(), icp);
   result.refine_ms += ms_since(t0);
   result.refine_iterations += back.iterations;
