@@ -42,7 +42,9 @@
 #include <vector>
 
 #include "cloud/io.hpp"
+#include "odometry/normals.hpp"
 #include "odometry/odometry.hpp"
+#include "odometry/range_image.hpp"
 #include "odometry/se3.hpp"
 #include "odometry/voxel_hash.hpp"
 
@@ -653,6 +655,29 @@ int main(int argc, char** argv) {
         m[name] = per;
       }
       out["full_resolution_minima"] = m;
+
+      // The same point-to-plane minimum with the odometry's range-image
+      // normals (edge-aware links) of every target point instead of PCA.
+      Target image_target(target_points);
+      waymark::odometry::RangeImage image;
+      std::vector<std::uint32_t> all(target_points.size());
+      for (std::uint32_t i = 0; i < all.size(); ++i) all[i] = i;
+      image.build(target_points, all, config.range_image);
+      waymark::odometry::range_image_normals(image, target_points, all, config.range_normals,
+                                             image_target.normals);
+      std::size_t with_normal = 0;
+      for (const auto& n : image_target.normals) with_normal += n.isZero() ? 0 : 1;
+      Json per;
+      per["target_points_with_normal"] = with_normal;
+      for (const double k : {0.02, 0.1}) {
+        int iterations = 0;
+        const Pose p =
+            minimise(image_target, source_points, ours, Metric::kPointToPlane, k, iterations);
+        Json j = against_references(p, relative, second);
+        j["iterations"] = iterations;
+        per["p2plane_gm_" + std::to_string(static_cast<int>(100 * k)) + "cm_from_waymark"] = j;
+      }
+      out["full_resolution_minima_range_image_normals"] = per;
     }
 
     if (variants) {
