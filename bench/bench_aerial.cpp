@@ -20,13 +20,15 @@
 //   bench_aerial [--trials N] [--fpfh-trials M] [--sim-trials K] [--data DIR] [--only NAME]
 //                [--no-large] [--sim-hm-only] [--min-contrast X] [--candidates N]
 //                [--from-truth] [--dump DIR] [--no-surface-stage] [--no-point-stage]
-//                [--verbose]
+//                [--no-tin-stage] [--verbose]
 // (--min-contrast and --candidates override the height-map path's keypoint
 // contrast floor and candidates per keypoint, for experiments; --from-truth
 // skips its coarse stage and refines from the true similarity, to show what
 // the refinement itself reaches; --dump DIR writes the simulated trials'
 // height maps and open-ground rasters as PGM images instead of aligning
-// them; --sim-hm-only runs only height_map and open_ground there.)
+// them; --sim-hm-only runs only height_map and open_ground there;
+// --no-tin-stage drops the sparse clouds' last stage, tin_refine.hpp, from
+// every path.)
 #include <Eigen/LU>
 #include <algorithm>
 #include <cstdio>
@@ -120,20 +122,21 @@ Outcome run_one(const aerial::Trial& trial, const Method& method, bool verbose,
         stderr,
         "%s %s conv=%d ok=%d ds=%.5f rot=%.4f tr=%.4f (h %.4f) | coarse ds=%.4f rot=%.3f tr=%.3f | "
         "surface ds=%.4f rot=%.3f tr=%.3f | "
-        "kp %zu/%zu cand %zu inl %zu corr %.3f fit %.2f rms %.3f obs %.4f | %.0f ms cpu %.0f "
-        "(coarse %.0f refine %.0f) [%s] %s\n",
+        "kp %zu/%zu cand %zu inl %zu corr %.3f fit %.2f rms %.3f obs %.4f tin %zu | %.0f ms cpu "
+        "%.0f (coarse %.0f refine %.0f) [%s] %s\n",
         label.c_str(), method.name.c_str(), r.converged, o.success, e.scale, e.rotation_deg,
         e.translation_m, e.horizontal_m, c.scale, c.rotation_deg, c.translation_m, sf.scale,
         sf.rotation_deg, sf.translation_m, r.source_keypoints, r.target_keypoints,
-        r.candidate_matches, r.matches, r.correlation, r.fitness, r.rms, r.observability, r.ms,
-        o.cpu_ms, r.coarse_ms, r.refine_ms, r.method.c_str(), r.reason.c_str());
+        r.candidate_matches, r.matches, r.correlation, r.fitness, r.rms, r.observability,
+        r.tin_residuals, r.ms, o.cpu_ms, r.coarse_ms, r.refine_ms, r.method.c_str(),
+        r.reason.c_str());
   }
   return o;
 }
 
 Json summarise(const std::vector<Outcome>& outcomes) {
   std::vector<double> ds, rot, trans, ms, cpu, located_trans, coarse_ds, coarse_rot, coarse_trans;
-  int successes = 0, converged = 0, located = 0;
+  int successes = 0, converged = 0, located = 0, within_bars = 0;
   std::map<std::string, int> reasons, answered_by;
   for (const Outcome& o : outcomes) {
     if (o.converged) ++answered_by[o.method];
@@ -142,6 +145,8 @@ Json summarise(const std::vector<Outcome>& outcomes) {
     converged += o.converged;
     located += o.located;
     if (o.located) located_trans.push_back(o.errors.translation_m);
+    within_bars += o.converged && o.errors.scale <= 0.002 && o.errors.rotation_deg <= 0.05 &&
+                   o.errors.translation_m <= 0.05;
     if (!o.converged) ++reasons[o.reason.substr(0, o.reason.find_first_of("(0123456789"))];
     if (!o.success) continue;
     ++successes;
@@ -158,6 +163,8 @@ Json summarise(const std::vector<Outcome>& outcomes) {
   j["successes"] = successes;
   j["success_rate"] = successes / n;
   j["located"] = located;
+  // The accuracy bars on each trial: |ds| <= 0.002, 0.05 deg, 0.05 m.
+  j["within_bars"] = within_bars;
   j["confident_wrong"] = converged - located;
   j["declined"] = static_cast<int>(outcomes.size()) - converged;
   j["ds_mean"] = mean(ds);
@@ -276,7 +283,7 @@ struct Tuning {
   double min_contrast_noise = -1.0;
   int candidates = -1;
   bool from_truth = false;
-  bool surface_stage = true, point_stage = true;
+  bool surface_stage = true, point_stage = true, tin_stage = true;
 };
 
 std::vector<Method> methods(const Tuning& tuning) {
@@ -287,14 +294,17 @@ std::vector<Method> methods(const Tuning& tuning) {
   hm.from_truth = tuning.from_truth;
   hm.options.surface_stage = tuning.surface_stage;
   hm.options.point_stage = tuning.point_stage;
+  hm.options.tin_stage = tuning.tin_stage;
   Method fpfh{"fpfh_3d", {}};
   fpfh.options.method = aerial::AerialMethod::kFpfh;
+  fpfh.options.tin_stage = tuning.tin_stage;
   // The 3D path as others run it: no gravity prior, the best consensus
   // taken without the surface check.
   Method plain{"fpfh_3d_plain", {}};
   plain.options.method = aerial::AerialMethod::kFpfh;
   plain.options.max_tilt_deg = 180.0;
   plain.options.verify_surfaces = false;
+  plain.options.tin_stage = tuning.tin_stage;
   // The open-ground path alone (the height-map path's fallback), for the
   // simulated street map only.
   Method open{"open_ground", {}};
@@ -331,6 +341,8 @@ int main(int argc, char** argv) {
       tuning.surface_stage = false;
     } else if (a == "--no-point-stage") {
       tuning.point_stage = false;
+    } else if (a == "--no-tin-stage") {
+      tuning.tin_stage = false;
     } else if (a == "--from-truth") {
       tuning.from_truth = true;
     } else if (a == "--no-large") {
@@ -344,7 +356,7 @@ int main(int argc, char** argv) {
           << "usage: bench_aerial [--trials N] [--fpfh-trials M] [--sim-trials K] [--data DIR] "
              "[--only NAME] "
              "[--no-large] [--sim-hm-only] [--min-contrast X] [--candidates N] [--from-truth] "
-             "[--dump DIR] [--no-surface-stage] [--no-point-stage] [--verbose]\n";
+             "[--dump DIR] [--no-surface-stage] [--no-point-stage] [--no-tin-stage] [--verbose]\n";
       return 2;
     }
   }

@@ -12,6 +12,7 @@
 #include "aerial/refine.hpp"
 #include "aerial/similarity.hpp"
 #include "aerial/surface_refine.hpp"
+#include "aerial/tin_refine.hpp"
 #include "common/point_fit.hpp"
 
 namespace waymark::aerial {
@@ -235,6 +236,22 @@ Coarse coarse_given(const LocalCloud& source, const LocalCloud& target,
   return coarse;
 }
 
+// The TIN stage for sparse clouds (AerialOptions::tin_stage): replaces the
+// model only when it solved and stayed near it, within two point spacings
+// at the source centroid (the local frames' origin) as well: it refines,
+// it does not search.
+void refine_on_tin(const LocalCloud& source, const LocalCloud& target, double target_spacing,
+                   const AerialOptions& options, Similarity& model, AerialResult& result) {
+  if (!options.tin_stage || target_spacing < options.tin_min_spacing) return;
+  TinRefineOptions to;
+  to.planar_tolerance = options.tin_planar_tolerance;
+  const TinRefineResult tr = refine_on_tins(source.points, target.points, model, to);
+  const double moved = (tr.model.translation - model.translation).norm();
+  if (!tr.ok || !stays_near(tr.model, model, options) || moved > 2.0 * target_spacing) return;
+  model = tr.model;
+  result.tin_residuals = tr.residuals;
+}
+
 // Scale-aware point-to-plane refinement; false (with the reason) when it
 // cannot be trusted.
 bool refine(const LocalCloud& source, const LocalCloud& target, const Coarse& coarse,
@@ -277,6 +294,8 @@ bool refine(const LocalCloud& source, const LocalCloud& target, const Coarse& co
     return false;
   }
   model = refined.model;
+  refine_on_tin(source, target, spacing, options, model, result);
+  result.refine_ms = elapsed_ms(start);
   if (refined.observability < options.min_observability) {
     result.reason = "the overlapping surfaces do not constrain " + refined.weakest +
                     " (observability " + number(refined.observability) + ")";

@@ -17,7 +17,8 @@
 //  5. among the best distinct hypotheses, the one whose smoothed surfaces
 //     agree best (see surface_correlation);
 //  6. refinement: the smoothed surfaces aligned, then a scale-aware
-//     point-to-plane refinement on the full clouds;
+//     point-to-plane refinement on the full clouds, and for sparse clouds
+//     a last stage against triangulated surfaces (tin_refine.hpp);
 //  7. checks that the surfaces constrain every parameter and agree at the
 //     end, so a wrong answer is reported as a failure, not returned.
 //
@@ -64,9 +65,16 @@ struct AerialOptions {
   int ransac_iterations = 40000;
   int min_inliers = 5;  // distinct keypoint pairs that must agree
   bool refine = true;
-  bool surface_stage = true;     // smoothed-surface alignment first (see surface_refine.hpp)
-  bool point_stage = true;       // then point-to-plane on the full clouds
-  double min_correlation = 0.8;  // aligned surfaces (see surface_correlation)
+  bool surface_stage = true;  // smoothed-surface alignment first (see surface_refine.hpp)
+  bool point_stage = true;    // then point-to-plane on the full clouds
+  // Sparse clouds (the target's point spacing at least tin_min_spacing, in
+  // target units): a last stage against triangulated surfaces, symmetric and
+  // on planar triangles only (tin_refine.hpp). Local planes of ten points
+  // then span more than most roofs; a TIN reproduces each plane exactly.
+  bool tin_stage = true;
+  double tin_min_spacing = 4.0;
+  double tin_planar_tolerance = 1.0;  // target units
+  double min_correlation = 0.8;       // aligned surfaces (see surface_correlation)
   // Choose among RANSAC hypotheses by surface agreement and require it at
   // the end. Off: the best feature consensus is taken on trust (as plain
   // feature pipelines do; for comparison only).
@@ -109,6 +117,7 @@ struct AerialResult {
   double rms = 0.0;                 // their point-to-plane residual, target units
   double observability = 0.0;
   int refine_iterations = 0;
+  std::size_t tin_residuals = 0;  // of the TIN stage, 0 when it did not run or was dropped
   double coarse_ms = 0.0, refine_ms = 0.0;
 };
 

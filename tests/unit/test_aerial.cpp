@@ -243,6 +243,7 @@ TEST(AerialAlign, AutzenTrimTrials) {
     const Trial trial = make_trial(cloud, seed);
     const AerialResult r = align_aerial(trial.source, trial.target);
     ASSERT_TRUE(r.converged) << "seed " << seed << ": " << r.reason;
+    EXPECT_EQ(r.tin_residuals, 0u) << seed;  // dense: no TIN stage
     const TrialErrors e = trial_errors(trial, r.transform);
     // Over 30 trials: ds <= 0.0007, rotation <= 0.021 deg, translation <= 0.058 m.
     EXPECT_LT(e.scale, 0.002) << seed;
@@ -270,8 +271,10 @@ TEST(AerialAlign, AutzenTrimDisjointPartsAreDeclined) {
 }
 
 // autzen-thin: a point every ~15 m. The answer is found at the right place
-// (seed 2 was declined while the raster smoothing weighted by density), but
-// only to metres: the refinement started at the truth ends as far off.
+// (seed 2 was declined while the raster smoothing weighted by density) and
+// the TIN stage brings it to decimetres (over 30 trials: translation at
+// most 0.91 m, median 0.37 m; it ended 0.6-6 m off before): two samplings
+// that sparse pin the surfaces down no closer (bench_aerial_oracle).
 TEST(AerialAlign, AutzenThinIsLocated) {
   WAYMARK_SHARED_FILE(path, "airborne/autzen-thin.las");
   const PointCloud cloud = load_airborne_metres(path.string());
@@ -279,10 +282,11 @@ TEST(AerialAlign, AutzenThinIsLocated) {
     const Trial trial = make_trial(cloud, seed);
     const AerialResult r = align_aerial(trial.source, trial.target);
     ASSERT_TRUE(r.converged) << "seed " << seed << ": " << r.reason;
+    EXPECT_GT(r.tin_residuals, 0u) << seed;  // sparse: the TIN stage ran and was kept
     const TrialErrors e = trial_errors(trial, r.transform);
-    EXPECT_LT(e.translation_m, 10.0) << seed;
-    EXPECT_LT(e.rotation_deg, 2.0) << seed;
-    EXPECT_LT(e.scale, 0.05) << seed;
+    EXPECT_LT(e.translation_m, 1.5) << seed;
+    EXPECT_LT(e.rotation_deg, 0.3) << seed;
+    EXPECT_LT(e.scale, 0.005) << seed;
   }
 }
 
