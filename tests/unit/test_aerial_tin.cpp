@@ -184,3 +184,33 @@ TEST(AerialTinRefine, TooFewPointsAreNotOk) {
 
 }  // namespace
 }  // namespace waymark::aerial
+
+namespace waymark::aerial {
+namespace {
+
+// Outside clouds can be degenerate in plan: every point on one line (a
+// transect), all at one position, or a strip much longer than wide, far from
+// the origin. The triangulation must stay small and finite and `locate` must
+// answer, not hang or allocate without bound.
+TEST(AerialTin, DegenerateLayoutsGiveAFiniteSurface) {
+  std::vector<std::vector<Eigen::Vector3d>> layouts;
+  std::vector<Eigen::Vector3d> line, same, strip;
+  for (int i = 0; i < 500; ++i) {
+    line.emplace_back(5e5 + 2.0 * i, 4e6 + 1.0 * i, 0.1 * i);
+    same.emplace_back(10.0, 20.0, 30.0);
+    strip.emplace_back(5e5 + 3.0 * i, 4e6 + 1e-6 * (i % 7), 0.0);
+  }
+  layouts = {line, same, strip};
+  for (const auto& points : layouts) {
+    const Tin tin(points, {});
+    EXPECT_LE(tin.size(), 2 * points.size());
+    for (std::size_t t = 0; t < tin.size(); ++t) {
+      EXPECT_TRUE(tin.triangle(t).normal.allFinite()) << t;
+    }
+    EXPECT_GE(tin.locate(points.front().head<2>() + Eigen::Vector2d(0.5, 0.5)), -1);
+    EXPECT_EQ(tin.locate(Eigen::Vector2d(-1e9, 1e9)), -1);
+  }
+}
+
+}  // namespace
+}  // namespace waymark::aerial
