@@ -177,6 +177,18 @@ OdometryConfig config_for(const Options& o, const waymark::sim::SensorModel& sen
       c.deskew.register_at = v;
     else if (key == "max_voxels")
       c.max_voxels = static_cast<std::size_t>(v);
+    else if (key == "acceleration_sigma")
+      c.prediction_acceleration_sigma = v;
+    else if (key == "angular_acceleration_sigma")
+      c.prediction_angular_acceleration_sigma = v;
+    else if (key == "prior_residual_factor")
+      c.icp.prior_residual_factor = v;
+    else if (key == "prior_min_residual_sigma")
+      c.icp.prior_min_residual_sigma_m = v;
+    else if (key == "min_threshold")
+      c.min_threshold_m = v;
+    else if (key == "initial_threshold")
+      c.initial_threshold_m = v;
     else if (key == "global_init")
       c.global_init_on_failure = v != 0.0;
     else
@@ -346,10 +358,17 @@ Json run(const Options& o) {
       const Pose est_step = est[i - 1].inverse() * est[i];
       const Pose step_error = gt_step.inverse() * est_step;
       const double angle = Eigen::AngleAxisd(step_error.linear()).angle() * 180.0 / 3.14159265;
+      // The constant-velocity prediction's step (the previous estimated one)
+      // and the true step, in the previous frame: how far off the motion
+      // model was against how far off the registration ended.
+      const Pose predicted_step = i >= 2 ? Pose(est[i - 2].inverse() * est[i - 1]) : est_step;
       std::cerr << "trace " << i << " step " << gt_step.translation().norm() << " m err "
                 << step_error.translation().transpose() << " rot " << angle << " deg valid "
                 << r.valid_points << " src " << r.source_points << " inl " << r.inlier_ratio
-                << " info " << r.information.transpose() << " flags " << r.flags << "\n";
+                << " info " << r.information.transpose() << " flags " << r.flags << " true "
+                << gt_step.translation().transpose() << " est "
+                << est_step.translation().transpose() << " pred "
+                << predicted_step.translation().transpose() << "\n";
     }
     if (o.verbose && i % 100 == 0) {
       const Pose e = gt.back().inverse() * est.back();

@@ -73,12 +73,15 @@ OdometryConfig OdometryConfig::solid_state() {
   c.knn_normals.radius = 0.1f;
   c.knn_normals.neighbours = 12;
   c.max_points_per_voxel = 12;
-  // The map is kept for the session, bounded by distance from the sensor
-  // (wide_max_range_m) and by max_voxels, not limited to the last 3 frames:
-  // a hand-held walk comes back to the same rooms all the time and a 3-frame
-  // sub-map gives the drift nothing to close against (simulated 60 s indoor
-  // walk: see docs/odometry-sim.md).
-  c.map_max_age_frames = 0;
+  // The thesis' 3-frame sub-maps. A session map (0) was tried: it lets the
+  // walk close against rooms seen before, but its voxels keep the first
+  // points they got (often seen from afar, from poses a little off), and
+  // along a corridor, where only door jambs fix the axis, those old jambs
+  // pull the weak direction: with the motion prior, simulated 60 s walk seed
+  // 1, ATE 4.0 m with the session map, 1.14 m with a 90-frame one, 0.17 m
+  // with 3 frames (docs/odometry-sim.md). The price is CPU: every frame's
+  // points need normals.
+  c.map_max_age_frames = 3;
   c.max_voxels = 200000;  // 10 cm voxels of 12 points: ~70 MB at most
   c.initial_threshold_m = 0.1;
   c.min_motion_m = 0.005;
@@ -91,6 +94,16 @@ OdometryConfig OdometryConfig::solid_state() {
   // 0.01, all from walking along a corridor whose axis nothing fixes
   // (docs/odometry-sim.md).
   c.icp.degeneracy_threshold = 0.002;
+  // The constant-velocity prediction as a prior in every ICP step: a hand
+  // carried at walking pace accelerates by about 0.5 m/s^2 RMS in the
+  // horizontal (the simulated walk: 0.3-0.65 along and across, 2.3 m/s^2 in
+  // the step bob, which floor and ceiling measure anyway) and about 1 rad/s^2
+  // in rotation, which over a 1/30 s frame leaves the prediction good to
+  // ~0.6 mm and ~0.06 deg. Along a corridor the door jambs fix the axis too
+  // weakly to beat that, yet the eigenvalue sits above the threshold, so
+  // without the prior the odometry slid up to 9 cm a frame there.
+  c.prediction_acceleration_sigma = 0.5;
+  c.prediction_angular_acceleration_sigma = 1.0;
   // Hand-held frames overlap almost fully: a registration leaving 40% of
   // the scan without partners is suspect (the prior may have failed), so
   // FPFH + RANSAC gets a try and the better result is kept.
@@ -207,12 +220,14 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<
     out.flags |= kFirstFrame;
   } else {
     const auto registration_start = Clock::now();
-    register_frame(prepared, initial, out);
+    const std::optional<PosePrior> fused = prior ? std::nullopt : motion_prior(scan, predicted);
+    const PosePrior* fused_prior = fused ? &*fused : nullptr;
+    register_frame(prepared, initial, fused_prior, out);
     if (out.has(kDegenerate) && !wide_ && config_.wide_max_range_m > config_.max_range_m) {
       // The scene needs more than the crop: from now on the session uses the
       // wide one, so the map fills with the far points the next frames need.
       wide_ = true;
-      register_wide(scan, initial, prepared, out);
+      register_wide(scan, initial, fused_prior, prepared, out);
     }
     if (wide_) out.flags |= kWideRange;
     pose = out.pose;
@@ -271,6 +286,27 @@ Pose Odometry::predict(const PointCloud& scan) const {
   return normalized(last_pose_ * scale_motion(last_motion_, ratio));
 }
 
+std::optional<PosePrior> Odometry::motion_prior(const PointCloud& scan,
+                                                const Pose& predicted) const {
+  const double a = config_.prediction_acceleration_sigma;
+  const double alpha = config_.prediction_angular_acceleration_sigma;
+  const double t = scan.timestamp;
+  if (!(a > 0.0 && alpha > 0.0) || !have_timestamp_ || !std::isfinite(t) || t == 0.0 ||
+      !(last_interval_s_ > 0.0)) {
+    return std::nullopt;  // no measured velocity, or no time to scale the noise by
+  }
+  const double dt = t - last_timestamp_;
+  if (!(dt > 0.0)) return std::nullopt;
+  // The velocity was measured over the previous step, centred half of it
+  // back: by the middle of this step it has drifted by a * (dt + dt_prev) / 2.
+  const double lever_s = dt * 0.5 * (dt + last_interval_s_);
+  PosePrior p;
+  p.pose = predicted;
+  p.translation_sigma_m = a * lever_s;
+  p.rotation_sigma_rad = alpha * lever_s;
+  return p;
+}
+
 double Odometry::sweep_ratio(const PointCloud& scan, const Prepared& prepared) const {
   const double t = scan.timestamp;
   const double interval =
@@ -292,13 +328,13 @@ void Odometry::deskew(Prepared& prepared, const Pose& frame_motion) const {
                 solve_fraction());
 }
 
-void Odometry::register_wide(const PointCloud& scan, const Pose& initial, Prepared& prepared,
-                             FrameResult& out) {
+void Odometry::register_wide(const PointCloud& scan, const Pose& initial,
+                             const PosePrior* motion_prior, Prepared& prepared, FrameResult& out) {
   Prepared wide;
   FrameResult wide_out = out;
   wide_out.flags &= ~(kDegenerate | kNotConverged | kGlobalInit);
   if (!prepare(scan, initial, config_.wide_max_range_m, wide, wide_out)) return;
-  register_frame(wide, initial, wide_out);
+  register_frame(wide, initial, motion_prior, wide_out);
   // The map holds only the crop so far and the wide frame may find too few
   // partners: then the crop's pose stands, but the map takes the wide points
   // either way so the next frames find theirs.
@@ -438,7 +474,8 @@ void Odometry::check_sensor(const PointCloud& scan, const Prepared& prepared, Fr
   }
 }
 
-void Odometry::register_frame(Prepared& prepared, const Pose& initial, FrameResult& out) {
+void Odometry::register_frame(Prepared& prepared, const Pose& initial,
+                              const PosePrior* motion_prior, FrameResult& out) {
   const double sigma = std::max(threshold_.sigma(), config_.min_threshold_m);
   const double max_distance = 3.0 * sigma;
   const double kernel_scale = sigma / 3.0;
@@ -457,7 +494,7 @@ void Odometry::register_frame(Prepared& prepared, const Pose& initial, FrameResu
     return r.valid && r.inlier_ratio >= config_.min_inlier_ratio;
   };
   IcpResult icp = align_point_to_plane(prepared.source_points, *target, initial, max_distance,
-                                       kernel_scale, config_.icp);
+                                       kernel_scale, config_.icp, motion_prior);
   const bool suspect = !icp.valid || icp.inlier_ratio < config_.global_init_below_inlier_ratio;
   if ((suspect || !accepted(icp)) && config_.global_init_on_failure) {
     GlobalInitConfig global;
@@ -481,6 +518,7 @@ void Odometry::register_frame(Prepared& prepared, const Pose& initial, FrameResu
   // differs (the sensor sped up or turned), deskew again and refine.
   // Not on degenerate frames: the motion along the weak directions was not
   // measured, and deskewing by it would feed the prediction back into itself.
+  const bool icp_from_prior = !out.has(kGlobalInit);
   if (accepted(icp) && !icp.degenerate && prepared.can_deskew() && have_pose_) {
     const Pose found = last_pose_.inverse() * icp.pose;
     const Pose change = prepared.deskew_motion.inverse() * found;
@@ -499,8 +537,9 @@ void Odometry::register_frame(Prepared& prepared, const Pose& initial, FrameResu
         }
       }
       deskew(prepared, found);
-      IcpResult again = align_point_to_plane(prepared.source_points, *target, icp.pose,
-                                             max_distance, kernel_scale, config_.icp);
+      IcpResult again =
+          align_point_to_plane(prepared.source_points, *target, icp.pose, max_distance,
+                               kernel_scale, config_.icp, icp_from_prior ? motion_prior : nullptr);
       if (accepted(again)) {
         again.iterations += icp.iterations;
         icp = again;

@@ -93,6 +93,16 @@ struct OdometryConfig {
   double initial_threshold_m = 2.0;  // correspondence sigma before any motion was seen
   double min_motion_m = 0.1;         // deviations below this do not shape the threshold
   double min_threshold_m = 0.0;      // floor of the correspondence sigma
+  // Motion prior. > 0: the constant-velocity prediction is fused into ICP
+  // as a Gaussian (IcpConfig, PosePrior) whose sigma is what this much
+  // random acceleration (m/s^2; angular, rad/s^2) does to a constant-
+  // velocity prediction over the scan's time step: sigma = a * dt * (dt +
+  // dt_prev) / 2 (the velocity was measured half a previous step back). A
+  // direction the scan barely sees (a corridor's axis) then keeps the
+  // predicted motion instead of sliding, and one it sees well is left to
+  // the scan. Needs timestamps; not used with a caller's prior.
+  double prediction_acceleration_sigma = 0.0;
+  double prediction_angular_acceleration_sigma = 0.0;
 
   // Failure handling.
   std::size_t min_points = 100;         // valid points a scan needs to be registered
@@ -112,8 +122,9 @@ struct OdometryConfig {
   static OdometryConfig spinning();
   // Hand-held depth cameras / solid-state LiDAR (the L515 thesis): range
   // crop 3.5 m (widened when degenerate), 3 cm voxels, deskew from per-point
-  // time, a session map (the thesis' 3-frame sub-maps are map_max_age_frames
-  // = 3), FPFH + RANSAC initialisation when the motion prior fails.
+  // time, the thesis' 3-frame sub-maps, the constant-velocity prediction
+  // fused into ICP as a prior (hand-held acceleration noise), FPFH + RANSAC
+  // initialisation when the motion prior fails.
   static OdometryConfig solid_state();
 };
 
@@ -198,12 +209,14 @@ class Odometry {
   void fit_grid_to_scan(Prepared& prepared);
   bool prepare(const PointCloud& scan, const Pose& initial, double max_range_m, Prepared& prepared,
                FrameResult& out);
-  void register_wide(const PointCloud& scan, const Pose& initial, Prepared& prepared,
-                     FrameResult& out);
+  void register_wide(const PointCloud& scan, const Pose& initial, const PosePrior* motion_prior,
+                     Prepared& prepared, FrameResult& out);
+  std::optional<PosePrior> motion_prior(const PointCloud& scan, const Pose& predicted) const;
   Pose predict(const PointCloud& scan) const;
   double sweep_ratio(const PointCloud& scan, const Prepared& prepared) const;
   void deskew(Prepared& prepared, const Pose& frame_motion) const;
-  void register_frame(Prepared& prepared, const Pose& initial, FrameResult& out);
+  void register_frame(Prepared& prepared, const Pose& initial, const PosePrior* motion_prior,
+                      FrameResult& out);
   void update_map(Prepared& prepared, const Pose& pose);
   void redeskew_first_frame(const Pose& frame_motion);
   void check_sensor(const PointCloud& scan, const Prepared& prepared, FrameResult& out);

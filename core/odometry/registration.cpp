@@ -127,8 +127,12 @@ struct Step {
 // a generalised eigenproblem H v = lambda M v with M the displacement
 // metric. Each eigenvalue is in [0, 1] and free of units (a corridor's axis
 // is near 0, a rotation about it is not, however short its lever arms).
-// Directions below the threshold keep the initial value.
-Step solve_constrained(const LinearSystem& system, double threshold) {
+// Without a prior, directions below the threshold keep the initial value.
+// With one (prior_information, prior_gradient: the prior's Hessian and
+// gradient in the scan's units), the whole fused system is solved and the
+// threshold only counts the weak directions.
+Step solve_constrained(const LinearSystem& system, double threshold,
+                       const Matrix6d* prior_information, const Vector6d* prior_gradient) {
   Step step;
   const double w = system.weight;
   const Eigen::Matrix3d arm_skew = skew(system.point_sum);
@@ -149,13 +153,36 @@ Step solve_constrained(const LinearSystem& system, double threshold) {
   const Matrix6d& basis = solver.eigenvectors();  // M-orthonormal: H^-1 = V diag(1/lambda) V^T
   step.information = lambda;
   for (int i = 0; i < 6; ++i) {
-    if (lambda[i] < threshold || !(lambda[i] > 0.0)) {
-      ++step.weak_directions;
-      continue;
-    }
+    const bool weak = lambda[i] < threshold || !(lambda[i] > 0.0);
+    if (weak) ++step.weak_directions;
+    if (weak || prior_information) continue;
     step.delta -= (basis.col(i).dot(system.gradient) / lambda[i]) * basis.col(i);
   }
+  if (prior_information) {
+    const Matrix6d fused = system.hessian + *prior_information;
+    step.delta = -fused.ldlt().solve(system.gradient + *prior_gradient);
+  }
   return step;
+}
+
+// The prior as a Hessian and gradient in the units of the ICP system at
+// `pose`. The scan's Hessian is its information times the residual
+// variance, so the prior's information is scaled by the same variance.
+// Its residual is the pose's offset from the prior in the step's own
+// coordinates (world translation; world rotation about the sensor), which
+// a step delta changes by delta to first order.
+void prior_system(const PosePrior& prior, const Pose& pose, double residual_sigma,
+                  Matrix6d& information, Vector6d& gradient) {
+  Vector6d offset;
+  offset.head<3>() = pose.translation() - prior.pose.translation();
+  offset.tail<3>() = so3_log(pose.linear() * prior.pose.linear().transpose());
+  const double variance = residual_sigma * residual_sigma;
+  Vector6d diagonal;
+  diagonal.head<3>().setConstant(variance /
+                                 (prior.translation_sigma_m * prior.translation_sigma_m));
+  diagonal.tail<3>().setConstant(variance / (prior.rotation_sigma_rad * prior.rotation_sigma_rad));
+  information = diagonal.asDiagonal();
+  gradient = diagonal.cwiseProduct(offset);
 }
 
 }  // namespace
@@ -163,7 +190,8 @@ Step solve_constrained(const LinearSystem& system, double threshold) {
 IcpResult align_point_to_plane(const std::vector<Eigen::Vector3f>& source,
                                const PlaneTarget& target, const Pose& initial,
                                double max_distance_m, double kernel_scale_m,
-                               const IcpConfig& config) {
+                               const IcpConfig& config, const PosePrior* prior) {
+  const bool fuse_prior = prior != nullptr && prior->usable();
   IcpResult result;
   result.pose = initial;
   if (source.empty()) return result;
@@ -212,7 +240,16 @@ IcpResult align_point_to_plane(const std::vector<Eigen::Vector3f>& source,
       return result;
     }
     result.valid = true;
-    const Step step = solve_constrained(system, config.degeneracy_threshold);
+    Matrix6d prior_information;
+    Vector6d prior_gradient;
+    if (fuse_prior) {
+      const double sigma = std::max(config.prior_residual_factor * robust_sigma(matches, scratch),
+                                    config.prior_min_residual_sigma_m);
+      prior_system(*prior, pose, sigma, prior_information, prior_gradient);
+    }
+    const Step step = solve_constrained(system, config.degeneracy_threshold,
+                                        fuse_prior ? &prior_information : nullptr,
+                                        fuse_prior ? &prior_gradient : nullptr);
     result.information = step.information;
     result.weak_directions = step.weak_directions;
     result.degenerate = step.weak_directions > 0;

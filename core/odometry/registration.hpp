@@ -10,8 +10,10 @@
 // how far each motion moves the points (a generalised eigenproblem), giving
 // per direction the fraction of its point motion the planes can see, in
 // [0, 1]. A direction below `degeneracy_threshold` (a corridor's axis, an
-// open field's yaw) is not updated: the pose keeps the initial value (prior
-// or prediction) there instead of sliding along it.
+// open field's yaw) is flagged. Without a PosePrior it is not updated: the
+// pose keeps the initial value there instead of sliding along it. With one,
+// the prior is fused into every step as a Gaussian, so each direction is
+// weighted by how well the planes fix it against how well the prior does.
 #include <Eigen/Core>
 #include <cstdint>
 #include <vector>
@@ -54,6 +56,25 @@ struct IcpConfig {
   // Observed fraction of a motion's point displacement below which the
   // direction is degenerate.
   double degeneracy_threshold = 0.01;
+  // The residual sigma the prior's information is scaled by (the ICP
+  // Hessian is the scan's information times the residual variance): the
+  // robust sigma of the residuals (1.4826 median |r|) times this factor,
+  // but not below prior_min_residual_sigma_m. A factor above 1 says the
+  // residuals are not independent (neighbouring points share map and
+  // normal errors), so the scan knows less than its point count suggests.
+  double prior_residual_factor = 1.0;
+  double prior_min_residual_sigma_m = 1e-3;
+};
+
+// A Gaussian belief about the pose from outside the scan (the motion
+// model's prediction), isotropic per part, in the step's own coordinates:
+// a world-frame translation of the sensor and a world-frame rotation about
+// it.
+struct PosePrior {
+  Pose pose = Pose::Identity();  // world_T_sensor
+  double translation_sigma_m = 0.0;
+  double rotation_sigma_rad = 0.0;
+  bool usable() const { return translation_sigma_m > 0.0 && rotation_sigma_rad > 0.0; }
 };
 
 struct IcpResult {
@@ -71,10 +92,11 @@ struct IcpResult {
 
 // Aligns `source` (sensor frame) to `target`, starting from `initial`
 // (world_T_sensor). Correspondences farther than max_distance_m are
-// ignored; kernel_scale_m scales the robust kernel.
+// ignored; kernel_scale_m scales the robust kernel. `prior`, when given and
+// usable, is fused into every step (see the top of this header).
 IcpResult align_point_to_plane(const std::vector<Eigen::Vector3f>& source,
                                const PlaneTarget& target, const Pose& initial,
                                double max_distance_m, double kernel_scale_m,
-                               const IcpConfig& config);
+                               const IcpConfig& config, const PosePrior* prior = nullptr);
 
 }  // namespace waymark::odometry

@@ -438,7 +438,9 @@ TEST(OdometryGlobalInit, FitRigidRecoversAKnownTransform) {
 // RANSAC initialises that frame and ICP refines it.
 TEST(OdometryPipeline, SolidStateProfileRecoversFromAFailedPrior) {
   const test::Scene room = test::room_scene();
-  Odometry odometry(OdometryConfig::solid_state());
+  OdometryConfig config = OdometryConfig::solid_state();
+  config.map_max_age_frames = 0;  // a session map, to check its bound below
+  Odometry odometry(config);
   const Pose first = pose_xyz_yaw(-0.5, 0.2, 0.1, -20);
   Pose truth = first;
   bool used_global = false;
