@@ -120,13 +120,14 @@ Outcome run_one(const aerial::Trial& trial, const Method& method, bool verbose,
         stderr,
         "%s %s conv=%d ok=%d ds=%.5f rot=%.4f tr=%.4f (h %.4f) | coarse ds=%.4f rot=%.3f tr=%.3f | "
         "surface ds=%.4f rot=%.3f tr=%.3f | "
-        "kp %zu/%zu cand %zu inl %zu corr %.3f fit %.2f rms %.3f obs %.4f | %.0f ms cpu %.0f "
-        "(coarse %.0f refine %.0f) [%s] %s\n",
+        "kp %zu/%zu cand %zu inl %zu corr %.3f fit %.2f rms %.3f obs %.4f open %.3f runner-up "
+        "%.3f | %.0f ms cpu %.0f (coarse %.0f refine %.0f, %d it) [%s] %s\n",
         label.c_str(), method.name.c_str(), r.converged, o.success, e.scale, e.rotation_deg,
         e.translation_m, e.horizontal_m, c.scale, c.rotation_deg, c.translation_m, sf.scale,
         sf.rotation_deg, sf.translation_m, r.source_keypoints, r.target_keypoints,
-        r.candidate_matches, r.matches, r.correlation, r.fitness, r.rms, r.observability, r.ms,
-        o.cpu_ms, r.coarse_ms, r.refine_ms, r.method.c_str(), r.reason.c_str());
+        r.candidate_matches, r.matches, r.correlation, r.fitness, r.rms, r.observability,
+        r.open_agreement, r.runner_up, r.ms, o.cpu_ms, r.coarse_ms, r.refine_ms,
+        r.refine_iterations, r.method.c_str(), r.reason.c_str());
   }
   return o;
 }

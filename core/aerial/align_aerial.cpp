@@ -321,6 +321,7 @@ bool open_ground_plan(const GroundRaster& rs, const GroundRaster& rt, const Aeri
   inner.open_ground_fallback = false;
   inner.initial.reset();
   inner.point_stage = false;  // the fields' ramps are no surfaces to fit planes on
+  inner.min_correlation = options.open_ground.min_field_correlation;
   const AerialResult r =
       align_aerial(pseudo_cloud(rs.distance_points()), pseudo_cloud(rt.distance_points()), inner);
   result.source_keypoints = r.source_keypoints;
@@ -389,6 +390,9 @@ void refine_on_ground(const LocalCloud& source, const LocalCloud& target, const 
   ro.end_distance = 1.5 * rt.cell;
   ro.start_distance = 3.0 * rt.cell;
   ro.blend_width = rt.cell;
+  // The horizontal position rests on a few wall feet and car sides against
+  // thousands of ground points: accelerated steps (see RefineOptions).
+  ro.max_gain = 8.0;
   ro.seed = options.seed;
   const RefineResult refined = refine_similarity(src, surface, model, ro);
   result.refine_ms = elapsed_ms(start);
@@ -402,23 +406,87 @@ void refine_on_ground(const LocalCloud& source, const LocalCloud& target, const 
   model = refined.model;
 }
 
+// The UAV raster with the thresholds in its units for an assumed scale, and
+// the horizontal solution against the street raster; false with the reason.
+bool plan_at_scale(const LocalCloud& source, const GroundRaster& rt, double assumed_scale,
+                   const AerialOptions& options, GroundRaster& rs, Similarity& plan,
+                   AerialResult& result) {
+  rs = aerial_ground_raster(source.points, ground_cell(source, 0.0),
+                            in_source_units(options.open_ground, assumed_scale));
+  if (const std::string problem = boundary_problem(rs, "source"); !problem.empty()) {
+    result.reason = "open ground: " + problem;
+    return false;
+  }
+  return open_ground_plan(rs, rt, options, plan, result);
+}
+
+// The source's units are unknown: its thresholds are tried at each assumed
+// scale in turn, and once the outlines align, set again from the scale found
+// when that differs from the assumption by more than the thresholds tolerate.
+bool plan_any_scale(const LocalCloud& source, const GroundRaster& rt, const AerialOptions& options,
+                    GroundRaster& rs, Similarity& plan, AerialResult& result) {
+  std::string reasons;
+  for (const double assumed : options.open_ground.assumed_scales) {
+    if (!plan_at_scale(source, rt, assumed, options, rs, plan, result)) {
+      reasons +=
+          (reasons.empty() ? "" : "; ") + ("at scale " + number(assumed) + ", ") + result.reason;
+      continue;
+    }
+    result.reason.clear();
+    if (std::abs(std::log(plan.scale / assumed)) < std::log(1.25)) return true;
+    GroundRaster again;
+    Similarity replanned;
+    // Thresholds far off give a raster that can align by accident (roofs
+    // taken for ground): the answer counts only if it holds with them right.
+    if (!plan_at_scale(source, rt, plan.scale, options, again, replanned, result)) {
+      reasons += (reasons.empty() ? "" : "; ") +
+                 ("at scale " + number(assumed) + ", not confirmed at its own scale: ") +
+                 result.reason;
+      continue;
+    }
+    rs = std::move(again);
+    plan = replanned;
+    return true;
+  }
+  result.reason = reasons;
+  return false;
+}
+
+// The street outline must fit here and nowhere else within reach: a grid of
+// identical blocks, or a map of one straight street, leaves the placement
+// open however well it agrees.
+bool unique_placement(const GroundRaster& rs, const GroundRaster& rt, const Similarity& model,
+                      const OpenGroundOptions& og, AerialResult& result) {
+  // Reach: half the UAV raster's diagonal in map units (shifts beyond keep
+  // little of the map on it).
+  const double diagonal = model.scale * rs.cell * std::hypot(rs.width, rs.height);
+  const double step = std::max(og.ambiguity_step, rt.cell);
+  const double reach = std::min(0.5 * diagonal, 80.0 * step);
+  const PlacementAmbiguity p = placement_ambiguity(rs, rt, model, step, reach);
+  result.runner_up = p.best > 0.0 ? p.runner_up / p.best : 1.0;
+  if (p.best > 0.0 && result.runner_up < og.max_runner_up) return true;
+  result.reason = "open ground: the street outline fits elsewhere as well (" +
+                  number(result.runner_up) + " of the answer's evidence " +
+                  number(p.offset.norm()) + " m away, " + std::to_string(90 * p.quarter_turns) +
+                  " deg turned): a repeating or featureless street pattern";
+  return false;
+}
+
 void align_open_ground(const LocalCloud& source, const LocalCloud& target,
                        const AerialOptions& options, AerialResult& result) {
   const auto coarse_start = Clock::now();
-  const GroundRaster rs =
-      aerial_ground_raster(source.points, ground_cell(source, 0.0), options.open_ground);
   const GroundRaster rt =
       street_ground_raster(target.points, ground_cell(target, 1.0), options.open_ground);
-  result.source_cell = rs.cell;
   result.target_cell = rt.cell;
-  for (const std::string& problem :
-       {boundary_problem(rs, "source"), boundary_problem(rt, "target")}) {
-    if (problem.empty()) continue;
+  if (const std::string problem = boundary_problem(rt, "target"); !problem.empty()) {
     result.reason = "open ground: " + problem;
     return;
   }
+  GroundRaster rs;
   Similarity plan, model;
-  if (!open_ground_plan(rs, rt, options, plan, result)) return;
+  const bool planned = plan_any_scale(source, rt, options, rs, plan, result);
+  result.source_cell = rs.cell;
+  if (!planned) return;
   if (!fit_ground(rs, rt, plan, model, result)) return;
   result.coarse_ms = elapsed_ms(coarse_start);
   result.coarse = to_absolute(model, source, target).matrix();
@@ -430,6 +498,7 @@ void align_open_ground(const LocalCloud& source, const LocalCloud& target,
   result.after_surface = result.coarse;
   set_model(result, to_absolute(model, source, target));
   const OpenAgreement a = open_agreement(rs, rt, model);
+  result.open_agreement = a.open;
   const OpenGroundOptions& og = options.open_ground;
   if (a.open < og.min_open_agreement || a.open < a.chance + og.min_margin) {
     result.reason = "open ground: the street map's open cells fall on open UAV cells " +
@@ -437,6 +506,7 @@ void align_open_ground(const LocalCloud& source, const LocalCloud& target,
                     std::to_string(a.compared) + " cells)";
     return;
   }
+  if (!unique_placement(rs, rt, model, og, result)) return;
   result.converged = true;
 }
 

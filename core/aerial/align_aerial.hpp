@@ -108,6 +108,8 @@ struct AerialResult {
   double fitness = 0.0;             // fraction of refined source points on target surfaces
   double rms = 0.0;                 // their point-to-plane residual, target units
   double observability = 0.0;
+  double open_agreement = 0.0;  // open-ground path: street-map open cells on UAV open cells
+  double runner_up = 0.0;       // and the best other placement's evidence over the answer's
   int refine_iterations = 0;
   double coarse_ms = 0.0, refine_ms = 0.0;
 };

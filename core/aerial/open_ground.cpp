@@ -1,5 +1,6 @@
 #include "aerial/open_ground.hpp"
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -139,6 +140,14 @@ int window_radius(const OpenGroundOptions& options, double cell) {
 
 }  // namespace
 
+OpenGroundOptions in_source_units(const OpenGroundOptions& options, double scale) {
+  OpenGroundOptions out = options;
+  if (!(scale > 0.0)) return out;
+  out.ground_window = options.ground_window / scale;
+  out.open_height = options.open_height / scale;
+  return out;
+}
+
 long GroundRaster::cell_at(const Eigen::Vector2d& xy) const {
   const Eigen::Vector2d c = (xy - origin) / cell;
   if (!(c.x() >= 0.0 && c.y() >= 0.0 && c.x() < width && c.y() < height)) return -1;
@@ -225,6 +234,131 @@ OpenAgreement open_agreement(const GroundRaster& source, const GroundRaster& tar
   const std::size_t open = source.count(GroundCell::kOpen);
   a.chance = static_cast<double>(open) / static_cast<double>(std::max<std::size_t>(
                                              1, open + source.count(GroundCell::kClosed)));
+  return a;
+}
+
+namespace {
+
+// The source raster's classes resampled onto a `step` grid in the target's
+// frame: +1 open, -1 closed, 0 unknown or outside.
+struct EvidenceGrid {
+  Eigen::Vector2d origin{0.0, 0.0};
+  double step = 1.0;
+  int width = 0, height = 0;
+  std::vector<std::int8_t> value;
+  int at(int x, int y) const {
+    if (x < 0 || y < 0 || x >= width || y >= height) return 0;
+    return value[static_cast<std::size_t>(y) * static_cast<std::size_t>(width) +
+                 static_cast<std::size_t>(x)];
+  }
+};
+
+EvidenceGrid evidence_grid(const GroundRaster& source, const Similarity& model, double step) {
+  EvidenceGrid g;
+  g.step = step;
+  Eigen::Vector2d lo(1e300, 1e300), hi(-1e300, -1e300);
+  for (const double fx : {0.0, 1.0})
+    for (const double fy : {0.0, 1.0}) {
+      const Eigen::Vector2d corner =
+          source.origin + source.cell * Eigen::Vector2d(fx * source.width, fy * source.height);
+      const Eigen::Vector2d xy =
+          model.apply(Eigen::Vector3d(corner.x(), corner.y(), 0.0)).head<2>();
+      lo = lo.cwiseMin(xy);
+      hi = hi.cwiseMax(xy);
+    }
+  g.origin = lo;
+  g.width = std::clamp(static_cast<int>((hi.x() - lo.x()) / step) + 1, 1, 2000);
+  g.height = std::clamp(static_cast<int>((hi.y() - lo.y()) / step) + 1, 1, 2000);
+  g.value.assign(static_cast<std::size_t>(g.width) * static_cast<std::size_t>(g.height), 0);
+  const Similarity back = model.inverse();
+  for (int y = 0; y < g.height; ++y)
+    for (int x = 0; x < g.width; ++x) {
+      const Eigen::Vector2d xy = lo + step * Eigen::Vector2d(x + 0.5, y + 0.5);
+      const long k = source.cell_at(back.apply(Eigen::Vector3d(xy.x(), xy.y(), 0.0)).head<2>());
+      if (k < 0) continue;
+      const GroundCell c = source.cells[static_cast<std::size_t>(k)];
+      g.value[static_cast<std::size_t>(y) * static_cast<std::size_t>(g.width) +
+              static_cast<std::size_t>(x)] = c == GroundCell::kOpen     ? 1
+                                             : c == GroundCell::kClosed ? -1
+                                                                        : 0;
+    }
+  return g;
+}
+
+}  // namespace
+
+PlacementAmbiguity placement_ambiguity(const GroundRaster& source, const GroundRaster& target,
+                                       const Similarity& model, double step, double reach) {
+  PlacementAmbiguity a;
+  if (!(step > 0.0) || target.cells.empty() || source.cells.empty()) return a;
+  const EvidenceGrid grid = evidence_grid(source, model, step);
+  // The target's open cells, one per grid step (weighted by how many).
+  std::vector<Eigen::Vector2d> open;
+  Eigen::Vector2d centre = Eigen::Vector2d::Zero();
+  for (int y = 0; y < target.height; ++y)
+    for (int x = 0; x < target.width; ++x)
+      if (target.cells[target.index(x, y)] == GroundCell::kOpen) {
+        open.push_back(target.origin + target.cell * Eigen::Vector2d(x + 0.5, y + 0.5));
+        centre += open.back();
+      }
+  if (open.empty()) return a;
+  centre /= static_cast<double>(open.size());
+  const int r = std::max(1, static_cast<int>(reach / step));
+  const int side = 2 * r + 1;
+  for (int quarter = 0; quarter < 4; ++quarter) {
+    const Eigen::Matrix2d turn = Eigen::Rotation2Dd(0.5 * M_PI * quarter).toRotationMatrix();
+    // Cells of the turned target on the grid, with their multiplicity.
+    std::vector<std::pair<int, int>> keyed;  // (y, x)
+    keyed.reserve(open.size());
+    for (const auto& xy : open) {
+      const Eigen::Vector2d p = centre + turn * (xy - centre) - grid.origin;
+      keyed.emplace_back(static_cast<int>(std::floor(p.y() / step)),
+                         static_cast<int>(std::floor(p.x() / step)));
+    }
+    std::sort(keyed.begin(), keyed.end());
+    std::vector<std::pair<int, int>> cells;  // (x, y)
+    std::vector<int> count;
+    for (std::size_t i = 0; i < keyed.size(); ++i) {
+      if (i > 0 && keyed[i] == keyed[i - 1]) {
+        ++count.back();
+        continue;
+      }
+      cells.emplace_back(keyed[i].second, keyed[i].first);
+      count.push_back(1);
+    }
+    std::vector<double> score(static_cast<std::size_t>(side) * static_cast<std::size_t>(side));
+    for (int dy = -r; dy <= r; ++dy)
+      for (int dx = -r; dx <= r; ++dx) {
+        long sum = 0;
+        for (std::size_t i = 0; i < cells.size(); ++i)
+          sum += count[i] * grid.at(cells[i].first + dx, cells[i].second + dy);
+        score[static_cast<std::size_t>(dy + r) * static_cast<std::size_t>(side) +
+              static_cast<std::size_t>(dx + r)] = static_cast<double>(sum);
+      }
+    const auto at = [&](int dx, int dy) {
+      return score[static_cast<std::size_t>(dy + r) * static_cast<std::size_t>(side) +
+                   static_cast<std::size_t>(dx + r)];
+    };
+    // The model's own peak may sit a grid cell off.
+    if (quarter == 0)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dx = -1; dx <= 1; ++dx) a.best = std::max(a.best, at(dx, dy));
+    for (int dy = -r; dy <= r; ++dy)
+      for (int dx = -r; dx <= r; ++dx) {
+        // The model's own peak: its cell and the ring around it.
+        if (quarter == 0 && std::abs(dx) <= 1 && std::abs(dy) <= 1) continue;
+        const double v = at(dx, dy);
+        if (v <= a.runner_up) continue;
+        bool peak = true;
+        for (int ny = std::max(-r, dy - 1); ny <= std::min(r, dy + 1) && peak; ++ny)
+          for (int nx = std::max(-r, dx - 1); nx <= std::min(r, dx + 1); ++nx)
+            if (at(nx, ny) > v) peak = false;
+        if (!peak) continue;
+        a.runner_up = v;
+        a.offset = step * Eigen::Vector2d(dx, dy);
+        a.quarter_turns = quarter;
+      }
+  }
   return a;
 }
 

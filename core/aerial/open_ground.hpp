@@ -25,16 +25,34 @@ namespace waymark::aerial {
 
 enum class GroundCell : std::uint8_t { kUnknown = 0, kOpen = 1, kClosed = 2 };
 
+// Lengths are metres, the map's (target's) units. The UAV cloud's units are
+// unknown until its scale is: the rasters take them in its own units through
+// in_source_units(options, scale) with the scale assumed, then estimated.
 struct OpenGroundOptions {
   // Side of the morphological ground estimate (an opening of the lowest
-  // heights), cloud units: wider than a building, narrower than the terrain's
-  // bends. Source units are unknown but within a factor of a few of metres.
+  // heights): wider than a building, narrower than the terrain's bends.
   double ground_window = 40.0;
   double open_height = 1.2;  // a cell is open when this close to the ground
-  double edge_rise = 2.0;    // street map: a cell rising this much holds a wall foot or a trunk
+  // Scales (target units per source unit) assumed in turn for the source's
+  // thresholds until the street outlines align; the answer's own scale then
+  // sets them for the final pass.
+  std::vector<double> assumed_scales{1.0, 0.5, 2.0};
+  // The distance fields' surface correlation only ranks the hypotheses (a
+  // field's ramps agree loosely even when right: trees and parked cars close
+  // cells in one cloud and not the other); acceptance is the open-cell
+  // agreement below.
+  double min_field_correlation = 0.5;
   double min_open_agreement = 0.85;  // street-map open cells on UAV open cells
   double min_margin = 0.25;          // above the UAV's own open fraction (chance)
+  // Declined as ambiguous when another placement's net evidence reaches this
+  // share of the answer's (see placement_ambiguity): the outline repeats.
+  double max_runner_up = 0.9;
+  double ambiguity_step = 2.0;  // its search grid, metres
 };
+
+// The options' lengths in the units of a cloud whose scale (target units per
+// its unit) is `scale`.
+OpenGroundOptions in_source_units(const OpenGroundOptions& options, double scale);
 
 struct GroundRaster {
   int width = 0, height = 0;
@@ -74,6 +92,22 @@ struct OpenAgreement {
 // of `model` (source -> target) and counts how many open ones land on open.
 OpenAgreement open_agreement(const GroundRaster& source, const GroundRaster& target,
                              const Similarity& model);
+
+struct PlacementAmbiguity {
+  double best = 0.0;                 // net evidence of the model (see placement_ambiguity)
+  double runner_up = 0.0;            // of the best other placement
+  Eigen::Vector2d offset{0.0, 0.0};  // of that placement from the model, target units
+  int quarter_turns = 0;             // and its turn about the target's open cells' centre
+};
+
+// Whether the street outline also fits elsewhere (a repeating grid, or a
+// map too small or too straight to place): the net evidence (the target's
+// open cells landing on source open cells minus those landing on source
+// closed cells, on a `step` grid) of the model against every placement
+// shifted by up to `reach` and turned by quarter turns. The runner-up is the
+// best local maximum of that evidence away from the model's own peak.
+PlacementAmbiguity placement_ambiguity(const GroundRaster& source, const GroundRaster& target,
+                                       const Similarity& model, double step, double reach);
 
 // Ground-height pairs under a horizontal model: each source cell with a
 // ground estimate, at its ground height, against the target's ground where

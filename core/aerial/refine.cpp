@@ -139,6 +139,8 @@ RefineResult refine_similarity(const std::vector<Eigen::Vector3d>& source,
   const double floor_width = 1e-6 * std::max(options.end_distance, 1e-9);
   Similarity model = initial;
   int stage_iterations = 0;
+  gn::Vec7 previous = gn::Vec7::Zero();
+  double gain = 1.0;
   for (int it = 0; it < options.max_iterations; ++it) {
     result.iterations = it + 1;
     const std::vector<Residual> rs = correspond(points, target, model, distance, options);
@@ -154,7 +156,10 @@ RefineResult refine_similarity(const std::vector<Eigen::Vector3d>& source,
       result.degenerate = true;
       return result;
     }
-    model = gn::apply_update(model, step, frame);
+    const double turn = step.dot(previous) / std::max(step.norm() * previous.norm(), 1e-300);
+    gain = turn > 0.9 ? std::min(2.0 * gain, options.max_gain) : 1.0;
+    previous = step;
+    model = gn::apply_update(model, gain * step, frame);
 
     ++stage_iterations;
     const bool settled = step.norm() < 1e-4 * options.end_distance;

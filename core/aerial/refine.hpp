@@ -65,6 +65,14 @@ struct RefineOptions {
   std::size_t min_correspondences = 50;
   int blend_neighbours = 4;  // target planes averaged per correspondence
   double blend_width = 1.0;  // their Gaussian weight width, target units
+  // Accelerated steps (after Besl and McKay's accelerated ICP): while
+  // successive steps point the same way the step is lengthened, doubling up
+  // to `max_gain`; a turn resets it. Where a few steep surfaces (a street
+  // map's wall feet, a UAV cloud's sparse walls) carry the horizontal
+  // position against thousands of level points whose noisy tilts hold it in
+  // place, each plain step closes only a few per cent of a horizontal error.
+  // 1: plain Gauss-Newton.
+  double max_gain = 1.0;
   std::uint64_t seed = 1;
 };
 

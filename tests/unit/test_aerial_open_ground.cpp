@@ -172,3 +172,163 @@ TEST(AerialOpenGround, SimulatedUavCloudOnAStreetMapAndNotOnAnotherStreet) {
 
 }  // namespace
 }  // namespace waymark::aerial
+
+namespace waymark::aerial {
+namespace {
+
+// Blocks of unequal sizes between streets of unequal widths (no two alike),
+// on a gentle slope: a street outline that fits in one place only. Block
+// sides along x and y, then the street after it, in metres; 10 m of street
+// before the first block.
+struct IrregularBlocks {
+  std::vector<double> x_blocks{30, 22, 26, 18, 28}, x_streets{12, 16, 10, 14, 10};
+  std::vector<double> y_blocks{24, 30, 20, 26}, y_streets{14, 10, 16, 10};
+  double width() const { return 10.0 + sum(x_blocks) + sum(x_streets); }
+  double depth() const { return 10.0 + sum(y_blocks) + sum(y_streets); }
+  double ground(double x, double y) const { return 0.015 * x + 0.01 * y; }
+  double building(double x, double y) const {
+    const int i = index(x, x_blocks, x_streets), j = index(y, y_blocks, y_streets);
+    return i < 0 || j < 0 ? 0.0 : 7.0 + 2.5 * ((i * 5 + j * 3) % 6);
+  }
+
+ private:
+  static double sum(const std::vector<double>& v) {
+    double s = 0.0;
+    for (double x : v) s += x;
+    return s;
+  }
+  // Which block a coordinate falls in, or -1 in a street.
+  static int index(double u, const std::vector<double>& blocks,
+                   const std::vector<double>& streets) {
+    double at = 10.0;
+    for (std::size_t k = 0; k < blocks.size(); ++k) {
+      if (u >= at && u < at + blocks[k]) return static_cast<int>(k);
+      at += blocks[k] + streets[k];
+    }
+    return -1;
+  }
+};
+
+template <typename Layout>
+std::vector<Eigen::Vector3d> top_surface(const Layout& b, double width, double depth, int n) {
+  std::mt19937 rng(15);
+  std::uniform_real_distribution<double> ux(0.0, width), uy(0.0, depth);
+  std::vector<Eigen::Vector3d> out;
+  for (int k = 0; k < n; ++k) {
+    const double x = ux(rng), y = uy(rng);
+    out.emplace_back(x, y, b.ground(x, y) + b.building(x, y));
+  }
+  return out;
+}
+
+// From the street: the ground between the blocks and their walls up to 3 m
+// (points within 0.4 m of a block's side), over the window [lo, hi).
+template <typename Layout>
+std::vector<Eigen::Vector3d> street_level(const Layout& b, const Eigen::Vector2d& lo,
+                                          const Eigen::Vector2d& hi, int n) {
+  std::mt19937 rng(16);
+  std::uniform_real_distribution<double> ux(lo.x(), hi.x()), uy(lo.y(), hi.y()), uz(0.0, 3.0);
+  std::vector<Eigen::Vector3d> out;
+  for (int k = 0; k < n; ++k) {
+    const double x = ux(rng), y = uy(rng);
+    if (b.building(x, y) <= 0.0) {
+      out.emplace_back(x, y, b.ground(x, y));
+      continue;
+    }
+    const bool near_side = b.building(x - 0.4, y) <= 0.0 || b.building(x + 0.4, y) <= 0.0 ||
+                           b.building(x, y - 0.4) <= 0.0 || b.building(x, y + 0.4) <= 0.0;
+    if (near_side) out.emplace_back(x, y, b.ground(x, y) + uz(rng));
+  }
+  return out;
+}
+
+PointCloud to_cloud(const std::vector<Eigen::Vector3d>& points, const Similarity& move) {
+  PointCloud c;
+  for (const auto& p : points) c.xyz.push_back(move.apply(p).cast<float>());
+  return c;
+}
+
+Similarity uav_frame(double scale) {
+  Similarity s;
+  s.scale = scale;
+  s.rotation = Eigen::AngleAxisd(2.1, Eigen::Vector3d::UnitZ()).toRotationMatrix();
+  s.translation = Eigen::Vector3d(-250.0, 410.0, 35.0);
+  return s;
+}
+
+TrialErrors errors_of(const PointCloud& source, const Similarity& truth,
+                      const Eigen::Matrix4d& estimate) {
+  Trial t;
+  t.source = source;
+  t.truth = truth.matrix();
+  return trial_errors(t, estimate);
+}
+
+// The UAV frame 2.5 units to the metre: at the thresholds' face value (a
+// 40-unit ground window is 16 m) the 18-30 m blocks pass for ground; in the
+// frame's units (in_source_units) the roofs are closed and the streets open.
+TEST(AerialOpenGround, ThresholdsFollowTheUavFramesScale) {
+  const IrregularBlocks b;
+  const Similarity uav_from_world = uav_frame(2.5);
+  std::vector<Eigen::Vector3d> uav =
+      top_surface(b, b.width(), b.depth(), 2 * static_cast<int>(b.width() * b.depth()));
+  for (auto& p : uav) p = uav_from_world.apply(p);
+  const double cell = 2.5;  // 1 m
+  const GroundRaster face_value = aerial_ground_raster(uav, cell, OpenGroundOptions());
+  const GroundRaster in_units =
+      aerial_ground_raster(uav, cell, in_source_units(OpenGroundOptions(), 1.0 / 2.5));
+  std::size_t roofs = 0, roofs_closed_face = 0, roofs_closed_units = 0, streets = 0,
+              streets_open_units = 0;
+  for (double x = 2.0; x < b.width() - 2.0; x += 3.0)
+    for (double y = 2.0; y < b.depth() - 2.0; y += 3.0) {
+      const Eigen::Vector3d p = uav_from_world.apply(Eigen::Vector3d(x, y, 0.0));
+      const GroundCell f = at(face_value, p.x(), p.y()), u = at(in_units, p.x(), p.y());
+      if (b.building(x, y) > 0.0) {
+        ++roofs;
+        roofs_closed_face += f == GroundCell::kClosed;
+        roofs_closed_units += u == GroundCell::kClosed;
+      } else {
+        ++streets;
+        streets_open_units += u == GroundCell::kOpen;
+      }
+    }
+  ASSERT_GT(roofs, 500u);
+  EXPECT_GT(static_cast<double>(roofs_closed_units), 0.8 * static_cast<double>(roofs));
+  EXPECT_GT(static_cast<double>(streets_open_units), 0.8 * static_cast<double>(streets));
+  EXPECT_LT(static_cast<double>(roofs_closed_face), 0.65 * static_cast<double>(roofs));
+  std::cout << "roofs closed: " << roofs_closed_units << " of " << roofs
+            << " in the frame's units, " << roofs_closed_face << " at face value\n";
+}
+
+// A street map of 2 x 2 identical blocks inside a UAV cloud of 4 x 4 of the
+// same grid fits elsewhere as well as at the truth: the ambiguity measure
+// finds another placement as good, and the path declines rather than guess
+// among the copies.
+TEST(AerialOpenGround, RepeatingGridIsDeclinedAsAmbiguous) {
+  const Blocks b;
+  const Similarity uav_from_world = uav_frame(1.2);
+  const PointCloud uav = to_cloud(uav_cloud(b), uav_from_world);
+  const PointCloud map =
+      to_cloud(street_level(b, {55.0, 45.0}, {165.0, 155.0}, 150000), Similarity());
+  std::vector<Eigen::Vector3d> uav_points, map_points;
+  for (std::size_t i = 0; i < uav.size(); ++i) uav_points.push_back(uav.position(i));
+  for (std::size_t i = 0; i < map.size(); ++i) map_points.push_back(map.position(i));
+  const GroundRaster rs = aerial_ground_raster(uav_points, 1.2, in_source_units({}, 1.0 / 1.2));
+  const GroundRaster rt = street_ground_raster(map_points, 1.0);
+  const PlacementAmbiguity p = placement_ambiguity(rs, rt, uav_from_world.inverse(), 2.0, 80.0);
+  EXPECT_GT(p.runner_up, OpenGroundOptions().max_runner_up * p.best)
+      << "offset " << p.offset.transpose();
+  std::cout << "repeating grid: runner-up " << p.runner_up / p.best << " at "
+            << p.offset.transpose() << ", " << 90 * p.quarter_turns << " deg\n";
+
+  AerialOptions options;
+  options.method = AerialMethod::kOpenGround;
+  const AerialResult r = align_aerial(uav, map, options);
+  EXPECT_FALSE(r.converged) << "error "
+                            << errors_of(uav, uav_from_world.inverse(), r.transform).translation_m
+                            << " m";
+  std::cout << "repeating grid: " << r.reason << "\n";
+}
+
+}  // namespace
+}  // namespace waymark::aerial
