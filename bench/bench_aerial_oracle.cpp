@@ -35,34 +35,17 @@
 #include "aerial/height_map.hpp"
 #include "aerial/tin_refine.hpp"
 #include "aerial/trials.hpp"
+#include "bench_support.hpp"
 
 namespace {
 
+using waymark::bench::max_of;
+using waymark::bench::mean;
+using waymark::bench::median;
+using waymark::bench::thread_cpu_ms;
+
 using Json = nlohmann::ordered_json;
 using namespace waymark;
-
-double thread_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
-}
-
-double median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
-double mean(const std::vector<double>& v) {
-  double s = 0.0;
-  for (double x : v) s += x;
-  return v.empty() ? 0.0 : s / static_cast<double>(v.size());
-}
-
-double max_of(const std::vector<double>& v) {
-  return v.empty() ? 0.0 : *std::max_element(v.begin(), v.end());
-}
 
 struct Local {
   Eigen::Vector3d centre = Eigen::Vector3d::Zero();

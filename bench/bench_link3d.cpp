@@ -42,6 +42,7 @@
 
 #include <sys/resource.h>
 
+#include "bench_support.hpp"
 #include "cloud/io.hpp"
 #include "features/link3d.hpp"
 #include "registration/pcl_methods.hpp"
@@ -50,34 +51,18 @@
 
 namespace {
 
+using waymark::bench::median;
+using waymark::bench::shared_data;
+using waymark::bench::thread_cpu_ms;
+
 using Json = nlohmann::ordered_json;
 using waymark::PointCloud;
 using Clock = std::chrono::steady_clock;
 namespace reg = waymark::registration;
 namespace feat = waymark::features;
 
-std::filesystem::path shared_data() {
-  if (const char* env = std::getenv("WAYMARK_SHARED_DATA")) return env;
-  return std::filesystem::path(WAYMARK_SOURCE_DIR) / ".." / "shared" / "data";
-}
-
-double median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
 double round_to(double v, double step) {
   return std::round(v / step) * step;
-}
-
-// CPU time of this thread: what "one core" costs, less sensitive than wall
-// time to other work on the machine.
-double thread_cpu_ms() {
-  timespec t{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
-  return static_cast<double>(t.tv_sec) * 1e3 + static_cast<double>(t.tv_nsec) * 1e-6;
 }
 
 // Minor page faults of this thread so far: fresh pages cost kernel time that
@@ -379,8 +364,9 @@ Registrar pcl_prerejective(double working_voxel) {
     options.initial = coarse.transform;
     options.allow_global_fallback = false;
     const reg::RegisterResult r = reg::register_clouds(moved, target, options);
-    return Attempt{r.transform, coarse.ok && r.converged, "pcl-prerejective",
-                   coarse.problem + r.reason, r.fitness, {}};
+    return Attempt{r.transform,        coarse.ok && r.converged,
+                   "pcl-prerejective", coarse.problem + r.reason,
+                   r.fitness,          {}};
   };
 }
 

@@ -38,6 +38,7 @@
 #include <string>
 #include <vector>
 
+#include "bench_support.hpp"
 #include "cloud/io.hpp"
 #include "eval/trajectory.hpp"
 #include "odometry/normals.hpp"
@@ -47,6 +48,10 @@
 
 namespace {
 
+using waymark::bench::percentile;
+using waymark::bench::shared_data;
+using waymark::bench::thread_cpu_ms;
+
 namespace fs = std::filesystem;
 using Json = nlohmann::ordered_json;
 using waymark::PointCloud;
@@ -54,11 +59,6 @@ using waymark::odometry::Odometry;
 using waymark::odometry::OdometryConfig;
 using waymark::odometry::Pose;
 using Clock = std::chrono::steady_clock;
-
-fs::path shared_data() {
-  if (const char* env = std::getenv("WAYMARK_SHARED_DATA")) return env;
-  return fs::path(WAYMARK_SOURCE_DIR) / ".." / "shared" / "data";
-}
 
 std::string read_text(const fs::path& path) {
   std::ifstream in(path);
@@ -163,21 +163,6 @@ Sequence ouster(const fs::path& root) {
   s.target_r_deg = 0.23;
   s.gicp_leaf_m = 0.25f;
   return s;
-}
-
-double thread_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
-}
-
-double percentile(std::vector<double> v, double q) {
-  if (v.empty()) return 0.0;
-  std::sort(v.begin(), v.end());
-  const double rank = q * static_cast<double>(v.size() - 1);
-  const auto lo = static_cast<std::size_t>(std::floor(rank));
-  const auto hi = std::min(lo + 1, v.size() - 1);
-  return v[lo] + (rank - static_cast<double>(lo)) * (v[hi] - v[lo]);
 }
 
 struct RunStats {

@@ -41,6 +41,7 @@
 #include <unordered_map>
 #include <vector>
 
+#include "bench_support.hpp"
 #include "cloud/io.hpp"
 #include "odometry/normals.hpp"
 #include "odometry/odometry.hpp"
@@ -49,6 +50,10 @@
 #include "odometry/voxel_hash.hpp"
 
 namespace {
+
+using waymark::bench::median;
+using waymark::bench::shared_data;
+using waymark::bench::thread_cpu_ms;
 
 namespace fs = std::filesystem;
 using Json = nlohmann::ordered_json;
@@ -59,17 +64,6 @@ using waymark::odometry::Pose;
 using waymark::odometry::Vector6d;
 
 constexpr double kDeg = std::numbers::pi / 180.0;
-
-fs::path shared_data() {
-  if (const char* env = std::getenv("WAYMARK_SHARED_DATA")) return env;
-  return fs::path(WAYMARK_SOURCE_DIR) / ".." / "shared" / "data";
-}
-
-double thread_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
-}
 
 Pose read_pose(const fs::path& path) {
   std::ifstream in(path);
@@ -516,11 +510,6 @@ Pose unturned(const Pose& found, double deg) {
   return waymark::odometry::normalized(turn.inverse() * found * turn);
 }
 
-double median_of(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  return v.empty() ? 0.0 : v[v.size() / 2];
-}
-
 // Median and max of the errors over the turns, against both references.
 Json turn_summary(const std::vector<Pose>& poses, const Pose& relative, const Pose& second) {
   std::vector<double> t1, r1, t2, r2, z;
@@ -534,17 +523,17 @@ Json turn_summary(const std::vector<Pose>& poses, const Pose& relative, const Po
     z.push_back(100.0 * p.translation().z());
   }
   Json j;
-  j["vs_relative_t_cm"] = {{"median", median_of(t1)},
+  j["vs_relative_t_cm"] = {{"median", median(t1)},
                            {"max", *std::max_element(t1.begin(), t1.end())},
                            {"min", *std::min_element(t1.begin(), t1.end())}};
-  j["vs_relative_r_deg"] = {{"median", median_of(r1)},
+  j["vs_relative_r_deg"] = {{"median", median(r1)},
                             {"max", *std::max_element(r1.begin(), r1.end())},
                             {"min", *std::min_element(r1.begin(), r1.end())}};
-  j["vs_T_target_source_t_cm"] = {{"median", median_of(t2)},
+  j["vs_T_target_source_t_cm"] = {{"median", median(t2)},
                                   {"max", *std::max_element(t2.begin(), t2.end())}};
-  j["vs_T_target_source_r_deg"] = {{"median", median_of(r2)},
+  j["vs_T_target_source_r_deg"] = {{"median", median(r2)},
                                    {"max", *std::max_element(r2.begin(), r2.end())}};
-  j["z_cm"] = {{"median", median_of(z)},
+  j["z_cm"] = {{"median", median(z)},
                {"min", *std::min_element(z.begin(), z.end())},
                {"max", *std::max_element(z.begin(), z.end())}};
   Json each = Json::array();
@@ -740,7 +729,7 @@ int main(int argc, char** argv) {
         }
         Json j;
         j["untouched_grid"] = first;
-        j["cpu_ms_median"] = median_of(cpu);
+        j["cpu_ms_median"] = median(cpu);
         j["over_turns"] = turn_summary(found, relative, second);
         kiss[name] = j;
       }

@@ -29,11 +29,15 @@
 #include <string>
 #include <vector>
 
+#include "bench_support.hpp"
 #include "eval/metrics.hpp"
 #include "odometry/odometry.hpp"
 #include "sim/simulator.hpp"
 
 namespace {
+
+using waymark::bench::percentile;
+using waymark::bench::thread_cpu_ms;
 
 using Json = nlohmann::ordered_json;
 using waymark::PointCloud;
@@ -42,12 +46,6 @@ using waymark::odometry::Odometry;
 using waymark::odometry::OdometryConfig;
 using waymark::odometry::Pose;
 using Clock = std::chrono::steady_clock;
-
-double thread_cpu_ms() {
-  timespec ts{};
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
-}
 
 double wall_ms_since(Clock::time_point start) {
   return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
@@ -195,13 +193,6 @@ OdometryConfig config_for(const Options& o, const waymark::sim::SensorModel& sen
       throw std::runtime_error("unknown --set key " + key);
   }
   return c;
-}
-
-double percentile(std::vector<double> values, double q) {
-  if (values.empty()) return 0.0;
-  std::sort(values.begin(), values.end());
-  const auto k = static_cast<std::size_t>(std::round(q * static_cast<double>(values.size() - 1)));
-  return values[k];
 }
 
 Json distribution(const std::vector<double>& values) {
