@@ -215,7 +215,7 @@ OpenAgreement open_agreement(const GroundRaster& source, const GroundRaster& tar
       const GroundCell t = target.cells[target.index(x, y)];
       if (t == GroundCell::kUnknown) continue;
       const Eigen::Vector2d xy = target.origin + target.cell * Eigen::Vector2d(x + 0.5, y + 0.5);
-      const double z = target.ground[target.index(x, y)];
+      const auto z = static_cast<double>(target.ground[target.index(x, y)]);
       const Eigen::Vector3d p = back.apply(Eigen::Vector3d(xy.x(), xy.y(), std::isnan(z) ? 0 : z));
       const long k = source.cell_at(p.head<2>());
       if (k < 0) continue;
@@ -298,7 +298,7 @@ PlacementAmbiguity placement_ambiguity(const GroundRaster& source, const GroundR
   for (int y = 0; y < target.height; ++y)
     for (int x = 0; x < target.width; ++x)
       if (target.cells[target.index(x, y)] == GroundCell::kOpen) {
-        open.push_back(target.origin + target.cell * Eigen::Vector2d(x + 0.5, y + 0.5));
+        open.emplace_back(target.origin + target.cell * Eigen::Vector2d(x + 0.5, y + 0.5));
         centre += open.back();
       }
   if (open.empty()) return a;
@@ -331,7 +331,7 @@ PlacementAmbiguity placement_ambiguity(const GroundRaster& source, const GroundR
       for (int dx = -r; dx <= r; ++dx) {
         long sum = 0;
         for (std::size_t i = 0; i < cells.size(); ++i)
-          sum += count[i] * grid.at(cells[i].first + dx, cells[i].second + dy);
+          sum += static_cast<long>(count[i]) * grid.at(cells[i].first + dx, cells[i].second + dy);
         score[static_cast<std::size_t>(dy + r) * static_cast<std::size_t>(side) +
               static_cast<std::size_t>(dx + r)] = static_cast<double>(sum);
       }
@@ -370,7 +370,7 @@ void ground_pairs(const GroundRaster& source, const GroundRaster& target, const 
       const std::size_t i = source.index(x, y);
       if (source.cells[i] != GroundCell::kOpen || std::isnan(source.ground[i])) continue;
       const Eigen::Vector2d xy = source.origin + source.cell * Eigen::Vector2d(x + 0.5, y + 0.5);
-      const Eigen::Vector3d p(xy.x(), xy.y(), source.ground[i]);
+      const Eigen::Vector3d p(xy.x(), xy.y(), static_cast<double>(source.ground[i]));
       const Eigen::Vector3d q = model.apply(p);
       const long k = target.cell_at(q.head<2>());
       if (k < 0) continue;

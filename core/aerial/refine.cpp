@@ -41,7 +41,7 @@ bool SurfaceIndex::plane(std::size_t i, Eigen::Vector3d& centroid, Eigen::Vector
         cov += d * d.transpose();
       }
       const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
-      const Eigen::Vector3d ev = eig.eigenvalues();  // ascending
+      const Eigen::Vector3d& ev = eig.eigenvalues();  // ascending
       // Planar: thin across, and spread in two directions (not a line).
       if (ev(0) < max_curvature_ * ev.sum() && ev(1) > 0.05 * ev(2)) {
         p.state = 1;

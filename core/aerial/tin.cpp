@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <utility>
 
 namespace waymark::aerial {
 
@@ -17,7 +18,9 @@ double orient(const Eigen::Vector2d& a, const Eigen::Vector2d& b, const Eigen::V
 // Positive when d lies inside the circumcircle of the counter-clockwise (a, b, c).
 double in_circle(const Eigen::Vector2d& a, const Eigen::Vector2d& b, const Eigen::Vector2d& c,
                  const Eigen::Vector2d& d) {
-  const Eigen::Vector2d u = a - d, v = b - d, w = c - d;
+  const Eigen::Vector2d u = a - d;
+  const Eigen::Vector2d v = b - d;
+  const Eigen::Vector2d w = c - d;
   return u.squaredNorm() * (v.x() * w.y() - v.y() * w.x()) -
          v.squaredNorm() * (u.x() * w.y() - u.y() * w.x()) +
          w.squaredNorm() * (u.x() * v.y() - u.y() * v.x());
@@ -49,16 +52,17 @@ class Delaunay {
   std::vector<Triangle> run() {
     const std::size_t n = xy_.size();
     if (n < 3) return {};
-    Eigen::Vector2d lo = xy_.front(), hi = lo;
+    Eigen::Vector2d lo = xy_.front();
+    Eigen::Vector2d hi = lo;
     for (const auto& p : xy_) {
       lo = lo.cwiseMin(p);
       hi = hi.cwiseMax(p);
     }
     const Eigen::Vector2d c = 0.5 * (lo + hi);
     const double m = std::max((hi - lo).maxCoeff(), 1e-6);
-    xy_.push_back(c + Eigen::Vector2d(-20.0 * m, -m));
-    xy_.push_back(c + Eigen::Vector2d(20.0 * m, -m));
-    xy_.push_back(c + Eigen::Vector2d(0.0, 20.0 * m));
+    xy_.emplace_back(c + Eigen::Vector2d(-20.0 * m, -m));
+    xy_.emplace_back(c + Eigen::Vector2d(20.0 * m, -m));
+    xy_.emplace_back(c + Eigen::Vector2d(0.0, 20.0 * m));
     Triangle super;
     super.vertex = {static_cast<int>(n), static_cast<int>(n + 1), static_cast<int>(n + 2)};
     tris_.push_back(super);
@@ -184,7 +188,8 @@ class Delaunay {
 
 }  // namespace
 
-Tin::Tin(const std::vector<Eigen::Vector3d>& points, const TinOptions& options) : points_(points) {
+Tin::Tin(std::vector<Eigen::Vector3d> points, const TinOptions& options)
+    : points_(std::move(points)) {
   triangulate();
   set_planes(options);
   build_grid();
@@ -243,7 +248,7 @@ std::size_t Tin::planar() const {
                                                 [](const Triangle& t) { return t.planar; }));
 }
 
-int Tin::walk(const Eigen::Vector2d& p, int start) const {
+int Tin::walk(const Eigen::Vector2d& xy, int start) const {
   if (triangles_.empty()) return -1;
   int t = std::clamp(start, 0, static_cast<int>(triangles_.size()) - 1);
   const std::size_t limit = 4 * triangles_.size() + 16;
@@ -256,7 +261,7 @@ int Tin::walk(const Eigen::Vector2d& p, int start) const {
           points_[static_cast<std::size_t>(tri.vertex[(k + 1) % 3])].head<2>();
       const Eigen::Vector2d b =
           points_[static_cast<std::size_t>(tri.vertex[(k + 2) % 3])].head<2>();
-      if (orient(a, b, p) < 0.0) next = tri.neighbour[k];
+      if (orient(a, b, xy) < 0.0) next = tri.neighbour[k];
     }
     if (next == -2) return t;
     if (next == -1) return -1;  // left the hull
@@ -267,7 +272,8 @@ int Tin::walk(const Eigen::Vector2d& p, int start) const {
 
 void Tin::build_grid() {
   if (triangles_.empty()) return;
-  Eigen::Vector2d lo = points_.front().head<2>(), hi = lo;
+  Eigen::Vector2d lo = points_.front().head<2>();
+  Eigen::Vector2d hi = lo;
   for (const auto& p : points_) {
     lo = lo.cwiseMin(p.head<2>());
     hi = hi.cwiseMax(p.head<2>());

@@ -26,7 +26,7 @@ struct TinOptions {
 
 class Tin {
  public:
-  Tin(const std::vector<Eigen::Vector3d>& points, const TinOptions& options);
+  Tin(std::vector<Eigen::Vector3d> points, const TinOptions& options);
 
   struct Triangle {
     std::array<int, 3> vertex{};

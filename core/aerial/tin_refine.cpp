@@ -67,7 +67,8 @@ TinOptions tin_options(const std::vector<Eigen::Vector3d>& points, const TinRefi
 
 double horizontal_sigma(const std::vector<Residual>& rs, const gauss_newton::Frame& frame,
                         double width, const gauss_newton::NormalEquations& ne) {
-  double weighted_sq = 0.0, weight = 0.0;
+  double weighted_sq = 0.0;
+  double weight = 0.0;
   for (const auto& r : rs) {
     const double u = r.value / width;
     const double w = 1.0 / ((1.0 + u * u) * (1.0 + u * u));
@@ -103,14 +104,13 @@ TinRefineResult refine_on_tins(const std::vector<Eigen::Vector3d>& source,
   const double floor_width = 1e-6 * spacing;
   Similarity model = initial;
   std::vector<Residual> rs;
-  double width = floor_width;
   for (int it = 0; it < options.max_iterations; ++it) {
     result.iterations = it + 1;
     rs = residuals(source, source_tin, target, target_tin, model, options);
     result.residuals = rs.size();
     if (rs.size() < options.min_residuals) return result;
     const gn::Frame frame = gn::frame_of(rs);
-    width = gn::robust_width(rs, floor_width);
+    const double width = gn::robust_width(rs, floor_width);
     const gn::Vec7 step = gn::solve(gn::accumulate(rs, frame, width));
     if (!step.allFinite()) return result;
     model = gn::apply_update(model, step, frame);
@@ -119,7 +119,7 @@ TinRefineResult refine_on_tins(const std::vector<Eigen::Vector3d>& source,
   rs = residuals(source, source_tin, target, target_tin, model, options);
   result.residuals = rs.size();
   if (rs.size() < options.min_residuals) return result;
-  width = gn::robust_width(rs, floor_width);
+  const double width = gn::robust_width(rs, floor_width);
   double sum_sq = 0.0;
   std::size_t fitted = 0;
   for (const auto& r : rs)

@@ -91,7 +91,7 @@ LinearSystem build_system(const std::vector<Correspondence>& matches, const Pose
   LinearSystem system;
   Vector6d jacobian;
   for (const Correspondence& m : matches) {
-    const double residual = static_cast<double>(m.residual);
+    const auto residual = static_cast<double>(m.residual);
     const double w = robust_weight(kernel, residual, kernel_scale);
     if (w <= 0.0) continue;
     // d(residual)/d(delta) for a rotation about the sensor position c and a
@@ -149,7 +149,7 @@ Step solve_constrained(const LinearSystem& system, double threshold,
     step.delta.setConstant(std::numeric_limits<double>::quiet_NaN());
     return step;
   }
-  const Vector6d lambda = solver.eigenvalues();   // ascending
+  const Vector6d& lambda = solver.eigenvalues();  // ascending
   const Matrix6d& basis = solver.eigenvectors();  // M-orthonormal: H^-1 = V diag(1/lambda) V^T
   step.information = lambda;
   for (int i = 0; i < 6; ++i) {
