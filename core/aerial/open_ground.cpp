@@ -170,39 +170,44 @@ std::vector<Eigen::Vector3d> GroundRaster::distance_points() const {
   return out;
 }
 
-GroundRaster aerial_ground_raster(const std::vector<Eigen::Vector3d>& points, double cell,
-                                  const OpenGroundOptions& options) {
+namespace {
+
+// Both rasters: lowest and highest point per cell, the ground under them,
+// each observed cell classified by `is_open(low, high, ground)` (heights
+// above the ground), then the signed distance to the open/closed boundary.
+template <typename IsOpen>
+GroundRaster classified_raster(const std::vector<Eigen::Vector3d>& points, double cell,
+                               const OpenGroundOptions& options, IsOpen is_open) {
   MinMaxGrid g = min_max_grid(points, cell);
   GroundRaster& r = g.raster;
   if (r.cells.empty()) return r;
   r.ground = ground_estimate(g.low, r.width, r.height, window_radius(options, cell));
   for (std::size_t k = 0; k < r.cells.size(); ++k) {
-    if (g.high[k] == -kInf || std::isnan(r.ground[k])) continue;
-    // From above the top surface is what is seen: a roof or a canopy closes the cell.
-    r.cells[k] = static_cast<double>(g.high[k] - r.ground[k]) < options.open_height
-                     ? GroundCell::kOpen
-                     : GroundCell::kClosed;
+    if (g.low[k] == kInf || std::isnan(r.ground[k])) continue;  // unseen
+    const auto low = static_cast<double>(g.low[k] - r.ground[k]);
+    const auto high = static_cast<double>(g.high[k] - r.ground[k]);
+    r.cells[k] = is_open(low, high) ? GroundCell::kOpen : GroundCell::kClosed;
   }
   signed_distance(r);
   return r;
 }
 
+}  // namespace
+
+GroundRaster aerial_ground_raster(const std::vector<Eigen::Vector3d>& points, double cell,
+                                  const OpenGroundOptions& options) {
+  // From above the top surface is what is seen: a roof or a canopy closes the cell.
+  return classified_raster(points, cell, options,
+                           [&](double, double high) { return high < options.open_height; });
+}
+
 GroundRaster street_ground_raster(const std::vector<Eigen::Vector3d>& points, double cell,
                                   const OpenGroundOptions& options) {
-  MinMaxGrid g = min_max_grid(points, cell);
-  GroundRaster& r = g.raster;
-  if (r.cells.empty()) return r;
-  r.ground = ground_estimate(g.low, r.width, r.height, window_radius(options, cell));
-  for (std::size_t k = 0; k < r.cells.size(); ++k) {
-    if (g.low[k] == kInf || std::isnan(r.ground[k])) continue;
-    // Anything standing above the ground (a wall, a trunk, a car, a canopy)
-    // closes the cell, as it does seen from above; low points alone are open.
-    const bool sees_ground = static_cast<double>(g.low[k] - r.ground[k]) < options.open_height;
-    const bool stands = static_cast<double>(g.high[k] - r.ground[k]) > options.open_height;
-    r.cells[k] = sees_ground && !stands ? GroundCell::kOpen : GroundCell::kClosed;
-  }
-  signed_distance(r);
-  return r;
+  // Anything standing above the ground (a wall, a trunk, a car, a canopy)
+  // closes the cell, as it does seen from above; low points alone are open.
+  return classified_raster(points, cell, options, [&](double low, double high) {
+    return low < options.open_height && !(high > options.open_height);
+  });
 }
 
 OpenAgreement open_agreement(const GroundRaster& source, const GroundRaster& target,

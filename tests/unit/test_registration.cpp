@@ -281,11 +281,8 @@ TEST(RegistrationSim, ConvergedMeansRightOnLargeOffsets) {
   }
 }
 
-// Simulated 16-beam drive (the bench's sim_vlp16 pairs): sparse rings give
-// the ground no surface normals and hold roll/pitch weakly, so these pairs
-// once came out converged but 1.1-3 degrees off. Each must now be right or
-// refused with a reason; a near pair must still converge.
-TEST(RegistrationSim, SparseVlp16PairsAreRightOrRefused) {
+// The 700 m simulated 16-beam drive of the sparse-registration tests.
+sim::SimConfig vlp16_urban_drive() {
   sim::SimConfig config;
   config.scene = "urban";
   config.sensor = "vlp16";
@@ -294,7 +291,15 @@ TEST(RegistrationSim, SparseVlp16PairsAreRightOrRefused) {
   config.seed = 1;
   config.deskew = true;
   config.threads = 1;
-  sim::Simulation sim(config);
+  return config;
+}
+
+// Simulated 16-beam drive (the bench's sim_vlp16 pairs): sparse rings give
+// the ground no surface normals and hold roll/pitch weakly, so these pairs
+// once came out converged but 1.1-3 degrees off. Each must now be right or
+// refused with a reason; a near pair must still converge.
+TEST(RegistrationSim, SparseVlp16PairsAreRightOrRefused) {
+  sim::Simulation sim(vlp16_urban_drive());
   ASSERT_GT(sim.frame_count(), 1010u);
   const auto pose = [&](std::size_t i) { return sim.trajectory().at(sim.frame_time(i)); };
   struct Case {
@@ -330,15 +335,7 @@ TEST(RegistrationSim, SparseVlp16PairsAreRightOrRefused) {
 // two-way floor instead; with the floor raised to min_fitness the same pose is
 // refused for its fitness, and a gross error stays below the floor.
 TEST(RegistrationSim, TwoWayFloorAcceptsRightSparsePairsBelowMinFitness) {
-  sim::SimConfig config;
-  config.scene = "urban";
-  config.sensor = "vlp16";
-  config.trajectory = "loop";
-  config.length_m = 700.0;
-  config.seed = 1;
-  config.deskew = true;
-  config.threads = 1;
-  sim::Simulation sim(config);
+  sim::Simulation sim(vlp16_urban_drive());
   ASSERT_GT(sim.frame_count(), 1010u);
   const auto pose = [&](std::size_t i) { return sim.trajectory().at(sim.frame_time(i)); };
   const RegisterOptions defaults;
@@ -384,15 +381,7 @@ TEST(RegistrationSim, TwoWayFloorAcceptsRightSparsePairsBelowMinFitness) {
 // differently under another compiler (126 -> 146: 26.0 under GCC, 15.5 under
 // clang).
 TEST(RegistrationSim, SharpBevPeakAcceptsARightSparsePairBelowTheTwoWayFloor) {
-  sim::SimConfig config;
-  config.scene = "urban";
-  config.sensor = "vlp16";
-  config.trajectory = "loop";
-  config.length_m = 700.0;
-  config.seed = 1;
-  config.deskew = true;
-  config.threads = 1;
-  sim::Simulation sim(config);
+  sim::Simulation sim(vlp16_urban_drive());
   ASSERT_GT(sim.frame_count(), 200u);
   const auto pose = [&](std::size_t i) { return sim.trajectory().at(sim.frame_time(i)); };
   const PointCloud source = sim.frame(168).cloud;
