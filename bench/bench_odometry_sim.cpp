@@ -152,6 +152,16 @@ OdometryConfig config_for(const Options& o, const waymark::sim::SensorModel& sen
       c.max_points_per_voxel = static_cast<int>(v);
     else if (key == "map_max_age_frames")
       c.map_max_age_frames = static_cast<int>(v);
+    else if (key == "knn_radius")
+      c.knn_normals.radius = static_cast<float>(v);
+    else if (key == "knn_neighbours")
+      c.knn_normals.neighbours = static_cast<int>(v);
+    else if (key == "knn_max_curvature")
+      c.knn_normals.max_curvature = static_cast<float>(v);
+    else if (key == "map_update_distance")
+      c.map_update_distance_m = v;
+    else if (key == "map_update_angle")
+      c.map_update_angle_deg = v;
     else if (key == "reassociate_m")
       c.icp.reassociate_m = v;
     else if (key == "reassociate_lever_m")

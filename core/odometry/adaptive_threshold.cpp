@@ -1,5 +1,6 @@
 #include "odometry/adaptive_threshold.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 namespace waymark::odometry {
@@ -9,7 +10,13 @@ void AdaptiveThreshold::update(const Pose& deviation) {
   const double rotation_error = 2.0 * max_range_ * std::sin(rotation_angle(deviation) / 2.0);
   const double error = translation_norm(deviation) + rotation_error;
   if (!std::isfinite(error) || error <= min_motion_) return;
-  sum_sq_ += error * error;
+  // One frame adds at most the gate it was registered with (3 sigma): a
+  // registration that slid metres off (into a place the map does not hold)
+  // would otherwise open the gate so wide that every later scan finds
+  // "partners" anywhere and no failure is ever seen again.
+  const double gate = 3.0 * sigma();
+  const double counted = std::min(error, gate);
+  sum_sq_ += counted * counted;
   ++samples_;
 }
 

@@ -5,6 +5,8 @@
 // displacement it causes within the sensor's range, and the RMS of those
 // displacements (counting only frames that moved noticeably) is sigma. ICP
 // then accepts partners within 3 sigma and scales its kernel by sigma / 3.
+// A frame's displacement counts at most 3 sigma, so one wild registration
+// cannot open the gate for the rest of the session.
 #include <cstddef>
 
 #include "odometry/se3.hpp"

@@ -82,6 +82,15 @@ OdometryConfig OdometryConfig::solid_state() {
   // with 3 frames (docs/odometry-sim.md). The price is CPU: every frame's
   // points need normals.
   c.map_max_age_frames = 3;
+  // The sub-map takes a frame only once the camera has moved 10 cm or
+  // turned 3 deg since the last one it took: at walking pace every third
+  // frame or so. The frames between register against an unchanged map, and
+  // only the frames it takes need normals. Simulated 60 s walks, seeds 1-3:
+  // ATE 0.12 / 0.20 / 0.08 m at 20-21 ms CPU a frame, against 0.07 / 0.14 /
+  // 0.17 m at 35-38 ms taking every frame (20 cm / 5 deg: 0.32 / 0.19 /
+  // 0.12 m); the spread between seeds is larger than between settings.
+  c.map_update_distance_m = 0.1;
+  c.map_update_angle_deg = 3.0;
   c.max_voxels = 200000;  // 10 cm voxels of 12 points: ~70 MB at most
   c.initial_threshold_m = 0.1;
   c.min_motion_m = 0.005;
@@ -137,6 +146,7 @@ std::vector<std::string> flag_names(std::uint32_t flags) {
       {kInvalidPoints, "invalid_points"},
       {kBadTimestamp, "bad_timestamp"},
       {kWideRange, "wide_range"},
+      {kMapRestarted, "map_restarted"},
   };
   std::vector<std::string> names;
   for (const auto& [flag, name] : kNames) {
@@ -227,6 +237,7 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<
       // The scene needs more than the crop: from now on the session uses the
       // wide one, so the map fills with the far points the next frames need.
       wide_ = true;
+      map_needs_update_ = true;  // the map holds only the crop: the next frames need the far points
       register_wide(scan, initial, fused_prior, prepared, out);
     }
     if (wide_) out.flags |= kWideRange;
@@ -240,7 +251,8 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<
     // A prior-free jump found by global initialisation is not a prediction
     // error the threshold should learn from.
     if (!out.has(kFirstFrame) && !out.has(kGlobalInit)) threshold_.update(initial.inverse() * pose);
-    update_map(prepared, pose);
+    if (map_wants_update(pose)) update_map(prepared, pose);
+    if (out.has(kFirstFrame)) widen_first_frame_if_degenerate(scan, pose, prepared, out);
     out.ms.map_update_ms = elapsed_ms(map_start);
     if (prepared.can_deskew()) {
       report_motion = prepared.deskew_motion;
@@ -250,6 +262,10 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<
       }
     }
     out.keyframe = is_keyframe(pose);
+    failures_in_a_row_ = 0;
+  } else if (config_.restart_map_after_failures > 0 &&
+             ++failures_in_a_row_ >= config_.restart_map_after_failures) {
+    restart_map(prepared, pose, out);
   }
   advance(pose, scan, !out.failed());
   return finish();
@@ -569,7 +585,62 @@ void Odometry::register_frame(Prepared& prepared, const Pose& initial,
   if (!icp.converged) out.flags |= kNotConverged;
 }
 
+void Odometry::widen_first_frame_if_degenerate(const PointCloud& scan, const Pose& pose,
+                                               Prepared& prepared, FrameResult& out) {
+  if (wide_ || !(config_.wide_max_range_m > config_.max_range_m)) return;
+  std::vector<Eigen::Vector3f> points, normals;
+  points.reserve(map_.point_count());
+  normals.reserve(map_.point_count());
+  map_.for_each_point([&](const Eigen::Vector3f& p, const Eigen::Vector3f& n) {
+    points.push_back(p);
+    normals.push_back(n);
+  });
+  const Vector6d observability = plane_observability(points, normals, pose.translation());
+  if (observability[0] >= config_.icp.degeneracy_threshold) return;
+  // The crop leaves a direction the next scan could not be registered in
+  // (a corridor's axis, a single wall). Widening only once the second scan
+  // is found degenerate would leave that scan without partners beyond the
+  // crop, and its motion (the first velocity) unmeasured: start the map
+  // from the wide scan instead.
+  Prepared wide;
+  FrameResult wide_out = out;
+  if (!prepare(scan, pose, config_.wide_max_range_m, wide, wide_out)) return;
+  wide_ = true;
+  map_.clear();
+  pending_first_.reset();
+  update_map(wide, pose);
+  out.valid_points = wide_out.valid_points;
+  out.source_points = wide_out.source_points;
+  out.flags |= kWideRange;
+  const bool shifted = wide.positions == &wide.shifted;
+  prepared = std::move(wide);
+  if (shifted) prepared.positions = &prepared.shifted;
+}
+
+void Odometry::restart_map(Prepared& prepared, const Pose& pose, FrameResult& out) {
+  map_.clear();
+  pending_first_.reset();
+  update_map(prepared, pose);
+  failures_in_a_row_ = 0;
+  out.flags |= kMapRestarted;
+  out.error += "; the map starts again from this scan after " +
+               std::to_string(config_.restart_map_after_failures) +
+               " failed registrations in a row";
+}
+
+bool Odometry::map_wants_update(const Pose& pose) const {
+  if (map_.empty() || pending_first_ || map_needs_update_) return true;
+  const double distance = config_.map_update_distance_m;
+  const double angle = config_.map_update_angle_deg * std::numbers::pi / 180.0;
+  if (!(distance > 0.0) && !(angle > 0.0)) return true;
+  const Pose motion = last_map_update_pose_.inverse() * pose;
+  return (distance > 0.0 && translation_norm(motion) >= distance) ||
+         (angle > 0.0 && rotation_angle(motion) >= angle);
+}
+
 void Odometry::update_map(Prepared& prepared, const Pose& pose) {
+  last_map_update_pose_ = pose;
+  map_needs_update_ = false;
   // Normals cost far more than a voxel lookup, so only the points the map
   // will take get one.
   const Eigen::Matrix3f rotation = pose.linear().cast<float>();

@@ -85,7 +85,12 @@ struct OdometryConfig {
   // Local map (its voxel size is voxel_size_m).
   int max_points_per_voxel = 10;
   std::size_t max_voxels = 400000;
-  int map_max_age_frames = 0;  // > 0: sub-map of the last N frames (solid-state)
+  int map_max_age_frames = 0;  // > 0: sub-map of the last N map updates (solid-state)
+  // > 0: a frame updates the map only once the sensor has moved this far
+  // (or turned this much) since the last frame that did; the frames between
+  // register against an unchanged map, so their errors do not pile up in it.
+  double map_update_distance_m = 0.0;
+  double map_update_angle_deg = 0.0;
 
   // Registration.
   Association association = Association::kNearestNeighbor;
@@ -112,6 +117,12 @@ struct OdometryConfig {
   // this inlier ratio (the better of the two results is kept).
   double global_init_below_inlier_ratio = 0.6;
   double global_init_voxel_m = 0.0;  // its voxel; 0: 3 x voxel_size_m
+  // > 0: after this many registrations in a row failed (the sensor was
+  // carried somewhere the map does not reach, the scene changed), the map
+  // starts again from the scan at its dead-reckoned pose, so the session
+  // does not stay lost. The poses go on from there (flagged map_restarted);
+  // what the jump cost is not measured.
+  int restart_map_after_failures = 10;
 
   // Keyframes.
   double keyframe_distance_m = 1.0;
@@ -145,6 +156,7 @@ enum FrameFlag : std::uint32_t {
   kInvalidPoints = 1u << 9,  // NaN / Inf points were skipped
   kBadTimestamp = 1u << 10,  // timestamp does not advance
   kWideRange = 1u << 11,     // registered with wide_max_range_m (the crop was degenerate)
+  kMapRestarted = 1u << 12,  // registration kept failing: the map starts again from this scan
 };
 
 // Names of the flags set in `flags`, e.g. {"degenerate", "deskewed"}.
@@ -217,6 +229,10 @@ class Odometry {
   void deskew(Prepared& prepared, const Pose& frame_motion) const;
   void register_frame(Prepared& prepared, const Pose& initial, const PosePrior* motion_prior,
                       FrameResult& out);
+  bool map_wants_update(const Pose& pose) const;
+  void restart_map(Prepared& prepared, const Pose& pose, FrameResult& out);
+  void widen_first_frame_if_degenerate(const PointCloud& scan, const Pose& pose, Prepared& prepared,
+                                       FrameResult& out);
   void update_map(Prepared& prepared, const Pose& pose);
   void redeskew_first_frame(const Pose& frame_motion);
   void check_sensor(const PointCloud& scan, const Prepared& prepared, FrameResult& out);
@@ -247,7 +263,10 @@ class Odometry {
   bool have_timestamp_ = false;
   bool have_pose_ = false;
   std::uint32_t map_stamp_ = 0;
-  bool wide_ = false;  // a frame was degenerate within the crop: use wide_max_range_m
+  Pose last_map_update_pose_ = Pose::Identity();
+  int failures_in_a_row_ = 0;
+  bool map_needs_update_ = false;  // the next registered frame updates the map whatever it moved
+  bool wide_ = false;              // a frame was degenerate within the crop: use wide_max_range_m
 
   // World of the reported poses: the first scan at deskew.reference, found
   // from the first measured motion when the solve fraction differs.

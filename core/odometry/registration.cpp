@@ -165,6 +165,26 @@ Step solve_constrained(const LinearSystem& system, double threshold,
   return step;
 }
 
+}  // namespace
+
+Vector6d plane_observability(const std::vector<Eigen::Vector3f>& points,
+                             const std::vector<Eigen::Vector3f>& normals,
+                             const Eigen::Vector3d& center) {
+  std::vector<Correspondence> planes;
+  planes.reserve(points.size());
+  for (std::size_t i = 0; i < points.size() && i < normals.size(); ++i) {
+    if (normals[i].isZero()) continue;
+    planes.push_back({static_cast<std::uint32_t>(i), points[i], points[i], normals[i], 0.0f});
+  }
+  if (planes.empty()) return Vector6d::Zero();
+  Pose at = Pose::Identity();
+  at.translation() = center;
+  const LinearSystem system = build_system(planes, at, 1.0, RobustKernel::kNone);
+  return solve_constrained(system, 0.0, nullptr, nullptr).information;
+}
+
+namespace {
+
 // The prior as a Hessian and gradient in the units of the ICP system at
 // `pose`. The scan's Hessian is its information times the residual
 // variance, so the prior's information is scaled by the same variance.

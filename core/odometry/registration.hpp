@@ -90,6 +90,14 @@ struct IcpResult {
   Vector6d information = Vector6d::Zero();  // observability per direction in [0, 1], ascending
 };
 
+// How well these planes (world points with unit normals; zero normals are
+// skipped) would pin down a motion of a sensor at `center`: the six
+// normalised eigenvalues of IcpResult::information, ascending, before any
+// registration. Zero when there are no planes.
+Vector6d plane_observability(const std::vector<Eigen::Vector3f>& points,
+                             const std::vector<Eigen::Vector3f>& normals,
+                             const Eigen::Vector3d& center);
+
 // Aligns `source` (sensor frame) to `target`, starting from `initial`
 // (world_T_sensor). Correspondences farther than max_distance_m are
 // ignored; kernel_scale_m scales the robust kernel. `prior`, when given and

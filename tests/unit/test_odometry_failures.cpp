@@ -4,6 +4,9 @@
 
 #include <cmath>
 #include <limits>
+#include <optional>
+#include <utility>
+#include <vector>
 
 #include "odometry/odometry.hpp"
 #include "test_odometry_scenes.hpp"
@@ -137,6 +140,56 @@ TEST(OdometryDegeneracy, HallIsNotDegenerate) {
   ASSERT_FALSE(r.failed()) << r.error;
   EXPECT_FALSE(r.has(kDegenerate));
   EXPECT_GT(r.information[0], config().icp.degeneracy_threshold);
+}
+
+// Carried into a place the map does not cover (from the hall into a small
+// room, the scans going on at the same pace): the registrations fail, and
+// after restart_map_after_failures of them in a row the map starts again
+// from the room, which the next scans then track.
+TEST(OdometryFailures, MapRestartsAfterFailedRegistrationsInARow) {
+  const test::Scene hall = test::hall_scene();
+  const test::Scene room = test::room_scene();
+  OdometryConfig c = config();
+  c.restart_map_after_failures = 5;
+  c.min_inlier_ratio = 0.5;  // the room's floor alone matches a third of a scan to the hall's
+  Odometry odometry(c);
+  const Pose step = pose_xyz_yaw(0.15, 0.0, 0.0, 0.0);
+  Pose truth = Pose::Identity();
+  for (int k = 0; k < 3; ++k) {
+    ASSERT_FALSE(
+        odometry.register_scan(test::scan_at(hall, truth, {}, k + 1, 0.1 * (k + 1))).failed());
+    truth = truth * step;
+  }
+  // In the room's own frame from here on: only relative motion is checked.
+  Pose in_room = pose_xyz_yaw(-1.5, 0.2, 0.0, 10.0);
+  int failed = 0, restarts = 0;
+  std::optional<FrameResult> restart;
+  std::vector<std::pair<Pose, Pose>> tracked;  // (estimate, truth) after the restart
+  for (int k = 3; k < 20; ++k) {
+    const FrameResult r =
+        odometry.register_scan(test::scan_at(room, in_room, {}, k + 1, 0.1 * (k + 1)));
+    if (r.has(kRegistrationFailed)) ++failed;
+    if (r.has(kMapRestarted)) {
+      ++restarts;
+      restart = r;
+      EXPECT_NE(r.error.find("starts again"), std::string::npos) << r.error;
+      tracked.emplace_back(r.pose, in_room);
+    } else if (restart) {
+      EXPECT_FALSE(r.failed()) << "frame " << k << ": " << r.error;
+      tracked.emplace_back(r.pose, in_room);
+    }
+    in_room = in_room * step;
+  }
+  EXPECT_EQ(failed, 5) << "the room never matched the hall's map";
+  EXPECT_EQ(restarts, 1);
+  ASSERT_GE(tracked.size(), 10u);
+  // Relative to the restart frame, the poses follow the room's truth.
+  for (const auto& [estimate, true_pose] : tracked) {
+    const Pose est_rel = tracked.front().first.inverse() * estimate;
+    const Pose true_rel = tracked.front().second.inverse() * true_pose;
+    EXPECT_LT(translation_error(true_rel, est_rel), 0.02);
+    EXPECT_LT(rotation_error_deg(true_rel, est_rel), 0.3);
+  }
 }
 
 }  // namespace

@@ -281,5 +281,34 @@ TEST(SolidStateRowScanned, PosesReferToTheFirstRowOfATurningCamera) {
       << "a skewed frame registers about its middle rows";
 }
 
+// The sub-map takes a frame only once the camera has moved
+// map_update_distance_m (or turned map_update_angle_deg) since the last
+// frame it took; the frames between leave it as it was, and still track.
+TEST(SolidStateSubMap, TakesAFrameOnlyAfterEnoughMotion) {
+  const test::Scene room = test::room_scene();
+  OdometryConfig config = OdometryConfig::solid_state();
+  ASSERT_GT(config.map_update_distance_m, 0.0);
+  Odometry odometry(config);
+  const Pose step = pose_xyz_yaw(0.02, 0.0, 0.0, 0.2);  // 2 cm and 0.2 deg a frame
+  Pose truth = pose_xyz_yaw(-0.8, 0.1, 0.1, -15);
+  const Pose start = truth;
+  std::size_t previous_points = 0;
+  int changes = 0;
+  const int frames = 26;  // 50 cm: the map takes about every fifth frame
+  for (int k = 0; k < frames; ++k) {
+    const FrameResult r = odometry.register_scan(
+        test::scan_at(room, truth, test::depth_camera(), 40 + k, (k + 1) / 30.0));
+    ASSERT_FALSE(r.failed()) << "frame " << k << ": " << r.error;
+    EXPECT_LT(translation_error(start.inverse() * truth, r.pose), 0.01) << "frame " << k;
+    if (k > 0 && r.map_points != previous_points) ++changes;
+    previous_points = r.map_points;
+    truth = truth * step;
+  }
+  const double moved = 0.02 * (frames - 1);
+  const int expected_updates = static_cast<int>(moved / config.map_update_distance_m);
+  EXPECT_GE(changes, expected_updates - 1);
+  EXPECT_LE(changes, expected_updates + 1) << "the map changed on nearly every frame";
+}
+
 }  // namespace
 }  // namespace waymark::odometry
