@@ -6,7 +6,7 @@
 //   bench_odometry_sim --scene urban --sensor hdl64 --trajectory loop --length-m 2000
 //       [--seed N] [--frames N] [--profile spinning|solid-state] [--segments 100,200,...]
 //       [--peer-frames N] [--time-limit-s S] [--sim-threads N] [--set KEY=VALUE]...
-//       [--trajectory kitti:POSES] [--first-frame N] [--verbose]
+//       [--trajectory kitti:POSES] [--first-frame N] [--verbose] [--trace] [--prior-from-truth]
 //
 // The peer is a scan-to-scan PCL GICP run on the same scans in the same
 // process over the first --peer-frames frames (default 100; 0: none): its
@@ -61,6 +61,10 @@ struct Options {
   std::vector<std::pair<std::string, std::string>> sets;
   bool verbose = false;
   bool trace = false;  // one line per frame on stderr
+  // Diagnostic: every scan gets its true pose as the caller's prior, so ICP
+  // starts at the truth and the errors left are where the data's own
+  // minimum sits (with --set degeneracy_threshold=0 no direction keeps it).
+  bool prior_from_truth = false;
 };
 
 std::vector<double> parse_list(const std::string& text) {
@@ -108,6 +112,8 @@ Options parse(int argc, char** argv) {
       o.verbose = true;
     else if (arg == "--trace")
       o.trace = true;
+    else if (arg == "--prior-from-truth")
+      o.prior_from_truth = true;
     else if (arg == "--set") {
       const std::string kv = value();
       const auto eq = kv.find('=');
@@ -330,7 +336,8 @@ Json run(const Options& o) {
     scan.cloud.timestamp = scan.time;
     gt.push_back(frame0_inverse * scan.pose);
 
-    const FrameResult r = odometry.register_scan(scan.cloud);
+    const FrameResult r = o.prior_from_truth ? odometry.register_scan(scan.cloud, gt.back())
+                                             : odometry.register_scan(scan.cloud);
     est.push_back(r.pose);
     points.push_back(static_cast<double>(r.input_points));
     if (i > 0) {
@@ -419,13 +426,29 @@ Json run(const Options& o) {
 
 }  // namespace
 
+constexpr const char* kUsage =
+    "usage: bench_odometry_sim --scene urban|campus|indoor|river --sensor "
+    "hdl64|hdl32|vlp16|os0|l515\n"
+    "         --trajectory loop|random|kitti:POSES --length-m M [--seed N] [--frames N]\n"
+    "         [--first-frame N] [--profile spinning|solid-state] [--segments 100,200,...]\n"
+    "         [--peer-frames N] [--time-limit-s S] [--sim-threads N] [--set KEY=VALUE]...\n"
+    "         [--verbose] [--trace] [--prior-from-truth]\n"
+    "Runs waymark odometry on an in-memory simulation and prints one JSON object\n"
+    "(KITTI t_rel/r_rel, ATE, RPE, CPU per frame; a PCL GICP peer on the first frames).\n";
+
 int main(int argc, char** argv) {
+  for (int i = 1; i < argc; ++i) {
+    if (std::string(argv[i]) == "--help" || std::string(argv[i]) == "-h") {
+      std::cout << kUsage;
+      return 0;
+    }
+  }
   try {
     const Options options = parse(argc, argv);
     std::cout << run(options).dump(2) << "\n";
     return 0;
   } catch (const std::exception& e) {
-    std::cerr << "bench_odometry_sim: " << e.what() << "\n";
+    std::cerr << "bench_odometry_sim: " << e.what() << "\n" << kUsage;
     return 1;
   }
 }

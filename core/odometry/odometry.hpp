@@ -258,13 +258,13 @@ class Odometry {
   std::size_t frame_count_ = 0;
   Pose last_pose_ = Pose::Identity();
   Pose last_motion_ = Pose::Identity();  // last_pose of the previous frame ^-1 * last_pose
+  Pose last_map_update_pose_ = Pose::Identity();
   double last_timestamp_ = 0.0;
   double last_interval_s_ = 0.0;  // timestamp step of the last measured motion
+  std::uint32_t map_stamp_ = 0;
+  int failures_in_a_row_ = 0;
   bool have_timestamp_ = false;
   bool have_pose_ = false;
-  std::uint32_t map_stamp_ = 0;
-  Pose last_map_update_pose_ = Pose::Identity();
-  int failures_in_a_row_ = 0;
   bool map_needs_update_ = false;  // the next registered frame updates the map whatever it moved
   bool wide_ = false;              // a frame was degenerate within the crop: use wide_max_range_m
 
