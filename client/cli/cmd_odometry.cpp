@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <numbers>
 #include <optional>
 
 #include "args.hpp"
@@ -183,6 +184,11 @@ int run_odometry(const Args& args) {
               "spinning")
       .option("format", "pose file format: kitti or tum", "kitti")
       .option("prior", "KITTI pose file with one prior pose per scan (GNSS/INS, wheel odometry)")
+      .option(
+          "prior-sigma-m",
+          "with --prior-sigma-deg: the prior's uncertainty; it is then fused into ICP, not only "
+          "the initial value")
+      .option("prior-sigma-deg", "the prior's rotation uncertainty (degrees)")
       .option("association", "nn (voxel-map nearest neighbour) or projective (range image)")
       .option("normals", "range-image (edge-aware) or knn (PCA over nearest neighbours)")
       .option("deskew", "auto, off, time (per-point time) or azimuth")
@@ -214,6 +220,12 @@ int run_odometry(const Args& args) {
   if (const auto prior_path = parser.get("prior")) {
     priors = eval::read_trajectory(*prior_path, eval::PoseFormat::kKitti);
   }
+  const double prior_sigma_m = parser.get_double("prior-sigma-m", 0.0);
+  const double prior_sigma_deg = parser.get_double("prior-sigma-deg", 0.0);
+  const bool sigma_given = parser.has("prior-sigma-m") || parser.has("prior-sigma-deg");
+  if (sigma_given && (!priors || !(prior_sigma_m > 0.0) || !(prior_sigma_deg > 0.0))) {
+    throw UsageError("--prior-sigma-m and --prior-sigma-deg go together, both > 0, with --prior");
+  }
   const bool verbose = parser.has("verbose");
 
   odometry::Odometry odometry(config);
@@ -238,9 +250,13 @@ int run_odometry(const Args& args) {
       std::cerr << "warning: " << sequence.point_times.string()
                 << " has no per-point times matching the scans; not deskewing by time\n";
     }
-    std::optional<odometry::Pose> prior;
-    if (priors && i < priors->size()) prior = priors->poses[i];
-    const odometry::FrameResult r = odometry.register_scan(scan, prior);
+    std::optional<odometry::PosePrior> prior;
+    if (priors && i < priors->size()) {
+      prior = odometry::PosePrior{priors->poses[i], prior_sigma_m,
+                                  prior_sigma_deg * std::numbers::pi / 180.0};
+    }
+    const odometry::FrameResult r =
+        prior ? odometry.register_scan(scan, *prior) : odometry.register_scan(scan);
     if (!r.has(odometry::kFirstFrame) && !r.has(odometry::kRejected)) {
       wall_ms.push_back(r.ms.total_ms);
       cpu_ms.push_back(r.ms.cpu_ms);

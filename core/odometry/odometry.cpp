@@ -186,6 +186,17 @@ void Odometry::reset() {
 }
 
 FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<Pose>& prior) {
+  if (!prior) return register_impl(scan, nullptr);
+  PosePrior initial_only;
+  initial_only.pose = *prior;
+  return register_impl(scan, &initial_only);
+}
+
+FrameResult Odometry::register_scan(const PointCloud& scan, const PosePrior& prior) {
+  return register_impl(scan, &prior);
+}
+
+FrameResult Odometry::register_impl(const PointCloud& scan, const PosePrior* prior) {
   const auto start = Clock::now();
   const double cpu_start = thread_cpu_ms();
   FrameResult out;
@@ -207,7 +218,7 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<
 
   if (!check_timestamp(scan, out)) return finish();
   const Pose predicted = predict(scan);
-  const Pose initial = prior ? internal_from_reported(*prior) : predicted;
+  const Pose initial = prior ? internal_from_reported(prior->pose) : predicted;
   if (prior) out.flags |= kUsedPrior;
 
   Prepared prepared;
@@ -230,7 +241,14 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<
     out.flags |= kFirstFrame;
   } else {
     const auto registration_start = Clock::now();
-    const std::optional<PosePrior> fused = prior ? std::nullopt : motion_prior(scan, predicted);
+    std::optional<PosePrior> fused;
+    if (!prior) {
+      fused = motion_prior(scan, predicted);
+    } else if (prior->usable()) {
+      fused = *prior;
+      fused->pose = initial;  // in the internal convention
+      fused->hold_weak_directions = true;
+    }
     const PosePrior* fused_prior = fused ? &*fused : nullptr;
     register_frame(prepared, initial, fused_prior, out);
     if (out.has(kDegenerate) && !wide_ && config_.wide_max_range_m > config_.max_range_m) {

@@ -205,6 +205,12 @@ class Odometry {
   // Never throws for bad scan content: problems become flags and `error`.
   FrameResult register_scan(const PointCloud& scan,
                             const std::optional<Pose>& prior = std::nullopt);
+  // As above, with the prior's uncertainty: prior.pose (world_T_sensor, the
+  // reported convention) is the initial value and, when its sigmas are
+  // positive, is fused into every ICP step like the motion prior (in place
+  // of it), so directions the scan barely sees keep the prior while those it
+  // sees well follow the scan. Zero sigmas: the initial value only.
+  FrameResult register_scan(const PointCloud& scan, const PosePrior& prior);
 
   const OdometryConfig& config() const { return config_; }
   const LocalMap& local_map() const { return map_; }
@@ -216,6 +222,7 @@ class Odometry {
  private:
   struct Prepared;
 
+  FrameResult register_impl(const PointCloud& scan, const PosePrior* caller_prior);
   bool check_timestamp(const PointCloud& scan, FrameResult& out);
   void sample(Prepared& prepared);
   void fit_grid_to_scan(Prepared& prepared);

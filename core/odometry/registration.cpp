@@ -132,7 +132,8 @@ struct Step {
 // gradient in the scan's units), the whole fused system is solved and the
 // threshold only counts the weak directions.
 Step solve_constrained(const LinearSystem& system, double threshold,
-                       const Matrix6d* prior_information, const Vector6d* prior_gradient) {
+                       const Matrix6d* prior_information, const Vector6d* prior_gradient,
+                       bool hold_weak = false) {
   Step step;
   const double w = system.weight;
   const Eigen::Matrix3d arm_skew = skew(system.point_sum);
@@ -158,7 +159,21 @@ Step solve_constrained(const LinearSystem& system, double threshold,
     if (weak || prior_information) continue;
     step.delta -= (basis.col(i).dot(system.gradient) / lambda[i]) * basis.col(i);
   }
-  if (prior_information) {
+  if (prior_information && hold_weak && step.weak_directions > 0) {
+    // The fused system solved in the well-constrained span only: a weak
+    // direction keeps the value the pose started with (the prior's), since
+    // even a tight prior loses there to the small bias of noisy normals.
+    const int strong = 6 - step.weak_directions;
+    if (strong == 0) return step;
+    Eigen::Matrix<double, 6, Eigen::Dynamic> span(6, strong);
+    for (int i = 0, j = 0; i < 6; ++i) {
+      const bool weak = lambda[i] < threshold || !(lambda[i] > 0.0);
+      if (!weak) span.col(j++) = basis.col(i);
+    }
+    const Eigen::MatrixXd reduced = span.transpose() * (system.hessian + *prior_information) * span;
+    const Eigen::VectorXd rhs = span.transpose() * (system.gradient + *prior_gradient);
+    step.delta = -span * reduced.ldlt().solve(rhs);
+  } else if (prior_information) {
     const Matrix6d fused = system.hessian + *prior_information;
     step.delta = -fused.ldlt().solve(system.gradient + *prior_gradient);
   }
@@ -267,9 +282,9 @@ IcpResult align_point_to_plane(const std::vector<Eigen::Vector3f>& source,
                                     config.prior_min_residual_sigma_m);
       prior_system(*prior, pose, sigma, prior_information, prior_gradient);
     }
-    const Step step = solve_constrained(system, config.degeneracy_threshold,
-                                        fuse_prior ? &prior_information : nullptr,
-                                        fuse_prior ? &prior_gradient : nullptr);
+    const Step step = solve_constrained(
+        system, config.degeneracy_threshold, fuse_prior ? &prior_information : nullptr,
+        fuse_prior ? &prior_gradient : nullptr, fuse_prior && prior->hold_weak_directions);
     result.information = step.information;
     result.weak_directions = step.weak_directions;
     result.degenerate = step.weak_directions > 0;

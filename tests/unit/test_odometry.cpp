@@ -389,6 +389,35 @@ TEST(OdometryPipeline, PoseSourcePriorIsTheInitialValue) {
   EXPECT_LT(rotation_error_deg(truth, r.pose), 0.2);
 }
 
+// A prior with its uncertainty is fused into ICP: in the corridor (nothing
+// fixes the axis) a loose one still keeps its along-axis value, while the
+// scans decide the lateral offset; in the hall a loose prior 15 cm off gives
+// way to the scans and a tight one holds.
+TEST(OdometryPipeline, FusedPriorWeighsAgainstTheScan) {
+  const auto run = [](const test::Scene& scene, const Pose& truth, const PosePrior& prior) {
+    Odometry odometry(synthetic_config());
+    odometry.register_scan(test::scan_at(scene, Pose::Identity(), {}, 1));
+    return odometry.register_scan(test::scan_at(scene, truth, {}, 2), prior);
+  };
+  const Pose truth = pose_xyz_yaw(0.8, 0.1, 0.0, 2.0);
+  const Pose off = pose_xyz_yaw(0.5, 0.25, 0.05, 4.0);
+  const FrameResult corridor = run(test::corridor_scene(), truth, PosePrior{off, 0.5, 0.1});
+  ASSERT_FALSE(corridor.failed()) << corridor.error;
+  EXPECT_TRUE(corridor.has(kUsedPrior));
+  EXPECT_NEAR(corridor.pose.translation().x(), 0.5, 0.02) << "slid along the corridor";
+  EXPECT_NEAR(corridor.pose.translation().y(), 0.1, 0.02) << "the walls fix the lateral offset";
+
+  const test::Scene hall = test::hall_scene();
+  const Pose hall_truth = pose_xyz_yaw(0.6, 0.2, 0.0, 3.0);
+  const Pose hall_prior = hall_truth * pose_xyz_yaw(0.15, -0.1, 0.0, 1.0);
+  const FrameResult loose = run(hall, hall_truth, PosePrior{hall_prior, 1.0, 0.2});
+  ASSERT_FALSE(loose.failed()) << loose.error;
+  EXPECT_LT(translation_error(hall_truth, loose.pose), 0.03);
+  EXPECT_LT(rotation_error_deg(hall_truth, loose.pose), 0.2);
+  const FrameResult tight = run(hall, hall_truth, PosePrior{hall_prior, 1e-4, 1e-5});
+  EXPECT_LT(translation_error(hall_prior, tight.pose), 0.01) << "a 0.1 mm prior must hold";
+}
+
 TEST(OdometryGlobalInit, FpfhRansacFindsALargeRotation) {
   const test::Scene room = test::room_scene();
   const Pose a = pose_xyz_yaw(-0.4, 0.25, 0.1, -5);

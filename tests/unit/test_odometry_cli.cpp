@@ -84,6 +84,29 @@ TEST(OdometryCli, AnUnreadableScanIsReportedAndTheSessionGoesOn) {
   EXPECT_EQ(eval::read_trajectory(poses, eval::PoseFormat::kKitti).size(), 5u);
 }
 
+// The true poses as a fused prior (--prior with its sigmas) are followed;
+// sigmas without a prior file, or only one of them, are a usage error.
+TEST(OdometryCli, FusedPriorFileIsFollowed) {
+  test::TempDir dir;
+  write_sequence(dir.path(), 4);
+  const std::string poses = dir.file("poses.txt");
+  const std::string common = "odometry " + dir.path().string() +
+                             " --profile spinning --rows 32 --cols 1024 --voxel 0.5 --out " + poses;
+  const auto j = parse_json(test::run_cli(common + " --prior " + dir.file("gt.txt") +
+                                          " --prior-sigma-m 0.05 --prior-sigma-deg 0.5 --json"));
+  EXPECT_EQ(j["failed_frames"], 0);
+  const auto e = parse_json(test::run_cli("eval --gt " + dir.file("gt.txt") + " --est " + poses +
+                                          " --segments 1 --step 1 --json"));
+  EXPECT_LT(e["ate_rmse_m"].get<double>(), 0.03);
+
+  const auto no_file = test::run_cli(common + " --prior-sigma-m 0.05 --prior-sigma-deg 0.5");
+  EXPECT_EQ(no_file.exit_code, 2);
+  EXPECT_NE(no_file.err.find("--prior-sigma-m"), std::string::npos) << no_file.err;
+  EXPECT_EQ(
+      test::run_cli(common + " --prior " + dir.file("gt.txt") + " --prior-sigma-m 0.05").exit_code,
+      2);
+}
+
 TEST(OdometryCli, BadUsageAndMissingInput) {
   test::TempDir dir;
   EXPECT_EQ(
