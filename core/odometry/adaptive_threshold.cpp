@@ -10,7 +10,8 @@ void AdaptiveThreshold::update(const Pose& deviation) {
   const double rotation_error = 2.0 * max_range_ * std::sin(rotation_angle(deviation) / 2.0);
   const double error = translation_norm(deviation) + rotation_error;
   if (!std::isfinite(error) || error <= min_motion_) return;
-  // One frame adds at most the gate it was registered with (3 sigma): a
+  // One frame adds at most 3 sigma (the gate before any floor the caller
+  // puts under sigma): a
   // registration that slid metres off (into a place the map does not hold)
   // would otherwise open the gate so wide that every later scan finds
   // "partners" anywhere and no failure is ever seen again.

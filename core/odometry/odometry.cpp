@@ -530,7 +530,9 @@ void Odometry::register_frame(Prepared& prepared, const Pose& initial,
   IcpResult icp = align_point_to_plane(prepared.source_points, *target, initial, max_distance,
                                        kernel_scale, config_.icp, motion_prior);
   const bool suspect = !icp.valid || icp.inlier_ratio < config_.global_init_below_inlier_ratio;
-  if ((suspect || !accepted(icp)) && config_.global_init_on_failure) {
+  // A caller's fused prior is an outside measurement: no descriptor jump away from it.
+  const bool outside_prior = motion_prior && motion_prior->hold_weak_directions;
+  if ((suspect || !accepted(icp)) && config_.global_init_on_failure && !outside_prior) {
     GlobalInitConfig global;
     global.voxel_m = config_.global_init_voxel_m > 0.0 ? config_.global_init_voxel_m
                                                        : 3.0 * config_.voxel_size_m;
@@ -640,6 +642,11 @@ void Odometry::restart_map(Prepared& prepared, const Pose& pose, FrameResult& ou
   pending_first_.reset();
   update_map(prepared, pose);
   failures_in_a_row_ = 0;
+  // The velocity and the gate were not measured for the failed frames: the
+  // next frame starts from the prediction without fusing it, the gate from
+  // its initial width.
+  last_interval_s_ = 0.0;
+  threshold_.reset();
   out.flags |= kMapRestarted;
   out.error += "; the map starts again from this scan after " +
                std::to_string(config_.restart_map_after_failures) +

@@ -89,6 +89,7 @@ struct OdometryConfig {
   // > 0: a frame updates the map only once the sensor has moved this far
   // (or turned this much) since the last frame that did; the frames between
   // register against an unchanged map, so their errors do not pile up in it.
+  // Set both: with only the distance, turning on the spot adds nothing new.
   double map_update_distance_m = 0.0;
   double map_update_angle_deg = 0.0;
 
@@ -117,7 +118,8 @@ struct OdometryConfig {
   // this inlier ratio (the better of the two results is kept).
   double global_init_below_inlier_ratio = 0.6;
   double global_init_voxel_m = 0.0;  // its voxel; 0: 3 x voxel_size_m
-  // > 0: after this many registrations in a row failed (the sensor was
+  // > 0: after this many registrations in a row failed (rejected scans
+  // neither count nor break the run; the sensor was
   // carried somewhere the map does not reach, the scene changed), the map
   // starts again from the scan at its dead-reckoned pose, so the session
   // does not stay lost. The poses go on from there (flagged map_restarted);
@@ -208,8 +210,9 @@ class Odometry {
   // As above, with the prior's uncertainty: prior.pose (world_T_sensor, the
   // reported convention) is the initial value and, when its sigmas are
   // positive, is fused into every ICP step like the motion prior (in place
-  // of it), so directions the scan barely sees keep the prior while those it
-  // sees well follow the scan. Zero sigmas: the initial value only.
+  // of it), so directions the scan barely sees stay near the prior while
+  // those it sees well follow the scan; no FPFH jump is tried away from it.
+  // Zero sigmas: the initial value only.
   FrameResult register_scan(const PointCloud& scan, const PosePrior& prior);
 
   const OdometryConfig& config() const { return config_; }

@@ -161,8 +161,9 @@ Step solve_constrained(const LinearSystem& system, double threshold,
   }
   if (prior_information && hold_weak && step.weak_directions > 0) {
     // The fused system solved in the well-constrained span only: a weak
-    // direction keeps the value the pose started with (the prior's), since
-    // even a tight prior loses there to the small bias of noisy normals.
+    // direction is not stepped along, so it stays near where the pose
+    // started (the prior), since even a tight prior loses there to the small
+    // bias of noisy normals. (The span is found anew each step, so "near".)
     const int strong = 6 - step.weak_directions;
     if (strong == 0) return step;
     Eigen::Matrix<double, 6, Eigen::Dynamic> span(6, strong);

@@ -74,9 +74,9 @@ struct PosePrior {
   Pose pose = Pose::Identity();  // world_T_sensor
   double translation_sigma_m = 0.0;
   double rotation_sigma_rad = 0.0;
-  // Directions below IcpConfig::degeneracy_threshold keep this pose instead
-  // of the fused optimum (an outside source such as GNSS/INS: the scan has
-  // nothing to say there). Off for the motion prior, which is weighed
+  // Directions below IcpConfig::degeneracy_threshold are not stepped along
+  // (they stay near this pose) instead of moving to the fused optimum (an outside source such as
+  // GNSS/INS: the scan has nothing to say there). Off for the motion prior, which is weighed
   // everywhere.
   bool hold_weak_directions = false;
   bool usable() const { return translation_sigma_m > 0.0 && rotation_sigma_rad > 0.0; }
