@@ -45,6 +45,7 @@
 #include "odometry/odometry.hpp"
 #include "odometry/range_image.hpp"
 #include "odometry/voxel_hash.hpp"
+#include "odometry_settings.hpp"
 
 namespace {
 
@@ -599,68 +600,6 @@ Json sampling_spread_json(const Sequence& s, int turns) {
   return j;
 }
 
-// --set KEY=VALUE overrides of the per-sequence configuration, for sweeps.
-void apply_override(OdometryConfig& c, const std::string& assignment) {
-  const auto eq = assignment.find('=');
-  if (eq == std::string::npos) throw std::runtime_error("--set expects KEY=VALUE");
-  const std::string key = assignment.substr(0, eq);
-  const double v = std::stod(assignment.substr(eq + 1));
-  if (key == "voxel")
-    c.voxel_size_m = v;
-  else if (key == "map_factor")
-    c.map_sample_factor = v;
-  else if (key == "source_factor")
-    c.source_sample_factor = v;
-  else if (key == "points_per_voxel")
-    c.max_points_per_voxel = static_cast<int>(v);
-  else if (key == "max_iterations")
-    c.icp.max_iterations = static_cast<int>(v);
-  else if (key == "kernel")
-    c.icp.kernel = static_cast<waymark::odometry::RobustKernel>(static_cast<int>(v));
-  else if (key == "min_kernel")
-    c.icp.min_kernel_scale_m = v;
-  else if (key == "kernel_mad")
-    c.icp.kernel_mad_factor = v;
-  else if (key == "normal_steps")
-    c.range_normals.steps = static_cast<int>(v);
-  else if (key == "max_curvature")
-    c.range_normals.max_curvature = static_cast<float>(v);
-  else if (key == "knn_radius")
-    c.knn_normals.radius = static_cast<float>(v);
-  else if (key == "initial_threshold")
-    c.initial_threshold_m = v;
-  else if (key == "max_range")
-    c.max_range_m = v;
-  else if (key == "min_range")
-    c.min_range_m = v;
-  else if (key == "degeneracy")
-    c.icp.degeneracy_threshold = v;
-  else if (key == "min_source")
-    c.min_source_points = static_cast<std::size_t>(v);
-  else if (key == "reassociate")
-    c.icp.reassociate_m = v;
-  else if (key == "converged_t")
-    c.icp.converged_translation_m = v;
-  else if (key == "converged_r")
-    c.icp.converged_rotation_rad = v;
-  else if (key == "link_centre")
-    c.range_normals.link_centre = static_cast<float>(v);
-  else if (key == "min_weight")
-    c.range_normals.min_weight = static_cast<float>(v);
-  else if (key == "rows")
-    c.range_image.rows = static_cast<int>(v);
-  else if (key == "deskew")
-    c.deskew.mode = static_cast<waymark::odometry::DeskewMode>(static_cast<int>(v));
-  else if (key == "sweep_fraction")
-    c.deskew.sweep_fraction = v;
-  else if (key == "clockwise")
-    c.deskew.clockwise = v != 0.0;
-  else if (key == "cols")
-    c.range_image.cols = static_cast<int>(v);
-  else
-    throw std::runtime_error("unknown --set key " + key);
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -725,7 +664,7 @@ int main(int argc, char** argv) {
       sequences[name] = j;
       continue;
     }
-    for (const std::string& o : overrides) apply_override(s.config, o);
+    for (const std::string& o : overrides) waymark::bench::apply_odometry_setting(s.config, o);
     j["frames"] = s.scans.size();
     j["points_per_scan"] = s.scans.front().size();
     j["ground_truth"] = s.ground_truth;

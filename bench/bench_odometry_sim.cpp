@@ -32,6 +32,7 @@
 #include "bench_support.hpp"
 #include "eval/metrics.hpp"
 #include "odometry/odometry.hpp"
+#include "odometry_settings.hpp"
 #include "sim/simulator.hpp"
 
 namespace {
@@ -58,7 +59,7 @@ struct Options {
   long peer_frames = 100;
   long first_frame = 0;  // start the run at this frame of the simulation
   double time_limit_s = 0.0;
-  std::vector<std::pair<std::string, std::string>> sets;
+  std::vector<std::string> sets;  // --set KEY=VALUE, bench/odometry_settings.hpp
   bool verbose = false;
   bool trace = false;  // one line per frame on stderr
   // Diagnostic: every scan gets its true pose as the caller's prior, so ICP
@@ -115,10 +116,7 @@ Options parse(int argc, char** argv) {
     else if (arg == "--prior-from-truth")
       o.prior_from_truth = true;
     else if (arg == "--set") {
-      const std::string kv = value();
-      const auto eq = kv.find('=');
-      if (eq == std::string::npos) throw std::runtime_error("--set wants KEY=VALUE");
-      o.sets.emplace_back(kv.substr(0, eq), kv.substr(eq + 1));
+      o.sets.push_back(value());
     } else {
       throw std::runtime_error("unknown argument " + arg);
     }
@@ -138,76 +136,8 @@ OdometryConfig config_for(const Options& o, const waymark::sim::SensorModel& sen
     c.range_image.rows = sensor.rings();
     c.range_image.cols = sensor.columns;
   }
-  for (const auto& [key, text] : o.sets) {
-    const double v = std::stod(text);
-    if (key == "voxel")
-      c.voxel_size_m = v;
-    else if (key == "max_range")
-      c.max_range_m = v;
-    else if (key == "wide_max_range")
-      c.wide_max_range_m = v;
-    else if (key == "min_range")
-      c.min_range_m = v;
-    else if (key == "degeneracy_threshold")
-      c.icp.degeneracy_threshold = v;
-    else if (key == "source_sample_factor")
-      c.source_sample_factor = v;
-    else if (key == "map_sample_factor")
-      c.map_sample_factor = v;
-    else if (key == "max_points_per_voxel")
-      c.max_points_per_voxel = static_cast<int>(v);
-    else if (key == "map_max_age_frames")
-      c.map_max_age_frames = static_cast<int>(v);
-    else if (key == "knn_radius")
-      c.knn_normals.radius = static_cast<float>(v);
-    else if (key == "knn_neighbours")
-      c.knn_normals.neighbours = static_cast<int>(v);
-    else if (key == "knn_max_curvature")
-      c.knn_normals.max_curvature = static_cast<float>(v);
-    else if (key == "map_update_distance")
-      c.map_update_distance_m = v;
-    else if (key == "map_update_angle")
-      c.map_update_angle_deg = v;
-    else if (key == "reassociate_m")
-      c.icp.reassociate_m = v;
-    else if (key == "reassociate_lever_m")
-      c.icp.reassociate_lever_m = v;
-    else if (key == "converged_translation_m")
-      c.icp.converged_translation_m = v;
-    else if (key == "converged_rotation_rad")
-      c.icp.converged_rotation_rad = v;
-    else if (key == "max_iterations")
-      c.icp.max_iterations = static_cast<int>(v);
-    else if (key == "min_kernel_scale_m")
-      c.icp.min_kernel_scale_m = v;
-    else if (key == "min_source_points")
-      c.min_source_points = static_cast<std::size_t>(v);
-    else if (key == "deskew")
-      c.deskew.mode =
-          v != 0.0 ? waymark::odometry::DeskewMode::kAuto : waymark::odometry::DeskewMode::kOff;
-    else if (key == "deskew_reference")
-      c.deskew.reference = v;
-    else if (key == "register_at")
-      c.deskew.register_at = v;
-    else if (key == "max_voxels")
-      c.max_voxels = static_cast<std::size_t>(v);
-    else if (key == "acceleration_sigma")
-      c.prediction_acceleration_sigma = v;
-    else if (key == "angular_acceleration_sigma")
-      c.prediction_angular_acceleration_sigma = v;
-    else if (key == "prior_residual_factor")
-      c.icp.prior_residual_factor = v;
-    else if (key == "prior_min_residual_sigma")
-      c.icp.prior_min_residual_sigma_m = v;
-    else if (key == "min_threshold")
-      c.min_threshold_m = v;
-    else if (key == "initial_threshold")
-      c.initial_threshold_m = v;
-    else if (key == "global_init")
-      c.global_init_on_failure = v != 0.0;
-    else
-      throw std::runtime_error("unknown --set key " + key);
-  }
+  for (const std::string& assignment : o.sets)
+    waymark::bench::apply_odometry_setting(c, assignment);
   return c;
 }
 
