@@ -219,6 +219,12 @@ int run_odometry(const Args& args) {
   std::optional<eval::Trajectory> priors;
   if (const auto prior_path = parser.get("prior")) {
     priors = eval::read_trajectory(*prior_path, eval::PoseFormat::kKitti);
+    // One pose per scan: a shorter or longer file is most likely another sequence's.
+    if (priors->size() != sequence.files.size()) {
+      throw InputError(*prior_path, "has " + std::to_string(priors->size()) + " poses for " +
+                                        std::to_string(sequence.files.size()) +
+                                        " scans; --prior needs one pose per scan");
+    }
   }
   const double prior_sigma_m = parser.get_double("prior-sigma-m", 0.0);
   const double prior_sigma_deg = parser.get_double("prior-sigma-deg", 0.0);
@@ -251,7 +257,7 @@ int run_odometry(const Args& args) {
                 << " has no per-point times matching the scans; not deskewing by time\n";
     }
     std::optional<odometry::PosePrior> prior;
-    if (priors && i < priors->size()) {
+    if (priors) {
       prior = odometry::PosePrior{priors->poses[i], prior_sigma_m,
                                   prior_sigma_deg * std::numbers::pi / 180.0};
     }

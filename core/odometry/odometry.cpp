@@ -172,6 +172,13 @@ struct Odometry::Prepared {
   std::size_t invalid = 0;
   float fov_rad = 0.0f;
   bool can_deskew() const { return !map_timing.fractions.empty(); }
+  // Becomes `other` (a preparation of the same scan with another crop);
+  // `positions` must follow when it pointed into other's own copy.
+  void take(Prepared&& other) {
+    const bool own_copy = other.positions == &other.shifted;
+    *this = std::move(other);
+    if (own_copy) positions = &this->shifted;
+  }
 };
 
 Odometry::Odometry(const OdometryConfig& config)
@@ -375,9 +382,7 @@ void Odometry::register_wide(const PointCloud& scan, const Pose& initial,
   const bool better = !wide_out.failed() &&
                       (!wide_out.has(kDegenerate) || wide_out.information[0] > out.information[0]);
   if (better) out = wide_out;
-  const bool shifted = wide.positions == &wide.shifted;
-  prepared = std::move(wide);
-  if (shifted) prepared.positions = &prepared.shifted;  // it pointed into `wide`
+  prepared.take(std::move(wide));
 }
 
 bool Odometry::prepare(const PointCloud& scan, const Pose& initial, double max_range_m,
@@ -632,9 +637,7 @@ void Odometry::widen_first_frame_if_degenerate(const PointCloud& scan, const Pos
   out.valid_points = wide_out.valid_points;
   out.source_points = wide_out.source_points;
   out.flags |= kWideRange;
-  const bool shifted = wide.positions == &wide.shifted;
-  prepared = std::move(wide);
-  if (shifted) prepared.positions = &prepared.shifted;
+  prepared.take(std::move(wide));
 }
 
 void Odometry::restart_map(Prepared& prepared, const Pose& pose, FrameResult& out) {

@@ -105,6 +105,13 @@ TEST(OdometryCli, FusedPriorFileIsFollowed) {
   EXPECT_EQ(
       test::run_cli(common + " --prior " + dir.file("gt.txt") + " --prior-sigma-m 0.05").exit_code,
       2);
+
+  // A prior file that does not have one pose per scan names itself and both counts.
+  std::ofstream(dir.file("short.txt")) << "1 0 0 0 0 1 0 0 0 0 1 0\n";
+  const auto short_file = test::run_cli(common + " --prior " + dir.file("short.txt"));
+  EXPECT_EQ(short_file.exit_code, 1);
+  EXPECT_NE(short_file.err.find("short.txt"), std::string::npos) << short_file.err;
+  EXPECT_NE(short_file.err.find("1 poses for 4 scans"), std::string::npos) << short_file.err;
 }
 
 TEST(OdometryCli, BadUsageAndMissingInput) {
