@@ -18,10 +18,10 @@
 #include "common/error.hpp"
 #include "geo/geo_frame.hpp"
 #include "map/export.hpp"
+#include "map/tile_builder.hpp"
 #include "map_fixtures.hpp"
 #include "store/sqlite_store.hpp"
 #include "test_support.hpp"
-#include "tiles/tile_builder.hpp"
 #include "tiles/tile_codec.hpp"
 
 namespace waymark::map {
@@ -68,7 +68,7 @@ class MapExport : public ::testing::Test {
       total += k.cloud.size();
       frames.push_back(std::move(k));
     }
-    tiles::TileBuilder(*store, info.id).update();
+    map::TileBuilder(*store, info.id).update();
   }
 
   ExportStats run(ExportFormat format, const std::string& out, ExportFilter filter = {},
@@ -486,8 +486,12 @@ TEST(MapBuildCli, TwoSessionsOfRealScansBecomeKeyframesAndTiles) {
   WAYMARK_SHARED_FILE(kitti, "kitti00/velodyne");
   test::TempDir dir;
   const std::string db = dir.file("map.db");
-  const std::string sequence = kitti.parent_path().string();
-  const auto r = test::run_cli("map build '" + sequence + "' '" + sequence + "' --store '" + db +
+  // Two sessions of the same scans: a session is named after its folder, so
+  // the one sequence is reached through two folders of different names.
+  const std::string first_dir = dir.file("first"), second_dir = dir.file("second");
+  std::filesystem::create_directory_symlink(kitti.parent_path(), first_dir);
+  std::filesystem::create_directory_symlink(kitti.parent_path(), second_dir);
+  const auto r = test::run_cli("map build '" + first_dir + "' '" + second_dir + "' --store '" + db +
                                "' --map kitti --keyframe-voxel 0.2 --json");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const json j = json::parse(r.out);
@@ -510,6 +514,11 @@ TEST(MapBuildCli, TwoSessionsOfRealScansBecomeKeyframesAndTiles) {
   // at 20 cm have few other points within 5 cm of each other.
   const auto tile_points = j["tile_points"].get<std::uint64_t>();
   EXPECT_LE(tile_points, keyframe_points / 2);
+  // One folder twice is one session twice: refused.
+  const auto twice = test::run_cli("map build '" + first_dir + "' '" + first_dir + "' --store '" +
+                                   db + "' --map kitti");
+  EXPECT_EQ(twice.exit_code, 2);
+  EXPECT_NE(twice.err.find("twice"), std::string::npos) << twice.err;
   EXPECT_GT(tile_points, keyframe_points * 2 / 5);
   // Each session's second scan moved forward by about a metre (KITTI at 10 Hz).
   const auto scans = store.list_scans(j["session_ids"][1].get<SessionId>());
