@@ -19,6 +19,7 @@
 #include "cloud/sequence.hpp"
 #include "commands.hpp"
 #include "common/error.hpp"
+#include "eval/trajectory.hpp"
 #include "map/export.hpp"
 #include "mapping/map_builder.hpp"
 #include "odometry/odometry.hpp"
@@ -142,23 +143,6 @@ int run_export(const Args& args) {
   return 0;
 }
 
-void write_pose(std::ostream& out, const Eigen::Isometry3d& pose, double timestamp, bool tum) {
-  char line[512];
-  if (tum) {
-    const Eigen::Quaterniond q(pose.rotation());
-    const Eigen::Vector3d t = pose.translation();
-    std::snprintf(line, sizeof line, "%.9f %.9f %.9f %.9f %.9f %.9f %.9f %.9f\n", timestamp, t.x(),
-                  t.y(), t.z(), q.x(), q.y(), q.z(), q.w());
-  } else {
-    const Eigen::Matrix4d m = pose.matrix();
-    std::snprintf(line, sizeof line,
-                  "%.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e %.9e\n", m(0, 0), m(0, 1),
-                  m(0, 2), m(0, 3), m(1, 0), m(1, 1), m(1, 2), m(1, 3), m(2, 0), m(2, 1), m(2, 2),
-                  m(2, 3));
-  }
-  out << line;
-}
-
 int run_poses(const Args& args) {
   ArgParser parser(
       "map poses",
@@ -190,15 +174,16 @@ int run_poses(const Args& args) {
   mapping::MapBuilder builder(existing_store(parser));
   const map::MapInfo info = find_map(builder, map_name);
   const std::vector<mapping::ScanPoseInMap> poses = builder.scan_poses(info.id, session_id);
-  std::ofstream out(out_path);
-  if (!out) throw InputError(out_path, "cannot create the pose file");
   const Eigen::Isometry3d first_inverse = frame == "first" && !poses.empty()
                                               ? poses.front().pose.inverse()
                                               : Eigen::Isometry3d::Identity();
-  for (const mapping::ScanPoseInMap& p : poses)
-    write_pose(out, first_inverse * p.pose, p.timestamp, format == "tum");
-  out.close();
-  if (!out) throw InputError(out_path, "write failed");
+  eval::Trajectory trajectory;
+  for (const mapping::ScanPoseInMap& p : poses) {
+    trajectory.stamps.push_back(p.timestamp);
+    trajectory.poses.push_back(first_inverse * p.pose);
+  }
+  eval::write_trajectory(out_path, trajectory,
+                         format == "tum" ? eval::PoseFormat::kTum : eval::PoseFormat::kKitti);
 
   Json j;
   j["map"] = info.name;

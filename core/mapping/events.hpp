@@ -7,6 +7,7 @@
 #include <functional>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <utility>
 #include <variant>
 #include <vector>
@@ -24,6 +25,8 @@ struct KeyframeCommitted {
   std::int64_t sequence = 0;  // the scan that became the keyframe
   double timestamp = 0.0;
   Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();  // T_map_keyframe
+  // The odometry edge from the session's previous keyframe, when there is one.
+  std::optional<map::Edge> odometry_edge;
 };
 
 // Map-level work moved keyframes (loop closure, GNSS); the poses are durable.

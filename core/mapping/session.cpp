@@ -165,13 +165,14 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
   keyframe.cloud = keyframe_cloud(scan, options_.keyframe_voxel_m);
   keyframe.gnss = pending_gnss_;
   const map::KeyframeId id = store_->add_keyframe(keyframe);
+  std::optional<map::Edge> edge;
   if (last_keyframe_) {
-    map::Edge edge;
-    edge.from = *last_keyframe_;
-    edge.to = id;
-    edge.from_T_to = last_keyframe_odometry_.inverse() * frame.pose;
-    edge.information = edge_information(frame);
-    store_->add_edge(edge);
+    edge.emplace();
+    edge->from = *last_keyframe_;
+    edge->to = id;
+    edge->from_T_to = last_keyframe_odometry_.inverse() * frame.pose;
+    edge->information = edge_information(frame);
+    edge->id = store_->add_edge(*edge);
   }
   store_->put_scans(info_.id,
                     {{result.sequence, frame.timestamp, id, Eigen::Isometry3d::Identity()}});
@@ -183,8 +184,8 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
   ++keyframes_;
   result.durable = true;
   result.keyframe = id;
-  const KeyframeCommitted event{info_.map,       info_.id,        id,
-                                result.sequence, frame.timestamp, result.pose_map};
+  const KeyframeCommitted event{info_.map,       info_.id,        id,  result.sequence,
+                                frame.timestamp, result.pose_map, edge};
   events_.publish(event);
   worker_.keyframe_committed(event);
 }

@@ -239,12 +239,13 @@ TEST(MapBuild, ResumesAfterSigkillWithNoScanLostOrTwice) {
   const std::size_t frames = io::ScanSequence(drive).size();
   const std::string store_path = dir.file("map.db");
 
+  const std::string child_log = dir.file("build.log");
   const pid_t child = fork();
   ASSERT_GE(child, 0);
   if (child == 0) {
-    const int null = ::open("/dev/null", O_WRONLY);
-    dup2(null, 1);
-    dup2(null, 2);
+    const int log = ::open(child_log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(log, 1);
+    dup2(log, 2);
     execl(WAYMARK_CLI_PATH, WAYMARK_CLI_PATH, "map", "build", drive.c_str(), "--store",
           store_path.c_str(), "--map", "m", static_cast<char*>(nullptr));
     _exit(127);
@@ -272,7 +273,8 @@ TEST(MapBuild, ResumesAfterSigkillWithNoScanLostOrTwice) {
   kill(child, SIGKILL);
   int status = 0;
   waitpid(child, &status, 0);
-  ASSERT_TRUE(WIFSIGNALED(status)) << "the build ended before it was killed";
+  ASSERT_TRUE(WIFSIGNALED(status))
+      << "the build ended before it was killed: " << io::read_file_bytes(child_log);
   ASSERT_GE(durable_at_kill, frames / 3);
   ASSERT_LT(durable_at_kill, frames);
 
