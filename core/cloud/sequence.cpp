@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -23,25 +24,7 @@ bool is_digit(char c) {
 }
 
 std::vector<double> read_sweep_times(const fs::path& path) {
-  std::ifstream in(path);
-  if (!in) throw InputError(path.string(), "cannot open the sweep times");
-  std::vector<double> times;
-  std::string token;
-  while (in >> token) {
-    std::size_t used = 0;
-    double t = 0.0;
-    try {
-      t = std::stod(token, &used);
-    } catch (const std::exception&) {
-      used = 0;
-    }
-    if (used != token.size() || !std::isfinite(t)) {
-      throw InputError(path.string(), "line " + std::to_string(times.size() + 1) + ": '" + token +
-                                          "' is not a time in seconds");
-    }
-    times.push_back(t);
-  }
-  return times;
+  return parse_sweep_times(read_file_bytes(path.string()), path.string());
 }
 
 // The simulator writes sim.json beside its scans; "deskewed": true means the
@@ -87,6 +70,32 @@ void drop_point_times(PointCloud& scan) {
 }
 
 }  // namespace
+
+std::vector<double> parse_sweep_times(std::string_view text, const std::string& source) {
+  std::vector<double> times;
+  std::size_t line = 1;
+  std::size_t i = 0;
+  while (i < text.size()) {
+    const char c = text[i];
+    if (c == '\n') ++line;
+    if (std::isspace(static_cast<unsigned char>(c))) {
+      ++i;
+      continue;
+    }
+    std::size_t end = i;
+    while (end < text.size() && !std::isspace(static_cast<unsigned char>(text[end]))) ++end;
+    const std::string token(text.substr(i, end - i));
+    char* stop = nullptr;
+    const double t = std::strtod(token.c_str(), &stop);
+    if (stop != token.c_str() + token.size() || !std::isfinite(t)) {
+      throw InputError(source, "line " + std::to_string(line) + ": '" + token.substr(0, 40) +
+                                   "' is not a time in seconds");
+    }
+    times.push_back(t);
+    i = end;
+  }
+  return times;
+}
 
 bool natural_less(const std::string& a, const std::string& b) {
   std::size_t i = 0;

@@ -15,6 +15,7 @@
 // deskewed points would make odometry deskew a second time.
 #include <cstddef>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "cloud/point_cloud.hpp"
@@ -55,6 +56,11 @@ class ScanSequence {
   std::string point_times_dir_;  // empty: none
   bool use_point_times_ = true;
 };
+
+// A times.txt: one sweep time (seconds) a line, whitespace separated.
+// Throws InputError naming `source` and the line for anything that is not a
+// finite number.
+std::vector<double> parse_sweep_times(std::string_view text, const std::string& source);
 
 // "scan2" < "scan10": runs of digits compare as numbers.
 bool natural_less(const std::string& a, const std::string& b);

@@ -1,13 +1,16 @@
 // Fuzz target: the pose-file parsers (eval/trajectory.hpp): KITTI and TUM
 // trajectories and the Tr line of a KITTI calib.txt, all read from users'
-// files by `waymark eval`, `odometry --prior` and `simulate --trajectory`.
+// files by `waymark eval`, `odometry --prior` and `simulate --trajectory`;
+// and a sequence's sweep times (times.txt, cloud/sequence.hpp).
 // Contract: a parse either returns poses or throws InputError; what parses
 // is written out again and parses back to as many poses, each a rotation.
+#include <cmath>
 #include <cstdint>
 #include <cstdlib>
 #include <string>
 #include <string_view>
 
+#include "cloud/sequence.hpp"
 #include "common/error.hpp"
 #include "eval/trajectory.hpp"
 
@@ -43,6 +46,14 @@ void parse_calib(std::string_view text) {
   }
 }
 
+void parse_sweep_times(std::string_view text) {
+  try {
+    for (const double t : waymark::io::parse_sweep_times(text, "fuzz"))
+      if (!std::isfinite(t)) std::abort();
+  } catch (const waymark::InputError&) {
+  }
+}
+
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
@@ -50,5 +61,6 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   parse_and_round_trip(text, eval::PoseFormat::kKitti);
   parse_and_round_trip(text, eval::PoseFormat::kTum);
   parse_calib(text);
+  parse_sweep_times(text);
   return 0;
 }

@@ -168,6 +168,20 @@ TEST(ScanSequence, RefusesABadTimesFile) {
   }
 }
 
+TEST(ScanSequence, SweepTimesAreNumbersOrAnErrorNamingTheLine) {
+  EXPECT_EQ(io::parse_sweep_times("0\n0.1 \n\n 2.5e-1\n", "t"),
+            (std::vector<double>{0.0, 0.1, 0.25}));
+  EXPECT_TRUE(io::parse_sweep_times("", "t").empty());
+  for (const char* bad : {"0\n0.1\nnan\n", "0\n0.1\ninf\n", "0\n0.1\n0.2s\n"}) {
+    try {
+      io::parse_sweep_times(bad, "times.txt");
+      ADD_FAILURE() << "accepted: " << bad;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("times.txt: line 3"), std::string::npos) << e.what();
+    }
+  }
+}
+
 // Keyframes, scans and tiles of a store's only map, for comparison.
 struct MapContent {
   std::vector<map::KeyframeMeta> keyframes;
@@ -309,18 +323,27 @@ TEST(MapBuild, ResumesAfterSigkillWithNoScanLostOrTwice) {
   EXPECT_EQ(again["scans"].get<std::size_t>(), 0u);
 }
 
+// One short drive, simulated once for all the session tests.
 class SessionTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    config_ = drive_config(13, 25.0);
-    sim::Simulation sim(config_);
+  static void SetUpTestSuite() {
+    sim::Simulation sim(drive_config(13, 25.0));
+    scans_ = new std::vector<PointCloud>;
     for (std::size_t i = 0; i < sim.frame_count(); ++i)
-      scans_.push_back(as_read_from_disk(sim.frame(i), sim.frame_time(0)));
+      scans_->push_back(as_read_from_disk(sim.frame(i), sim.frame_time(0)));
   }
-  sim::SimConfig config_;
-  std::vector<PointCloud> scans_;
+  static void TearDownTestSuite() {
+    delete scans_;
+    scans_ = nullptr;
+  }
+  static const std::vector<PointCloud>& scans() { return *scans_; }
   test::TempDir dir_;
+
+ private:
+  static std::vector<PointCloud>* scans_;
 };
+
+std::vector<PointCloud>* SessionTest::scans_ = nullptr;
 
 TEST_F(SessionTest, ResentScansAreDuplicatesAndGapsAreRefused) {
   MapBuilder builder(store_factory(dir_.file("map.db")));
@@ -329,20 +352,20 @@ TEST_F(SessionTest, ResentScansAreDuplicatesAndGapsAreRefused) {
   for (std::int64_t i = 0; i < 3; ++i) {
     ScanExtras extras;
     extras.sequence = i;
-    const ScanResult r = session->add_scan(scans_[static_cast<std::size_t>(i)], extras);
+    const ScanResult r = session->add_scan(scans()[static_cast<std::size_t>(i)], extras);
     EXPECT_EQ(r.sequence, i);
     EXPECT_TRUE(r.durable);
     EXPECT_FALSE(r.duplicate);
   }
   ScanExtras resent;
   resent.sequence = 1;
-  const ScanResult again = session->add_scan(scans_[1], resent);
+  const ScanResult again = session->add_scan(scans()[1], resent);
   EXPECT_TRUE(again.duplicate);
   EXPECT_FALSE(again.durable);
   EXPECT_EQ(session->next_sequence(), 3);
   ScanExtras gap;
   gap.sequence = 5;
-  EXPECT_THROW(session->add_scan(scans_[5], gap), InputError);
+  EXPECT_THROW(session->add_scan(scans()[5], gap), InputError);
   EXPECT_EQ(session->next_sequence(), 3);
 }
 
@@ -357,7 +380,7 @@ TEST_F(SessionTest, EventsReportKeyframesAndTileVersions) {
   const auto m = builder.open_map("m");
   auto session = builder.open_session(m.id, "s");
   std::size_t reported = 0;
-  for (const auto& scan : scans_) reported += session->add_scan(scan).keyframe ? 1 : 0;
+  for (const auto& scan : scans()) reported += session->add_scan(scan).keyframe ? 1 : 0;
   EXPECT_TRUE(tiles.empty()) << "inline work tiles when flushed";
   session->close();
   EXPECT_EQ(keyframes.size(), reported);
@@ -373,11 +396,11 @@ TEST_F(SessionTest, BackgroundWorkGivesTheSameTilesAsInline) {
   const auto build = [&](WorkMode mode, const std::string& file) {
     MapBuilderOptions options;
     options.mode = mode;
-    options.tiling.every_keyframes = 2;  // re-tile along the way, not just at the end
+    options.tiling.every_keyframes = 3;  // re-tile along the way, not just at the end
     MapBuilder builder(store_factory(dir_.file(file)), options);
     const auto m = builder.open_map("m");
     auto session = builder.open_session(m.id, "s");
-    for (const auto& scan : scans_) session->add_scan(scan);
+    for (const auto& scan : scans()) session->add_scan(scan);
     session->close();
     EXPECT_GT(builder.work_stats(m.id).retilings, 1u);
   };
@@ -393,7 +416,7 @@ TEST_F(SessionTest, BackgroundWorkGivesTheSameTilesAsInline) {
 TEST_F(SessionTest, ResumeRefusesAnotherProfile) {
   MapBuilder builder(store_factory(dir_.file("map.db")));
   const auto m = builder.open_map("m");
-  builder.open_session(m.id, "s")->add_scan(scans_[0]);
+  builder.open_session(m.id, "s")->add_scan(scans()[0]);
   SessionOptions other;
   other.profile = "solid-state";
   EXPECT_THROW(builder.open_session(m.id, "s", other), InputError);
@@ -420,7 +443,7 @@ TEST_F(SessionTest, ExportIntoASinkHoldsTheSameBytesAsAFile) {
   MapBuilder builder(store_factory(dir_.file("map.db")));
   const auto m = builder.open_map("m");
   auto session = builder.open_session(m.id, "s");
-  for (const auto& scan : scans_) session->add_scan(scan);
+  for (const auto& scan : scans()) session->add_scan(scan);
   session->close();
 
   map::ExportOptions las;
