@@ -22,11 +22,18 @@ list(REMOVE_ITEM WAYMARK_CORE_SOURCES ${WAYMARK_CLOUD_SOURCES} ${WAYMARK_STORE_C
 if(NOT WAYMARK_WITH_POSTGRES)
   list(REMOVE_ITEM WAYMARK_CORE_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/store/postgres_store.cpp)
 endif()
-add_library(waymark_core STATIC ${WAYMARK_CORE_SOURCES})
+file(GLOB WAYMARK_GRAPH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/graph/*.cpp)
+list(REMOVE_ITEM WAYMARK_CORE_SOURCES ${WAYMARK_GRAPH_SOURCES})
+add_library(waymark_graph OBJECT ${WAYMARK_GRAPH_SOURCES})
+target_link_libraries(waymark_graph PRIVATE waymark_cloud waymark_warnings Eigen3::Eigen Ceres::ceres)
+add_library(waymark_core STATIC ${WAYMARK_CORE_SOURCES} $<TARGET_OBJECTS:waymark_graph>)
 target_include_directories(waymark_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(waymark_core
   PUBLIC waymark_cloud waymark_store_codecs Eigen3::Eigen Threads::Threads
   PRIVATE waymark_warnings nlohmann_json::nlohmann_json waymark_geographiclib waymark_pcl)
+# The pose graph solves with Ceres. Only graph/*.cpp sees Ceres' headers and
+# compile flags (an object library folded into core); core links it only.
+target_link_libraries(waymark_core PRIVATE $<LINK_ONLY:Ceres::ceres>)
 # The map store (SQLite) and the tile codec (Draco) stay private to core.
 target_link_libraries(waymark_core PRIVATE SQLite::SQLite3 draco::draco)
 if(WAYMARK_WITH_POSTGRES)

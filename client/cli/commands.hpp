@@ -24,6 +24,7 @@ int run_eval(const Args& args);
 int run_simulate(const Args& args);
 int run_features(const Args& args);
 int run_register(const Args& args);
+int run_compare(const Args& args);
 
 // All commands, in the order `waymark --help` lists them.
 const std::vector<Command>& commands();

@@ -17,13 +17,17 @@ const std::vector<Command>& commands() {
       {"info", "print the size, fields and bounds of a point cloud file", &run_info},
       {"align-aerial", "UAV cloud onto a LiDAR map: scale, rotation, shift", &run_align_aerial},
       {"map", "build maps from scan sequences, export them, write session poses", &run_map},
-      {"tile-encode", "encode a cloud file as Draco map tiles; size, speed, max error", &run_tile_encode},
+      {"tile-encode", "encode a cloud file as Draco map tiles; size, speed, max error",
+       &run_tile_encode},
       {"odometry", "LiDAR odometry over a sequence of scans, one pose per scan", &run_odometry},
       {"eval", "KITTI t_rel/r_rel, ATE and RPE of a trajectory against ground truth", &run_eval},
       {"simulate", "simulate LiDAR scans with ground truth (KITTI layout)", &run_simulate},
       {"features", "LinK3D keypoints of a scan: keypoints, edge points, time", &run_features},
       {"register", "register SOURCE onto TARGET (link3d|bev|icp|gicp|fpfh|auto): T_target_source",
        &run_register},
+      {"compare",
+       "cloud-to-cloud distance of CLOUD to REFERENCE: mean, std, median, p95, histogram",
+       &run_compare},
   };
   return kCommands;
 }

@@ -33,8 +33,10 @@ struct BuildingStyle {
 
 class TileBuilder {
  public:
+  // Randomness comes from (seed, salt, key_tx, key_ty); objects are placed by
+  // the caller (key_tx/key_ty = tx/ty except for repeated blocks).
   TileBuilder(const GroundModel& ground, const Clearance& clearance, std::uint64_t seed,
-              std::uint64_t salt, int tx, int ty, std::vector<Primitive>* out);
+              std::uint64_t salt, int key_tx, int key_ty, std::vector<Primitive>* out);
 
   Rng& rng() { return rng_; }
   const GroundModel& ground() const { return ground_; }
@@ -70,7 +72,7 @@ class TileBuilder {
 // Tile sources behind make_scene().
 std::shared_ptr<const TileSource> make_street_tiles(SceneKind kind, std::uint64_t seed,
                                                     std::shared_ptr<const GroundModel> ground,
-                                                    Clearance clearance);
+                                                    Clearance clearance, bool repeat = false);
 std::shared_ptr<const TileSource> make_indoor_tiles(std::uint64_t seed,
                                                     std::shared_ptr<const GroundModel> ground,
                                                     Clearance clearance);

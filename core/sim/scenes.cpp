@@ -136,6 +136,11 @@ std::unique_ptr<Scene> make_scene(const SceneRequest& request) {
       g.waves = terrain_waves(request.seed, 0.15, &g.base_z);
       break;
   }
+  if (request.repeat_blocks &&
+      (request.kind == SceneKind::kUrban || request.kind == SceneKind::kCampus)) {
+    g.waves.clear();  // flat: every block the same, also in height
+    g.base_z = 0.0;
+  }
   if (real_route && request.kind != SceneKind::kIndoor) {
     g.raster = request.route_terrain;
     g.kerbs = false;
@@ -147,7 +152,8 @@ std::unique_ptr<Scene> make_scene(const SceneRequest& request) {
   switch (request.kind) {
     case SceneKind::kUrban:
     case SceneKind::kCampus:
-      tiles = make_street_tiles(request.kind, request.seed, ground, request.clearance);
+      tiles = make_street_tiles(request.kind, request.seed, ground, request.clearance,
+                                request.repeat_blocks);
       break;
     case SceneKind::kIndoor:
       tiles = make_indoor_tiles(request.seed, ground, request.clearance);

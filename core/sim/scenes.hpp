@@ -51,6 +51,10 @@ struct SceneRequest {
   // A real route (kitti:): the terrain follows it, the grid loses its kerbs
   // and the ground along the path is road.
   std::shared_ptr<const HeightRaster> route_terrain;
+  // urban / campus: every block built from one random stream (tile 0,0's)
+  // on flat terrain, so the blocks are identical (up to the path clearance):
+  // perceptual aliasing for place recognition tests.
+  bool repeat_blocks = false;
 };
 
 std::unique_ptr<Scene> make_scene(const SceneRequest& request);

@@ -111,6 +111,7 @@ Json describe(const Simulation& sim, std::size_t frames) {
   const SimConfig& c = sim.config();
   Json j;
   j["scene"] = c.scene;
+  if (c.repeat_blocks) j["repeat_blocks"] = true;
   j["sensor"] = c.sensor;
   j["trajectory"] = c.trajectory;
   j["seed"] = c.seed;
@@ -151,6 +152,7 @@ Simulation::Simulation(const SimConfig& config)
   SceneRequest request;
   request.kind = kind;
   request.seed = config_.seed;
+  request.repeat_blocks = config_.repeat_blocks;
   request.clearance = clearance_for(plan_.platform, path);
   if (!plan_.kitti_poses.empty()) request.route_terrain = raster_from_route(plan_);
   scene_ = make_scene(request);

@@ -24,6 +24,7 @@ namespace waymark::sim {
 
 struct SimConfig {
   std::string scene = "urban";
+  bool repeat_blocks = false;  // urban/campus: identical blocks on flat ground (SceneRequest)
   std::string sensor = "hdl64";
   std::string trajectory = "loop";
   double length_m = 200.0;

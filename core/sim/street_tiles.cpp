@@ -42,8 +42,12 @@ double yaw_of(const Vec2& v) {
 class StreetTiles : public TileSource {
  public:
   StreetTiles(SceneKind kind, std::uint64_t seed, std::shared_ptr<const GroundModel> ground,
-              Clearance clearance)
-      : kind_(kind), seed_(seed), ground_(std::move(ground)), clearance_(std::move(clearance)) {
+              Clearance clearance, bool repeat)
+      : kind_(kind),
+        seed_(seed),
+        ground_(std::move(ground)),
+        clearance_(std::move(clearance)),
+        repeat_(repeat) {
     const GroundConfig& g = ground_->config();
     pitch_ = g.pitch;
     kerb_ = g.carriageway_half;
@@ -55,7 +59,8 @@ class StreetTiles : public TileSource {
 
   void generate(int tx, int ty, std::vector<Primitive>* out) const override {
     const bool urban = kind_ == SceneKind::kUrban;
-    TileBuilder b(*ground_, clearance_, seed_, urban ? kUrbanSalt : kCampusSalt, tx, ty, out);
+    TileBuilder b(*ground_, clearance_, seed_, urban ? kUrbanSalt : kCampusSalt, repeat_ ? 0 : tx,
+                  repeat_ ? 0 : ty, out);
     const double x0 = tx * pitch_, y0 = ty * pitch_;
     const auto sides = block_sides(x0, y0, pitch_);
     if (urban) {
@@ -226,6 +231,7 @@ class StreetTiles : public TileSource {
   std::uint64_t seed_;
   std::shared_ptr<const GroundModel> ground_;
   Clearance clearance_;
+  bool repeat_ = false;
   double pitch_, kerb_, walk_;
 };
 
@@ -233,8 +239,8 @@ class StreetTiles : public TileSource {
 
 std::shared_ptr<const TileSource> make_street_tiles(SceneKind kind, std::uint64_t seed,
                                                     std::shared_ptr<const GroundModel> ground,
-                                                    Clearance clearance) {
-  return std::make_shared<StreetTiles>(kind, seed, std::move(ground), std::move(clearance));
+                                                    Clearance clearance, bool repeat) {
+  return std::make_shared<StreetTiles>(kind, seed, std::move(ground), std::move(clearance), repeat);
 }
 
 }  // namespace waymark::sim

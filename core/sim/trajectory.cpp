@@ -530,6 +530,12 @@ RoutePlan plan_route(const TrajectoryRequest& request, const RouteLayout& layout
     const double radius = rooms ? 1.0 : channel ? 5.0 : layout.corner_radius;
     raw = kind == "loop" ? plan_loop(layout, request.length_m, lane, radius)
                          : plan_figure8(layout, request.length_m, lane, radius);
+  } else if (kind == "straight" && !rooms) {
+    // One street end to end, never turning: a drive without revisits (the
+    // place tests' "no false loop" run over repeated blocks).
+    plan.platform = channel ? Platform::kBoat : Platform::kVehicle;
+    const double lane = channel ? 2.5 : layout.lane_offset;
+    raw = {Vec2d(0.0, -lane), Vec2d(request.length_m + 1.0, -lane)};
   } else if (kind == "random") {
     plan.platform = Platform::kWalker;
     if (channel) {
@@ -540,8 +546,9 @@ RoutePlan plan_route(const TrajectoryRequest& request, const RouteLayout& layout
       raw = plan_grid_walk(layout, request.length_m, offset, radius, request.seed);
     }
   } else {
-    throw InputError("--trajectory", "unknown trajectory '" + kind +
-                                         "' (expected loop, figure8, random or kitti:POSES)");
+    throw InputError("--trajectory",
+                     "unknown trajectory '" + kind +
+                         "' (expected loop, figure8, random, straight or kitti:POSES)");
   }
   plan.xy = resample(raw, request.length_m);
   plan.speed_mps = request.speed_mps > 0 ? request.speed_mps : dynamics(plan.platform).cruise;
