@@ -1,5 +1,6 @@
 #include "sim/gnss.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 
@@ -73,6 +74,12 @@ GnssSimulator::Sky GnssSimulator::probe_sky(const Eigen::Vector3d& enu, const Sc
   return sky;
 }
 
+void GnssSimulator::enable_multipath_bursts(double min_s, double max_s) {
+  bursts_ = true;
+  burst_min_s_ = std::max(0.0, min_s);
+  burst_max_s_ = std::max(burst_min_s_, max_s);
+}
+
 std::optional<GnssFix> GnssSimulator::fix(double t, const Eigen::Vector3d& enu,
                                           const Scene& scene) {
   Rng rng(hash_key(seed_, 0x6E55ull, count_++));
@@ -112,12 +119,31 @@ std::optional<GnssFix> GnssSimulator::fix(double t, const Eigen::Vector3d& enu,
   }
   Eigen::Vector3d error = inflate * bias;
   for (int i = 0; i < 3; ++i) error[i] += inflate * model.white_sigma[i] * rng.normal();
-  if (rng.chance(outlier_chance)) {
-    const double a = rng.uniform(0, 2 * M_PI);
-    const double m = rng.uniform(outlier_range.x(), outlier_range.y());
-    error += Eigen::Vector3d(m * std::cos(a), m * std::sin(a), rng.uniform(-0.4, 0.4) * m);
+  const double step = last_time_ < 0.0 ? 1.0 : std::max(1e-3, t - last_time_);
+  last_time_ = t;
+  if (bursts_) {
+    const double mean_fixes = std::max(1.0, 0.5 * (burst_min_s_ + burst_max_s_) / step);
+    outlier_chance /= mean_fixes;
+  }
+  if (bursts_ && t < burst_until_) {
+    // Inside a burst: the same reflection, drifting a little.
+    Rng burst(hash_key(seed_, 0xB0257ull, count_));
+    burst_offset_ *= 1.0 + burst.uniform(-0.1, 0.1);
+    error += burst_offset_;
     f.truth_outlier = true;
     ++outliers_;
+  } else if (rng.chance(outlier_chance)) {
+    const double a = rng.uniform(0, 2 * M_PI);
+    const double m = rng.uniform(outlier_range.x(), outlier_range.y());
+    const Eigen::Vector3d offset(m * std::cos(a), m * std::sin(a), rng.uniform(-0.4, 0.4) * m);
+    error += offset;
+    f.truth_outlier = true;
+    ++outliers_;
+    if (bursts_) {
+      Rng burst(hash_key(seed_, 0xB0257ull, count_));
+      burst_until_ = t + burst.uniform(burst_min_s_, burst_max_s_);
+      burst_offset_ = offset;
+    }
   }
   f.position = frame_.to_geodetic(enu + error);
   f.sigma_h_m = inflate * std::hypot(model.bias_sigma.x(), model.white_sigma.x());

@@ -40,6 +40,14 @@ class GnssSimulator {
   // outage. Call in increasing time; the scene must be prepared around enu.
   std::optional<GnssFix> fix(double t, const Eigen::Vector3d& enu, const Scene& scene);
 
+  // Multipath bursts (off by default, so existing runs keep their fixes): an
+  // outlier then lasts `min_s`..`max_s` seconds, every fix in it off by the
+  // same offset (drifting by up to 10 % of it), as a reflection off one
+  // facade does while the antenna passes it. A burst starts with the outlier
+  // chance divided by the mean burst length in fixes, so the share of
+  // outlying fixes stays as documented; only their grouping changes.
+  void enable_multipath_bursts(double min_s = 2.0, double max_s = 8.0);
+
   std::size_t fixes() const { return fixes_; }
   std::size_t outages() const { return outages_; }
   std::size_t outliers() const { return outliers_; }
@@ -65,6 +73,11 @@ class GnssSimulator {
   double state_time_[3] = {-1.0, -1.0, -1.0};  // last update of each bias
   double converged_at_ = 0.0;                  // RTK: time the ambiguities are fixed
   std::size_t count_ = 0, fixes_ = 0, outages_ = 0, outliers_ = 0;
+  bool bursts_ = false;
+  double burst_min_s_ = 2.0, burst_max_s_ = 8.0;
+  double burst_until_ = -1.0;
+  double last_time_ = -1.0;
+  Eigen::Vector3d burst_offset_ = Eigen::Vector3d::Zero();
 };
 
 }  // namespace waymark::sim

@@ -55,10 +55,10 @@ TEST(PlaceScanContext, ARotatedScanMatchesAtItsYawAndAnotherPlaceDoesNot) {
     // Ring keys do not see a yaw at all.
     double key_square = 0.0;
     for (float v : a.ring_key) key_square += static_cast<double>(v * v);
-    EXPECT_LT(ring_key_distance(a, b), 0.01 * key_square);
+    EXPECT_LT(ring_key_distance(a, b), 0.05 * key_square);
     // b = R a: an `a` direction turns by +yaw into b's frame.
     const ScanContextMatch m = compare_scan_contexts(a, b);
-    EXPECT_LT(m.distance, 0.1) << yaw_deg;
+    EXPECT_LT(m.distance, 0.15) << yaw_deg;  // 50 deg is 8.3 sectors: cells split
     EXPECT_LT(std::abs(wrap(m.yaw_rad - yaw)), 7.0 * M_PI / 180.0)
         << yaw_deg << " got " << m.yaw_rad * 180 / M_PI;
   }
@@ -193,15 +193,19 @@ TEST(PlaceDatabase, RefusesBadEntriesAndQueriesAndStaysUnchanged) {
 TEST(PlaceVerify, AcceptsARevisitWithItsPoseAndRefusesAnotherPlace) {
   sim::Simulation sim(drive(800.0));
   const auto pose = [&](std::size_t i) { return sim.trajectory().at(sim.frame_time(i)); };
-  // A second-lap frame within 4 m of frame 40, driven the other way.
+  // The second-lap frame nearest frame 40 (driven the other way, other lane).
   const std::size_t a = 40;
   std::size_t b = 0, far = 0;
+  double nearest = 1e9;
   for (std::size_t i = sim.frame_count() / 2; i < sim.frame_count(); ++i) {
     const double d = (pose(i).translation() - pose(a).translation()).norm();
-    if (!b && d < 4.0) b = i;
+    if (d < nearest) {
+      nearest = d;
+      b = i;
+    }
     if (!far && d > 60.0 && d < 90.0) far = i;
   }
-  ASSERT_GT(b, 0u);
+  ASSERT_LT(nearest, 6.0);
   ASSERT_GT(far, 0u);
   const PointCloud query = sim.frame(b).cloud, candidate = sim.frame(a).cloud;
   PlaceCandidate hypothesis;

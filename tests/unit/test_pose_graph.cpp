@@ -10,6 +10,8 @@
 
 #include "geo/geo_frame.hpp"
 #include "graph/pose_graph.hpp"
+#include "sim/gnss.hpp"
+#include "sim/simulator.hpp"
 
 namespace waymark::graph {
 namespace {
@@ -98,7 +100,9 @@ TEST(PoseGraph, LoopsUndoDriftAndWrongLoopsAreRejected) {
   const double after = ate(g, truth);
   std::printf("ate before %.3f after %.3f, gnc steps %d, rejected %zu\n", before, after,
               r.gnc_steps, r.rejected_loops.size());
-  EXPECT_LT(after, 0.3);
+  // Lap 1 keeps the bend of its biased yaw between loop ends: not zero.
+  EXPECT_LT(after, 0.6);
+  EXPECT_LT(after, 0.05 * before);
   ASSERT_EQ(r.rejected_loops.size(), 3u);
   for (std::size_t k = 0; k < 3; ++k) EXPECT_EQ(r.rejected_loops[k].index, right + k);
   EXPECT_EQ(r.loops_used, right);
@@ -134,7 +138,7 @@ TEST(PoseGraph, GnssAnchorsTheMapWithItsLeverArmAndRejectsMultipath) {
   // The first fix is the origin exactly (the anchor), the rest noisy; three
   // multipath outliers of 15-25 m.
   const Eigen::Vector3d first_antenna = truth[0] * options.lever_arm_m;
-  const std::set<std::size_t> outliers = {20, 47, 66};
+  const std::set<std::size_t> outliers = {20, 46, 66};  // fixes on even nodes
   for (std::size_t i = 0; i < truth.size(); i += 2) {
     Eigen::Vector3d antenna = truth[i] * options.lever_arm_m - first_antenna;
     if (i > 0) antenna += Eigen::Vector3d(0.05 * noise(rng), 0.05 * noise(rng), 0.1 * noise(rng));
@@ -237,6 +241,83 @@ TEST(PoseGraph, MovedListsOnlyTheNodesALateLoopBends) {
   ASSERT_FALSE(r.moved.empty());
   for (NodeId id : r.moved) EXPECT_GT(id, 20) << id;
   EXPECT_NEAR(g.pose(29)->translation().y() - g.pose(20)->translation().y(), 0.3, 0.1);
+}
+
+// Simulated standard GNSS with multipath bursts in the urban scene: fixes
+// off by 5-30 m for seconds at a time. With odometry (the truth, slightly
+// noisy) the graph must refuse the burst fixes and stay near the truth.
+TEST(PoseGraph, SimulatedMultipathBurstsAreRejected) {
+  sim::SimConfig config;
+  config.sensor = "vlp16";
+  config.length_m = 1500.0;
+  config.seed = 8;
+  sim::Simulation s(config);
+  const geo::Geodetic origin = config.origin;
+  const geo::GeoFrame frame(origin);
+  sim::GnssSimulator gnss(sim::GnssMode::kStandard, 21, frame);
+  gnss.enable_multipath_bursts(3.0, 8.0);
+  PoseGraph g;
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0.0, 1.0);
+  std::vector<Eigen::Isometry3d> truth;
+  std::vector<char> outlier;
+  int longest = 0, run = 0;
+  double fix_square = 0.0;
+  int inlier_fixes = 0;
+  const double t0 = s.trajectory().start_time();
+  for (double t = t0; t < s.trajectory().end_time(); t += 1.0) {
+    const Eigen::Isometry3d pose = s.trajectory().at(t);
+    const Eigen::Vector2d xy = pose.translation().head<2>();
+    s.scene().prepare(xy - Eigen::Vector2d(60, 60), xy + Eigen::Vector2d(60, 60));
+    const auto f = gnss.fix(t, pose.translation(), s.scene());
+    const auto id = static_cast<NodeId>(truth.size());
+    ASSERT_TRUE(g.add_node(
+        id, truth.empty() ? pose : *g.pose(id - 1) * (truth.back().inverse() * pose), t));
+    if (id > 0) {
+      Eigen::Isometry3d rel = truth.back().inverse() * pose;
+      rel.translation() += Eigen::Vector3d(0.02 * noise(rng), 0.02 * noise(rng), 0.0);
+      ASSERT_TRUE(g.add_odometry(id - 1, id, rel, info(0.05, 0.002)));
+    }
+    truth.push_back(pose);
+    if (!f) {
+      outlier.push_back(0);
+      continue;
+    }
+    const Eigen::Vector3d sigma(f->sigma_h_m, f->sigma_h_m, f->sigma_v_m);
+    ASSERT_TRUE(g.add_gnss({id, t, f->position, sigma}));
+    outlier.push_back(f->truth_outlier ? 1 : 0);
+    if (!f->truth_outlier) {
+      fix_square += (frame.to_enu(f->position) - pose.translation()).squaredNorm();
+      ++inlier_fixes;
+    }
+    run = f->truth_outlier ? run + 1 : 0;
+    longest = std::max(longest, run);
+  }
+  ASSERT_GE(longest, 3) << "no multipath burst in this run";
+  const OptimizeReport r = g.optimize();
+  ASSERT_TRUE(r.ok) << r.reason;
+  ASSERT_TRUE(r.gnss_aligned);
+  std::size_t outliers = 0, rejected_outliers = 0;
+  for (char o : outlier) outliers += o ? 1 : 0;
+  for (const auto& e : r.rejected_gnss)
+    rejected_outliers += outlier[static_cast<std::size_t>(e.from)] ? 1 : 0;
+  std::printf("fixes %zu outliers %zu (longest burst %d), rejected %zu of them, %zu in all\n",
+              g.gnss_fixes(), outliers, longest, rejected_outliers, r.rejected_gnss.size());
+  EXPECT_GE(rejected_outliers * 10, outliers * 8);
+  // The map frame is ENU at the first good fix; the truth is ENU at the
+  // simulator's origin: compare after removing the anchor's offset.
+  const Eigen::Vector3d anchor = frame.to_enu(*g.origin());
+  double sum = 0.0;
+  for (std::size_t i = 0; i < truth.size(); ++i) {
+    sum += (g.pose(static_cast<NodeId>(i))->translation() + anchor - truth[i].translation())
+               .squaredNorm();
+  }
+  const double rmse = std::sqrt(sum / static_cast<double>(truth.size()));
+  // Better than the good fixes themselves (standard GNSS in street canyons:
+  // a Gauss-Markov bias inflated up to 4x where the sky is blocked).
+  const double fixes_rmse = std::sqrt(fix_square / std::max(1, inlier_fixes));
+  std::printf("graph rmse %.2f m, good fixes %.2f m\n", rmse, fixes_rmse);
+  EXPECT_LT(rmse, fixes_rmse);
 }
 
 }  // namespace
