@@ -4,6 +4,7 @@
 //   bench_place [--seed N] [--length-m L] [--sensor S] [--spacing-m M]
 //               [--db-size N] [--timing-queries N] [--verify-top K]
 //               [--odometry-seed N] [--repeat-length-m L] [--repeat-spacing-m M]
+//               [--peer-max N]
 //
 // Sections:
 //   drive        the simulated keyframes (urban `loop`: laps round a block,
@@ -186,6 +187,8 @@ int main(int argc, char** argv) {
   const int db_size = std::stoi(arg(argc, argv, "db-size", "10000"));
   const int timing_queries = std::stoi(arg(argc, argv, "timing-queries", "300"));
   const int verify_top = std::stoi(arg(argc, argv, "verify-top", "2"));
+  // PCL point-to-point ICP on whole scans costs seconds a pair: a sample.
+  const int peer_max = std::stoi(arg(argc, argv, "peer-max", "15"));
   const auto odometry_seed =
       static_cast<std::uint32_t>(std::stoul(arg(argc, argv, "odometry-seed", "2")));
   const double repeat_length_m = std::stod(arg(argc, argv, "repeat-length-m", "2000"));
@@ -205,6 +208,7 @@ int main(int argc, char** argv) {
   settings["db_size"] = db_size;
   settings["timing_queries"] = timing_queries;
   settings["verify_top"] = verify_top;
+  settings["peer_max"] = peer_max;
   settings["odometry_seed"] = odometry_seed;
   settings["lateral_shifts_m"] = lateral;
   settings["revisit_m"] = kRevisitM;
@@ -324,9 +328,9 @@ int main(int argc, char** argv) {
       break;
     }
     revisit_found += found ? 1 : 0;
-    // Peer on the first scan-context candidate.
+    // Peer on the first scan-context candidate (every few queries).
     for (const auto& c : merged[i]) {
-      if (!c.has_yaw) continue;
+      if (!c.has_yaw || peer_tried >= peer_max || i % 4 != 0) continue;
       waymark::registration::RegisterOptions reg;
       reg.method = waymark::registration::Method::kIcp;
       Eigen::Matrix4d guess = Eigen::Matrix4d::Identity();
