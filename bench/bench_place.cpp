@@ -181,18 +181,18 @@ struct Loop {
 
 int main(int argc, char** argv) {
   const auto seed = static_cast<std::uint64_t>(std::stoull(arg(argc, argv, "seed", "1")));
-  const double length_m = std::stod(arg(argc, argv, "length-m", "1600"));
+  const double length_m = std::stod(arg(argc, argv, "length-m", "1200"));
   const std::string sensor = arg(argc, argv, "sensor", "hdl32");
-  const double spacing_m = std::stod(arg(argc, argv, "spacing-m", "5"));
+  const double spacing_m = std::stod(arg(argc, argv, "spacing-m", "6"));
   const int db_size = std::stoi(arg(argc, argv, "db-size", "10000"));
   const int timing_queries = std::stoi(arg(argc, argv, "timing-queries", "300"));
-  const int verify_top = std::stoi(arg(argc, argv, "verify-top", "2"));
+  const int verify_top = std::stoi(arg(argc, argv, "verify-top", "1"));
   // PCL point-to-point ICP on whole scans costs seconds a pair: a sample.
   const int peer_max = std::stoi(arg(argc, argv, "peer-max", "15"));
   const auto odometry_seed =
       static_cast<std::uint32_t>(std::stoul(arg(argc, argv, "odometry-seed", "2")));
   const double repeat_length_m = std::stod(arg(argc, argv, "repeat-length-m", "2000"));
-  const double repeat_spacing_m = std::stod(arg(argc, argv, "repeat-spacing-m", "10"));
+  const double repeat_spacing_m = std::stod(arg(argc, argv, "repeat-spacing-m", "20"));
   const std::vector<double> lateral = {-3.2, 3.2};
   constexpr double kRevisitM = 5.0, kRightM = 8.0;
 
@@ -307,6 +307,7 @@ int main(int argc, char** argv) {
   int verified = 0, accepted_right = 0, accepted_wrong = 0, revisit_found = 0;
   int peer_tried = 0, peer_right = 0, peer_wrong = 0;
   std::vector<double> verify_ms, peer_ms;
+  Json wrong_errors = Json::array();  // [m, deg, distance apart m] of accepted wrong loops
   for (std::size_t i = 0; i < n; ++i) {
     bool found = false;
     int tried = 0;
@@ -323,6 +324,11 @@ int main(int argc, char** argv) {
       const bool ok =
           err.translation().norm() < 0.5 && std::abs(yaw_of(err.linear())) < 2.0 * M_PI / 180.0;
       (ok ? accepted_right : accepted_wrong)++;
+      if (!ok) {
+        wrong_errors.push_back(
+            {err.translation().norm(), std::abs(yaw_of(err.linear())) * 180.0 / M_PI,
+             (k.poses[j].translation() - k.poses[i].translation()).norm()});
+      }
       loops.push_back({j, i, v.T_candidate_query, v.information, ok});
       if (ok && is_revisit[i]) found = true;
       break;
@@ -358,6 +364,7 @@ int main(int argc, char** argv) {
     v["verifications"] = verified;
     v["accepted_right"] = accepted_right;
     v["accepted_wrong"] = accepted_wrong;
+    v["accepted_wrong_errors_m_deg_apart_m"] = wrong_errors;
     v["precision"] = accepted_right + accepted_wrong
                          ? static_cast<double>(accepted_right) / (accepted_right + accepted_wrong)
                          : 0.0;
