@@ -325,9 +325,9 @@ int main(int argc, char** argv) {
           err.translation().norm() < 0.5 && std::abs(yaw_of(err.linear())) < 2.0 * M_PI / 180.0;
       (ok ? accepted_right : accepted_wrong)++;
       if (!ok) {
-        wrong_errors.push_back(
-            {err.translation().norm(), std::abs(yaw_of(err.linear())) * 180.0 / M_PI,
-             (k.poses[j].translation() - k.poses[i].translation()).norm()});
+        wrong_errors.push_back({err.translation().norm(),
+                                std::abs(yaw_of(err.linear())) * 180.0 / M_PI,
+                                (k.poses[j].translation() - k.poses[i].translation()).norm()});
       }
       loops.push_back({j, i, v.T_candidate_query, v.information, ok});
       if (ok && is_revisit[i]) found = true;
@@ -507,7 +507,7 @@ int main(int argc, char** argv) {
   // Repeated identical blocks, straight drive: every candidate is false.
   if (repeat_length_m > 0) {
     sim::SimConfig rc = config;
-    rc.repeat_blocks = true;
+    rc.repeat_blocks = arg(argc, argv, "repeat-blocks", "1") != "0";
     rc.trajectory = "straight";
     rc.length_m = repeat_length_m;
     const Keyframes r = simulate(rc, repeat_spacing_m);
@@ -549,6 +549,7 @@ int main(int argc, char** argv) {
     }
     const graph::OptimizeReport gr = g.optimize();
     Json j;
+    j["repeat_blocks"] = rc.repeat_blocks;
     j["keyframes"] = r.clouds.size();
     j["travelled_m"] = r.travelled_m;
     j["queries_with_candidate"] = candidates;
