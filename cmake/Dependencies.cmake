@@ -6,6 +6,8 @@ find_package(SQLite3 REQUIRED)
 if(WAYMARK_WITH_POSTGRES)
   find_package(PostgreSQL REQUIRED)  # libpq-dev
 endif()
+# Ceres: the pose graph's solver (core/graph only; see core/CMakeLists.txt).
+find_package(Ceres REQUIRED)
 find_package(draco REQUIRED)
 
 # PCL: only the components we use, and never VTK (it drags in a GUI stack).

@@ -16,11 +16,13 @@
 #include <sstream>
 
 #include "args.hpp"
+#include "cloud/io.hpp"
 #include "cloud/sequence.hpp"
 #include "commands.hpp"
 #include "common/error.hpp"
 #include "eval/trajectory.hpp"
 #include "map/export.hpp"
+#include "mapping/loop_closure.hpp"
 #include "mapping/map_builder.hpp"
 #include "odometry/odometry.hpp"
 #include "output.hpp"
@@ -256,6 +258,10 @@ int run_build(const Args& args) {
               "tiles of a new map keep one point per voxel of this size across keyframes (m; 0: "
               "every keyframe point)",
               "0.05")
+      .option("loops",
+              "on: place recognition closes loops across all sessions of the map and the pose "
+              "graph moves keyframes; off: odometry only",
+              "on")
       .positionals(1, 1000, "INPUT...");
   parser.parse(args);
   if (parser.help_requested()) {
@@ -285,7 +291,17 @@ int run_build(const Args& args) {
   mapping::SessionOptions options;
   options.profile = profile;
   options.keyframe_voxel_m = keyframe_voxel;
-  mapping::MapBuilder builder(mapping::store_factory(parser.require("store")));
+  const std::string loops = *parser.get("loops");
+  if (loops != "on" && loops != "off") throw UsageError("--loops is on or off");
+  mapping::MapBuilderOptions builder_options;
+  if (loops == "on") {
+    builder_options.stages = [](map::MapId map) {
+      std::vector<std::unique_ptr<mapping::KeyframeStage>> stages;
+      stages.push_back(std::make_unique<mapping::LoopClosureStage>(map));
+      return stages;
+    };
+  }
+  mapping::MapBuilder builder(mapping::store_factory(parser.require("store")), builder_options);
   const map::MapInfo info = builder.open_map(map_name, tiling);
   Json session_ids = Json::array();
   Json per_session = Json::array();
@@ -333,12 +349,71 @@ int run_build(const Args& args) {
   return 0;
 }
 
+Json transform_json(const Eigen::Isometry3d& pose) {
+  Json t = Json::array();
+  for (int k = 0; k < 16; ++k) t.push_back(pose.matrix()(k / 4, k % 4));
+  return t;
+}
+
+int run_query(const Args& args) {
+  ArgParser parser("map query", "--store FILE --map NAME SCAN [--top K] [--json]");
+  parser.flag("json", "print one JSON object on stdout")
+      .option("store", "the map store (a file, or sqlite:FILE)")
+      .option("map", "name of the map")
+      .option("top", "at most this many verified matches", "5")
+      .positionals(1, 1, "SCAN");
+  parser.parse(args);
+  if (parser.help_requested()) {
+    std::cout << parser.usage();
+    return 0;
+  }
+  const long top = parser.get_int("top", 5);
+  if (top < 1) throw UsageError("--top must be 1 or more");
+  const std::string map_name = parser.require("map");
+  const std::string scan_path = parser.positional()[0];
+  const auto start = std::chrono::steady_clock::now();
+  mapping::MapBuilder builder(existing_store(parser));
+  const map::MapInfo info = find_map(builder, map_name);
+  const PointCloud scan = io::read_cloud(scan_path).cloud;
+  const auto matches = builder.query_place(info.id, scan, static_cast<int>(top));
+  Json list = Json::array();
+  for (const mapping::PlaceMatch& m : matches) {
+    list.push_back({{"session", m.session},
+                    {"keyframe", m.keyframe},
+                    {"score", m.score},
+                    {"fitness", m.fitness},
+                    {"rmse_m", m.rmse_m},
+                    {"method", m.method},
+                    {"transform", transform_json(m.T_map_scan)}});
+  }
+  Json j;
+  j["map"] = info.name;
+  j["scan"] = scan_path;
+  j["matches"] = list;
+  j["ms"] =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  if (parser.has("json")) {
+    print_json(j);
+  } else if (matches.empty()) {
+    std::printf("no place of map '%s' verifies for %s\n", info.name.c_str(), scan_path.c_str());
+  } else {
+    for (const auto& m : matches) {
+      const Eigen::Vector3d t = m.T_map_scan.translation();
+      std::printf("session %lld keyframe %lld: score %.3f fitness %.3f at (%.2f, %.2f, %.2f)\n",
+                  static_cast<long long>(m.session), static_cast<long long>(m.keyframe), m.score,
+                  m.fitness, t.x(), t.y(), t.z());
+    }
+  }
+  return 0;
+}
+
 }  // namespace
 
 int run_map(const Args& args) {
   const std::string usage =
-      "usage: waymark map build|export|poses ...\n"
+      "usage: waymark map build|query|export|poses ...\n"
       "  build   odometry over sequences into keyframes and tiles (waymark map build --help)\n"
+      "  query   where in the map a scan was taken (waymark map query --help)\n"
       "  export  write a map as las, ply, pcd, drc tiles or 3dtiles (waymark map export --help)\n"
       "  poses   write the optimised poses of a session's scans (waymark map poses --help)\n";
   if (args.empty() || args[0] == "--help" || args[0] == "-h") {
@@ -348,6 +423,7 @@ int run_map(const Args& args) {
   const Args rest(args.begin() + 1, args.end());
   if (args[0] == "build") return run_build(rest);
   if (args[0] == "export") return run_export(rest);
+  if (args[0] == "query") return run_query(rest);
   if (args[0] == "poses") return run_poses(rest);
   throw UsageError("unknown map subcommand '" + args[0] + "'");
 }

@@ -120,6 +120,14 @@ std::vector<ScanPoseInMap> MapBuilder::scan_poses(map::MapId map, map::SessionId
   return poses;
 }
 
+std::vector<PlaceMatch> MapBuilder::query_place(map::MapId map, const PointCloud& scan, int top_k) {
+  const std::lock_guard lock(mutex_);
+  store_->get_map(map);  // an unknown map is an error naming the store
+  auto& index = places_[map];
+  if (!index) index = std::make_unique<PlaceIndex>(map);
+  return index->query(*store_, scan, top_k);
+}
+
 void MapBuilder::flush(map::MapId map) {
   worker(map).flush();
 }

@@ -33,6 +33,7 @@
 #include "map/tile_builder.hpp"
 #include "mapping/events.hpp"
 #include "mapping/map_work.hpp"
+#include "mapping/place_index.hpp"
 #include "mapping/session.hpp"
 
 namespace waymark::mapping {
@@ -91,6 +92,10 @@ class MapBuilder {
 
   std::size_t keyframe_count(map::MapId map, map::SessionId session);
 
+  // Where in the map `scan` was taken (re-localisation): verified matches,
+  // best first, each with T_map_scan; empty when nothing verifies.
+  std::vector<PlaceMatch> query_place(map::MapId map, const PointCloud& scan, int top_k = 5);
+
   // Waits for the map's queued work and re-tiles what is dirty.
   void flush(map::MapId map);
   MapWorkStats work_stats(map::MapId map);
@@ -111,6 +116,7 @@ class MapBuilder {
   std::mutex mutex_;  // guards store_ and workers_
   std::unique_ptr<map::MapStore> store_;
   std::map<map::MapId, std::unique_ptr<MapWorker>> workers_;
+  std::map<map::MapId, std::unique_ptr<PlaceIndex>> places_;
 };
 
 }  // namespace waymark::mapping

@@ -129,6 +129,40 @@ TEST(MapBuild, PosesAreAsGoodAsOdometry) {
   EXPECT_LE(mapped.ate_m, 1.1 * odometry.ate_m + 1e-3);
 }
 
+TEST(MapQuery, FindsWhereAScanOfTheDriveWasTakenAndNothingForAnotherPlace) {
+  test::TempDir dir;
+  const std::string drive = simulate(dir, "drive", drive_config(17, 60.0));
+  const std::string store = dir.file("map.db");
+  run_json("map build '" + drive + "' --store '" + store + "' --map m");
+  const auto truth = read_kitti(drive + "/poses.txt");
+  const std::size_t k = truth.size() / 2;
+  char name[32];
+  std::snprintf(name, sizeof name, "/velodyne/%06zu.bin", k);
+  const json found = run_json("map query --store '" + store + "' --map m '" + drive + name + "'");
+  ASSERT_FALSE(found["matches"].empty()) << found.dump();
+  const json& best = found["matches"][0];
+  Eigen::Matrix4d T;
+  for (int i = 0; i < 16; ++i) T(i / 4, i % 4) = best["transform"][i].get<double>();
+  const Eigen::Vector3d error = T.block<3, 1>(0, 3) - truth.poses[k].translation();
+  EXPECT_LT(error.norm(), 0.3) << "T_map_scan off the drive's truth";
+  EXPECT_GT(best["fitness"].get<double>(), 0.3);
+
+  sim::SimConfig indoor;
+  indoor.scene = "indoor";
+  indoor.sensor = "os0";
+  indoor.trajectory = "loop";
+  indoor.length_m = 5.0;
+  indoor.max_frames = 1;
+  const std::string room = simulate(dir, "room", indoor);
+  const json none =
+      run_json("map query --store '" + store + "' --map m '" + room + "/velodyne/000000.bin'");
+  EXPECT_TRUE(none["matches"].empty()) << none.dump();
+  EXPECT_EQ(test::run_cli("map query --store '" + store + "' --map nowhere '" + room +
+                          "/velodyne/000000.bin'")
+                .exit_code,
+            1);
+}
+
 TEST(ScanSequence, DeskewedDriveCarriesNoPointTimes) {
   test::TempDir dir;
   sim::SimConfig config = drive_config(5, 10.0);

@@ -1,0 +1,195 @@
+#include "mapping/loop_closure.hpp"
+
+#include <algorithm>
+#include <utility>
+
+namespace waymark::mapping {
+
+LoopClosureStage::LoopClosureStage(map::MapId map, const LoopClosureOptions& options)
+    : map_(map),
+      options_(options),
+      places_(options.place, options.context),
+      graph_(options.graph) {}
+
+LoopClosureStage::~LoopClosureStage() = default;
+
+map::SessionId LoopClosureStage::component(map::SessionId session) const {
+  auto it = joined_.find(session);
+  if (it == joined_.end()) return session;
+  map::SessionId root = it->second;
+  while (true) {
+    const auto next = joined_.find(root);
+    if (next == joined_.end() || next->second == root) break;
+    root = next->second;
+  }
+  joined_[session] = root;  // path compression
+  return root;
+}
+
+void LoopClosureStage::join(map::SessionId a, map::SessionId b) {
+  const map::SessionId ra = component(a), rb = component(b);
+  if (ra != rb) joined_[std::max(ra, rb)] = std::min(ra, rb);
+}
+
+void LoopClosureStage::add_keyframe(const map::Keyframe& keyframe,
+                                    const std::optional<map::Edge>& odometry) {
+  Node node{keyframe.session, 0.0};
+  if (const auto last = last_of_session_.find(keyframe.session); last != last_of_session_.end()) {
+    const auto previous = graph_.pose(last->second);
+    if (previous) {
+      node.travelled_m = nodes_[last->second].travelled_m +
+                         (keyframe.pose.translation() - previous->translation()).norm();
+    }
+  }
+  // A new node starts where its odometry edge puts it from the predecessor's
+  // optimised pose: its stored pose is still the drifted one when the
+  // optimiser moved the predecessor since.
+  Eigen::Isometry3d initial = keyframe.pose;
+  if (odometry) {
+    if (const auto from = graph_.pose(odometry->from)) initial = *from * odometry->from_T_to;
+  }
+  graph_.add_node(keyframe.id, initial, keyframe.timestamp, keyframe.session);
+  if (odometry)
+    graph_.add_odometry(odometry->from, odometry->to, odometry->from_T_to, odometry->information);
+  for (const map::GnssFix& fix : keyframe.gnss) {
+    graph_.add_gnss({keyframe.id, fix.time, fix.position, fix.sigma_enu_m});
+  }
+  nodes_[keyframe.id] = node;
+  stored_[keyframe.id] = keyframe.pose;
+  last_of_session_[keyframe.session] = keyframe.id;
+  session_length_m_[keyframe.session] = node.travelled_m;
+
+  place::PlaceEntry entry;
+  entry.id = keyframe.id;
+  entry.session = keyframe.session;
+  entry.time = keyframe.timestamp;
+  entry.context = place::make_scan_context(keyframe.cloud, options_.context);
+  places_.add(entry);
+}
+
+// The map as stored (a resumed session, another session of an existing map):
+// its keyframes join the database and the graph with the stored edges.
+void LoopClosureStage::load_map(map::MapStore& store, map::KeyframeId except) {
+  loaded_ = true;
+  std::map<map::KeyframeId, map::Edge> odometry_into;
+  std::vector<map::Edge> loops;
+  for (const map::Edge& e : store.list_edges(map_)) {
+    if (e.kind == map::EdgeKind::kOdometry) {
+      odometry_into[e.to] = e;
+    } else {
+      loops.push_back(e);
+    }
+  }
+  for (const map::KeyframeMeta& meta : store.list_keyframes(map_)) {
+    if (meta.id == except) continue;
+    const auto edge = odometry_into.find(meta.id);
+    add_keyframe(store.get_keyframe(meta.id),
+                 edge == odometry_into.end() ? std::nullopt : std::optional(edge->second));
+  }
+  for (const map::Edge& loop : loops) {
+    if (graph_.add_loop(loop.from, loop.to, loop.from_T_to, loop.information)) {
+      loop_edges_.push_back(loop.id);
+      join(nodes_[loop.from].session, nodes_[loop.to].session);
+    }
+  }
+}
+
+bool LoopClosureStage::gate(map::KeyframeId query, map::KeyframeId candidate,
+                            const Eigen::Matrix4d& T_candidate_query) const {
+  const Node& q = nodes_.at(query);
+  const Node& c = nodes_.at(candidate);
+  if (component(q.session) != component(c.session)) return true;  // re-localisation
+  const double travelled = q.session == c.session ? std::abs(q.travelled_m - c.travelled_m)
+                                                  : std::min(session_length_m_.at(q.session),
+                                                             session_length_m_.at(c.session));
+  const auto map_T_query = graph_.pose(query);
+  const auto map_T_candidate = graph_.pose(candidate);
+  if (!map_T_query || !map_T_candidate) return false;
+  return place::loop_discrepancy_m(*map_T_query, *map_T_candidate, T_candidate_query) <=
+         options_.gate_m + options_.gate_fraction * travelled;
+}
+
+StageResult LoopClosureStage::on_keyframe(map::MapStore& store, const KeyframeCommitted& event) {
+  if (!loaded_) load_map(store, event.keyframe);
+  const map::Keyframe keyframe = store.get_keyframe(event.keyframe);
+  add_keyframe(keyframe, event.odometry_edge);
+  if (!keyframe.gnss.empty()) ++keyframes_with_fixes_;
+
+  StageResult result;
+  place::PlaceQuery query;
+  query.id = keyframe.id;
+  query.session = keyframe.session;
+  query.time = keyframe.timestamp;
+  query.contexts = {place::make_scan_context(keyframe.cloud, options_.context)};
+  const std::vector<place::PlaceCandidate> candidates = places_.query(query);
+  int verified = 0;
+  bool new_loop = false;
+  for (const place::PlaceCandidate& candidate : candidates) {
+    if (verified++ >= options_.max_verifications) break;
+    const map::Keyframe other = store.get_keyframe(candidate.id);
+    const place::Verification v =
+        place::verify_candidate(keyframe.cloud, other.cloud, candidate, options_.verify);
+    if (!v.accepted) continue;
+    if (!gate(keyframe.id, candidate.id, v.T_candidate_query)) {
+      ++result.loops_rejected;
+      continue;
+    }
+    const Eigen::Isometry3d from_T_to(v.T_candidate_query);
+    if (!graph_.add_loop(candidate.id, keyframe.id, from_T_to, v.information)) continue;
+    map::Edge edge;
+    edge.from = candidate.id;
+    edge.to = keyframe.id;
+    edge.kind = map::EdgeKind::kLoop;
+    edge.from_T_to = from_T_to;
+    edge.information = v.information;
+    loop_edges_.push_back(store.add_edge(edge));
+    join(keyframe.session, other.session);
+    ++result.loops_accepted;
+    new_loop = true;
+    break;  // one loop a keyframe: the next keyframes add more where it holds
+  }
+  const bool gnss_due = !keyframe.gnss.empty() && options_.gnss_optimize_every > 0 &&
+                        keyframes_with_fixes_ % options_.gnss_optimize_every == 0;
+  if (new_loop || gnss_due) {
+    StageResult optimised = optimise(store);
+    result.loops_rejected += optimised.loops_rejected;
+    result.loops_accepted -= std::min(result.loops_accepted, optimised.loops_accepted);
+  }
+  result.moved = unstored_poses();
+  return result;
+}
+
+// Every node whose graph pose differs from the stored one goes back to the
+// store: those the optimiser moved, and a new one the graph placed from its
+// optimised predecessor (the store then holds what the graph holds).
+std::vector<std::pair<map::KeyframeId, Eigen::Isometry3d>> LoopClosureStage::unstored_poses() {
+  std::vector<std::pair<map::KeyframeId, Eigen::Isometry3d>> moved;
+  for (const auto& [id, pose] : graph_.poses()) {
+    Eigen::Isometry3d& stored = stored_[id];
+    const Eigen::Isometry3d delta = stored.inverse() * pose;
+    if (delta.translation().norm() < 1e-3 && Eigen::AngleAxisd(delta.linear()).angle() < 1e-4)
+      continue;
+    stored = pose;
+    moved.emplace_back(id, pose);
+  }
+  return moved;
+}
+
+// Runs the graph; loops it now refuses leave the store (counted as
+// rejected, and taken off `loops_accepted` when they were this keyframe's).
+StageResult LoopClosureStage::optimise(map::MapStore& store) {
+  StageResult result;
+  const graph::OptimizeReport report = graph_.optimize();
+  if (!report.ok) return result;
+  for (const graph::RejectedEdge& r : report.rejected_loops) {
+    if (!rejected_.insert(r.index).second || r.index >= loop_edges_.size()) continue;
+    store.remove_edge(loop_edges_[r.index]);
+    ++result.loops_rejected;
+    if (r.index + 1 == loop_edges_.size()) ++result.loops_accepted;  // this keyframe's loop
+  }
+  if (const auto origin = graph_.origin(); origin && !store.get_map(map_).origin)
+    store.set_geodetic_origin(map_, *origin);
+  return result;
+}
+
+}  // namespace waymark::mapping
