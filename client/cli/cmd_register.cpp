@@ -136,6 +136,8 @@ int run_register(const Args& args) {
     }
     if (!r.notes.empty()) std::fprintf(stderr, "notes: %s\n", r.notes.c_str());
   }
+  // Exit 1 with the reason on stderr too (as align-aerial), so a script sees why without --json.
+  if (!r.converged) std::fprintf(stderr, "register: not converged: %s\n", r.reason.c_str());
   return r.converged ? 0 : 1;
 }
 

@@ -227,6 +227,22 @@ TEST(RegistrationSynthetic, IdenticalFlatFloorsAreNotConverged) {
   }
 }
 
+// A refused registration exits 1 and says why on stderr (as align-aerial),
+// with or without --json.
+TEST(RegistrationCli, RegisterPrintsItsReasonOnStderr) {
+  const PointCloud floor = flat_floor(1.7f);
+  test::TempDir dir;
+  io::write_cloud(dir.file("floor.pcd"), floor);
+  for (const std::string json : {"", " --json"}) {
+    const auto r = test::run_cli("register '" + dir.file("floor.pcd") + "' '" +
+                                 dir.file("floor.pcd") + "' --method icp" + json);
+    EXPECT_EQ(r.exit_code, 1) << r.err;
+    const std::size_t at = r.err.find("register: not converged: ");
+    ASSERT_NE(at, std::string::npos) << r.err;
+    EXPECT_GT(r.err.size(), at + 26) << "the reason is missing: " << r.err;
+  }
+}
+
 // Simulated urban drive (both directions round a block): whatever a global
 // registration claims as converged must be right. Pairs: a near one on the
 // same lap (which must succeed), the same street driven the other way, and
