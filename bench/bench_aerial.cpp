@@ -44,7 +44,7 @@
 #include <vector>
 
 #include "aerial/align_aerial.hpp"
-#include "aerial/features.hpp"
+#include "aerial/height_map_features.hpp"
 #include "aerial/open_ground.hpp"
 #include "aerial/trials.hpp"
 #include "bench_support.hpp"

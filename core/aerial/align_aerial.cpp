@@ -10,7 +10,7 @@
 #include "aerial/fpfh.hpp"
 #include "aerial/open_ground.hpp"
 #include "aerial/refine.hpp"
-#include "aerial/similarity.hpp"
+#include "aerial/similarity_ransac.hpp"
 #include "aerial/surface_refine.hpp"
 #include "aerial/tin_refine.hpp"
 #include "common/point_fit.hpp"

@@ -42,7 +42,7 @@
 #include <optional>
 #include <string>
 
-#include "aerial/features.hpp"
+#include "aerial/height_map_features.hpp"
 #include "aerial/open_ground.hpp"
 #include "cloud/point_cloud.hpp"
 

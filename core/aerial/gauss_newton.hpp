@@ -10,7 +10,7 @@
 #include <cmath>
 #include <vector>
 
-#include "aerial/similarity.hpp"
+#include "aerial/similarity_ransac.hpp"
 
 namespace waymark::aerial::gauss_newton {
 

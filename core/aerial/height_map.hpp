@@ -7,7 +7,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "aerial/similarity.hpp"
+#include "aerial/similarity_ransac.hpp"
 
 namespace waymark::aerial {
 

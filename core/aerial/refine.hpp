@@ -13,7 +13,7 @@
 #include <vector>
 
 #include "aerial/kd_tree.hpp"
-#include "aerial/similarity.hpp"
+#include "aerial/similarity_ransac.hpp"
 
 namespace waymark::aerial {
 

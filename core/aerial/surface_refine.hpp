@@ -10,8 +10,8 @@
 // clouds.
 #include <string>
 
-#include "aerial/features.hpp"
-#include "aerial/similarity.hpp"
+#include "aerial/height_map_features.hpp"
+#include "aerial/similarity_ransac.hpp"
 
 namespace waymark::aerial {
 

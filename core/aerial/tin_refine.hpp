@@ -16,7 +16,7 @@
 #include <string>
 #include <vector>
 
-#include "aerial/similarity.hpp"
+#include "aerial/similarity_ransac.hpp"
 #include "aerial/tin.hpp"
 
 namespace waymark::aerial {

@@ -6,7 +6,7 @@
 
 namespace waymark::sim {
 
-struct Scene::TileGrid {
+struct Scene::PrimitiveCells {
   std::vector<Primitive> primitives;  // everything overlapping the tile, owners in fixed order
   std::vector<std::uint32_t> cell_start;
   std::vector<std::uint32_t> cell_items;
@@ -52,7 +52,7 @@ Scene::Scene(std::string name, std::shared_ptr<const GroundModel> ground,
 Scene::~Scene() = default;
 
 const std::vector<Primitive>& Scene::owned(int tx, int ty) {
-  const TileKey key{tx, ty};
+  const SceneTileKey key{tx, ty};
   auto it = owned_.find(key);
   if (it == owned_.end()) {
     std::vector<Primitive> prims;
@@ -62,8 +62,8 @@ const std::vector<Primitive>& Scene::owned(int tx, int ty) {
   return it->second;
 }
 
-std::unique_ptr<Scene::TileGrid> Scene::build_grid(int tx, int ty) {
-  auto grid = std::make_unique<TileGrid>();
+std::unique_ptr<Scene::PrimitiveCells> Scene::build_grid(int tx, int ty) {
+  auto grid = std::make_unique<PrimitiveCells>();
   const double x0 = tx * tile_size_, y0 = ty * tile_size_;
   const double x1 = x0 + tile_size_, y1 = y0 + tile_size_;
   for (int dy = -1; dy <= 1; ++dy) {
@@ -130,14 +130,14 @@ void Scene::prepare(const Vec2& lo, const Vec2& hi) {
   }
   for (int ty = ty0; ty <= ty1; ++ty) {
     for (int tx = tx0; tx <= tx1; ++tx) {
-      const TileKey key{tx, ty};
+      const SceneTileKey key{tx, ty};
       if (grids_.count(key) == 0) grids_.emplace(key, build_grid(tx, ty));
     }
   }
 }
 
-const Scene::TileGrid* Scene::grid_at(int tx, int ty) const {
-  const auto it = grids_.find(TileKey{tx, ty});
+const Scene::PrimitiveCells* Scene::grid_at(int tx, int ty) const {
+  const auto it = grids_.find(SceneTileKey{tx, ty});
   return it == grids_.end() ? nullptr : it->second.get();
 }
 
@@ -146,8 +146,8 @@ std::size_t Scene::prepared_tiles() const {
 }
 
 const std::vector<Primitive>* Scene::primitives_near(double x, double y) const {
-  const TileGrid* g = grid_at(static_cast<int>(std::floor(x / tile_size_)),
-                              static_cast<int>(std::floor(y / tile_size_)));
+  const PrimitiveCells* g = grid_at(static_cast<int>(std::floor(x / tile_size_)),
+                                    static_cast<int>(std::floor(y / tile_size_)));
   return g ? &g->primitives : nullptr;
 }
 
@@ -170,7 +170,7 @@ bool Scene::cast(const Ray& ray, double max_range, std::uint64_t ray_key, Hit* h
   double next_y = ady > 1e-12 ? (by - ray.origin.y()) / ray.dir.y() : kInf;
   const int n = cells_per_tile_;
   int cached_tx = 0, cached_ty = 0;
-  const TileGrid* grid = nullptr;
+  const PrimitiveCells* grid = nullptr;
   bool have_cached = false;
   double t_enter = 0.0;
   while (t_enter < best.t) {

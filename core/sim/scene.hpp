@@ -63,19 +63,21 @@ class Scene {
   std::size_t prepared_tiles() const;
 
  private:
-  struct TileGrid;
-  using TileKey = std::pair<int, int>;
+  // The primitives of one prepared scene tile bucketed into cells for ray casts
+  // (not tiles::TileGrid, the map's tiling scheme).
+  struct PrimitiveCells;
+  using SceneTileKey = std::pair<int, int>;
   const std::vector<Primitive>& owned(int tx, int ty);
-  std::unique_ptr<TileGrid> build_grid(int tx, int ty);
-  const TileGrid* grid_at(int tx, int ty) const;
+  std::unique_ptr<PrimitiveCells> build_grid(int tx, int ty);
+  const PrimitiveCells* grid_at(int tx, int ty) const;
 
   std::string name_;
   std::shared_ptr<const GroundModel> ground_;
   std::shared_ptr<const TileSource> tiles_;
   double tile_size_, cell_size_;
   int cells_per_tile_;
-  std::map<TileKey, std::vector<Primitive>> owned_;
-  std::map<TileKey, std::unique_ptr<TileGrid>> grids_;
+  std::map<SceneTileKey, std::vector<Primitive>> owned_;
+  std::map<SceneTileKey, std::unique_ptr<PrimitiveCells>> grids_;
   double max_z_ = 0.0;  // top of every prepared primitive
 };
 

@@ -10,7 +10,7 @@
 
 #include "aerial/align_aerial.hpp"
 #include "aerial/kd_tree.hpp"
-#include "aerial/similarity.hpp"
+#include "aerial/similarity_ransac.hpp"
 #include "aerial/trials.hpp"
 #include "cloud/io.hpp"
 #include "test_support.hpp"

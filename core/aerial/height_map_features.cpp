@@ -1,4 +1,4 @@
-#include "aerial/features.hpp"
+#include "aerial/height_map_features.hpp"
 
 #include <Eigen/Cholesky>
 #include <algorithm>

@@ -1,4 +1,4 @@
-#include "aerial/similarity.hpp"
+#include "aerial/similarity_ransac.hpp"
 
 #include <Eigen/LU>
 #include <algorithm>
