@@ -6,7 +6,7 @@ file(GLOB WAYMARK_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/be
 foreach(source ${WAYMARK_BENCH_SOURCES})
   get_filename_component(name ${source} NAME_WE)
   add_executable(${name} ${source})
-  target_link_libraries(${name} PRIVATE waymark_core waymark_pcl waymark_warnings
+  target_link_libraries(${name} PRIVATE waymark_core waymark_trials waymark_pcl waymark_warnings
                                         nlohmann_json::nlohmann_json)
   target_compile_definitions(${name} PRIVATE WAYMARK_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 endforeach()

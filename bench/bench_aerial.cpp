@@ -1,5 +1,5 @@
 // bench_aerial: UAV-to-LiDAR similarity alignment on trials made from real
-// airborne LiDAR (core/aerial/trials.hpp), the height-map method against the
+// airborne LiDAR (support/trials/aerial_trials.hpp), the height-map method against the
 // 3D FPFH path on the same trials. Prints one JSON object.
 //
 // success: converged (the method claims an answer) and the answer lies
@@ -46,8 +46,8 @@
 #include "aerial/align_aerial.hpp"
 #include "aerial/height_map_features.hpp"
 #include "aerial/open_ground.hpp"
-#include "aerial/trials.hpp"
 #include "bench_support.hpp"
+#include "trials/aerial_trials.hpp"
 
 namespace {
 

@@ -1,5 +1,5 @@
 // bench_aerial_oracle: where the minimum of each refinement cost lies on the
-// aerial trials (core/aerial/trials.hpp). Every cost is minimised starting
+// aerial trials (support/trials/aerial_trials.hpp). Every cost is minimised starting
 // AT the true similarity, so the error it ends with is the floor that cost
 // sets, whatever the coarse stage does. Prints one JSON object.
 //
@@ -34,8 +34,8 @@
 #include "aerial/align_aerial.hpp"
 #include "aerial/height_map.hpp"
 #include "aerial/tin_refine.hpp"
-#include "aerial/trials.hpp"
 #include "bench_support.hpp"
+#include "trials/aerial_trials.hpp"
 
 namespace {
 

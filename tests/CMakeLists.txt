@@ -5,7 +5,7 @@ include(GoogleTest)
 file(GLOB WAYMARK_UNIT_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*.cpp)
 add_executable(waymark_tests ${WAYMARK_UNIT_TESTS})
 target_include_directories(waymark_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(waymark_tests PRIVATE waymark_core waymark_pcl waymark_warnings GTest::gtest GTest::gtest_main
+target_link_libraries(waymark_tests PRIVATE waymark_core waymark_trials waymark_pcl waymark_warnings GTest::gtest GTest::gtest_main
                                             nlohmann_json::nlohmann_json)
 target_compile_definitions(waymark_tests PRIVATE
   WAYMARK_SOURCE_DIR="${PROJECT_SOURCE_DIR}"

@@ -11,9 +11,9 @@
 #include "aerial/align_aerial.hpp"
 #include "aerial/kd_tree.hpp"
 #include "aerial/similarity_ransac.hpp"
-#include "aerial/trials.hpp"
 #include "cloud/io.hpp"
 #include "test_support.hpp"
+#include "trials/aerial_trials.hpp"
 
 namespace waymark::aerial {
 namespace {

@@ -11,7 +11,7 @@
 
 #include "aerial/align_aerial.hpp"
 #include "aerial/open_ground.hpp"
-#include "aerial/trials.hpp"
+#include "trials/aerial_trials.hpp"
 
 namespace waymark::aerial {
 namespace {

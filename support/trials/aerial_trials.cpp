@@ -1,4 +1,4 @@
-#include "aerial/trials.hpp"
+#include "trials/aerial_trials.hpp"
 
 #include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/point_types.h>
