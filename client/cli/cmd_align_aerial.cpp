@@ -16,9 +16,7 @@ namespace waymark::cli {
 namespace {
 
 aerial::AerialMethod method_from(const std::string& name) {
-  if (name == "heightmap" || name == "height-map") return aerial::AerialMethod::kHeightMap;
-  if (name == "fpfh") return aerial::AerialMethod::kFpfh;
-  if (name == "open-ground" || name == "openground") return aerial::AerialMethod::kOpenGround;
+  if (const auto method = aerial::aerial_method_from_name(name)) return *method;
   throw UsageError("unknown --method '" + name + "' (expected heightmap, fpfh or open-ground)");
 }
 

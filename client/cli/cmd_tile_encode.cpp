@@ -8,6 +8,7 @@
 #include "args.hpp"
 #include "cloud/io.hpp"
 #include "commands.hpp"
+#include "common/enum_names.hpp"
 #include "output.hpp"
 #include "tiles/cloud_tiling.hpp"
 
@@ -15,16 +16,19 @@ namespace waymark::cli {
 
 namespace {
 
+constexpr EnumNames<tiles::TileMethod, 2> kTileMethodNames{
+    {{{tiles::TileMethod::kSequential, "sequential"}, {tiles::TileMethod::kKdTree, "kd-tree"}}}};
+constexpr EnumNames<tiles::TileOrder, 2> kTileOrderNames{
+    {{{tiles::TileOrder::kChain, "chain"}, {tiles::TileOrder::kHilbert, "hilbert"}}}};
+
 tiles::TileMethod parse_method(const std::string& name) {
-  if (name == "sequential") return tiles::TileMethod::kSequential;
-  if (name == "kd-tree") return tiles::TileMethod::kKdTree;
-  throw UsageError("unknown --method '" + name + "' (sequential or kd-tree)");
+  if (const auto method = kTileMethodNames.from_name(name)) return *method;
+  throw UsageError("unknown --method '" + name + "' (" + kTileMethodNames.list(", ", " or ") + ")");
 }
 
 tiles::TileOrder parse_order(const std::string& name) {
-  if (name == "chain") return tiles::TileOrder::kChain;
-  if (name == "hilbert") return tiles::TileOrder::kHilbert;
-  throw UsageError("unknown --order '" + name + "' (chain or hilbert)");
+  if (const auto order = kTileOrderNames.from_name(name)) return *order;
+  throw UsageError("unknown --order '" + name + "' (" + kTileOrderNames.list(", ", " or ") + ")");
 }
 
 }  // namespace

@@ -13,6 +13,7 @@
 #include "aerial/similarity_ransac.hpp"
 #include "aerial/surface_refine.hpp"
 #include "aerial/tin_refine.hpp"
+#include "common/enum_names.hpp"
 
 namespace waymark::aerial {
 
@@ -259,9 +260,7 @@ bool refine(const LocalCloud& source, const LocalCloud& target, const Coarse& co
 
 void align(const PointCloud& source_cloud, const PointCloud& target_cloud,
            const AerialOptions& options, AerialResult& result) {
-  result.method = options.method == AerialMethod::kFpfh         ? "fpfh"
-                  : options.method == AerialMethod::kOpenGround ? "open_ground"
-                                                                : "height_map";
+  result.method = aerial_method_name(options.method);
   const LocalCloud source = to_local(source_cloud);
   const LocalCloud target = to_local(target_cloud);
   for (const LocalCloud* cloud : {&source, &target}) {
@@ -299,7 +298,24 @@ void align(const PointCloud& source_cloud, const PointCloud& target_cloud,
   result.converged = true;
 }
 
+constexpr EnumNames<AerialMethod, 7> kAerialMethodNames{
+    {{{AerialMethod::kHeightMap, "height_map"},
+      {AerialMethod::kFpfh, "fpfh"},
+      {AerialMethod::kOpenGround, "open_ground"},
+      {AerialMethod::kHeightMap, "heightmap"},
+      {AerialMethod::kHeightMap, "height-map"},
+      {AerialMethod::kOpenGround, "open-ground"},
+      {AerialMethod::kOpenGround, "openground"}}}};
+
 }  // namespace
+
+const char* aerial_method_name(AerialMethod method) {
+  return kAerialMethodNames.to_name(method, "height_map").data();
+}
+
+std::optional<AerialMethod> aerial_method_from_name(std::string_view name) {
+  return kAerialMethodNames.from_name(name);
+}
 
 AerialResult align_aerial(const PointCloud& source_uav, const PointCloud& target_lidar,
                           const AerialOptions& options) {

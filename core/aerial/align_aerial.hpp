@@ -41,6 +41,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <string_view>
 
 #include "aerial/height_map_features.hpp"
 #include "aerial/open_ground.hpp"
@@ -52,6 +53,12 @@ namespace waymark::aerial {
 // street-level LiDAR map that sees no roofs; also the height-map path's
 // fallback when it declines (AerialOptions::open_ground_fallback).
 enum class AerialMethod { kHeightMap, kFpfh, kOpenGround };
+
+// "height_map", "fpfh", "open_ground": the names AerialResult::method reports.
+const char* aerial_method_name(AerialMethod method);
+// Those names and the command line's spellings (heightmap, height-map,
+// open-ground, openground); nothing for any other text.
+std::optional<AerialMethod> aerial_method_from_name(std::string_view name);
 
 struct AerialOptions {
   AerialMethod method = AerialMethod::kHeightMap;

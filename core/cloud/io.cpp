@@ -3,9 +3,11 @@
 #include <algorithm>
 #include <cctype>
 #include <fstream>
+#include <optional>
 #include <sstream>
 
 #include "cloud/formats.hpp"
+#include "common/enum_names.hpp"
 #include "common/error.hpp"
 
 namespace waymark::io {
@@ -26,30 +28,33 @@ Format resolve(Format requested, const std::string& path) {
   const Format f = requested != Format::kUnknown ? requested : format_from_path(path);
   if (f == Format::kUnknown) {
     const std::string ext = lower_extension(path);
-    throw InputError(path, ext.empty() ? "no file extension: cannot tell the cloud format "
-                                         "(expected .bin, .pcd, .ply, .las)"
-                                       : "unknown extension '." + ext +
-                                             "' (supported: .bin, .pcd, .ply, .las)");
+    throw InputError(
+        path, ext.empty() ? "no file extension: cannot tell the cloud format "
+                            "(expected .bin, .pcd, .ply, .las)"
+                          : "unknown extension '." + ext + "' (supported: .bin, .pcd, .ply, .las)");
   }
   if (f == Format::kLaz) {
-    throw InputError(path, "LAZ (compressed LAS) is not supported yet; decompress it to .las first");
+    throw InputError(path,
+                     "LAZ (compressed LAS) is not supported yet; decompress it to .las first");
   }
   return f;
 }
 
 }  // namespace
 
+namespace {
+
+constexpr EnumNames<Format, 6> kFormatNames{{{{Format::kKittiBin, "kitti"},
+                                              {Format::kNcltBin, "nclt"},
+                                              {Format::kPcd, "pcd"},
+                                              {Format::kPly, "ply"},
+                                              {Format::kLas, "las"},
+                                              {Format::kLaz, "laz"}}}};
+
+}  // namespace
+
 const char* format_name(Format f) {
-  switch (f) {
-    case Format::kKittiBin: return "kitti";
-    case Format::kNcltBin: return "nclt";
-    case Format::kPcd: return "pcd";
-    case Format::kPly: return "ply";
-    case Format::kLas: return "las";
-    case Format::kLaz: return "laz";
-    case Format::kUnknown: break;
-  }
-  return "unknown";
+  return kFormatNames.to_name(f, "unknown").data();
 }
 
 Format format_from_path(std::string_view path) {
@@ -63,10 +68,9 @@ Format format_from_path(std::string_view path) {
 }
 
 Format format_from_name(std::string_view name) {
-  for (Format f : {Format::kKittiBin, Format::kNcltBin, Format::kPcd, Format::kPly, Format::kLas}) {
-    if (name == format_name(f)) return f;
-  }
-  return Format::kUnknown;
+  const std::optional<Format> f = kFormatNames.from_name(name);
+  // .laz is only recognised to be refused with a clear message, never chosen.
+  return f && *f != Format::kLaz ? *f : Format::kUnknown;
 }
 
 std::string read_file_bytes(const std::string& path) {
@@ -81,14 +85,21 @@ std::string read_file_bytes(const std::string& path) {
 ReadResult decode_cloud(std::string_view bytes, Format format, const std::string& source,
                         const ReadOptions& options) {
   switch (format) {
-    case Format::kKittiBin: return decode_kitti_bin(bytes, source, options);
-    case Format::kNcltBin: return decode_nclt_bin(bytes, source, options);
-    case Format::kPcd: return decode_pcd(bytes, source, options);
-    case Format::kPly: return decode_ply(bytes, source, options);
-    case Format::kLas: return decode_las(bytes, source, options);
+    case Format::kKittiBin:
+      return decode_kitti_bin(bytes, source, options);
+    case Format::kNcltBin:
+      return decode_nclt_bin(bytes, source, options);
+    case Format::kPcd:
+      return decode_pcd(bytes, source, options);
+    case Format::kPly:
+      return decode_ply(bytes, source, options);
+    case Format::kLas:
+      return decode_las(bytes, source, options);
     case Format::kLaz:
-      throw InputError(source, "LAZ (compressed LAS) is not supported yet; decompress it to .las first");
-    case Format::kUnknown: break;
+      throw InputError(source,
+                       "LAZ (compressed LAS) is not supported yet; decompress it to .las first");
+    case Format::kUnknown:
+      break;
   }
   throw InputError(source, "unknown point cloud format");
 }
@@ -107,11 +118,20 @@ void write_cloud(const std::string& path, const PointCloud& cloud, const WriteOp
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   if (!out) throw InputError(path, "cannot open file for writing");
   switch (format) {
-    case Format::kKittiBin: encode_kitti_bin(out, cloud); break;
-    case Format::kPcd: encode_pcd(out, cloud, options.encoding); break;
-    case Format::kPly: encode_ply(out, cloud, options.encoding); break;
-    case Format::kLas: encode_las(out, cloud, options); break;
-    default: throw InputError(path, std::string("writing ") + format_name(format) + " is not supported");
+    case Format::kKittiBin:
+      encode_kitti_bin(out, cloud);
+      break;
+    case Format::kPcd:
+      encode_pcd(out, cloud, options.encoding);
+      break;
+    case Format::kPly:
+      encode_ply(out, cloud, options.encoding);
+      break;
+    case Format::kLas:
+      encode_las(out, cloud, options);
+      break;
+    default:
+      throw InputError(path, std::string("writing ") + format_name(format) + " is not supported");
   }
   out.flush();
   if (!out) throw InputError(path, "write failed (disk full or I/O error)");

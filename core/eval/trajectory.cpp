@@ -6,6 +6,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "common/enum_names.hpp"
 #include "common/error.hpp"
 
 namespace waymark::eval {
@@ -68,10 +69,17 @@ std::string where(const std::string& source, std::size_t line) {
 
 }  // namespace
 
+namespace {
+
+constexpr EnumNames<PoseFormat, 2> kPoseFormatNames{
+    {{{PoseFormat::kKitti, "kitti"}, {PoseFormat::kTum, "tum"}}}};
+
+}  // namespace
+
 PoseFormat pose_format_from_name(std::string_view name) {
-  if (name == "kitti") return PoseFormat::kKitti;
-  if (name == "tum") return PoseFormat::kTum;
-  throw std::invalid_argument("unknown pose format '" + std::string(name) + "' (kitti or tum)");
+  if (const auto format = kPoseFormatNames.from_name(name)) return *format;
+  throw std::invalid_argument("unknown pose format '" + std::string(name) + "' (" +
+                              kPoseFormatNames.list(", ", " or ") + ")");
 }
 
 Trajectory parse_trajectory(std::string_view text, PoseFormat format, const std::string& source) {

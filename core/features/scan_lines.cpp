@@ -6,22 +6,23 @@
 #include <cstdio>
 #include <limits>
 
+#include "common/enum_names.hpp"
 #include "features/angles.hpp"
 
 namespace waymark::features {
 
+namespace {
+
+constexpr EnumNames<ScanLineSource, 4> kScanLineSourceNames{
+    {{{ScanLineSource::kRingField, "ring-field"},
+      {ScanLineSource::kPointOrder, "point-order"},
+      {ScanLineSource::kElevation, "elevation"},
+      {ScanLineSource::kNone, "none"}}}};
+
+}  // namespace
+
 const char* scan_line_source_name(ScanLineSource source) {
-  switch (source) {
-    case ScanLineSource::kRingField:
-      return "ring-field";
-    case ScanLineSource::kPointOrder:
-      return "point-order";
-    case ScanLineSource::kElevation:
-      return "elevation";
-    case ScanLineSource::kNone:
-      break;
-  }
-  return "none";
+  return kScanLineSourceNames.to_name(source, "none").data();
 }
 
 namespace {

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdio>
 
+#include "common/enum_names.hpp"
 #include "common/error.hpp"
 #include "registration/alignment.hpp"
 #include "registration/bev.hpp"
@@ -16,30 +17,23 @@
 
 namespace waymark::registration {
 
+namespace {
+
+constexpr EnumNames<Method, 6> kMethodNames{{{{Method::kAuto, "auto"},
+                                              {Method::kLink3d, "link3d"},
+                                              {Method::kBev, "bev"},
+                                              {Method::kFpfh, "fpfh"},
+                                              {Method::kIcp, "icp"},
+                                              {Method::kGicp, "gicp"}}}};
+
+}  // namespace
+
 const char* method_name(Method method) {
-  switch (method) {
-    case Method::kAuto:
-      return "auto";
-    case Method::kLink3d:
-      return "link3d";
-    case Method::kBev:
-      return "bev";
-    case Method::kFpfh:
-      return "fpfh";
-    case Method::kIcp:
-      return "icp";
-    case Method::kGicp:
-      return "gicp";
-  }
-  return "auto";
+  return kMethodNames.to_name(method, "auto").data();
 }
 
 std::optional<Method> method_from_name(std::string_view name) {
-  for (Method m :
-       {Method::kAuto, Method::kLink3d, Method::kBev, Method::kFpfh, Method::kIcp, Method::kGicp}) {
-    if (name == method_name(m)) return m;
-  }
-  return std::nullopt;
+  return kMethodNames.from_name(name);
 }
 
 namespace {

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <cstdio>
 
+#include "common/enum_names.hpp"
 #include "common/error.hpp"
 #include "sim/random.hpp"
 
@@ -34,11 +35,17 @@ ErrorModel rtk_float_errors() {
 
 }  // namespace
 
+namespace {
+
+constexpr EnumNames<GnssMode, 3> kGnssModeNames{
+    {{{GnssMode::kNone, "none"}, {GnssMode::kStandard, "standard"}, {GnssMode::kRtk, "rtk"}}}};
+
+}  // namespace
+
 GnssMode parse_gnss_mode(const std::string& name) {
-  if (name == "none") return GnssMode::kNone;
-  if (name == "standard") return GnssMode::kStandard;
-  if (name == "rtk") return GnssMode::kRtk;
-  throw InputError("--gnss", "unknown GNSS mode '" + name + "' (expected none, standard or rtk)");
+  if (const auto mode = kGnssModeNames.from_name(name)) return *mode;
+  throw InputError("--gnss", "unknown GNSS mode '" + name + "' (expected " +
+                                 kGnssModeNames.list(", ", " or ") + ")");
 }
 
 GnssSimulator::GnssSimulator(GnssMode mode, std::uint64_t seed, const geo::GeoFrame& frame)

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "common/enum_names.hpp"
 #include "common/error.hpp"
 #include "sim/random.hpp"
 #include "sim/scene_builder.hpp"
@@ -34,27 +35,23 @@ std::vector<TerrainWave> terrain_waves(std::uint64_t seed, double scale, double*
 
 }  // namespace
 
+namespace {
+
+constexpr EnumNames<SceneKind, 4> kSceneKindNames{{{{SceneKind::kUrban, "urban"},
+                                                    {SceneKind::kCampus, "campus"},
+                                                    {SceneKind::kIndoor, "indoor"},
+                                                    {SceneKind::kRiver, "river"}}}};
+
+}  // namespace
+
 SceneKind parse_scene_kind(const std::string& name) {
-  if (name == "urban") return SceneKind::kUrban;
-  if (name == "campus") return SceneKind::kCampus;
-  if (name == "indoor") return SceneKind::kIndoor;
-  if (name == "river") return SceneKind::kRiver;
-  throw InputError("--scene",
-                   "unknown scene '" + name + "' (expected urban, campus, indoor or river)");
+  if (const auto kind = kSceneKindNames.from_name(name)) return *kind;
+  throw InputError("--scene", "unknown scene '" + name + "' (expected " +
+                                  kSceneKindNames.list(", ", " or ") + ")");
 }
 
 const char* scene_kind_name(SceneKind kind) {
-  switch (kind) {
-    case SceneKind::kUrban:
-      return "urban";
-    case SceneKind::kCampus:
-      return "campus";
-    case SceneKind::kIndoor:
-      return "indoor";
-    case SceneKind::kRiver:
-      return "river";
-  }
-  return "urban";
+  return kSceneKindNames.to_name(kind, "urban").data();
 }
 
 RouteLayout route_layout(SceneKind kind) {
