@@ -1,9 +1,9 @@
 #include "aerial/height_map.hpp"
 
 #include "aerial/kd_tree.hpp"
+#include "common/point_fit.hpp"
 
 #include <Eigen/Cholesky>
-#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -100,16 +100,8 @@ double point_noise(const std::vector<Eigen::Vector3d>& points) {
   for (std::size_t s = 0; s < samples; ++s) {
     const int found = tree.knn(points[s * stride], kNeighbours, index, dist);
     if (found < kNeighbours) continue;
-    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-    for (int k = 0; k < found; ++k) mean += points[static_cast<std::size_t>(index[k])];
-    mean /= found;
-    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-    for (int k = 0; k < found; ++k) {
-      const Eigen::Vector3d d = points[static_cast<std::size_t>(index[k])] - mean;
-      cov += d * d.transpose();
-    }
-    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov / found, Eigen::EigenvaluesOnly);
-    spread.push_back(std::sqrt(std::max(0.0, eig.eigenvalues()(0))));
+    const PrincipalAxes<double> axes = principal_axes(neighbour_covariance(points, index, found));
+    spread.push_back(std::sqrt(std::max(0.0, axes.values(0))));
   }
   if (spread.empty()) return 0.0;
   auto mid = spread.begin() + spread.size() / 2;

@@ -1,6 +1,7 @@
 #include "aerial/refine.hpp"
 
 #include "aerial/gauss_newton.hpp"
+#include "common/point_fit.hpp"
 
 #include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
@@ -32,21 +33,14 @@ bool SurfaceIndex::plane(std::size_t i, Eigen::Vector3d& centroid, Eigen::Vector
     double dist[KdTree::kMaxK];
     const int found = tree_.knn(points_[i], plane_neighbours_, index, dist);
     if (found >= 5) {
-      Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-      for (int k = 0; k < found; ++k) mean += points_[static_cast<std::size_t>(index[k])];
-      mean /= found;
-      Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-      for (int k = 0; k < found; ++k) {
-        const Eigen::Vector3d d = points_[static_cast<std::size_t>(index[k])] - mean;
-        cov += d * d.transpose();
-      }
-      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
-      const Eigen::Vector3d& ev = eig.eigenvalues();  // ascending
+      Eigen::Vector3d mean;
+      const PrincipalAxes<double> axes =
+          principal_axes(neighbour_covariance(points_, index, found, &mean));
       // Planar: thin across, and spread in two directions (not a line).
-      if (ev(0) < max_curvature_ * ev.sum() && ev(1) > 0.05 * ev(2)) {
+      if (axes.planar(max_curvature_, 0.05)) {
         p.state = 1;
         p.centroid = mean.cast<float>();
-        p.normal = eig.eigenvectors().col(0).normalized().cast<float>();
+        p.normal = axes.normal().normalized().cast<float>();
       }
     }
   }

@@ -1,5 +1,6 @@
 #include "common/point_fit.hpp"
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <Eigen/SVD>
 #include <algorithm>
@@ -83,6 +84,37 @@ bool PointFit::similarity(Similarity& out) const {
   out.translation = origin_target_ + m->mean_target -
                     scale * (best->rotation * (origin_source_ + m->mean_source));
   return true;
+}
+
+template <typename Scalar>
+PrincipalAxes<Scalar> principal_axes(const Eigen::Matrix<Scalar, 3, 3>& covariance) {
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix<Scalar, 3, 3>> solver;
+  solver.computeDirect(covariance);
+  PrincipalAxes<Scalar> out;
+  out.values = solver.eigenvalues();
+  out.axes = solver.eigenvectors();
+  return out;
+}
+
+template PrincipalAxes<float> principal_axes(const Eigen::Matrix3f&);
+template PrincipalAxes<double> principal_axes(const Eigen::Matrix3d&);
+
+Eigen::Matrix3d neighbour_covariance(const std::vector<Eigen::Vector3d>& points, const int* index,
+                                     int count, Eigen::Vector3d* mean) {
+  Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  if (count <= 0) {
+    if (mean) *mean = centre;
+    return cov;
+  }
+  for (int k = 0; k < count; ++k) centre += points[static_cast<std::size_t>(index[k])];
+  centre /= count;
+  for (int k = 0; k < count; ++k) {
+    const Eigen::Vector3d d = points[static_cast<std::size_t>(index[k])] - centre;
+    cov += d * d.transpose();
+  }
+  if (mean) *mean = centre;
+  return cov / count;
 }
 
 }  // namespace waymark

@@ -7,6 +7,7 @@
 #include <Eigen/Core>
 #include <cstddef>
 #include <optional>
+#include <vector>
 
 #include "common/similarity.hpp"
 
@@ -45,5 +46,35 @@ class PointFit {
   Eigen::Matrix3d sum_cross_ = Eigen::Matrix3d::Zero();  // sum w * t * s^T
   double sum_source_square_ = 0.0;                       // sum w * |s|^2
 };
+
+// The plane-from-covariance solve, for every normal, planarity test and
+// principal direction: the eigen-decomposition of a symmetric 3x3
+// covariance (or scatter) matrix by the closed-form solver. `values` ascend;
+// `axes` holds the matching unit eigenvectors as columns, so normal() is the
+// best plane's normal and major() the direction of largest spread.
+template <typename Scalar>
+struct PrincipalAxes {
+  using Vector = Eigen::Matrix<Scalar, 3, 1>;
+  Vector values = Vector::Zero();
+  Eigen::Matrix<Scalar, 3, 3> axes = Eigen::Matrix<Scalar, 3, 3>::Identity();
+
+  Vector normal() const { return axes.col(0); }
+  Vector major() const { return axes.col(2); }
+  // Thin across and spread in two directions: smallest eigenvalue below
+  // `max_curvature` of their sum, middle one above `min_spread` of the largest.
+  bool planar(Scalar max_curvature, Scalar min_spread) const {
+    return values(0) < max_curvature * values.sum() && values(1) > min_spread * values(2);
+  }
+};
+
+template <typename Scalar>
+PrincipalAxes<Scalar> principal_axes(const Eigen::Matrix<Scalar, 3, 3>& covariance);
+extern template PrincipalAxes<float> principal_axes(const Eigen::Matrix3f&);
+extern template PrincipalAxes<double> principal_axes(const Eigen::Matrix3d&);
+
+// Mean and covariance (over the count) of points[index[0..count)]: the
+// neighbourhood of a k-nearest query.
+Eigen::Matrix3d neighbour_covariance(const std::vector<Eigen::Vector3d>& points, const int* index,
+                                     int count, Eigen::Vector3d* mean = nullptr);
 
 }  // namespace waymark

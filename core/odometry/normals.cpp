@@ -1,11 +1,11 @@
 #include "odometry/normals.hpp"
 
-#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <utility>
 
+#include "common/point_fit.hpp"
 #include "odometry/voxel_hash.hpp"
 
 namespace waymark::odometry {
@@ -16,16 +16,15 @@ Eigen::Vector3f PlaneAccumulator::normal(float max_curvature, float min_weight) 
   Eigen::Matrix3d covariance;
   covariance << xx_, xy_, xz_, xy_, yy_, yz_, xz_, yz_, zz_;
   covariance = covariance / static_cast<double>(weight_) - mean * mean.transpose();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> solver;
-  solver.computeDirect(covariance);
-  const Eigen::Vector3d lambda = solver.eigenvalues();  // ascending
+  const PrincipalAxes<double> axes = principal_axes(covariance);
+  const Eigen::Vector3d lambda = axes.values;  // ascending
   const double total = lambda.sum();
   if (!(total > 1e-12)) return Eigen::Vector3f::Zero();
   // A line (points along one scan ring) has no defined normal: demand a
   // second direction of spread worth a few percent of the first.
   if (lambda[1] < 0.02 * lambda[2]) return Eigen::Vector3f::Zero();
   if (lambda[0] / total > static_cast<double>(max_curvature)) return Eigen::Vector3f::Zero();
-  const Eigen::Vector3d n = solver.eigenvectors().col(0);
+  const Eigen::Vector3d n = axes.normal();
   if (!n.allFinite()) return Eigen::Vector3f::Zero();
   return n.normalized().cast<float>();
 }

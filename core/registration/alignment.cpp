@@ -3,6 +3,8 @@
 #include <Eigen/Eigenvalues>
 #include <cmath>
 
+#include "common/point_fit.hpp"
+
 namespace waymark::registration {
 
 namespace {
@@ -69,9 +71,7 @@ AlignmentQuality check_alignment(const PointGrid& source, const std::vector<std:
     has_normal[k] = true;
     scatter.noalias() += normals[k] * normals[k].transpose();
   }
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> solver;
-  solver.computeDirect(scatter);
-  const Eigen::Vector3f dominant = solver.eigenvectors().col(2);
+  const Eigen::Vector3f dominant = principal_axes(scatter).major();
 
   // Structure normals, projected off the dominant direction, split between
   // their two principal horizontal axes (a street: walls along it, and poles,
@@ -83,8 +83,7 @@ AlignmentQuality check_alignment(const PointGrid& source, const std::vector<std:
     flat[k] = (normals[k] - normals[k].dot(dominant) * dominant).normalized();
     horizontal.noalias() += flat[k] * flat[k].transpose();
   }
-  solver.computeDirect(horizontal);
-  const Eigen::Vector3f axis = solver.eigenvectors().col(2);
+  const Eigen::Vector3f axis = principal_axes(horizontal).major();
   std::size_t axis_samples[2] = {0, 0};
   std::size_t axis_inliers[2] = {0, 0};
 

@@ -1,9 +1,10 @@
 #include "registration/point_grid.hpp"
 
-#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <bit>
 #include <cmath>
+
+#include "common/point_fit.hpp"
 
 namespace waymark::registration {
 
@@ -280,12 +281,11 @@ bool PointGrid::normal(std::size_t i, Eigen::Vector3f& n) const {
       const Eigen::Vector3f mean = sum / static_cast<float>(count);
       const Eigen::Matrix3f covariance =
           outer / static_cast<float>(count) - mean * mean.transpose();
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3f> solver;
-      solver.computeDirect(covariance);
-      const Eigen::Vector3f values = solver.eigenvalues();  // ascending
+      const PrincipalAxes<float> axes = principal_axes(covariance);
+      const Eigen::Vector3f values = axes.values;  // ascending
       // A plane is thin in one direction only; a line or blob is not.
       if (values(0) < 0.25f * values(1)) {
-        normals_[i] = solver.eigenvectors().col(0).normalized();
+        normals_[i] = axes.normal().normalized();
         // Spread along a line (one scan ring crossing the ground, the usual
         // case for 16 beams): the plane through it turns freely about the
         // line, and range noise along the rays tilts it towards them.
@@ -306,7 +306,8 @@ std::vector<std::uint32_t> PointGrid::sample(float spacing) const {
   std::vector<std::uint32_t> picked;
   if (!(spacing > 0.0f)) {
     picked.reserve(points_.size());
-    for (std::size_t i = 0; i < points_.size(); ++i) picked.push_back(static_cast<std::uint32_t>(i));
+    for (std::size_t i = 0; i < points_.size(); ++i)
+      picked.push_back(static_cast<std::uint32_t>(i));
     return picked;
   }
   const float inv = 1.0f / spacing;

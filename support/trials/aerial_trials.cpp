@@ -3,7 +3,6 @@
 #include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/point_types.h>
 
-#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <Eigen/LU>
 #include <algorithm>
@@ -13,6 +12,7 @@
 
 #include "cloud/io.hpp"
 #include "common/error.hpp"
+#include "common/point_fit.hpp"
 #include "sim/simulator.hpp"
 #include "sim/uav.hpp"
 
@@ -111,17 +111,10 @@ std::vector<bool> wall_points(const std::vector<Eigen::Vector3d>& points, double
   std::vector<float> dist;
   for (std::size_t i = 0; i < points.size(); ++i) {
     if (tree.nearestKSearch(static_cast<int>(i), 10, index, dist) < 6) continue;
-    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-    for (int j : index) mean += points[static_cast<std::size_t>(j)];
-    mean /= static_cast<double>(index.size());
-    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-    for (int j : index) {
-      const Eigen::Vector3d d = points[static_cast<std::size_t>(j)] - mean;
-      cov += d * d.transpose();
-    }
-    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
-    const bool planar = eig.eigenvalues()(0) < 0.1 * eig.eigenvalues().sum();
-    wall[i] = planar && std::abs(eig.eigenvectors().col(0).z()) < max_normal_z;
+    const PrincipalAxes<double> axes =
+        principal_axes(neighbour_covariance(points, index.data(), static_cast<int>(index.size())));
+    const bool planar = axes.values(0) < 0.1 * axes.values.sum();
+    wall[i] = planar && std::abs(axes.normal().z()) < max_normal_z;
   }
   return wall;
 }
