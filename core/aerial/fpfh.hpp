@@ -1,5 +1,6 @@
 #pragma once
-// The 3D comparison path: FPFH features (PCL) on voxel-thinned clouds, the
+// The 3D comparison path: FPFH features (the shared PCL one,
+// registration/pcl_methods.hpp) on voxel-thinned clouds, the
 // voxel, normal and feature radii all set from each cloud's own point
 // spacing (the scale between the clouds is unknown), matched mutually in
 // feature space. The matches feed the same similarity RANSAC as the

@@ -3,121 +3,18 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
-#include <numbers>
 #include <random>
 
 #include "common/point_fit.hpp"
 #include "odometry/normals.hpp"
 #include "odometry/voxel_hash.hpp"
+#include "registration/pcl_methods.hpp"
 
 namespace waymark::odometry {
 
 namespace {
 
 using Descriptor = Eigen::Matrix<float, 33, 1>;
-
-// Points bucketed by a grid of cell `radius` for fixed-radius searches.
-class RadiusGrid {
- public:
-  RadiusGrid(const std::vector<Eigen::Vector3f>& points, float radius)
-      : points_(points), inv_cell_(1.0f / radius) {
-    table_.reset(points.size() / 2 + 16);
-    std::vector<std::int32_t> bucket_of(points.size(), -1);
-    std::vector<std::uint32_t> sizes;
-    for (std::size_t i = 0; i < points.size(); ++i) {
-      const auto cell = voxel_coords(points[i], inv_cell_);
-      if (!cell) continue;
-      bool inserted = false;
-      const std::int32_t b = table_.find_or_insert(
-          pack_voxel(*cell), static_cast<std::int32_t>(sizes.size()), inserted);
-      if (inserted) sizes.push_back(0);
-      ++sizes[static_cast<std::size_t>(b)];
-      bucket_of[i] = b;
-    }
-    start_.assign(sizes.size() + 1, 0);
-    for (std::size_t b = 0; b < sizes.size(); ++b) start_[b + 1] = start_[b] + sizes[b];
-    order_.resize(start_.back());
-    std::vector<std::uint32_t> fill(start_.begin(), start_.end() - 1);
-    for (std::size_t i = 0; i < points.size(); ++i) {
-      if (bucket_of[i] >= 0)
-        order_[fill[static_cast<std::size_t>(bucket_of[i])]++] = static_cast<std::uint32_t>(i);
-    }
-  }
-
-  // Calls fn(index, distance_sq) for every point within radius of p.
-  template <typename Fn>
-  void for_each_within(const Eigen::Vector3f& p, float radius, Fn&& fn) const {
-    const auto cell = voxel_coords(p, inv_cell_);
-    if (!cell) return;
-    const float radius_sq = radius * radius;
-    for (int dx = -1; dx <= 1; ++dx) {
-      for (int dy = -1; dy <= 1; ++dy) {
-        for (int dz = -1; dz <= 1; ++dz) {
-          const std::int32_t b = table_.find(pack_voxel(*cell + Eigen::Vector3i(dx, dy, dz)));
-          if (b < 0) continue;
-          for (std::uint32_t s = start_[static_cast<std::size_t>(b)];
-               s < start_[static_cast<std::size_t>(b) + 1]; ++s) {
-            const float d = (points_[order_[s]] - p).squaredNorm();
-            if (d <= radius_sq) fn(order_[s], d);
-          }
-        }
-      }
-    }
-  }
-
- private:
-  const std::vector<Eigen::Vector3f>& points_;
-  float inv_cell_;
-  VoxelIndexTable table_;
-  std::vector<std::uint32_t> start_;
-  std::vector<std::uint32_t> order_;
-};
-
-// Simplified point feature histogram of one point: the Darboux-frame angles
-// (alpha, phi, theta) to each neighbour, 11 bins each.
-Descriptor spfh(const OrientedPoints& cloud, std::uint32_t i,
-                const std::vector<std::uint32_t>& neighbours) {
-  Descriptor h = Descriptor::Zero();
-  const Eigen::Vector3f& p = cloud.points[i];
-  const Eigen::Vector3f& np = cloud.normals[i];
-  int counted = 0;
-  for (const std::uint32_t j : neighbours) {
-    const Eigen::Vector3f& nq = cloud.normals[j];
-    if (j == i || nq.isZero()) continue;
-    Eigen::Vector3f d = cloud.points[j] - p;
-    const float dist = d.norm();
-    if (dist < 1e-6f) continue;
-    d /= dist;
-    // The frame sits on the point whose normal makes the smaller angle with
-    // the line between them, which makes the features symmetric.
-    Eigen::Vector3f u = np;
-    Eigen::Vector3f n2 = nq;
-    if (std::acos(std::clamp(np.dot(d), -1.0f, 1.0f)) >
-        std::acos(std::clamp(-nq.dot(d), -1.0f, 1.0f))) {
-      u = nq;
-      n2 = np;
-      d = -d;
-    }
-    const Eigen::Vector3f v = d.cross(u);
-    const float v_norm = v.norm();
-    if (v_norm < 1e-6f) continue;
-    const Eigen::Vector3f vn = v / v_norm;
-    const Eigen::Vector3f w = u.cross(vn);
-    const float alpha = vn.dot(n2);
-    const float phi = u.dot(d);
-    const float theta = std::atan2(w.dot(n2), u.dot(n2));
-    auto bin = [](float value, float lo, float hi) {
-      const int b = static_cast<int>(std::floor((value - lo) / (hi - lo) * 11.0f));
-      return std::clamp(b, 0, 10);
-    };
-    h[bin(alpha, -1.0f, 1.0f)] += 1.0f;
-    h[11 + bin(phi, -1.0f, 1.0f)] += 1.0f;
-    h[22 + bin(theta, -std::numbers::pi_v<float>, std::numbers::pi_v<float>)] += 1.0f;
-    ++counted;
-  }
-  if (counted > 0) h *= 100.0f / static_cast<float>(counted);  // each sub-histogram sums to 100
-  return h;
-}
 
 std::vector<Eigen::Vector3f> thin(const std::vector<Eigen::Vector3f>& points, float voxel,
                                   std::vector<std::uint32_t>& kept) {
@@ -161,39 +58,7 @@ Pose fit_rigid(const std::vector<Eigen::Vector3d>& src, const std::vector<Eigen:
 }
 
 std::vector<Descriptor> fpfh_descriptors(const OrientedPoints& cloud, float radius) {
-  const std::size_t n = cloud.points.size();
-  std::vector<Descriptor> out(n, Descriptor::Zero());
-  if (n == 0 || !(radius > 0.0f)) return out;
-  const RadiusGrid grid(cloud.points, radius);
-  std::vector<std::vector<std::uint32_t>> neighbours(n);
-  std::vector<std::vector<float>> distances(n);
-  std::vector<Descriptor> simple(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    grid.for_each_within(cloud.points[i], radius, [&](std::uint32_t j, float d) {
-      if (j == i) return;
-      neighbours[i].push_back(j);
-      distances[i].push_back(std::sqrt(d));
-    });
-    simple[i] = cloud.normals[i].isZero()
-                    ? Descriptor::Zero()
-                    : spfh(cloud, static_cast<std::uint32_t>(i), neighbours[i]);
-  }
-  for (std::size_t i = 0; i < n; ++i) {
-    if (cloud.normals[i].isZero() || neighbours[i].empty()) continue;
-    Descriptor f = simple[i];
-    Descriptor spread = Descriptor::Zero();
-    for (std::size_t k = 0; k < neighbours[i].size(); ++k) {
-      spread += simple[neighbours[i][k]] / std::max(distances[i][k], 1e-6f);
-    }
-    f += spread / static_cast<float>(neighbours[i].size());
-    // Renormalise each sub-histogram to 100 so clouds of different density compare.
-    for (int part = 0; part < 3; ++part) {
-      const float sum = f.segment<11>(11 * part).sum();
-      if (sum > 0.0f) f.segment<11>(11 * part) *= 100.0f / sum;
-    }
-    out[i] = f;
-  }
-  return out;
+  return registration::fpfh_features(cloud.points, cloud.normals, radius);
 }
 
 std::optional<GlobalMatch> match_fpfh(const OrientedPoints& source, const OrientedPoints& target,
@@ -204,31 +69,17 @@ std::optional<GlobalMatch> match_fpfh(const OrientedPoints& source, const Orient
   const std::vector<Descriptor> ft = fpfh_descriptors(target, feature_radius);
 
   // Nearest descriptor in the target for every described source point, and
-  // back, keeping mutual pairs when there are enough of them.
-  auto nearest = [](const Descriptor& d, const std::vector<Descriptor>& set) {
-    float best = std::numeric_limits<float>::max();
-    std::size_t which = set.size();
-    for (std::size_t k = 0; k < set.size(); ++k) {
-      if (set[k].isZero()) continue;
-      const float dist = (set[k] - d).squaredNorm();
-      if (dist < best) {
-        best = dist;
-        which = k;
-      }
-    }
-    return which;
+  // back, keeping mutual pairs when there are enough of them. Zero
+  // descriptors (no normal) take no part.
+  const auto described = [](std::vector<Descriptor> set) {
+    for (Descriptor& d : set)
+      if (d.isZero()) d.setConstant(std::numeric_limits<float>::quiet_NaN());
+    return set;
   };
-  std::vector<std::pair<std::size_t, std::size_t>> one_way;
-  std::vector<std::pair<std::size_t, std::size_t>> mutual;
-  std::vector<std::size_t> back(ft.size(), ft.size());
-  for (std::size_t i = 0; i < fs.size(); ++i) {
-    if (fs[i].isZero()) continue;
-    const std::size_t j = nearest(fs[i], ft);
-    if (j == ft.size()) continue;
-    one_way.emplace_back(i, j);
-    if (back[j] == ft.size()) back[j] = nearest(ft[j], fs);
-    if (back[j] == i) mutual.emplace_back(i, j);
-  }
+  const registration::DescriptorMatches found =
+      registration::match_descriptors(described(fs), described(ft));
+  const auto& mutual = found.mutual;
+  const auto& one_way = found.one_way;
   const auto& pairs = mutual.size() >= 30 ? mutual : one_way;
   if (pairs.size() < config.min_inliers) return std::nullopt;
 

@@ -11,6 +11,7 @@
 #include <pcl/registration/sample_consensus_prerejective.h>
 #include <pcl/search/kdtree.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 
@@ -36,39 +37,161 @@ Cloud::Ptr downsampled(const std::vector<Eigen::Vector3f>& points, double voxel)
   return out;
 }
 
+using Features = pcl::PointCloud<pcl::FPFHSignature33>;
+using Tree = pcl::search::KdTree<pcl::PointXYZ>;
+
 struct Described {
   Cloud::Ptr points;
-  pcl::PointCloud<pcl::FPFHSignature33>::Ptr features;
+  Features::Ptr features;
 };
 
-Described describe(const std::vector<Eigen::Vector3f>& input, const FpfhOptions& options) {
-  Described d;
-  d.points = downsampled(input, options.voxel_m);
-  pcl::PointCloud<pcl::Normal>::Ptr normals(new pcl::PointCloud<pcl::Normal>);
-  pcl::search::KdTree<pcl::PointXYZ>::Ptr tree(new pcl::search::KdTree<pcl::PointXYZ>);
-  pcl::NormalEstimationOMP<pcl::PointXYZ, pcl::Normal> normal_estimation(options.threads);
-  normal_estimation.setInputCloud(d.points);
-  normal_estimation.setSearchMethod(tree);
-  normal_estimation.setRadiusSearch(2.0 * options.voxel_m);
-  normal_estimation.compute(*normals);
-  d.features.reset(new pcl::PointCloud<pcl::FPFHSignature33>);
-  pcl::FPFHEstimationOMP<pcl::PointXYZ, pcl::Normal, pcl::FPFHSignature33> fpfh(options.threads);
-  fpfh.setInputCloud(d.points);
+// The one FPFH computation: PCL's estimator on `points` with `normals`.
+Features::Ptr estimate_fpfh(const Cloud::Ptr& points,
+                            const pcl::PointCloud<pcl::Normal>::Ptr& normals, const Tree::Ptr& tree,
+                            double radius, int threads) {
+  Features::Ptr features(new Features);
+  pcl::FPFHEstimationOMP<pcl::PointXYZ, pcl::Normal, pcl::FPFHSignature33> fpfh(threads);
+  fpfh.setInputCloud(points);
   fpfh.setInputNormals(normals);
   fpfh.setSearchMethod(tree);
-  fpfh.setRadiusSearch(5.0 * options.voxel_m);
-  fpfh.compute(*d.features);
+  fpfh.setRadiusSearch(radius);
+  fpfh.compute(*features);
+  return features;
+}
+
+Described describe(const std::vector<Eigen::Vector3f>& input, const FpfhSettings& settings) {
+  Described d;
+  d.points = downsampled(input, settings.voxel);
+  pcl::PointCloud<pcl::Normal>::Ptr normals(new pcl::PointCloud<pcl::Normal>);
+  Tree::Ptr tree(new Tree);
+  pcl::NormalEstimationOMP<pcl::PointXYZ, pcl::Normal> normal_estimation(settings.threads);
+  normal_estimation.setInputCloud(d.points);
+  normal_estimation.setSearchMethod(tree);
+  normal_estimation.setRadiusSearch(settings.normal_radius);
+  normal_estimation.setViewPoint(settings.viewpoint.x(), settings.viewpoint.y(),
+                                 settings.viewpoint.z());
+  normal_estimation.compute(*normals);
+  d.features = estimate_fpfh(d.points, normals, tree, settings.feature_radius, settings.threads);
   return d;
 }
 
+FpfhSettings settings_of(const FpfhOptions& options) {
+  FpfhSettings s;
+  s.voxel = options.voxel_m;
+  s.normal_radius = 2.0 * options.voxel_m;
+  s.feature_radius = 5.0 * options.voxel_m;
+  s.threads = options.threads;
+  return s;
+}
+
+FpfhDescriptor descriptor_of(const pcl::FPFHSignature33& f) {
+  return Eigen::Map<const FpfhDescriptor>(f.histogram);
+}
+
+bool finite(const FpfhDescriptor& d) {
+  return d.allFinite();
+}
+
+// The finite descriptors of `set` as a PCL cloud, with their indices in `set`.
+Features::Ptr finite_features(const std::vector<FpfhDescriptor>& set,
+                              std::vector<std::uint32_t>& index) {
+  Features::Ptr out(new Features);
+  index.clear();
+  for (std::size_t i = 0; i < set.size(); ++i) {
+    if (!finite(set[i])) continue;
+    pcl::FPFHSignature33 f;
+    Eigen::Map<FpfhDescriptor>(f.histogram) = set[i];
+    out->push_back(f);
+    index.push_back(static_cast<std::uint32_t>(i));
+  }
+  return out;
+}
+
+// For every feature of `from`, the index of its nearest in `to` (-1: none).
+std::vector<int> nearest_features(const Features& from, const Features::Ptr& to) {
+  pcl::KdTreeFLANN<pcl::FPFHSignature33> tree;
+  tree.setInputCloud(to);
+  std::vector<int> nearest(from.size(), -1);
+  pcl::Indices index(1);
+  std::vector<float> distance(1);
+  for (std::size_t i = 0; i < from.size(); ++i) {
+    if (tree.nearestKSearch(from[i], 1, index, distance) == 1) nearest[i] = index[0];
+  }
+  return nearest;
+}
+
 }  // namespace
+
+std::size_t FpfhCloud::described() const {
+  return static_cast<std::size_t>(std::count_if(descriptors.begin(), descriptors.end(), finite));
+}
+
+FpfhCloud fpfh_features(const std::vector<Eigen::Vector3f>& points, const FpfhSettings& settings) {
+  const Described d = describe(points, settings);
+  FpfhCloud out;
+  out.points.reserve(d.points->size());
+  out.descriptors.reserve(d.points->size());
+  for (std::size_t i = 0; i < d.points->size(); ++i) {
+    const pcl::PointXYZ& p = (*d.points)[i];
+    out.points.emplace_back(p.x, p.y, p.z);
+    out.descriptors.push_back(descriptor_of((*d.features)[i]));
+  }
+  return out;
+}
+
+std::vector<FpfhDescriptor> fpfh_features(const std::vector<Eigen::Vector3f>& points,
+                                          const std::vector<Eigen::Vector3f>& normals,
+                                          float feature_radius, int threads) {
+  std::vector<FpfhDescriptor> out(points.size(), FpfhDescriptor::Zero());
+  if (!(feature_radius > 0.0f)) return out;
+  Cloud::Ptr cloud(new Cloud);
+  pcl::PointCloud<pcl::Normal>::Ptr cloud_normals(new pcl::PointCloud<pcl::Normal>);
+  std::vector<std::uint32_t> index;
+  for (std::size_t i = 0; i < std::min(points.size(), normals.size()); ++i) {
+    const Eigen::Vector3f& p = points[i];
+    const Eigen::Vector3f& n = normals[i];
+    if (!p.allFinite() || !n.allFinite() || n.isZero()) continue;
+    cloud->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+    cloud_normals->push_back(pcl::Normal(n.x(), n.y(), n.z()));
+    index.push_back(static_cast<std::uint32_t>(i));
+  }
+  if (cloud->empty()) return out;
+  const Features::Ptr features =
+      estimate_fpfh(cloud, cloud_normals, Tree::Ptr(new Tree), feature_radius, threads);
+  for (std::size_t k = 0; k < features->size(); ++k) {
+    const FpfhDescriptor d = descriptor_of((*features)[k]);
+    if (finite(d)) out[index[k]] = d;
+  }
+  return out;
+}
+
+DescriptorMatches match_descriptors(const std::vector<FpfhDescriptor>& source,
+                                    const std::vector<FpfhDescriptor>& target) {
+  DescriptorMatches matches;
+  std::vector<std::uint32_t> source_index, target_index;
+  const Features::Ptr s = finite_features(source, source_index);
+  const Features::Ptr t = finite_features(target, target_index);
+  if (s->empty() || t->empty()) return matches;
+  const std::vector<int> forward = nearest_features(*s, t);
+  const std::vector<int> backward = nearest_features(*t, s);
+  for (std::size_t i = 0; i < forward.size(); ++i) {
+    const int j = forward[i];
+    if (j < 0) continue;
+    const std::pair<std::uint32_t, std::uint32_t> pair{source_index[i],
+                                                       target_index[static_cast<std::size_t>(j)]};
+    matches.one_way.push_back(pair);
+    if (backward[static_cast<std::size_t>(j)] == static_cast<int>(i))
+      matches.mutual.push_back(pair);
+  }
+  return matches;
+}
 
 PclOutcome pcl_fpfh_prerejective(const std::vector<Eigen::Vector3f>& source,
                                  const std::vector<Eigen::Vector3f>& target,
                                  const FpfhOptions& options) {
   PclOutcome outcome;
-  const Described s = describe(source, options);
-  const Described t = describe(target, options);
+  const Described s = describe(source, settings_of(options));
+  const Described t = describe(target, settings_of(options));
   if (s.points->size() < 10 || t.points->size() < 10) {
     outcome.problem = "too few points after FPFH downsampling";
     return outcome;
@@ -102,43 +225,17 @@ FeatureMatches pcl_fpfh_matches(const std::vector<Eigen::Vector3f>& source,
                                 const std::vector<Eigen::Vector3f>& target,
                                 const FpfhOptions& options) {
   FeatureMatches matches;
-  const Described s = describe(source, options);
-  const Described t = describe(target, options);
-  matches.source_points = s.points->size();
-  matches.target_points = t.points->size();
-  if (s.points->size() < 3 || t.points->size() < 3) return matches;
-  const auto nearest_features = [](const Described& from, const Described& to) {
-    pcl::KdTreeFLANN<pcl::FPFHSignature33> tree;
-    tree.setInputCloud(to.features);
-    std::vector<int> nearest(from.features->size(), -1);
-    pcl::Indices index(1);
-    std::vector<float> distance(1);
-    for (std::size_t i = 0; i < from.features->size(); ++i) {
-      const pcl::FPFHSignature33& f = (*from.features)[i];
-      if (!std::isfinite(f.histogram[0])) continue;
-      if (tree.nearestKSearch(f, 1, index, distance) == 1) nearest[i] = index[0];
-    }
-    return nearest;
-  };
-  const std::vector<int> forward = nearest_features(s, t);
-  const std::vector<int> backward = nearest_features(t, s);
-  const auto add = [&](std::size_t i, int j) {
-    const pcl::PointXYZ& a = (*s.points)[i];
-    const pcl::PointXYZ& b = (*t.points)[static_cast<std::size_t>(j)];
-    matches.source.emplace_back(a.x, a.y, a.z);
-    matches.target.emplace_back(b.x, b.y, b.z);
-  };
-  for (std::size_t i = 0; i < forward.size(); ++i) {
-    const int j = forward[i];
-    if (j >= 0 && backward[static_cast<std::size_t>(j)] == static_cast<int>(i)) add(i, j);
-  }
+  const FpfhCloud s = fpfh_features(source, settings_of(options));
+  const FpfhCloud t = fpfh_features(target, settings_of(options));
+  matches.source_points = s.points.size();
+  matches.target_points = t.points.size();
+  if (s.points.size() < 3 || t.points.size() < 3) return matches;
+  const DescriptorMatches found = match_descriptors(s.descriptors, t.descriptors);
   constexpr std::size_t kMinMutual = 30;
-  if (matches.source.size() < kMinMutual) {
-    matches.source.clear();
-    matches.target.clear();
-    for (std::size_t i = 0; i < forward.size(); ++i) {
-      if (forward[i] >= 0) add(i, forward[i]);
-    }
+  const auto& pairs = found.mutual.size() >= kMinMutual ? found.mutual : found.one_way;
+  for (const auto& [i, j] : pairs) {
+    matches.source.push_back(s.points[i]);
+    matches.target.push_back(t.points[j]);
   }
   return matches;
 }

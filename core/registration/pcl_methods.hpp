@@ -1,12 +1,55 @@
 #pragma once
-// The PCL-backed registration methods. PCL headers stay in pcl_methods.cpp;
-// this interface speaks Eigen only.
+// The PCL-backed methods. PCL headers stay in pcl_methods.cpp; this
+// interface speaks Eigen only.
+//
+// FPFH (Rusu et al. 2009) lives here once, PCL's implementation, for every
+// caller: registration (`fpfh`, the prerejective peer), the aerial 3D path
+// (aerial/fpfh.hpp) and odometry's global initialisation
+// (odometry/global_init.hpp).
 #include <Eigen/Core>
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace waymark::registration {
+
+// 33 bins: the three Darboux-frame angles, 11 bins each, each part summing to
+// 100. All zero: the point has no descriptor (no normal or no neighbours).
+using FpfhDescriptor = Eigen::Matrix<float, 33, 1>;
+
+struct FpfhSettings {
+  double voxel = 0.0;           // downsampling leaf first; 0 keeps every point
+  double normal_radius = 0.0;   // normals from the neighbours within this
+  double feature_radius = 0.0;  // FPFH from the neighbours within this
+  Eigen::Vector3f viewpoint = Eigen::Vector3f::Zero();  // normals are turned towards it
+  int threads = 1;
+};
+
+struct FpfhCloud {
+  std::vector<Eigen::Vector3f> points;      // the (downsampled) points
+  std::vector<FpfhDescriptor> descriptors;  // parallel to points; NaN where PCL gave none
+  std::size_t described() const;            // how many are finite
+};
+
+// Non-finite input points are skipped.
+FpfhCloud fpfh_features(const std::vector<Eigen::Vector3f>& points, const FpfhSettings& settings);
+
+// Descriptors of points whose normals are known (zero where unknown: such
+// points get no descriptor and are nobody's neighbour), one per point.
+std::vector<FpfhDescriptor> fpfh_features(const std::vector<Eigen::Vector3f>& points,
+                                          const std::vector<Eigen::Vector3f>& normals,
+                                          float feature_radius, int threads = 1);
+
+// Nearest descriptors (exact, L2) between two sets, finite descriptors only:
+// (source index, target index) pairs, one per finite source descriptor, and
+// those of them that are mutual.
+struct DescriptorMatches {
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> one_way;
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> mutual;
+};
+DescriptorMatches match_descriptors(const std::vector<FpfhDescriptor>& source,
+                                    const std::vector<FpfhDescriptor>& target);
 
 struct PclOutcome {
   bool ok = false;
