@@ -6,6 +6,7 @@
 #include <random>
 
 #include "common/point_fit.hpp"
+#include "common/ransac.hpp"
 
 namespace waymark::aerial {
 
@@ -170,7 +171,8 @@ bool sample_consistent(const std::vector<PointPair>& pairs, const int* idx, int 
 
 struct Model {
   Similarity similarity;
-  bool level = false;  // fitted with the up axis kept
+  bool level = false;        // fitted with the up axis kept
+  std::vector<int> inliers;  // filled by the scoring
 };
 
 bool fit_3d(const std::vector<Eigen::Vector3d>& source, const std::vector<Eigen::Vector3d>& target,
@@ -178,7 +180,8 @@ bool fit_3d(const std::vector<Eigen::Vector3d>& source, const std::vector<Eigen:
   Similarity s;
   if (subset.size() < 3 || !umeyama(source, target, subset, s) || !plausible(s, options))
     return false;
-  out = {s, false};
+  out.similarity = s;
+  out.level = false;
   return true;
 }
 
@@ -187,7 +190,8 @@ bool fit_level(const std::vector<Eigen::Vector3d>& source,
                const SimilarityRansacOptions& options, Model& out) {
   Similarity s;
   if (!umeyama_level(source, target, subset, s) || !plausible(s, options)) return false;
-  out = {s, true};
+  out.similarity = s;
+  out.level = true;
   return true;
 }
 
@@ -243,6 +247,62 @@ void keep_alternative(std::vector<Hypothesis>& list, Hypothesis h, const Eigen::
   if (list.size() > max_size) list.resize(max_size);
 }
 
+// The 7-DoF similarity as a problem of the shared RANSAC loop
+// (common/ransac.hpp): two- or three-pair samples, feature-aware MSAC
+// scores, local optimisation of every competitive model, and the distinct
+// runner-up models kept for the caller's verification.
+class SimilarityProblem {
+ public:
+  using Score = aerial::Score;
+
+  SimilarityProblem(const std::vector<PointPair>& pairs, const std::vector<Eigen::Vector3d>& source,
+                    const std::vector<Eigen::Vector3d>& target, const Eigen::Vector3d& probe,
+                    const SimilarityRansacOptions& options)
+      : pairs_(pairs),
+        source_(source),
+        target_(target),
+        probe_(probe),
+        options_(options),
+        scorer_(pairs, options) {}
+
+  bool consistent(const int* idx, int k) const {
+    return sample_consistent(pairs_, idx, k, options_, scorer_);
+  }
+
+  bool solve(const int* idx, int k, Model& model) const {
+    const std::vector<int> sample(idx, idx + k);
+    return k == 3 ? fit_3d(source_, target_, sample, options_, model)
+                  : fit_level(source_, target_, sample, options_, model);
+  }
+
+  Score score(Model& model) { return scorer_.score(model.similarity, model.level, &model.inliers); }
+
+  bool improve(Model& model, Score& score, const Score& best) {
+    const int k = options_.sample_size == 2 ? 2 : 3;
+    if (score.inliers < k) return false;
+    const bool competitive = score.better_than(best) ||
+                             static_cast<int>(alternatives_.size()) < options_.max_alternatives ||
+                             score.inliers > alternatives_.back().score;
+    if (!competitive) return false;
+    score = refit(source_, target_, options_, scorer_, model, model.inliers, score);
+    keep_alternative(alternatives_, {model.similarity, model.inliers, score.inliers}, probe_,
+                     10.0 * options_.inlier_threshold,
+                     static_cast<std::size_t>(std::max(1, options_.max_alternatives)));
+    return true;
+  }
+
+  std::vector<Hypothesis>& alternatives() { return alternatives_; }
+
+ private:
+  const std::vector<PointPair>& pairs_;
+  const std::vector<Eigen::Vector3d>& source_;
+  const std::vector<Eigen::Vector3d>& target_;
+  Eigen::Vector3d probe_;
+  const SimilarityRansacOptions& options_;
+  Scorer scorer_;
+  std::vector<Hypothesis> alternatives_;
+};
+
 }  // namespace
 
 SimilarityRansacResult ransac_similarity(const std::vector<PointPair>& pairs,
@@ -259,56 +319,22 @@ SimilarityRansacResult ransac_similarity(const std::vector<PointPair>& pairs,
     probe += source[i];
   }
   probe /= static_cast<double>(n);
-  Scorer scorer(pairs, options);
-
-  std::mt19937_64 rng(options.seed);
-  std::uniform_int_distribution<int> pick(0, n - 1);
-  Score best;
-  Model best_model;
-  std::vector<int> best_inliers;
-  std::vector<Hypothesis> alternatives;
-  int needed = options.max_iterations;
-  int it = 0;
-  int idx[3];
-  for (; it < needed && it < options.max_iterations; ++it) {
-    for (int j = 0; j < k; ++j) idx[j] = pick(rng);
-    if (idx[0] == idx[1] || (k == 3 && (idx[1] == idx[2] || idx[0] == idx[2]))) continue;
-    if (!sample_consistent(pairs, idx, k, options, scorer)) continue;
-    Model model;
-    const std::vector<int> sample(idx, idx + k);
-    if (!(k == 3 ? fit_3d(source, target, sample, options, model)
-                 : fit_level(source, target, sample, options, model)))
-      continue;
-    std::vector<int> inliers;
-    const Score s = scorer.score(model.similarity, model.level, &inliers);
-    if (s.inliers < k) continue;
-    const bool competitive = s.better_than(best) ||
-                             static_cast<int>(alternatives.size()) < options.max_alternatives ||
-                             s.inliers > alternatives.back().score;
-    if (!competitive) continue;
-    const Score refined = refit(source, target, options, scorer, model, inliers, s);
-    keep_alternative(alternatives, {model.similarity, inliers, refined.inliers}, probe,
-                     10.0 * options.inlier_threshold,
-                     static_cast<std::size_t>(std::max(1, options.max_alternatives)));
-    if (!refined.better_than(best)) continue;
-    best = refined;
-    best_model = model;
-    best_inliers = inliers;
-    // Iterations for `confidence` of having drawn one all-inlier sample.
-    const double w = static_cast<double>(best.inliers) / n;
-    const double p_good = std::pow(w, k);
-    if (p_good > 0.0 && p_good < 1.0) {
-      const double iterations = std::log(1.0 - options.confidence) / std::log(1.0 - p_good);
-      needed = std::max(options.min_iterations, static_cast<int>(std::min(iterations, 1e9)));
-    }
-  }
-  result.iterations = it;
-  if (best.inliers < k) return result;
+  SimilarityProblem problem(pairs, source, target, probe, options);
+  ransac::UniformSampler<std::mt19937_64, int> sampler(pairs.size(), options.seed);
+  ransac::Termination termination;
+  termination.max_iterations = options.max_iterations;
+  termination.min_iterations = options.min_iterations;
+  termination.confidence = options.confidence;
+  termination.sample_size = k;
+  auto best = ransac::run<Model, Score, decltype(sampler), SimilarityProblem, int>(
+      sampler, problem, termination, pairs.size());
+  result.iterations = best.iterations;
+  if (best.score.inliers < k) return result;
   result.found = true;
-  result.model = best_model.similarity;
-  result.inliers = best_inliers;
-  result.score = best.inliers;
-  result.alternatives = std::move(alternatives);
+  result.model = best.model.similarity;
+  result.inliers = std::move(best.model.inliers);
+  result.score = best.score.inliers;
+  result.alternatives = std::move(problem.alternatives());
   double sum = 0.0;
   for (int i : result.inliers)
     sum += (result.model.apply(source[static_cast<std::size_t>(i)]) -

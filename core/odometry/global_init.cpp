@@ -6,6 +6,7 @@
 #include <random>
 
 #include "common/point_fit.hpp"
+#include "common/ransac.hpp"
 #include "odometry/normals.hpp"
 #include "odometry/voxel_hash.hpp"
 #include "registration/pcl_methods.hpp"
@@ -42,6 +43,35 @@ std::size_t count_inliers(const Pose& t, const std::vector<Eigen::Vector3d>& src
   return n;
 }
 
+// 3-pair samples of FPFH matches, solved by Kabsch, scored by inlier count.
+struct FpfhRigidProblem {
+  struct Score {
+    std::size_t inliers = 0;
+    bool better_than(const Score& other) const { return inliers > other.inliers; }
+  };
+  const std::vector<Eigen::Vector3d>& src;
+  const std::vector<Eigen::Vector3d>& dst;
+  double tolerance_sq;
+  double voxel_m;
+
+  // Rigid motions keep distances: drop samples whose edges disagree, or are
+  // too short to fix a rotation.
+  bool consistent(const std::size_t* sample, int k) const {
+    for (int a = 0; a < k; ++a) {
+      const std::size_t u = sample[a], v = sample[(a + 1) % k];
+      const double ls = (src[u] - src[v]).norm();
+      const double lt = (dst[u] - dst[v]).norm();
+      if (ls < 2.0 * voxel_m || std::min(ls, lt) < 0.9 * std::max(ls, lt)) return false;
+    }
+    return true;
+  }
+  bool solve(const std::size_t* sample, int k, Pose& model) const;
+  Score score(const Pose& model) const {
+    return {count_inliers(model, src, dst, tolerance_sq, nullptr)};
+  }
+  bool improve(Pose&, Score&, const Score&) const { return true; }
+};
+
 }  // namespace
 
 Pose fit_rigid(const std::vector<Eigen::Vector3d>& src, const std::vector<Eigen::Vector3d>& dst) {
@@ -56,6 +86,20 @@ Pose fit_rigid(const std::vector<Eigen::Vector3d>& src, const std::vector<Eigen:
   }
   return t;
 }
+
+namespace {
+
+bool FpfhRigidProblem::solve(const std::size_t* sample, int k, Pose& model) const {
+  std::vector<Eigen::Vector3d> sample_src, sample_dst;
+  for (int j = 0; j < k; ++j) {
+    sample_src.push_back(src[sample[j]]);
+    sample_dst.push_back(dst[sample[j]]);
+  }
+  model = fit_rigid(sample_src, sample_dst);
+  return true;
+}
+
+}  // namespace
 
 std::vector<Descriptor> fpfh_descriptors(const OrientedPoints& cloud, float radius) {
   return registration::fpfh_features(cloud.points, cloud.normals, radius);
@@ -91,37 +135,19 @@ std::optional<GlobalMatch> match_fpfh(const OrientedPoints& source, const Orient
   }
   const double tolerance = config.voxel_m * config.inlier_factor;
   const double tolerance_sq = tolerance * tolerance;
-  std::mt19937 random(config.seed);
-  std::uniform_int_distribution<std::size_t> pick(0, pairs.size() - 1);
-  Pose best_pose = Pose::Identity();
-  std::size_t best_inliers = 0;
-  std::vector<Eigen::Vector3d> sample_src(3);
-  std::vector<Eigen::Vector3d> sample_dst(3);
-  for (int iteration = 0; iteration < config.ransac_iterations; ++iteration) {
-    const std::size_t a = pick(random);
-    const std::size_t b = pick(random);
-    const std::size_t c = pick(random);
-    if (a == b || b == c || a == c) continue;
-    // Rigid motions keep distances: drop samples whose edges disagree, or
-    // are too short to fix a rotation.
-    bool consistent = true;
-    for (const auto& [u, v] : {std::pair{a, b}, std::pair{b, c}, std::pair{a, c}}) {
-      const double ls = (src[u] - src[v]).norm();
-      const double lt = (dst[u] - dst[v]).norm();
-      if (ls < 2.0 * config.voxel_m || std::min(ls, lt) < 0.9 * std::max(ls, lt))
-        consistent = false;
-    }
-    if (!consistent) continue;
-    sample_src = {src[a], src[b], src[c]};
-    sample_dst = {dst[a], dst[b], dst[c]};
-    const Pose candidate = fit_rigid(sample_src, sample_dst);
-    const std::size_t inliers = count_inliers(candidate, src, dst, tolerance_sq, nullptr);
-    if (inliers > best_inliers) {
-      best_inliers = inliers;
-      best_pose = candidate;
-    }
-  }
-  if (best_inliers < config.min_inliers) return std::nullopt;
+  // The shared RANSAC loop (common/ransac.hpp), every iteration run (no
+  // early stop): the most inliers wins.
+  FpfhRigidProblem problem{src, dst, tolerance_sq, config.voxel_m};
+  ransac::UniformSampler<std::mt19937, std::size_t> sampler(pairs.size(), config.seed);
+  ransac::Termination termination;
+  termination.max_iterations = config.ransac_iterations;
+  termination.confidence = 1.0;
+  termination.sample_size = 3;
+  const auto consensus =
+      ransac::run<Pose, FpfhRigidProblem::Score, decltype(sampler), FpfhRigidProblem, std::size_t>(
+          sampler, problem, termination, pairs.size());
+  Pose best_pose = consensus.found ? consensus.model : Pose::Identity();
+  if (consensus.score.inliers < config.min_inliers) return std::nullopt;
   // Refit on the inliers, twice, as the inlier set settles.
   std::vector<std::size_t> which;
   for (int round = 0; round < 2; ++round) {

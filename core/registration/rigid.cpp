@@ -6,6 +6,7 @@
 #include <random>
 
 #include "common/point_fit.hpp"
+#include "common/ransac.hpp"
 
 namespace waymark::registration {
 
@@ -36,6 +37,63 @@ double squared_residual(const Eigen::Matrix4d& t, const Eigen::Vector3f& s,
   return (p - q.cast<double>()).squaredNorm();
 }
 
+// 3-point samples solved by Kabsch; the most inliers, then the lowest
+// truncated squared error (MSAC), wins.
+class RigidProblem {
+ public:
+  struct Score {
+    std::size_t inliers = 0;
+    double cost = 0.0;
+    bool better_than(const Score& other) const {
+      return inliers > other.inliers ||
+             (inliers == other.inliers && inliers > 0 && cost < other.cost);
+    }
+  };
+
+  RigidProblem(const std::vector<Eigen::Vector3f>& source,
+               const std::vector<Eigen::Vector3f>& target, const RansacOptions& options)
+      : source_(source),
+        target_(target),
+        n_(std::min(source.size(), target.size())),
+        threshold_sq_(options.inlier_threshold_m * options.inlier_threshold_m),
+        min_spread_(2.0 * options.inlier_threshold_m),
+        length_tolerance_(options.length_tolerance_m) {}
+
+  // A rigid motion keeps the lengths between the sample's points, which must
+  // be spread enough to fix a rotation.
+  bool consistent(const std::uint32_t* sample, int k) const {
+    for (int a = 0; a < k; ++a) {
+      const int b = (a + 1) % k;
+      const double ls = (source_[sample[a]] - source_[sample[b]]).norm();
+      const double lt = (target_[sample[a]] - target_[sample[b]]).norm();
+      if (!(ls >= min_spread_ && std::fabs(ls - lt) <= length_tolerance_)) return false;
+    }
+    return true;
+  }
+
+  bool solve(const std::uint32_t* sample, int k, Eigen::Matrix4d& model) const {
+    return solve_rigid(source_, target_, sample, static_cast<std::size_t>(k), model);
+  }
+
+  Score score(const Eigen::Matrix4d& model) const {
+    Score s;
+    for (std::size_t i = 0; i < n_; ++i) {
+      const double r = squared_residual(model, source_[i], target_[i]);
+      s.inliers += r < threshold_sq_;
+      s.cost += std::min(r, threshold_sq_);
+    }
+    return s;
+  }
+
+  bool improve(Eigen::Matrix4d&, Score&, const Score&) const { return true; }
+
+ private:
+  const std::vector<Eigen::Vector3f>& source_;
+  const std::vector<Eigen::Vector3f>& target_;
+  std::size_t n_;
+  double threshold_sq_, min_spread_, length_tolerance_;
+};
+
 }  // namespace
 
 bool kabsch(const std::vector<Eigen::Vector3f>& source, const std::vector<Eigen::Vector3f>& target,
@@ -64,50 +122,17 @@ RansacResult ransac_rigid(const std::vector<Eigen::Vector3f>& source,
   RansacResult result;
   const std::size_t n = std::min(source.size(), target.size());
   if (n < 3) return result;
-  std::mt19937 rng(options.seed);
-  std::uniform_int_distribution<std::uint32_t> pick(0, static_cast<std::uint32_t>(n - 1));
-  const double threshold_sq = options.inlier_threshold_m * options.inlier_threshold_m;
-  const double min_spread = 2.0 * options.inlier_threshold_m;
-
-  std::size_t best_count = 0;
-  double best_cost = 0.0;
-  Eigen::Matrix4d hypothesis;
-  int needed = options.max_iterations;
-  int iteration = 0;
-  for (; iteration < needed && iteration < options.max_iterations; ++iteration) {
-    std::uint32_t sample[3] = {pick(rng), pick(rng), pick(rng)};
-    if (sample[0] == sample[1] || sample[1] == sample[2] || sample[0] == sample[2]) continue;
-    bool consistent = true;
-    for (int a = 0; a < 3 && consistent; ++a) {
-      const int b = (a + 1) % 3;
-      const double ls = (source[sample[a]] - source[sample[b]]).norm();
-      const double lt = (target[sample[a]] - target[sample[b]]).norm();
-      consistent = ls >= min_spread && std::fabs(ls - lt) <= options.length_tolerance_m;
-    }
-    if (!consistent || !solve_rigid(source, target, sample, 3, hypothesis)) continue;
-    std::size_t count = 0;
-    double cost = 0.0;
-    for (std::size_t i = 0; i < n; ++i) {
-      const double r = squared_residual(hypothesis, source[i], target[i]);
-      count += r < threshold_sq;
-      cost += std::min(r, threshold_sq);
-    }
-    if (count > best_count || (count == best_count && count > 0 && cost < best_cost)) {
-      best_count = count;
-      best_cost = cost;
-      result.transform = hypothesis;
-      const double inlier_ratio = static_cast<double>(count) / static_cast<double>(n);
-      const double all_inlier = std::pow(inlier_ratio, 3.0);
-      if (all_inlier > 1.0 - 1e-12) {
-        needed = iteration + 1;
-      } else if (all_inlier > 0.0) {
-        const double k = std::log(1.0 - options.confidence) / std::log(1.0 - all_inlier);
-        needed = static_cast<int>(std::min<double>(options.max_iterations, std::ceil(k)));
-      }
-    }
-  }
-  result.iterations = iteration;
-  if (best_count < 3) return result;
+  RigidProblem problem(source, target, options);
+  ransac::UniformSampler<std::mt19937, std::uint32_t> sampler(n, options.seed);
+  ransac::Termination termination;
+  termination.max_iterations = options.max_iterations;
+  termination.confidence = options.confidence;
+  termination.sample_size = 3;
+  const auto consensus = ransac::run<Eigen::Matrix4d, RigidProblem::Score, decltype(sampler),
+                                     RigidProblem, std::uint32_t>(sampler, problem, termination, n);
+  result.iterations = consensus.iterations;
+  if (consensus.found) result.transform = consensus.model;
+  if (consensus.score.inliers < 3) return result;
 
   // Re-fit on the inliers while that gains inliers (at most a few rounds).
   result.inliers = inliers_of(source, target, result.transform, options.inlier_threshold_m);
