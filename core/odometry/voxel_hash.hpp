@@ -1,8 +1,16 @@
 #pragma once
 // Voxel keys and a flat open-addressing hash table from voxel key to a dense
-// index. The odometry touches a voxel table hundreds of thousands of times a
-// frame; a flat table with linear probing keeps those lookups in one or two
-// cache lines, several times faster than std::unordered_map here.
+// index: the store under the odometry's bounded local map (odometry/local_map)
+// and its voxel thinning. The odometry touches a voxel table hundreds of
+// thousands of times a frame; a flat table with linear probing keeps those
+// lookups in one or two cache lines, several times faster than
+// std::unordered_map here. The local map on it is mutable and bounded
+// (points added every frame, at most max_points_per_voxel a voxel, voxels
+// pruned by distance, age and count, the table re-keyed as they go);
+// registration's PointGrid (registration/point_grid.hpp) is a build-once,
+// read-only neighbour index of one thinned cloud, with lazily cached
+// normals, and the aerial KdTree (aerial/kd_tree.hpp) an exact k-nearest
+// index of one whole cloud: different jobs, kept apart.
 #include <Eigen/Core>
 #include <algorithm>
 #include <cmath>

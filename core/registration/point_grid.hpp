@@ -3,8 +3,14 @@
 // queries for ICP and alignment checks, and surface normals computed on
 // demand (only for the points a registration actually touches).
 //
-// Small on purpose: registration needs it for one pair at a time. (The
-// odometry's voxel map keeps a rolling local map; the two may merge later.)
+// Small on purpose: registration needs it for one pair at a time, built
+// once from a whole cloud and then only read. Not the same job as the
+// odometry's voxel store (odometry/voxel_hash.hpp under odometry/local_map),
+// a bounded, rolling map: points added frame after frame, at most a fixed
+// number per voxel, voxels pruned by distance, age and count. Nor the
+// aerial kd-tree (aerial/kd_tree.hpp): exact k-nearest over every point of
+// an unthinned double-precision cloud, which a hashed grid of thinned
+// floats cannot give.
 #include <Eigen/Core>
 #include <cstdint>
 #include <memory>
@@ -68,9 +74,8 @@ class PointGrid {
   std::vector<std::uint64_t> slot_keys_;
   std::vector<std::uint32_t> slot_cells_;
   std::uint64_t slot_mask_ = 0;
-  std::unique_ptr<Eigen::Vector3f[]> normals_;  // valid where normal_state_ is 1 or 3
-  mutable std::vector<std::uint8_t>
-      normal_state_;  // 0 unknown, 1 planar, 2 not, 3 along a line
+  std::unique_ptr<Eigen::Vector3f[]> normals_;      // valid where normal_state_ is 1 or 3
+  mutable std::vector<std::uint8_t> normal_state_;  // 0 unknown, 1 planar, 2 not, 3 along a line
 };
 
 }  // namespace waymark::registration

@@ -226,13 +226,10 @@ TEST(AerialAlign, FpfhPathOnASyntheticTrial) {
   o.method = AerialMethod::kFpfh;
   const AerialResult r = align_aerial(trial.source, trial.target, o);
   EXPECT_EQ(r.method, "fpfh");
-  // The 3D path may decline, but a claimed answer must be right.
-  if (r.converged) {
-    const TrialErrors e = trial_errors(trial, r.transform);
-    EXPECT_LT(e.translation_m, 0.5);
-  } else {
-    EXPECT_FALSE(r.reason.empty());
-  }
+  // The point is success: a decline fails the test.
+  ASSERT_TRUE(r.converged) << r.reason;
+  const TrialErrors e = trial_errors(trial, r.transform);
+  EXPECT_LT(e.translation_m, 0.5);
 }
 
 // Real airborne LiDAR (autzen_trim: 110k points, feet), UAV-like trials.

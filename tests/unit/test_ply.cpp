@@ -188,15 +188,8 @@ TEST(PlyRealData, SameScansAsThePcdCopies) {
     WAYMARK_SHARED_FILE(ply_path, ply_name);
     WAYMARK_SHARED_FILE(pcd_path, pcd_name);
     const ReadResult from_ply = read_cloud(ply_path.string());
-    ReadResult from_pcd;
-    try {
-      from_pcd = read_cloud(pcd_path.string());
-    } catch (const InputError& e) {
-      if (std::string(e.what()).find("not implemented") != std::string::npos) {
-        GTEST_SKIP() << "decode_pcd is not implemented yet";
-      }
-      throw;
-    }
+    // A reader error fails the test (it is no reason to skip).
+    const ReadResult from_pcd = read_cloud(pcd_path.string());
     ASSERT_EQ(from_ply.cloud.size(), from_pcd.cloud.size()) << ply_name;
     for (std::size_t i = 0; i < from_ply.cloud.size(); ++i) {
       ASSERT_EQ(from_ply.cloud.position(i), from_pcd.cloud.position(i)) << ply_name << " " << i;
