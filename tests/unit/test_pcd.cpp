@@ -87,7 +87,7 @@ TEST(Pcd, OusterBinaryAgreesWithPcl) {
     EXPECT_EQ(r.cloud.field_names(), (std::vector<std::string>{"x", "y", "z", "intensity"}));
     ++files;
   }
-  EXPECT_EQ(files, 20);
+  EXPECT_EQ(files, 60);  // frames 0-9, 20-29 and 40-79 (the data README)
 }
 
 TEST(Pcd, KinectCompressedOrganisedAgreesWithPcl) {

@@ -243,10 +243,28 @@ TEST(RegistrationCli, RegisterPrintsItsReasonOnStderr) {
   }
 }
 
-// Simulated urban drive (both directions round a block): whatever a global
-// registration claims as converged must be right. Pairs: a near one on the
-// same lap (which must succeed), the same street driven the other way, and
-// two scans from opposite sides of the block (buildings in between).
+// What a simulated pair must give: the right pose (a decline fails), or a
+// refusal with its reason (a converged pose fails, right or not: the pair
+// shares too little to vouch for one).
+enum class Expect { kRight, kRefused };
+
+void expect_outcome(const RegisterResult& r, const PoseError& e, Expect expect,
+                    const std::string& label) {
+  if (expect == Expect::kRefused) {
+    EXPECT_FALSE(r.converged) << label << " via " << r.method;
+    EXPECT_FALSE(r.reason.empty()) << label;
+    return;
+  }
+  ASSERT_TRUE(r.converged) << label << ": " << r.reason;
+  EXPECT_LT(e.translation_m, 0.2) << label << " via " << r.method;
+  EXPECT_LT(e.rotation_deg, 1.0) << label << " via " << r.method;
+}
+
+// Simulated urban drive (both directions round a block). Pairs: a near one on
+// the same lap and the same street driven the other way, both of which must
+// come out right (a decline fails), and two scans from opposite sides of the
+// block (over 90 m apart, buildings in between), which share too little to
+// vouch for any pose and must be refused.
 TEST(RegistrationSim, ConvergedMeansRightOnLargeOffsets) {
   sim::SimConfig config;
   config.sensor = "hdl64";
@@ -278,22 +296,14 @@ TEST(RegistrationSim, ConvergedMeansRightOnLargeOffsets) {
   const PointCloud first = sim.frame(0).cloud;
   struct Case {
     std::size_t target;
-    bool must_converge;
+    Expect expect;
   };
-  for (const Case c : {Case{7, true}, Case{opposite, false}, Case{far, false}}) {
+  for (const Case c :
+       {Case{7, Expect::kRight}, Case{opposite, Expect::kRight}, Case{far, Expect::kRefused}}) {
     const PointCloud target = sim.frame(c.target).cloud;
     const Eigen::Matrix4d truth = (pose(c.target).inverse() * pose(0)).matrix();
     const RegisterResult r = register_clouds(first, target);
-    const PoseError e = error(r.transform, truth);
-    if (c.must_converge) {
-      EXPECT_TRUE(r.converged) << "frame " << c.target << ": " << r.reason;
-    }
-    if (r.converged) {
-      EXPECT_LT(e.translation_m, 0.2) << "frame " << c.target << " via " << r.method;
-      EXPECT_LT(e.rotation_deg, 1.0) << "frame " << c.target << " via " << r.method;
-    } else {
-      EXPECT_FALSE(r.reason.empty());
-    }
+    expect_outcome(r, error(r.transform, truth), c.expect, "frame " + std::to_string(c.target));
   }
 }
 
@@ -312,36 +322,31 @@ sim::SimConfig vlp16_urban_drive() {
 
 // Simulated 16-beam drive (the bench's sim_vlp16 pairs): sparse rings give
 // the ground no surface normals and hold roll/pitch weakly, so these pairs
-// once came out converged but 1.1-3 degrees off. Each must now be right or
-// refused with a reason; a near pair must still converge.
+// once came out converged but 1.1-3 degrees off. Each outcome is pinned: the
+// near pair and the three opposite-direction pairs must come out right (a
+// decline fails); 147 -> 166 and 337 -> 350 are refused by the two-way check
+// (the two refinement directions disagree by 0.6-0.8 degree), and a pose
+// claimed for them fails until the check can tell it right.
 TEST(RegistrationSim, SparseVlp16PairsAreRightOrRefused) {
   sim::Simulation sim(vlp16_urban_drive());
   ASSERT_GT(sim.frame_count(), 1010u);
   const auto pose = [&](std::size_t i) { return sim.trajectory().at(sim.frame_time(i)); };
   struct Case {
     std::size_t source, target;
-    bool must_converge;
+    Expect expect;
   };
   // Once wrong: 147->166 (15 m, 1.07 deg off), 337->350 (6 m, 1.19 deg),
   // 384->800 (7 m opposite, 0.67 m and 3.0 deg), 468->732 (6 m opposite,
   // 1.17 deg), 194->1001 (5 m opposite, 1.12 deg).
-  for (const Case c : {Case{0, 1, true}, Case{147, 166, false}, Case{337, 350, false},
-                       Case{384, 800, false}, Case{468, 732, false}, Case{194, 1001, false}}) {
+  for (const Case c : {Case{0, 1, Expect::kRight}, Case{147, 166, Expect::kRefused},
+                       Case{337, 350, Expect::kRefused}, Case{384, 800, Expect::kRight},
+                       Case{468, 732, Expect::kRight}, Case{194, 1001, Expect::kRight}}) {
     const PointCloud source = sim.frame(c.source).cloud;
     const PointCloud target = sim.frame(c.target).cloud;
     const Eigen::Matrix4d truth = (pose(c.target).inverse() * pose(c.source)).matrix();
     const RegisterResult r = register_clouds(source, target);
-    const PoseError e = error(r.transform, truth);
-    const std::string label = std::to_string(c.source) + " -> " + std::to_string(c.target);
-    if (c.must_converge) {
-      EXPECT_TRUE(r.converged) << label << ": " << r.reason;
-    }
-    if (r.converged) {
-      EXPECT_LT(e.translation_m, 0.2) << label << " via " << r.method;
-      EXPECT_LT(e.rotation_deg, 1.0) << label << " via " << r.method;
-    } else {
-      EXPECT_FALSE(r.reason.empty()) << label;
-    }
+    expect_outcome(r, error(r.transform, truth), c.expect,
+                   std::to_string(c.source) + " -> " + std::to_string(c.target));
   }
 }
 
