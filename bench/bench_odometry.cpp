@@ -13,6 +13,10 @@
 //   kitti00_94_95    frames 94 -> 95, GT = Tr^-1 P94^-1 P95 Tr (poses_00, calib_00)
 //   hdl32_pair       251370668 then 251371071, reference relative.txt
 //   ouster_20_29     frames 20..29, pose of 29 in 20's frame vs alidarPose.csv
+//   ouster_40_79     frames 40..79 (2 Hz, steps up to 0.8 m / 43 deg): also the
+//                    whole track against alidarPose.csv (ATE after SE(3)
+//                    alignment, final-frame error, every step's error and
+//                    whether the odometry flagged it)
 // Errors are of the last frame's pose relative to the first. Each sequence
 // runs `reps` times as a fresh session; times are per registered frame (the
 // first scan of a session only starts the map and is reported apart).
@@ -40,7 +44,9 @@
 
 #include "bench_support.hpp"
 #include "cloud/io.hpp"
+#include "eval/metrics.hpp"
 #include "eval/trajectory.hpp"
+#include "odometry/local_map.hpp"
 #include "odometry/normals.hpp"
 #include "odometry/odometry.hpp"
 #include "odometry/range_image.hpp"
@@ -96,7 +102,11 @@ struct Sequence {
   std::string name;
   std::string ground_truth;
   std::vector<PointCloud> scans;
-  Pose gt = Pose::Identity();  // last scan's pose in the first scan's frame
+  std::vector<std::string> files;  // relative to the shared data folder
+  Pose gt = Pose::Identity();      // last scan's pose in the first scan's frame
+  // Every scan's reference pose in the first scan's frame, where the data
+  // has one per scan (scored as a track: ATE, final error, step errors).
+  std::vector<Pose> gt_track;
   // A second, independent reference where the data has one (the hdl32 pair's
   // two references disagree by 1.9 cm / 0.22 deg).
   std::optional<Pose> alt_gt;
@@ -116,6 +126,8 @@ Sequence kitti(const fs::path& root) {
   s.name = "kitti00_94_95";
   s.ground_truth = "poses_00.txt + calib_00.txt Tr (official GT)";
   s.scans = {load(root / "velodyne/000094.bin"), load(root / "velodyne/000095.bin")};
+  s.files = {"kitti00/velodyne/000094.bin", "kitti00/velodyne/000095.bin", "kitti00/poses_00.txt",
+             "kitti00/calib_00.txt"};
   const auto poses = waymark::eval::read_trajectory((root / "poses_00.txt").string(),
                                                     waymark::eval::PoseFormat::kKitti);
   const Pose tr =
@@ -135,6 +147,8 @@ Sequence hdl32(const fs::path& root) {
   s.name = "hdl32_pair";
   s.ground_truth = "relative.txt (authors' registration)";
   s.scans = {load(root / "251370668.pcd"), load(root / "251371071.pcd")};
+  s.files = {"hdl32-pair/251370668.pcd", "hdl32-pair/251371071.pcd", "hdl32-pair/relative.txt",
+             "hdl32-pair/T_target_source.txt"};
   s.gt = pose_from_rows(numbers_in(read_text(root / "relative.txt")), 0);
   s.alt_gt = pose_from_rows(numbers_in(read_text(root / "T_target_source.txt")), 0);
   s.alt_ground_truth = "T_target_source.txt (small_gicp's registration)";
@@ -147,22 +161,41 @@ Sequence hdl32(const fs::path& root) {
   return s;
 }
 
-Sequence ouster(const fs::path& root) {
+Sequence ouster_frames(const fs::path& root, int first, int last, const std::string& name) {
   Sequence s;
-  s.name = "ouster_20_29";
+  s.name = name;
   s.ground_truth = "alidarPose.csv (LIO reference)";
-  for (int f = 20; f <= 29; ++f)
-    s.scans.push_back(load(root / ("full" + std::to_string(f) + ".pcd")));
+  for (int f = first; f <= last; ++f) {
+    const std::string file = "full" + std::to_string(f) + ".pcd";
+    s.scans.push_back(load(root / file));
+    s.files.push_back("ouster-handheld/" + file);
+  }
+  s.files.push_back("ouster-handheld/alidarPose.csv");
   const std::vector<double> v = numbers_in(read_text(root / "alidarPose.csv"));
-  const Pose p20 = pose_from_rows(v, 16 * 20);
-  const Pose p29 = pose_from_rows(v, 16 * 29);
-  s.gt = p20.inverse() * p29;
+  const Pose origin = pose_from_rows(v, 16 * static_cast<std::size_t>(first));
+  for (int f = first; f <= last; ++f) {
+    s.gt_track.push_back(origin.inverse() * pose_from_rows(v, 16 * static_cast<std::size_t>(f)));
+  }
+  s.gt = s.gt_track.back();
   s.config = OdometryConfig::spinning();
   s.config.range_image.rows = 128;
   s.config.range_image.cols = 1024;
   s.target_t_cm = 1.6;
   s.target_r_deg = 0.23;
   s.gicp_leaf_m = 0.25f;
+  return s;
+}
+
+Sequence ouster(const fs::path& root) {
+  return ouster_frames(root, 20, 29, "ouster_20_29");
+}
+
+// Issue 14: the fast stretch. Goal ATE <= 5 cm, final error <= 10 cm / 1 deg,
+// no step error over 5 cm left unflagged (KISS-ICP: 2.4 m ATE on the walk).
+Sequence ouster_fast(const fs::path& root) {
+  Sequence s = ouster_frames(root, 40, 79, "ouster_40_79");
+  s.target_t_cm = 10.0;
+  s.target_r_deg = 1.0;
   return s;
 }
 
@@ -181,6 +214,10 @@ struct RunStats {
   std::size_t map_points = 0;
   double voxel_m = 0.0;  // the session's grid (min_source_points may refine it)
   double source_factor = 0.0;
+  // The first rep's poses and flags, frame by frame (scored as a track).
+  std::vector<Pose> track;
+  std::vector<std::uint32_t> track_flags;
+  std::vector<double> track_cpu_ms;
 };
 
 Json errors_json(const Pose& gt, const Pose& est) {
@@ -223,6 +260,71 @@ Json stats_json(const RunStats& r, const Sequence& s) {
   return j;
 }
 
+// The first rep's poses as a track against the per-scan references: ATE
+// after SE(3) alignment, the final frame's error, every step's error, and
+// which steps off by more than 5 cm the odometry did not flag (slid or
+// failed). `flags` is empty for the peer (it flags nothing).
+Json track_json(const Sequence& s, const std::vector<Pose>& track,
+                const std::vector<std::uint32_t>& flags, const std::vector<double>& cpu_ms) {
+  using waymark::odometry::FrameFlag;
+  using waymark::odometry::rotation_angle;
+  Json j;
+  if (s.gt_track.empty() || track.size() != s.gt_track.size()) return j;
+  const auto ate = waymark::eval::absolute_trajectory_error(s.gt_track, track);
+  j["ate_m"] = ate.rmse_m;
+  j["ate_max_m"] = ate.max_m;
+  const Pose final_error = s.gt_track.back().inverse() * track.back();
+  j["final_t_err_cm"] = 100.0 * final_error.translation().norm();
+  j["final_r_err_deg"] = rotation_angle(final_error) * 180.0 / std::numbers::pi;
+  const auto flagged = [&](std::size_t k) {
+    if (flags.empty()) return false;
+    const std::uint32_t bad = waymark::odometry::kSlid | waymark::odometry::kRegistrationFailed |
+                              waymark::odometry::kRejected;
+    return (flags[k] & bad) != 0;
+  };
+  std::vector<double> step_cm, step_deg;
+  Json over = Json::array();
+  std::size_t unflagged = 0;
+  for (std::size_t k = 1; k < track.size(); ++k) {
+    const Pose truth = s.gt_track[k - 1].inverse() * s.gt_track[k];
+    const Pose est = track[k - 1].inverse() * track[k];
+    const Pose e = truth.inverse() * est;
+    step_cm.push_back(100.0 * e.translation().norm());
+    step_deg.push_back(rotation_angle(e) * 180.0 / std::numbers::pi);
+    if (step_cm.back() > 5.0) {
+      over.push_back({{"frame", k},
+                      {"t_err_cm", step_cm.back()},
+                      {"r_err_deg", step_deg.back()},
+                      {"flagged", flagged(k)}});
+      if (!flagged(k)) ++unflagged;
+    }
+  }
+  j["step_t_err_cm_median"] = percentile(step_cm, 0.5);
+  j["step_t_err_cm_max"] = percentile(step_cm, 1.0);
+  j["step_r_err_deg_max"] = percentile(step_deg, 1.0);
+  j["steps_over_5cm"] = over;
+  j["steps_over_5cm_unflagged"] = unflagged;
+  if (!flags.empty()) {
+    std::size_t slid = 0, recovered = 0;
+    std::vector<double> recovery_cpu, other_cpu;
+    for (std::size_t k = 0; k < flags.size(); ++k) {
+      if (flags[k] & waymark::odometry::kSlid) ++slid;
+      const bool tried =
+          (flags[k] & (waymark::odometry::kRecovered | waymark::odometry::kSlid)) != 0;
+      if (flags[k] & waymark::odometry::kRecovered) ++recovered;
+      if (k > 0 && k < cpu_ms.size()) (tried ? recovery_cpu : other_cpu).push_back(cpu_ms[k]);
+    }
+    j["slid_frames"] = slid;
+    j["recovered_frames"] = recovered;
+    j["recovery_share"] = static_cast<double>(recovery_cpu.size()) /
+                          static_cast<double>(std::max<std::size_t>(1, flags.size() - 1));
+    j["recovery_frames_cpu_ms_median"] = percentile(recovery_cpu, 0.5);
+    j["recovery_frames_cpu_ms_max"] = percentile(recovery_cpu, 1.0);
+    j["other_frames_cpu_ms_median"] = percentile(other_cpu, 0.5);
+  }
+  return j;
+}
+
 RunStats run_waymark(const Sequence& s, const OdometryConfig& config, int reps, bool verbose) {
   RunStats stats;
   double iterations = 0.0;
@@ -259,6 +361,11 @@ RunStats run_waymark(const Sequence& s, const OdometryConfig& config, int reps, 
         std::cerr << "\n";
       }
       stats.last = r.pose;
+      if (rep == 0) {
+        stats.track.push_back(r.pose);
+        stats.track_flags.push_back(r.flags);
+        stats.track_cpu_ms.push_back(r.ms.cpu_ms);
+      }
     }
     stats.map_points = odometry.local_map().point_count();
     stats.voxel_m = odometry.config().voxel_size_m;
@@ -307,6 +414,7 @@ RunStats run_gicp(const Sequence& s, int reps) {
         stats.first_ms.push_back(
             std::chrono::duration<double, std::milli>(Clock::now() - start).count());
         stats.first_cpu_ms.push_back(thread_cpu_ms() - cpu_start);
+        if (rep == 0) stats.track.push_back(pose);
         continue;
       }
       pcl::GeneralizedIterativeClosestPoint<pcl::PointXYZ, pcl::PointXYZ> gicp;
@@ -325,6 +433,7 @@ RunStats run_gicp(const Sequence& s, int reps) {
       Pose step = Pose::Identity();
       step.matrix() = motion.cast<double>();
       pose = waymark::odometry::normalized(pose * step);
+      if (rep == 0) stats.track.push_back(pose);
       previous = current;
     }
     stats.last = pose;
@@ -641,12 +750,17 @@ int main(int argc, char** argv) {
   out["threads"] = 1;
   out["reps"] = reps;
   out["data"] = "../shared/data";
+  out["overrides"] = overrides;  // every --set, as given
+  out["truth_seeded"] = false;   // nothing here starts from or fuses the reference
+  out["seeds"] = Json::array();  // real scans: nothing random
+  out["only"] = only;
   Json sequences = Json::object();
   using Loader = Sequence (*)(const fs::path&);
   const std::vector<std::pair<std::string, std::pair<std::string, Loader>>> loaders = {
       {"kitti00_94_95", {"kitti00", &kitti}},
       {"hdl32_pair", {"hdl32-pair", &hdl32}},
       {"ouster_20_29", {"ouster-handheld", &ouster}},
+      {"ouster_40_79", {"ouster-handheld", &ouster_fast}},
   };
   for (const auto& [name, where] : loaders) {
     if (!only.empty() && only != name) continue;
@@ -666,6 +780,7 @@ int main(int argc, char** argv) {
     }
     for (const std::string& o : overrides) waymark::bench::apply_odometry_setting(s.config, o);
     j["frames"] = s.scans.size();
+    j["data_files"] = s.files;
     j["points_per_scan"] = s.scans.front().size();
     j["ground_truth"] = s.ground_truth;
     j["target"] = {{"t_err_cm", s.target_t_cm},
@@ -692,6 +807,8 @@ int main(int argc, char** argv) {
     w["map_points"] = base.map_points;
     w["session_voxel_m"] = base.voxel_m;
     w["session_source_factor"] = base.source_factor;
+    if (!s.gt_track.empty())
+      w["track"] = track_json(s, base.track, base.track_flags, base.track_cpu_ms);
     referee["waymark_cm"] = residual.median_cm(base.last);
     j["waymark"] = w;
     if (turns > 0) j["waymark_sampling_spread"] = sampling_spread_json(s, turns);
@@ -719,6 +836,7 @@ int main(int argc, char** argv) {
       Json g = stats_json(gicp, s);
       referee["pcl_gicp_cm"] = residual.median_cm(gicp.last);
       g["voxel_leaf_m"] = s.gicp_leaf_m;
+      if (!s.gt_track.empty()) g["track"] = track_json(s, gicp.track, {}, {});
       g["method"] = "pcl::GeneralizedIterativeClosestPoint, scan-to-scan, constant-velocity guess";
       j["pcl_gicp"] = g;
     }

@@ -43,6 +43,7 @@
 
 #include "bench_support.hpp"
 #include "cloud/io.hpp"
+#include "odometry/local_map.hpp"
 #include "odometry/normals.hpp"
 #include "odometry/odometry.hpp"
 #include "odometry/range_image.hpp"

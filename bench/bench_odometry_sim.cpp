@@ -247,7 +247,7 @@ Json run(const Options& o) {
   GicpPeer peer(solid ? 0.03 : 0.5 * config.voxel_size_m, solid ? 0.1 : 2.0);
 
   std::vector<Pose> gt, est, peer_est;
-  std::vector<double> wall, cpu, sim_ms, points, peer_wall, peer_cpu;
+  std::vector<double> wall, cpu, sim_ms, points, peer_wall, peer_cpu, recovery_cpu;
   std::map<std::string, std::size_t> flag_counts;
   std::size_t failed = 0, flagged = 0;
   Json failures = Json::array();
@@ -273,6 +273,7 @@ Json run(const Options& o) {
     if (i > 0) {
       wall.push_back(r.ms.total_ms);
       cpu.push_back(r.ms.cpu_ms);
+      if (r.recovery_starts > 0) recovery_cpu.push_back(r.ms.cpu_ms);
     }
     const std::uint32_t noteworthy =
         r.flags & ~(waymark::odometry::kFirstFrame | waymark::odometry::kDeskewed);
@@ -322,6 +323,10 @@ Json run(const Options& o) {
   j["sensor"] = o.sim.sensor;
   j["trajectory"] = o.sim.trajectory;
   j["seed"] = o.sim.seed;
+  j["overrides"] = o.sets;  // every --set, as given
+  j["prior_from_truth"] =
+      o.prior_from_truth;  // truth-seeded: every scan gets its true pose as prior
+  j["first_frame"] = o.first_frame;
   j["profile"] = solid ? "solid-state" : "spinning";
   j["voxel_m"] = config.voxel_size_m;
   j["frames"] = est.size();
@@ -337,6 +342,12 @@ Json run(const Options& o) {
   j["waymark"]["flagged_frames"] = flagged;
   j["waymark"]["flags"] = flag_counts;
   j["waymark"]["failures"] = failures;
+  // Self-assessment and recovery: the share of frames a recovery ran on and
+  // their whole-frame CPU.
+  j["waymark"]["recovery_share"] =
+      cpu.empty() ? 0.0
+                  : static_cast<double>(recovery_cpu.size()) / static_cast<double>(cpu.size());
+  j["waymark"]["recovery_frames_cpu_ms"] = distribution(recovery_cpu);
   if (peer_est.size() >= 2) {
     const std::vector<Pose> gt_head(gt.begin(), gt.begin() + peer_est.size());
     const std::vector<Pose> est_head(est.begin(), est.begin() + peer_est.size());

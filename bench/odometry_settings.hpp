@@ -106,6 +106,17 @@ inline const std::vector<OdometrySetting>& odometry_settings() {
        Set([](OdometryConfig& c, double v) { c.prediction_angular_acceleration_sigma = v; })},
       {{"prior_residual_factor"},
        Set([](OdometryConfig& c, double v) { c.icp.prior_residual_factor = v; })},
+      // Self-assessment and recovery (0 switches off).
+      {{"self_check"}, Set([](OdometryConfig& c, double v) { c.self_check = v != 0.0; })},
+      {{"recovery"}, Set([](OdometryConfig& c, double v) { c.recovery = v != 0.0; })},
+      {{"recovery_global"}, Set([](OdometryConfig& c, double v) { c.recovery_global = v != 0.0; })},
+      {{"check_min_share_ratio"},
+       Set([](OdometryConfig& c, double v) { c.check_min_share_ratio = v; })},
+      {{"check_max_sigma_ratio"},
+       Set([](OdometryConfig& c, double v) { c.check_max_sigma_ratio = v; })},
+      {{"check_step_sigmas"}, Set([](OdometryConfig& c, double v) { c.check_step_sigmas = v; })},
+      {{"check_min_history"},
+       Set([](OdometryConfig& c, double v) { c.check_min_history = static_cast<std::size_t>(v); })},
       {{"prior_min_residual_sigma"},
        Set([](OdometryConfig& c, double v) { c.icp.prior_min_residual_sigma_m = v; })},
   };

@@ -2,6 +2,9 @@
 // scans (a KITTI sequence folder with velodyne/*.bin, or a folder of clouds
 // in natural name order). Writes one pose per scan; frames that cannot be
 // registered are reported and dead-reckoned, and the session goes on.
+// Frames whose registration failed its self-assessment and every recovery
+// are `slid` (counted among the failed ones, and apart); frames a recovery
+// saved are `recovered`. Exits 1 when no frame registered.
 #include <algorithm>
 #include <cctype>
 #include <cstdio>
@@ -241,6 +244,10 @@ int run_odometry(const Args& args) {
   Json failed = Json::array();
   std::vector<std::size_t> keyframes;
   std::size_t degenerate = 0;
+  std::size_t slid = 0;
+  std::size_t recovered = 0;
+  std::size_t registered = 0;
+  std::vector<double> recovery_cpu_ms;
   for (std::size_t i = 0; i < sequence.files.size(); ++i) {
     const std::string& file = sequence.files[i];
     PointCloud scan;
@@ -268,13 +275,19 @@ int run_odometry(const Args& args) {
       cpu_ms.push_back(r.ms.cpu_ms);
     }
     if (r.failed()) {
-      failed.push_back(
-          {{"frame", i}, {"file", file}, {"error", read_error.empty() ? r.error : read_error}});
+      failed.push_back({{"frame", i},
+                        {"file", file},
+                        {"error", read_error.empty() ? r.error : read_error},
+                        {"flags", odometry::flag_names(r.flags)}});
       std::cerr << "frame " << i << " (" << file
                 << "): " << (read_error.empty() ? r.error : read_error) << "\n";
     }
     if (r.keyframe) keyframes.push_back(i);
     if (r.has(odometry::kDegenerate)) ++degenerate;
+    if (r.has(odometry::kSlid)) ++slid;
+    if (r.has(odometry::kRecovered)) ++recovered;
+    if (r.recovery_starts > 0) recovery_cpu_ms.push_back(r.ms.cpu_ms);
+    if (r.registered()) ++registered;
     trajectory.poses.push_back(r.pose);
     trajectory.stamps.push_back(scan.timestamp != 0.0 ? scan.timestamp : static_cast<double>(i));
     if (verbose) {
@@ -297,20 +310,31 @@ int run_odometry(const Args& args) {
   j["failed_frames"] = failed.size();
   j["failed"] = failed;
   j["degenerate_frames"] = degenerate;
+  j["slid_frames"] = slid;  // among failed_frames: registration failed its self-assessment
+  j["recovered_frames"] = recovered;              // registered after a recovery from other starts
+  j["recovery_frames"] = recovery_cpu_ms.size();  // frames a recovery ran on
+  j["recovery_cpu_ms_median"] = percentile(recovery_cpu_ms, 0.5);
+  j["registered_frames"] = registered;
   j["keyframes"] = keyframes.size();
   j["keyframe_indices"] = keyframes;
   j["profile"] = parser.get("profile").value_or("spinning");
   j["out"] = out_path;
+  // The CLI contract: 1 when the work failed, and with no frame registered
+  // it did (the poses are still written: every one is a prediction).
+  const int status = registered > 0 ? 0 : 1;
+  if (registered == 0) std::cerr << "error: no frame registered\n";
   if (parser.has("json")) {
     print_json(j);
-    return 0;
+    return status;
   }
-  std::printf("frames    %zu (%zu failed, %zu degenerate, %zu keyframes)\n", trajectory.size(),
-              failed.size(), degenerate, keyframes.size());
+  std::printf(
+      "frames    %zu (%zu failed, %zu of them slid; %zu recovered, %zu degenerate, %zu "
+      "keyframes)\n",
+      trajectory.size(), failed.size(), slid, recovered, degenerate, keyframes.size());
   std::printf("time      %.2f ms median, %.2f ms p99 per frame\n", percentile(wall_ms, 0.5),
               percentile(wall_ms, 0.99));
   std::printf("poses     %s\n", out_path.c_str());
-  return 0;
+  return status;
 }
 
 }  // namespace waymark::cli

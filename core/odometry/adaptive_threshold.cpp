@@ -5,10 +5,14 @@
 
 namespace waymark::odometry {
 
-void AdaptiveThreshold::update(const Pose& deviation) {
+double AdaptiveThreshold::displacement(const Pose& deviation) const {
   // A rotation error of theta moves a point at range R by 2 R sin(theta/2).
   const double rotation_error = 2.0 * max_range_ * std::sin(rotation_angle(deviation) / 2.0);
-  const double error = translation_norm(deviation) + rotation_error;
+  return translation_norm(deviation) + rotation_error;
+}
+
+void AdaptiveThreshold::update(const Pose& deviation) {
+  const double error = displacement(deviation);
   if (!std::isfinite(error) || error <= min_motion_) return;
   // One frame adds at most 3 sigma (the gate before any floor the caller
   // puts under sigma): a

@@ -22,6 +22,10 @@ class AdaptiveThreshold {
   void update(const Pose& deviation);
 
   double sigma() const;
+  // The largest point displacement within the sensor's range that
+  // `deviation` causes (what sigma is the RMS of).
+  double displacement(const Pose& deviation) const;
+  std::size_t samples() const { return samples_; }
   void reset() {
     sum_sq_ = 0.0;
     samples_ = 0;

@@ -9,13 +9,12 @@
 #include <numbers>
 
 #include "odometry/global_init.hpp"
+#include "odometry/odometry_engine.hpp"
 #include "odometry/targets.hpp"
 
 namespace waymark::odometry {
 
-namespace {
-
-using Clock = std::chrono::steady_clock;
+namespace detail {
 
 double elapsed_ms(Clock::time_point since) {
   return std::chrono::duration<double, std::milli>(Clock::now() - since).count();
@@ -43,167 +42,61 @@ std::string percent(double ratio) {
   return buffer;
 }
 
-}  // namespace
+}  // namespace detail
 
-OdometryConfig OdometryConfig::spinning() {
-  OdometryConfig c;
-  c.min_source_points = 4500;
-  return c;
-}
-
-OdometryConfig OdometryConfig::solid_state() {
-  OdometryConfig c;
-  c.profile = Profile::kSolidState;
-  c.min_range_m = 0.1;
-  c.max_range_m = 3.5;
-  c.wide_max_range_m = 10.0;  // past an L515's 9 m
-  // The scan is thinned on a 3 cm grid; the map hashes 10 cm cells (of up
-  // to 12 points, 3 cm apart) so partner searches reach past a few
-  // centimetres of hand-held motion.
-  c.voxel_size_m = 0.1;
-  c.map_sample_factor = 0.3;
-  c.source_sample_factor = 0.5;
-  // An L515 scans its frame with a MEMS mirror, row by row over most of the
-  // frame time: a hand turning at 70 deg/s rotates the last row 2 deg from
-  // the first. Deskew from per-point time when the scan has it (kAuto leaves
-  // a global-shutter camera's frames, which carry none, as they are).
-  c.deskew.mode = DeskewMode::kAuto;
-  c.deskew.register_at = 0.5;      // solved mid-frame, reported at the first row (reference 0)
-  c.normals = NormalMethod::kKnn;  // no spinning geometry to build a range image from
-  c.knn_normals.radius = 0.1f;
-  c.knn_normals.neighbours = 12;
-  c.max_points_per_voxel = 12;
-  // The thesis' 3-frame sub-maps. A session map (0) was tried: it lets the
-  // walk close against rooms seen before, but its voxels keep the first
-  // points they got (often seen from afar, from poses a little off), and
-  // along a corridor, where only door jambs fix the axis, those old jambs
-  // pull the weak direction: with the motion prior, simulated 60 s walk seed
-  // 1, ATE 4.0 m with the session map, 1.14 m with a 90-frame one, 0.17 m
-  // with 3 frames (docs/odometry-sim.md). The price is CPU: every frame's
-  // points need normals.
-  c.map_max_age_frames = 3;
-  // The sub-map takes a frame only once the camera has moved 10 cm or
-  // turned 3 deg since the last one it took: at walking pace every third
-  // frame or so. The frames between register against an unchanged map, and
-  // only the frames it takes need normals. Simulated 60 s walks, seeds 1-3:
-  // ATE 0.12 / 0.20 / 0.08 m at 20-21 ms CPU a frame, against 0.07 / 0.14 /
-  // 0.17 m at 35-38 ms taking every frame (20 cm / 5 deg: 0.32 / 0.19 /
-  // 0.12 m); the spread between seeds is larger than between settings.
-  c.map_update_distance_m = 0.1;
-  c.map_update_angle_deg = 3.0;
-  c.max_voxels = 200000;  // 10 cm voxels of 12 points: ~70 MB at most
-  c.initial_threshold_m = 0.1;
-  c.min_motion_m = 0.005;
-  c.min_threshold_m = 0.01;
-  c.min_points = 100;
-  // With tens of thousands of points even a direction only 0.2% of whose
-  // point motion the planes see is measured better than a constant velocity
-  // predicts a hand-held camera. On the simulated 60 s indoor walk (smooth
-  // trajectory, deskewed): ATE 3.04 m at 0.002, 3.23 m at 0.005, 3.77 m at
-  // 0.01, all from walking along a corridor whose axis nothing fixes
-  // (docs/odometry-sim.md).
-  c.icp.degeneracy_threshold = 0.002;
-  // The constant-velocity prediction as a prior in every ICP step: a hand
-  // carried at walking pace accelerates by about 0.5 m/s^2 RMS in the
-  // horizontal (the simulated walk: 0.3-0.65 along and across, 2.3 m/s^2 in
-  // the step bob, which floor and ceiling measure anyway) and about 1 rad/s^2
-  // in rotation, which over a 1/30 s frame leaves the prediction good to
-  // ~0.6 mm and ~0.06 deg. Along a corridor the door jambs fix the axis too
-  // weakly to beat that, yet the eigenvalue sits above the threshold, so
-  // without the prior the odometry slid up to 9 cm a frame there.
-  c.prediction_acceleration_sigma = 0.5;
-  c.prediction_angular_acceleration_sigma = 1.0;
-  // Hand-held frames overlap almost fully: a registration leaving 40% of
-  // the scan without partners is suspect (the prior may have failed), so
-  // FPFH + RANSAC gets a try and the better result is kept.
-  c.min_inlier_ratio = 0.3;
-  c.global_init_on_failure = true;
-  c.global_init_below_inlier_ratio = 0.6;
-  c.global_init_voxel_m = 0.05;
-  c.keyframe_distance_m = 0.3;
-  c.keyframe_angle_deg = 15.0;
-  c.keyframe_max_frames = 3;  // a keyframe at least every 3 frames (0.1 s)
-  return c;
-}
-
-std::optional<OdometryConfig> config_for_profile(const std::string& name) {
-  if (name == "spinning") return OdometryConfig::spinning();
-  if (name == "solid-state") return OdometryConfig::solid_state();
-  return std::nullopt;
-}
-
-std::vector<std::string> flag_names(std::uint32_t flags) {
-  static const std::pair<FrameFlag, const char*> kNames[] = {
-      {kFirstFrame, "first_frame"},
-      {kUsedPrior, "used_prior"},
-      {kDegenerate, "degenerate"},
-      {kRegistrationFailed, "registration_failed"},
-      {kRejected, "rejected"},
-      {kNotConverged, "not_converged"},
-      {kDeskewed, "deskewed"},
-      {kGlobalInit, "global_init"},
-      {kSensorChanged, "sensor_changed"},
-      {kInvalidPoints, "invalid_points"},
-      {kBadTimestamp, "bad_timestamp"},
-      {kWideRange, "wide_range"},
-      {kMapRestarted, "map_restarted"},
-  };
-  std::vector<std::string> names;
-  for (const auto& [flag, name] : kNames) {
-    if (flags & flag) names.emplace_back(name);
-  }
-  return names;
-}
-
-struct Odometry::Prepared {
-  std::vector<Eigen::Vector3f> shifted;  // only when the scan's origin is not zero
-  const std::vector<Eigen::Vector3f>* positions = nullptr;  // sensor frame, every input point
-  std::vector<std::uint32_t> valid;                         // finite and within the range crop
-  std::vector<std::uint32_t> map_indices;                   // the map's sample of the valid points
-  std::vector<std::uint32_t> source_indices;
-  std::vector<Eigen::Vector3f> map_raw;  // as measured, sensor frame
-  std::vector<Eigen::Vector3f> source_raw;
-  std::vector<Eigen::Vector3f> map_points;  // deskewed (or raw), sensor frame
-  std::vector<Eigen::Vector3f> source_points;
-  SweepTiming map_timing;  // empty fractions: nothing to deskew by
-  SweepTiming source_timing;
-  Pose deskew_motion = Pose::Identity();  // the frame motion the points are deskewed for
-  double sweep_ratio = 1.0;               // sweep duration over the frame interval
-  std::size_t invalid = 0;
-  float fov_rad = 0.0f;
-  bool can_deskew() const { return !map_timing.fractions.empty(); }
-  // Becomes `other` (a preparation of the same scan with another crop);
-  // `positions` must follow when it pointed into other's own copy.
-  void take(Prepared&& other) {
-    const bool own_copy = other.positions == &other.shifted;
-    *this = std::move(other);
-    if (own_copy) positions = &this->shifted;
-  }
-};
+using detail::Clock;
+using detail::elapsed_ms;
+using detail::map_config;
+using detail::percent;
+using detail::thread_cpu_ms;
 
 Odometry::Odometry(const OdometryConfig& config)
+    : engine_(std::make_unique<OdometryEngine>(config)) {}
+Odometry::~Odometry() = default;
+Odometry::Odometry(Odometry&&) noexcept = default;
+Odometry& Odometry::operator=(Odometry&&) noexcept = default;
+
+void Odometry::reset() {
+  engine_ = std::make_unique<OdometryEngine>(engine_->requested());
+}
+
+FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<Pose>& prior) {
+  if (!prior) return engine_->register_impl(scan, nullptr);
+  PosePrior initial_only;
+  initial_only.pose = *prior;
+  return engine_->register_impl(scan, &initial_only);
+}
+
+FrameResult Odometry::register_scan(const PointCloud& scan, const PosePrior& prior) {
+  return engine_->register_impl(scan, &prior);
+}
+
+const OdometryConfig& Odometry::config() const {
+  return engine_->config();
+}
+
+const LocalMap& Odometry::local_map() const {
+  return engine_->local_map();
+}
+
+const Pose& Odometry::pose() const {
+  return engine_->pose();
+}
+
+std::size_t Odometry::frames() const {
+  return engine_->frames();
+}
+
+OdometryEngine::OdometryEngine(const OdometryConfig& config)
     : requested_(config),
       config_(config),
       map_(map_config(config)),
       threshold_(config.initial_threshold_m, config.min_motion_m,
-                 std::max(config.max_range_m, config.wide_max_range_m)) {}
+                 std::max(config.max_range_m, config.wide_max_range_m)),
+      keyframes_(
+          {config.keyframe_distance_m, config.keyframe_angle_deg, config.keyframe_max_frames}) {}
 
-void Odometry::reset() {
-  *this = Odometry(requested_);
-}
-
-FrameResult Odometry::register_scan(const PointCloud& scan, const std::optional<Pose>& prior) {
-  if (!prior) return register_impl(scan, nullptr);
-  PosePrior initial_only;
-  initial_only.pose = *prior;
-  return register_impl(scan, &initial_only);
-}
-
-FrameResult Odometry::register_scan(const PointCloud& scan, const PosePrior& prior) {
-  return register_impl(scan, &prior);
-}
-
-FrameResult Odometry::register_impl(const PointCloud& scan, const PosePrior* prior) {
+FrameResult OdometryEngine::register_impl(const PointCloud& scan, const PosePrior* prior) {
   const auto start = Clock::now();
   const double cpu_start = thread_cpu_ms();
   FrameResult out;
@@ -275,7 +168,14 @@ FrameResult Odometry::register_impl(const PointCloud& scan, const PosePrior* pri
     const auto map_start = Clock::now();
     // A prior-free jump found by global initialisation is not a prediction
     // error the threshold should learn from.
-    if (!out.has(kFirstFrame) && !out.has(kGlobalInit)) threshold_.update(initial.inverse() * pose);
+    // Nor is a recovered one (the prediction was the wrong start).
+    if (!out.has(kFirstFrame) && !out.has(kGlobalInit) && !out.has(kRecovered)) {
+      threshold_.update(initial.inverse() * pose);
+    }
+    if (config_.self_check && config_.recovery && config_.recovery_global) {
+      previous_scan_ = scan;
+      previous_scan_pose_ = pose;
+    }
     if (map_wants_update(pose)) update_map(prepared, pose);
     if (out.has(kFirstFrame)) widen_first_frame_if_degenerate(scan, pose, prepared, out);
     out.ms.map_update_ms = elapsed_ms(map_start);
@@ -286,35 +186,23 @@ FrameResult Odometry::register_impl(const PointCloud& scan, const PosePrior* pri
         set_report_origin(report_motion, report_ratio);
       }
     }
-    out.keyframe = is_keyframe(pose);
+    out.keyframe = keyframes_.offer(pose);
     failures_in_a_row_ = 0;
   } else if (config_.restart_map_after_failures > 0 &&
              ++failures_in_a_row_ >= config_.restart_map_after_failures) {
     restart_map(prepared, pose, out);
   }
   advance(pose, scan, !out.failed());
+  if (out.has(kSlid)) {
+    // The step was not measured: the next frame starts from rest rather
+    // than from a velocity that already failed once.
+    last_motion_ = Pose::Identity();
+    last_interval_s_ = 0.0;
+  }
   return finish();
 }
 
-bool Odometry::check_timestamp(const PointCloud& scan, FrameResult& out) {
-  const double t = scan.timestamp;
-  if (!std::isfinite(t)) {
-    out.flags |= kBadTimestamp;  // registered without time
-    return true;
-  }
-  if (t != 0.0 && have_timestamp_ && t <= last_timestamp_) {
-    out.flags |= kBadTimestamp | kRejected;
-    char buffer[160];
-    std::snprintf(buffer, sizeof buffer,
-                  "timestamp %.6f does not advance past the previous scan's %.6f; scan skipped", t,
-                  last_timestamp_);
-    out.error = buffer;
-    return false;
-  }
-  return true;
-}
-
-Pose Odometry::predict(const PointCloud& scan) const {
+Pose OdometryEngine::predict(const PointCloud& scan) const {
   if (!have_pose_) return last_pose_;
   double ratio = 1.0;
   const double t = scan.timestamp;
@@ -327,8 +215,8 @@ Pose Odometry::predict(const PointCloud& scan) const {
   return normalized(last_pose_ * scale_motion(last_motion_, ratio));
 }
 
-std::optional<PosePrior> Odometry::motion_prior(const PointCloud& scan,
-                                                const Pose& predicted) const {
+std::optional<PosePrior> OdometryEngine::motion_prior(const PointCloud& scan,
+                                                      const Pose& predicted) const {
   const double a = config_.prediction_acceleration_sigma;
   const double alpha = config_.prediction_angular_acceleration_sigma;
   const double t = scan.timestamp;
@@ -348,29 +236,9 @@ std::optional<PosePrior> Odometry::motion_prior(const PointCloud& scan,
   return p;
 }
 
-double Odometry::sweep_ratio(const PointCloud& scan, const Prepared& prepared) const {
-  const double t = scan.timestamp;
-  const double interval =
-      have_timestamp_ && std::isfinite(t) && t != 0.0 ? t - last_timestamp_ : last_interval_s_;
-  if (prepared.map_timing.duration_s > 0.0 && interval > 0.0) {
-    return std::clamp(prepared.map_timing.duration_s / interval, 0.0, 2.0);
-  }
-  return config_.deskew.sweep_fraction;
-}
-
-void Odometry::deskew(Prepared& prepared, const Pose& frame_motion) const {
-  prepared.map_points = prepared.map_raw;
-  prepared.source_points = prepared.source_raw;
-  prepared.deskew_motion = frame_motion;
-  if (!prepared.can_deskew() || frame_motion.isApprox(Pose::Identity())) return;
-  const Pose sweep_motion = scale_motion(frame_motion, prepared.sweep_ratio);
-  deskew_points(prepared.map_points, prepared.map_timing.fractions, sweep_motion, solve_fraction());
-  deskew_points(prepared.source_points, prepared.source_timing.fractions, sweep_motion,
-                solve_fraction());
-}
-
-void Odometry::register_wide(const PointCloud& scan, const Pose& initial,
-                             const PosePrior* motion_prior, Prepared& prepared, FrameResult& out) {
+void OdometryEngine::register_wide(const PointCloud& scan, const Pose& initial,
+                                   const PosePrior* motion_prior, Prepared& prepared,
+                                   FrameResult& out) {
   Prepared wide;
   FrameResult wide_out = out;
   wide_out.flags &= ~(kDegenerate | kNotConverged | kGlobalInit);
@@ -385,136 +253,8 @@ void Odometry::register_wide(const PointCloud& scan, const Pose& initial,
   prepared.take(std::move(wide));
 }
 
-bool Odometry::prepare(const PointCloud& scan, const Pose& initial, double max_range_m,
-                       Prepared& prepared, FrameResult& out) {
-  if (scan.empty()) {
-    out.error = "scan is empty";
-    return false;
-  }
-  if (scan.origin.isZero()) {
-    prepared.positions = &scan.xyz;
-  } else {
-    prepared.shifted.reserve(scan.size());
-    const Eigen::Vector3f origin = scan.origin.cast<float>();
-    for (const Eigen::Vector3f& p : scan.xyz) prepared.shifted.push_back(p + origin);
-    prepared.positions = &prepared.shifted;
-  }
-  const std::vector<Eigen::Vector3f>& positions = *prepared.positions;
-  const auto min_sq = static_cast<float>(config_.min_range_m * config_.min_range_m);
-  const auto max_sq = static_cast<float>(max_range_m * max_range_m);
-  prepared.valid.reserve(positions.size());
-  for (std::size_t i = 0; i < positions.size(); ++i) {
-    const Eigen::Vector3f& p = positions[i];
-    if (!p.allFinite()) {
-      ++prepared.invalid;
-      continue;
-    }
-    const float r2 = p.squaredNorm();
-    if (r2 >= min_sq && r2 <= max_sq) prepared.valid.push_back(static_cast<std::uint32_t>(i));
-  }
-  out.valid_points = prepared.valid.size();
-  if (prepared.invalid) out.flags |= kInvalidPoints;
-  if (prepared.invalid == positions.size()) {
-    out.error = "scan has no finite points (" + std::to_string(prepared.invalid) + " NaN/Inf)";
-    return false;
-  }
-  if (prepared.valid.size() < config_.min_points) {
-    out.error = "scan has " + std::to_string(prepared.valid.size()) +
-                " valid points within the range crop, need at least " +
-                std::to_string(config_.min_points);
-    return false;
-  }
-
-  sample(prepared);
-  if (!grid_fixed_) {
-    fit_grid_to_scan(prepared);
-    grid_fixed_ = true;
-  }
-  auto gather = [&](const std::vector<std::uint32_t>& indices) {
-    std::vector<Eigen::Vector3f> points;
-    points.reserve(indices.size());
-    for (const std::uint32_t i : indices) points.push_back(positions[i]);
-    return points;
-  };
-  prepared.map_raw = gather(prepared.map_indices);
-  prepared.source_raw = gather(prepared.source_indices);
-  out.source_points = prepared.source_raw.size();
-
-  // Deskew by the predicted motion for now; registration redoes it with the
-  // motion it finds when the two differ.
-  prepared.map_timing = sweep_timing(scan, prepared.map_indices, config_.deskew);
-  if (prepared.can_deskew()) {
-    prepared.source_timing = sweep_timing(scan, prepared.source_indices, config_.deskew);
-    prepared.sweep_ratio = sweep_ratio(scan, prepared);
-  }
-  deskew(prepared, have_pose_ ? Pose(last_pose_.inverse() * initial) : Pose::Identity());
-
-  // The sensor's vertical field of view, from every finite point (a sample):
-  // the range crop would make it follow the scene (a depth camera seeing
-  // only the floor within 3.5 m) and flag a sensor change that is not one.
-  float min_elevation = std::numeric_limits<float>::max();
-  float max_elevation = std::numeric_limits<float>::lowest();
-  const std::size_t stride = std::max<std::size_t>(1, positions.size() / 8192);
-  for (std::size_t i = 0; i < positions.size(); i += stride) {
-    const Eigen::Vector3f& p = positions[i];
-    if (!p.allFinite() || p.isZero()) continue;
-    const float e = fast_atan2(p.z(), std::sqrt(p.x() * p.x() + p.y() * p.y()));
-    min_elevation = std::min(min_elevation, e);
-    max_elevation = std::max(max_elevation, e);
-  }
-  prepared.fov_rad = max_elevation - min_elevation;
-  return true;
-}
-
-void Odometry::sample(Prepared& prepared) {
-  const std::vector<Eigen::Vector3f>& positions = *prepared.positions;
-  const double voxel = config_.voxel_size_m;
-  prepared.map_indices =
-      voxel_downsample(positions, prepared.valid,
-                       static_cast<float>(voxel * config_.map_sample_factor), scratch_table_);
-  prepared.source_indices =
-      voxel_downsample(positions, prepared.map_indices,
-                       static_cast<float>(voxel * config_.source_sample_factor), scratch_table_);
-}
-
-void Odometry::fit_grid_to_scan(Prepared& prepared) {
-  // Never more than 1 in 8 of the scan's points: a near-empty first scan
-  // must not put the whole session on the finest grid.
-  const std::size_t wanted = std::min(config_.min_source_points, prepared.valid.size() / 8);
-  if (wanted == 0 || prepared.source_indices.size() >= wanted) return;
-  // Steps of 0.9: the grid lands within ~10% of the coarsest one that
-  // keeps enough points; a few downsamplings of one scan, once a session.
-  constexpr double kStep = 0.9;
-  const double finest_voxel = 0.25 * config_.voxel_size_m;
-  while (prepared.source_indices.size() < wanted) {
-    if (config_.source_sample_factor > config_.map_sample_factor) {
-      config_.source_sample_factor =
-          std::max(config_.map_sample_factor, kStep * config_.source_sample_factor);
-    } else if (config_.voxel_size_m > finest_voxel) {
-      config_.voxel_size_m = std::max(finest_voxel, kStep * config_.voxel_size_m);
-    } else {
-      break;  // a small scene: the finest grid is as far as this goes
-    }
-    sample(prepared);
-  }
-  map_ = LocalMap(map_config(config_));  // still empty: the first scan has not gone in
-}
-
-void Odometry::check_sensor(const PointCloud& scan, const Prepared& prepared, FrameResult& out) {
-  if (!have_session_sensor_) {
-    session_fields_ = scan.fields;
-    session_fov_rad_ = prepared.fov_rad;
-    have_session_sensor_ = true;
-    return;
-  }
-  const float fov_change = std::abs(prepared.fov_rad - session_fov_rad_);
-  if (scan.fields != session_fields_ || fov_change > 0.3f * std::max(session_fov_rad_, 1e-3f)) {
-    out.flags |= kSensorChanged;
-  }
-}
-
-void Odometry::register_frame(Prepared& prepared, const Pose& initial,
-                              const PosePrior* motion_prior, FrameResult& out) {
+void OdometryEngine::register_frame(Prepared& prepared, const Pose& initial,
+                                    const PosePrior* motion_prior, FrameResult& out) {
   const double sigma = std::max(threshold_.sigma(), config_.min_threshold_m);
   const double max_distance = 3.0 * sigma;
   const double kernel_scale = sigma / 3.0;
@@ -587,6 +327,9 @@ void Odometry::register_frame(Prepared& prepared, const Pose& initial,
       }
     }
   }
+  if (config_.self_check && accepted(icp)) {
+    check_and_recover(prepared, map_target, initial, max_distance, kernel_scale, icp, out);
+  }
   if (prepared.can_deskew() && !prepared.deskew_motion.isApprox(Pose::Identity())) {
     out.flags |= kDeskewed;
   }
@@ -610,8 +353,8 @@ void Odometry::register_frame(Prepared& prepared, const Pose& initial,
   if (!icp.converged) out.flags |= kNotConverged;
 }
 
-void Odometry::widen_first_frame_if_degenerate(const PointCloud& scan, const Pose& pose,
-                                               Prepared& prepared, FrameResult& out) {
+void OdometryEngine::widen_first_frame_if_degenerate(const PointCloud& scan, const Pose& pose,
+                                                     Prepared& prepared, FrameResult& out) {
   if (wide_ || !(config_.wide_max_range_m > config_.max_range_m)) return;
   std::vector<Eigen::Vector3f> points, normals;
   points.reserve(map_.point_count());
@@ -640,7 +383,7 @@ void Odometry::widen_first_frame_if_degenerate(const PointCloud& scan, const Pos
   prepared.take(std::move(wide));
 }
 
-void Odometry::restart_map(Prepared& prepared, const Pose& pose, FrameResult& out) {
+void OdometryEngine::restart_map(Prepared& prepared, const Pose& pose, FrameResult& out) {
   map_.clear();
   pending_first_.reset();
   update_map(prepared, pose);
@@ -656,7 +399,7 @@ void Odometry::restart_map(Prepared& prepared, const Pose& pose, FrameResult& ou
                " failed registrations in a row";
 }
 
-bool Odometry::map_wants_update(const Pose& pose) const {
+bool OdometryEngine::map_wants_update(const Pose& pose) const {
   if (map_.empty() || pending_first_ || map_needs_update_) return true;
   const double distance = config_.map_update_distance_m;
   const double angle = config_.map_update_angle_deg * std::numbers::pi / 180.0;
@@ -666,7 +409,7 @@ bool Odometry::map_wants_update(const Pose& pose) const {
          (angle > 0.0 && rotation_angle(motion) >= angle);
 }
 
-void Odometry::update_map(Prepared& prepared, const Pose& pose) {
+void OdometryEngine::update_map(Prepared& prepared, const Pose& pose) {
   last_map_update_pose_ = pose;
   map_needs_update_ = false;
   // Normals cost far more than a voxel lookup, so only the points the map
@@ -713,7 +456,7 @@ void Odometry::update_map(Prepared& prepared, const Pose& pose) {
   }
 }
 
-void Odometry::redeskew_first_frame(const Pose& frame_motion) {
+void OdometryEngine::redeskew_first_frame(const Pose& frame_motion) {
   PendingFirstFrame pending = std::move(*pending_first_);
   pending_first_.reset();
   if (frame_motion.isApprox(Pose::Identity())) return;
@@ -729,25 +472,7 @@ void Odometry::redeskew_first_frame(const Pose& frame_motion) {
   }
 }
 
-bool Odometry::is_keyframe(const Pose& pose) {
-  ++frames_since_keyframe_;
-  bool take = !have_keyframe_;
-  if (!take) {
-    const Pose motion = last_keyframe_pose_.inverse() * pose;
-    take =
-        translation_norm(motion) >= config_.keyframe_distance_m ||
-        rotation_angle(motion) >= config_.keyframe_angle_deg * std::numbers::pi / 180.0 ||
-        (config_.keyframe_max_frames > 0 && frames_since_keyframe_ >= config_.keyframe_max_frames);
-  }
-  if (take) {
-    last_keyframe_pose_ = pose;
-    frames_since_keyframe_ = 0;
-    have_keyframe_ = true;
-  }
-  return take;
-}
-
-void Odometry::advance(const Pose& pose, const PointCloud& scan, bool measured) {
+void OdometryEngine::advance(const Pose& pose, const PointCloud& scan, bool measured) {
   const double t = scan.timestamp;
   const bool timed = std::isfinite(t) && t != 0.0;
   if (measured && have_pose_) {
@@ -760,36 +485,6 @@ void Odometry::advance(const Pose& pose, const PointCloud& scan, bool measured) 
     last_timestamp_ = t;
     have_timestamp_ = true;
   }
-}
-
-double Odometry::solve_fraction() const {
-  return config_.deskew.register_at >= 0.0 ? config_.deskew.register_at : config_.deskew.reference;
-}
-
-Pose Odometry::reported(const Pose& solved, const Pose& frame_motion, double sweep_ratio) const {
-  const double shift = config_.deskew.reference - solve_fraction();
-  if (shift == 0.0) return solved;
-  const Pose to_reference = scale_motion(scale_motion(frame_motion, sweep_ratio), shift);
-  return normalized(report_origin_inverse_ * solved * to_reference);
-}
-
-Pose Odometry::internal_from_reported(const Pose& at_reference) const {
-  const double shift = solve_fraction() - config_.deskew.reference;
-  if (shift == 0.0) return at_reference;
-  // The scan's own motion is not known yet: the last one stands in for it.
-  const Pose to_solve =
-      scale_motion(scale_motion(last_motion_, config_.deskew.sweep_fraction), shift);
-  return normalized(report_origin_ * at_reference * to_solve);
-}
-
-void Odometry::set_report_origin(const Pose& frame_motion, double sweep_ratio) {
-  report_origin_set_ = true;
-  const double shift = config_.deskew.reference - solve_fraction();
-  if (shift == 0.0) return;
-  // The first scan's own motion was not measured: constant velocity gives
-  // it the motion of the first one that was.
-  report_origin_ = scale_motion(scale_motion(frame_motion, sweep_ratio), shift);
-  report_origin_inverse_ = report_origin_.inverse();
 }
 
 }  // namespace waymark::odometry

@@ -12,7 +12,7 @@
 
 #include "odometry/local_map.hpp"
 #include "odometry/range_image.hpp"
-#include "odometry/registration.hpp"
+#include "odometry/scan_to_map_icp.hpp"
 
 namespace waymark::odometry {
 

@@ -1,4 +1,4 @@
-#include "odometry/registration.hpp"
+#include "odometry/scan_to_map_icp.hpp"
 
 #include <Eigen/Eigenvalues>
 #include <algorithm>

@@ -1,0 +1,88 @@
+#include "odometry/frame_check.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace waymark::odometry {
+
+namespace {
+
+double median_of(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  const auto middle = v.begin() + static_cast<long>(v.size() / 2);
+  std::nth_element(v.begin(), middle, v.end());
+  return *middle;
+}
+
+}  // namespace
+
+FitScore score_fit(const std::vector<Eigen::Vector3f>& source, const PlaneTarget& target,
+                   const Pose& pose, double gate_m, double noise_m, double min_noise_m) {
+  FitScore score;
+  if (source.empty()) return score;
+  const Eigen::Matrix3f rotation = pose.linear().cast<float>();
+  const Eigen::Vector3f translation = pose.translation().cast<float>();
+  const auto gate_sq = static_cast<float>(gate_m * gate_m);
+  std::vector<float> residuals;
+  residuals.reserve(source.size());
+  Eigen::Vector3f partner, normal;
+  for (const Eigen::Vector3f& p : source) {
+    const Eigen::Vector3f q = rotation * p + translation;
+    if (!target.match(q, gate_sq, partner, normal)) continue;
+    residuals.push_back(std::abs(normal.dot(q - partner)));
+  }
+  const auto n = static_cast<double>(source.size());
+  score.points = source.size();
+  score.partner_share = static_cast<double>(residuals.size()) / n;
+  if (residuals.empty()) return score;
+  std::vector<float> sorted = residuals;
+  const auto middle = sorted.begin() + static_cast<long>(sorted.size() / 2);
+  std::nth_element(sorted.begin(), middle, sorted.end());
+  score.residual_sigma_m = 1.4826 * static_cast<double>(*middle);
+  const double noise = std::max(noise_m > 0.0 ? noise_m : score.residual_sigma_m, min_noise_m);
+  const auto tight = static_cast<float>(std::min(gate_m, 3.0 * noise));
+  std::size_t tight_count = 0;
+  for (const float r : residuals) tight_count += r <= tight ? 1 : 0;
+  score.tight_share = static_cast<double>(tight_count) / n;
+  return score;
+}
+
+void FitHistory::add(const FitScore& score) {
+  if (!score.valid()) return;
+  tight_.push_back(score.tight_share);
+  sigma_.push_back(score.residual_sigma_m);
+  if (tight_.size() > window_) {
+    tight_.erase(tight_.begin());
+    sigma_.erase(sigma_.begin());
+  }
+}
+
+double FitHistory::tight_share() const {
+  return median_of(tight_);
+}
+
+double FitHistory::residual_sigma_m() const {
+  return median_of(sigma_);
+}
+
+FitVerdict judge_fit(const FitScore& score, const FitHistory& history,
+                     const FitCheckConfig& config) {
+  if (!score.valid()) return FitVerdict::kPoorOverlap;
+  if (history.size() < config.min_history) return FitVerdict::kGood;
+  if (score.tight_share < config.min_share_ratio * history.tight_share()) {
+    return FitVerdict::kPoorOverlap;
+  }
+  if (score.residual_sigma_m > config.max_sigma_ratio * history.residual_sigma_m()) {
+    return FitVerdict::kNoisy;
+  }
+  return FitVerdict::kGood;
+}
+
+bool fits_better(const FitScore& a, const FitScore& b, double margin) {
+  if (!b.valid()) return a.valid();
+  if (a.tight_share > b.tight_share + margin) return true;
+  if (a.tight_share < b.tight_share - margin) return false;
+  return a.residual_sigma_m < b.residual_sigma_m;
+}
+
+}  // namespace waymark::odometry

@@ -1,0 +1,78 @@
+#pragma once
+// Self-assessment of one scan-to-map registration (issue 14): how well the
+// scan fits the map at a pose, scored the same way whatever start the pose
+// came from, and judged against what the session's own accepted frames
+// showed (their share of points on a surface and their residual noise), so
+// the thresholds follow the sensor and the scene rather than one data set.
+//
+// A registration that slid (a 40 degree turn predicted by constant velocity
+// when the hand stopped, a scan of another place) still "converges" with
+// enough partners inside a wide gate; what gives it away is that far fewer
+// of its points lie on a map surface within the session's noise, and that
+// those which do scatter more.
+#include <Eigen/Core>
+#include <cstddef>
+#include <vector>
+
+#include "odometry/scan_to_map_icp.hpp"
+#include "odometry/se3.hpp"
+
+namespace waymark::odometry {
+
+struct FitScore {
+  std::size_t points = 0;         // source points scored
+  double partner_share = 0.0;     // with a map partner within the gate
+  double tight_share = 0.0;       // ... and |point-to-plane residual| <= the tight bound
+  double residual_sigma_m = 0.0;  // 1.4826 median |residual| over the partners
+  bool valid() const { return points > 0; }
+};
+
+// Scores `source` (sensor frame) at `pose` against `target`: partners
+// within gate_m, residuals tight within 3 noise sigmas (noise_m, or when it
+// is not positive this fit's own robust sigma; at least min_noise_m; at
+// most the gate). One association pass.
+FitScore score_fit(const std::vector<Eigen::Vector3f>& source, const PlaneTarget& target,
+                   const Pose& pose, double gate_m, double noise_m, double min_noise_m);
+
+// What the session's accepted registrations looked like: medians over the
+// last frames, the reference a new registration is judged against.
+class FitHistory {
+ public:
+  explicit FitHistory(std::size_t window = 15) : window_(window) {}
+  void add(const FitScore& score);
+  void clear() {
+    tight_.clear();
+    sigma_.clear();
+  }
+  std::size_t size() const { return tight_.size(); }
+  // Medians (0 when empty).
+  double tight_share() const;
+  double residual_sigma_m() const;
+
+ private:
+  std::size_t window_;
+  std::vector<double> tight_;
+  std::vector<double> sigma_;
+};
+
+struct FitCheckConfig {
+  // Accepted frames the session needs before a frame can fail the relative
+  // checks (until then only the absolute floor applies).
+  std::size_t min_history = 3;
+  // A registration fails when its share of points tight on a surface falls
+  // below this fraction of the session's median ...
+  double min_share_ratio = 0.7;
+  // ... or its residual sigma rises above this multiple of the session's.
+  double max_sigma_ratio = 2.0;
+};
+
+enum class FitVerdict { kGood, kPoorOverlap, kNoisy };
+
+FitVerdict judge_fit(const FitScore& score, const FitHistory& history,
+                     const FitCheckConfig& config);
+
+// Whether `a` fits clearly better than `b` (more points tight on a surface;
+// equal shares within `margin` are decided by the lower residual sigma).
+bool fits_better(const FitScore& a, const FitScore& b, double margin = 0.01);
+
+}  // namespace waymark::odometry

@@ -1,0 +1,207 @@
+// Self-assessment and recovery (issue 14): one simulated case per failure
+// kind. Each runs the default behaviour and checks the frames are right or
+// flagged, and runs the same scans with the self-check (or the recovery)
+// switched off to show the case does go wrong without it.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "odometry/odometry.hpp"
+#include "test_odometry_scenes.hpp"
+
+namespace waymark::odometry {
+namespace {
+
+using test::pose_xyz_yaw;
+using test::rotation_error_deg;
+using test::translation_error;
+
+OdometryConfig config() {
+  OdometryConfig c = OdometryConfig::spinning();
+  c.voxel_size_m = 0.5;
+  c.range_image.rows = 32;
+  c.range_image.cols = 1024;
+  return c;
+}
+
+OdometryConfig without_self_check() {
+  OdometryConfig c = config();
+  c.self_check = false;
+  return c;
+}
+
+OdometryConfig without_recovery() {
+  OdometryConfig c = config();
+  c.recovery = false;
+  return c;
+}
+
+struct Run {
+  std::vector<FrameResult> frames;
+  std::vector<Pose> truth;
+  // The largest error of an unflagged frame's step against the true step.
+  double worst_unflagged_step_m = 0.0;
+  double worst_unflagged_step_deg = 0.0;
+  double worst_pose_m = 0.0;  // any frame that registered
+  int slid = 0;
+  int recovered = 0;
+};
+
+Run run(const OdometryConfig& c, const test::Scene& scene, const std::vector<Pose>& truth,
+        double interval_s, const std::vector<int>& dropped = {}) {
+  Run out;
+  Odometry odometry(c);
+  for (std::size_t k = 0; k < truth.size(); ++k) {
+    if (std::find(dropped.begin(), dropped.end(), static_cast<int>(k)) != dropped.end()) continue;
+    const double stamp = interval_s > 0.0 ? interval_s * static_cast<double>(k + 1) : 0.0;
+    out.frames.push_back(odometry.register_scan(
+        test::scan_at(scene, truth[k], {}, static_cast<unsigned>(k + 1), stamp)));
+    out.truth.push_back(truth[k]);
+  }
+  for (std::size_t k = 0; k < out.frames.size(); ++k) {
+    const FrameResult& r = out.frames[k];
+    if (r.has(kSlid)) ++out.slid;
+    if (r.has(kRecovered)) ++out.recovered;
+    if (r.failed()) continue;
+    out.worst_pose_m = std::max(out.worst_pose_m, translation_error(out.truth[k], r.pose));
+    if (k == 0 || out.frames[k - 1].failed()) continue;
+    const Pose true_step = out.truth[k - 1].inverse() * out.truth[k];
+    const Pose step = out.frames[k - 1].pose.inverse() * r.pose;
+    out.worst_unflagged_step_m =
+        std::max(out.worst_unflagged_step_m, translation_error(true_step, step));
+    out.worst_unflagged_step_deg =
+        std::max(out.worst_unflagged_step_deg, rotation_error_deg(true_step, step));
+  }
+  return out;
+}
+
+// A hand-held walk at 2 Hz: a few steps straight, one sudden 45 degree
+// turn, then straight on again. The frame of the turn starts from a
+// prediction 45 degrees short, the one after it from a prediction of
+// another 45 degree turn.
+std::vector<Pose> sudden_turn_walk() {
+  std::vector<Pose> truth;
+  Pose p = Pose::Identity();
+  for (int k = 0; k < 10; ++k) {
+    truth.push_back(p);
+    p = p * pose_xyz_yaw(0.3, 0.0, 0.0, k == 4 ? 45.0 : 0.0);
+  }
+  return truth;
+}
+
+TEST(OdometryRecovery, SuddenTurnAtTwoHertz) {
+  const test::Scene hall = test::hall_scene();
+  const std::vector<Pose> truth = sudden_turn_walk();
+  const Run with = run(config(), hall, truth, 0.5);
+  for (const FrameResult& r : with.frames) EXPECT_FALSE(r.failed()) << r.index << ": " << r.error;
+  EXPECT_LT(with.worst_pose_m, 0.05);
+  EXPECT_LT(with.worst_unflagged_step_deg, 0.5);
+  EXPECT_GE(with.recovered, 1) << "the turn was registered without any recovery";
+  // Without the self-check the same scans leave a step far off, unflagged.
+  const Run without = run(without_self_check(), hall, truth, 0.5);
+  EXPECT_GT(without.worst_unflagged_step_m + without.worst_unflagged_step_deg / 10.0, 0.05);
+}
+
+// A stop after a fast turn (the real Ouster walk's frame 67): turning 30
+// degrees a frame, then the hand stops; constant velocity predicts another
+// 30 degrees. Detection alone (no recovery) must at least flag the frame.
+TEST(OdometryRecovery, StopAfterFastTurnIsRecoveredOrFlagged) {
+  const test::Scene hall = test::hall_scene();
+  std::vector<Pose> truth;
+  Pose p = Pose::Identity();
+  for (int k = 0; k < 9; ++k) {
+    truth.push_back(p);
+    p = p * pose_xyz_yaw(k < 4 ? 0.25 : 0.0, 0.0, 0.0, k < 4 ? 30.0 : 0.0);
+  }
+  const Run with = run(config(), hall, truth, 0.5);
+  for (const FrameResult& r : with.frames) EXPECT_FALSE(r.failed()) << r.index << ": " << r.error;
+  EXPECT_LT(with.worst_pose_m, 0.05);
+  const Run detect_only = run(without_recovery(), hall, truth, 0.5);
+  EXPECT_LT(detect_only.worst_unflagged_step_m, 0.05) << "a slid step went unflagged";
+  EXPECT_LT(detect_only.worst_unflagged_step_deg, 1.0);
+}
+
+// A dropped frame while turning 25 degrees a frame (no timestamps, so the
+// prediction cannot scale with time): the scan after the gap has turned
+// twice as far as predicted.
+TEST(OdometryRecovery, DroppedFrameWhileTurning) {
+  const test::Scene hall = test::hall_scene();
+  std::vector<Pose> truth;
+  Pose p = Pose::Identity();
+  for (int k = 0; k < 9; ++k) {
+    truth.push_back(p);
+    p = p * pose_xyz_yaw(0.2, 0.0, 0.0, 25.0);
+  }
+  const Run with = run(config(), hall, truth, 0.0, {5});
+  for (const FrameResult& r : with.frames) EXPECT_FALSE(r.failed()) << r.index << ": " << r.error;
+  EXPECT_LT(with.worst_pose_m, 0.05);
+  EXPECT_LT(with.worst_unflagged_step_deg, 0.5);
+  const Run without = run(without_self_check(), hall, truth, 0.0, {5});
+  EXPECT_GT(without.worst_unflagged_step_m + without.worst_unflagged_step_deg / 10.0, 0.05);
+}
+
+// One scan of another place (a small room) in a walk through the hall: it
+// must not be reported as registered nor enter the map, and the walk goes
+// on tracking after it.
+TEST(OdometryRecovery, ScanOfAnotherPlaceIsFlaggedAndKeptOutOfTheMap) {
+  const test::Scene hall = test::hall_scene();
+  const test::Scene room = test::room_scene();
+  const auto walk = [&](const OdometryConfig& c, std::vector<FrameResult>& frames) {
+    Odometry odometry(c);
+    Pose p = Pose::Identity();
+    const Pose step = pose_xyz_yaw(0.3, 0.05, 0.0, 2.0);
+    std::vector<Pose> truth;
+    for (int k = 0; k < 10; ++k) {
+      const test::Scene& where = k == 5 ? room : hall;
+      frames.push_back(odometry.register_scan(
+          test::scan_at(where, k == 5 ? pose_xyz_yaw(-1.0, 0.3, 0.0, 20.0) : p, {},
+                        static_cast<unsigned>(k + 1), 0.1 * (k + 1))));
+      truth.push_back(p);
+      p = p * step;
+    }
+    double worst = 0.0;
+    for (int k = 6; k < 10; ++k) {
+      worst = std::max(worst, translation_error(truth[static_cast<std::size_t>(k)],
+                                                frames[static_cast<std::size_t>(k)].pose));
+    }
+    return worst;
+  };
+  std::vector<FrameResult> with;
+  const double worst_after = walk(config(), with);
+  EXPECT_TRUE(with[5].failed()) << "the room scan was reported as registered";
+  EXPECT_TRUE(with[5].has(kSlid) || with[5].has(kRegistrationFailed));
+  for (int k = 6; k < 10; ++k) {
+    EXPECT_FALSE(with[static_cast<std::size_t>(k)].failed())
+        << k << ": " << with[static_cast<std::size_t>(k)].error;
+  }
+  EXPECT_LT(worst_after, 0.05);
+  std::vector<FrameResult> without;
+  walk(without_self_check(), without);
+  EXPECT_FALSE(without[5].failed()) << "the case needs the self-check to be caught";
+}
+
+// A featureless stretch (a corridor whose axis nothing fixes): the frames
+// are degenerate, which the Hessian's conditioning says, but they fit the
+// walls as well as any: the self-check must neither flag them as slid nor
+// start recoveries that move them along the axis.
+TEST(OdometryRecovery, FeaturelessCorridorIsDegenerateNotSlid) {
+  const test::Scene corridor = test::corridor_scene();
+  std::vector<Pose> truth;
+  for (int k = 0; k < 8; ++k) truth.push_back(pose_xyz_yaw(0.4 * k, 0.0, 0.0, 0.0));
+  const Run with = run(config(), corridor, truth, 0.1);
+  int degenerate = 0;
+  for (std::size_t k = 1; k < with.frames.size(); ++k) {
+    const FrameResult& r = with.frames[k];
+    EXPECT_FALSE(r.failed()) << k << ": " << r.error;
+    EXPECT_FALSE(r.has(kSlid));
+    if (r.has(kDegenerate)) ++degenerate;
+  }
+  EXPECT_GE(degenerate, 5);
+  EXPECT_EQ(with.slid, 0);
+  EXPECT_EQ(with.recovered, 0);
+}
+
+}  // namespace
+}  // namespace waymark::odometry
