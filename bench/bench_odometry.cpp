@@ -3,7 +3,7 @@
 // in the same process on the same scans. Prints one JSON object.
 //
 //   bench_odometry [--reps N] [--only NAME] [--no-peer] [--no-variants] [--verbose]
-//                  [--turns N] [--set KEY=VALUE]...
+//                  [--turns N] [--stride N] [--set KEY=VALUE]...
 //
 // --turns N also registers each sequence N more times with both scans turned
 // about z by k * 90 / N degrees (waymark_sampling_spread): what changes with
@@ -161,11 +161,16 @@ Sequence hdl32(const fs::path& root) {
   return s;
 }
 
-Sequence ouster_frames(const fs::path& root, int first, int last, const std::string& name) {
+// --stride N: every Nth frame only (a slower rate: 2 Hz / N, steps N times
+// as long), to check the method rather than this one walk.
+int g_stride = 1;
+
+Sequence ouster_frames(const fs::path& root, int first, int last, const std::string& name,
+                       int stride = 1) {
   Sequence s;
   s.name = name;
   s.ground_truth = "alidarPose.csv (LIO reference)";
-  for (int f = first; f <= last; ++f) {
+  for (int f = first; f <= last; f += stride) {
     const std::string file = "full" + std::to_string(f) + ".pcd";
     s.scans.push_back(load(root / file));
     s.files.push_back("ouster-handheld/" + file);
@@ -173,7 +178,7 @@ Sequence ouster_frames(const fs::path& root, int first, int last, const std::str
   s.files.push_back("ouster-handheld/alidarPose.csv");
   const std::vector<double> v = numbers_in(read_text(root / "alidarPose.csv"));
   const Pose origin = pose_from_rows(v, 16 * static_cast<std::size_t>(first));
-  for (int f = first; f <= last; ++f) {
+  for (int f = first; f <= last; f += stride) {
     s.gt_track.push_back(origin.inverse() * pose_from_rows(v, 16 * static_cast<std::size_t>(f)));
   }
   s.gt = s.gt_track.back();
@@ -193,7 +198,7 @@ Sequence ouster(const fs::path& root) {
 // Issue 14: the fast stretch. Goal ATE <= 5 cm, final error <= 10 cm / 1 deg,
 // no step error over 5 cm left unflagged (KISS-ICP: 2.4 m ATE on the walk).
 Sequence ouster_fast(const fs::path& root) {
-  Sequence s = ouster_frames(root, 40, 79, "ouster_40_79");
+  Sequence s = ouster_frames(root, 40, 79, "ouster_40_79", g_stride);
   s.target_t_cm = 10.0;
   s.target_r_deg = 1.0;
   return s;
@@ -218,6 +223,7 @@ struct RunStats {
   std::vector<Pose> track;
   std::vector<std::uint32_t> track_flags;
   std::vector<double> track_cpu_ms;
+  std::vector<int> track_recovery_starts;
 };
 
 Json errors_json(const Pose& gt, const Pose& est) {
@@ -265,7 +271,8 @@ Json stats_json(const RunStats& r, const Sequence& s) {
 // which steps off by more than 5 cm the odometry did not flag (slid or
 // failed). `flags` is empty for the peer (it flags nothing).
 Json track_json(const Sequence& s, const std::vector<Pose>& track,
-                const std::vector<std::uint32_t>& flags, const std::vector<double>& cpu_ms) {
+                const std::vector<std::uint32_t>& flags, const std::vector<double>& cpu_ms,
+                const std::vector<int>& recovery_starts) {
   using waymark::odometry::FrameFlag;
   using waymark::odometry::rotation_angle;
   Json j;
@@ -309,8 +316,7 @@ Json track_json(const Sequence& s, const std::vector<Pose>& track,
     std::vector<double> recovery_cpu, other_cpu;
     for (std::size_t k = 0; k < flags.size(); ++k) {
       if (flags[k] & waymark::odometry::kSlid) ++slid;
-      const bool tried =
-          (flags[k] & (waymark::odometry::kRecovered | waymark::odometry::kSlid)) != 0;
+      const bool tried = k < recovery_starts.size() && recovery_starts[k] > 0;
       if (flags[k] & waymark::odometry::kRecovered) ++recovered;
       if (k > 0 && k < cpu_ms.size()) (tried ? recovery_cpu : other_cpu).push_back(cpu_ms[k]);
     }
@@ -353,9 +359,11 @@ RunStats run_waymark(const Sequence& s, const OdometryConfig& config, int reps, 
         std::cerr << s.name << " frame " << r.index << ": " << r.ms.total_ms << " ms (pre "
                   << r.ms.preprocess_ms << ", icp " << r.ms.registration_ms << ", map "
                   << r.ms.map_update_ms << ") it " << r.iterations << " src " << r.source_points
-                  << " inl " << r.inlier_ratio << " rmse " << r.rmse_m << " thr " << r.threshold_m
-                  << " map " << r.map_points << " info " << r.information.transpose() << " t "
-                  << r.pose.translation().transpose();
+                  << " inl " << r.inlier_ratio << " fit " << r.fit_share << " (session "
+                  << r.session_fit_share << ") sigma " << r.fit_sigma_m << " (session "
+                  << r.session_fit_sigma_m << ") starts " << r.recovery_starts << " rmse "
+                  << r.rmse_m << " thr " << r.threshold_m << " map " << r.map_points << " info "
+                  << r.information.transpose() << " t " << r.pose.translation().transpose();
         for (const auto& f : waymark::odometry::flag_names(r.flags)) std::cerr << " " << f;
         if (!r.error.empty()) std::cerr << " error: " << r.error;
         std::cerr << "\n";
@@ -365,6 +373,7 @@ RunStats run_waymark(const Sequence& s, const OdometryConfig& config, int reps, 
         stats.track.push_back(r.pose);
         stats.track_flags.push_back(r.flags);
         stats.track_cpu_ms.push_back(r.ms.cpu_ms);
+        stats.track_recovery_starts.push_back(r.recovery_starts);
       }
     }
     stats.map_points = odometry.local_map().point_count();
@@ -731,13 +740,15 @@ int main(int argc, char** argv) {
       verbose = true;
     else if (a == "--no-variants")
       variants = false;
+    else if (a == "--stride" && i + 1 < argc)
+      g_stride = std::max(1, std::atoi(argv[++i]));
     else if (a == "--turns" && i + 1 < argc)
       turns = std::max(0, std::atoi(argv[++i]));
     else if (a == "--set" && i + 1 < argc)
       overrides.emplace_back(argv[++i]);
     else {
       std::cerr << "usage: bench_odometry [--reps N] [--only NAME] [--no-peer] [--no-variants] "
-                   "[--verbose] [--turns N] "
+                   "[--verbose] [--turns N] [--stride N] "
                    "[--set KEY=VALUE]...\n";
       return 2;
     }
@@ -754,6 +765,7 @@ int main(int argc, char** argv) {
   out["truth_seeded"] = false;   // nothing here starts from or fuses the reference
   out["seeds"] = Json::array();  // real scans: nothing random
   out["only"] = only;
+  out["ouster_40_79_stride"] = g_stride;
   Json sequences = Json::object();
   using Loader = Sequence (*)(const fs::path&);
   const std::vector<std::pair<std::string, std::pair<std::string, Loader>>> loaders = {
@@ -808,7 +820,8 @@ int main(int argc, char** argv) {
     w["session_voxel_m"] = base.voxel_m;
     w["session_source_factor"] = base.source_factor;
     if (!s.gt_track.empty())
-      w["track"] = track_json(s, base.track, base.track_flags, base.track_cpu_ms);
+      w["track"] = track_json(s, base.track, base.track_flags, base.track_cpu_ms,
+                              base.track_recovery_starts);
     referee["waymark_cm"] = residual.median_cm(base.last);
     j["waymark"] = w;
     if (turns > 0) j["waymark_sampling_spread"] = sampling_spread_json(s, turns);
@@ -836,7 +849,7 @@ int main(int argc, char** argv) {
       Json g = stats_json(gicp, s);
       referee["pcl_gicp_cm"] = residual.median_cm(gicp.last);
       g["voxel_leaf_m"] = s.gicp_leaf_m;
-      if (!s.gt_track.empty()) g["track"] = track_json(s, gicp.track, {}, {});
+      if (!s.gt_track.empty()) g["track"] = track_json(s, gicp.track, {}, {}, {});
       g["method"] = "pcl::GeneralizedIterativeClosestPoint, scan-to-scan, constant-velocity guess";
       j["pcl_gicp"] = g;
     }

@@ -304,7 +304,9 @@ Json run(const Options& o) {
       std::cerr << "trace " << i << " step " << gt_step.translation().norm() << " m err "
                 << step_error.translation().transpose() << " rot " << angle << " deg valid "
                 << r.valid_points << " src " << r.source_points << " inl " << r.inlier_ratio
-                << " info " << r.information.transpose() << " flags " << r.flags << " true "
+                << " info " << r.information.transpose() << " fit " << r.fit_share << "/"
+                << r.session_fit_share << " sigma " << r.fit_sigma_m << "/" << r.session_fit_sigma_m
+                << " starts " << r.recovery_starts << " flags " << r.flags << " true "
                 << gt_step.translation().transpose() << " est "
                 << est_step.translation().transpose() << " pred "
                 << predicted_step.translation().transpose() << "\n";

@@ -294,7 +294,9 @@ int run_odometry(const Args& args) {
       std::cerr << "frame " << i << ": " << r.ms.cpu_ms << " ms cpu (" << r.ms.total_ms
                 << " wall: " << r.ms.preprocess_ms << " prepare, " << r.ms.registration_ms
                 << " icp, " << r.ms.map_update_ms << " map), " << r.iterations
-                << " iterations, inliers " << r.inlier_ratio << ", map " << r.map_points;
+                << " iterations, inliers " << r.inlier_ratio << ", fit " << r.fit_share
+                << " (session " << r.session_fit_share << "), " << r.recovery_starts
+                << " recovery starts, map " << r.map_points;
       for (const auto& name : odometry::flag_names(r.flags)) std::cerr << " " << name;
       std::cerr << "\n";
     }

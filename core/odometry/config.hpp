@@ -111,23 +111,29 @@ struct OdometryConfig {
   // surface within the session's residual noise (3 robust sigmas of the
   // accepted frames' residuals) and by the sigma of its residuals, and
   // judged against the median of the session's last accepted frames: a
-  // share below check_min_share_ratio of it, or a sigma above
-  // check_max_sigma_ratio times it, fails. So does nothing on the sensor
-  // or the scene being fixed here: both references are the session's own.
-  // A failing frame, or one whose step deviates from the prediction by more
+  // share below check_min_share_ratio of it fails (the frame slid); a sigma
+  // above check_max_sigma_ratio times it is suspect. Nothing on the sensor
+  // or the scene is fixed here: both references are the session's own.
+  // A failing or suspect frame, or one whose step deviates from the prediction by more
   // than check_step_sigmas adaptive-threshold sigmas, is registered again
   // from other starts (no motion, half and twice the predicted step, then
-  // global registration against the previous scan and FPFH against the
+  // global registration against the previous frame and FPFH against the
   // map) and the best-fitting pose kept (kRecovered when it passes); one
   // that still fails is flagged kSlid: reported as not registered, not put
-  // into the map, and the constant-velocity model starts again from rest.
+  // into the map, nor taken as a measured step: the constant-velocity model
+  // goes on from the last step that was (one bad step does not poison the
+  // next; a recovered one replaces the prediction it corrected).
   bool self_check = true;
   bool recovery = true;
   bool recovery_global = true;  // the global starts (link3d / bev / fpfh, FPFH vs the map)
   double check_min_share_ratio = 0.7;
   double check_max_sigma_ratio = 2.0;
   double check_step_sigmas = 3.0;
-  std::size_t check_min_history = 3;  // accepted frames before the relative checks apply
+  // Accepted frames before the relative checks apply: one (the second
+  // frame of a session), since a slide in the first frames poisons the map
+  // the rest of the session registers against (Ouster 40-79 at a third of
+  // its rate slid on its fourth frame).
+  std::size_t check_min_history = 1;
 
   // Keyframes.
   double keyframe_distance_m = 1.0;

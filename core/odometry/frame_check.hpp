@@ -58,7 +58,7 @@ class FitHistory {
 struct FitCheckConfig {
   // Accepted frames the session needs before a frame can fail the relative
   // checks (until then only the absolute floor applies).
-  std::size_t min_history = 3;
+  std::size_t min_history = 1;
   // A registration fails when its share of points tight on a surface falls
   // below this fraction of the session's median ...
   double min_share_ratio = 0.7;

@@ -172,12 +172,12 @@ FrameResult OdometryEngine::register_impl(const PointCloud& scan, const PosePrio
     if (!out.has(kFirstFrame) && !out.has(kGlobalInit) && !out.has(kRecovered)) {
       threshold_.update(initial.inverse() * pose);
     }
-    if (config_.self_check && config_.recovery && config_.recovery_global) {
-      previous_scan_ = scan;
-      previous_scan_pose_ = pose;
-    }
     if (map_wants_update(pose)) update_map(prepared, pose);
     if (out.has(kFirstFrame)) widen_first_frame_if_degenerate(scan, pose, prepared, out);
+    if (config_.self_check && config_.recovery && config_.recovery_global) {
+      previous_points_ = std::move(prepared.map_points);  // the map has taken its points
+      previous_pose_ = pose;
+    }
     out.ms.map_update_ms = elapsed_ms(map_start);
     if (prepared.can_deskew()) {
       report_motion = prepared.deskew_motion;
@@ -193,12 +193,6 @@ FrameResult OdometryEngine::register_impl(const PointCloud& scan, const PosePrio
     restart_map(prepared, pose, out);
   }
   advance(pose, scan, !out.failed());
-  if (out.has(kSlid)) {
-    // The step was not measured: the next frame starts from rest rather
-    // than from a velocity that already failed once.
-    last_motion_ = Pose::Identity();
-    last_interval_s_ = 0.0;
-  }
   return finish();
 }
 

@@ -43,7 +43,7 @@ class OdometryEngine {
 
  private:
   struct Prepared {
-    const PointCloud* scan = nullptr;      // as given (global recovery)
+    const PointCloud* scan = nullptr;      // as given
     std::vector<Eigen::Vector3f> shifted;  // only when the scan's origin is not zero
     const std::vector<Eigen::Vector3f>* positions = nullptr;  // sensor frame, every input point
     std::vector<std::uint32_t> valid;                         // finite and within the range crop
@@ -147,11 +147,12 @@ class OdometryEngine {
   };
   std::optional<PendingFirstFrame> pending_first_;
 
-  // Self-assessment: the accepted frames' fits, and the last accepted scan
-  // (as given, sensor frame) with its internal pose for global recovery.
+  // Self-assessment: the accepted frames' fits, and the last accepted
+  // frame's map sample (sensor frame, deskewed; moved, not copied, from its
+  // preparation) with its internal pose, for global recovery.
   FitHistory fit_history_;
-  std::optional<PointCloud> previous_scan_;
-  Pose previous_scan_pose_ = Pose::Identity();
+  std::vector<Eigen::Vector3f> previous_points_;
+  Pose previous_pose_ = Pose::Identity();
 
   std::uint32_t session_fields_ = 0;
   float session_fov_rad_ = 0.0f;

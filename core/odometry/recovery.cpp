@@ -49,7 +49,7 @@ void OdometryEngine::check_and_recover(Prepared& prepared, const PlaneTarget& ta
   };
   if ((first == FitVerdict::kGood && !far_step) || !config_.recovery) {
     report(best);
-    if (first != FitVerdict::kGood)
+    if (first == FitVerdict::kPoorOverlap)
       out.flags |= kSlid;
     else
       fit_history_.add(best);
@@ -84,24 +84,33 @@ void OdometryEngine::check_and_recover(Prepared& prepared, const PlaneTarget& ta
   // previous accepted scan without a guess (link3d, then bev, then fpfh),
   // and FPFH + RANSAC against the local map. A descriptor match is good to
   // a voxel or two: refined with a wider gate than tracking.
-  if (judge_fit(best, fit_history_, check) != FitVerdict::kGood && config_.recovery_global) {
+  // Residuals noisier than the session's alone only ask for the local
+  // starts: in a changing scene (a drive into a square, past parked cars)
+  // the spread of the residuals varies far more than the share of points on
+  // a surface, which alone decides a slide.
+  if (judge_fit(best, fit_history_, check) == FitVerdict::kPoorOverlap && config_.recovery_global) {
     const double gate = std::max(max_distance, 2.0 * config_.voxel_size_m);
-    if (previous_scan_ && prepared.scan) {
+    if (!previous_points_.empty() && !prepared.map_points.empty()) {
+      // Both frames' map samples (sensor frames, deskewed): `auto` tries
+      // link3d, bev, then fpfh, and keeps the first pose its check accepts.
+      PointCloud source, target;
+      source.xyz = prepared.map_points;
+      target.xyz = previous_points_;
       registration::RegisterOptions options;
       options.method = registration::Method::kAuto;
       try {
         const registration::RegisterResult r =
-            registration::register_clouds(*prepared.scan, *previous_scan_, options);
+            registration::register_clouds(source, target, options);
         if (r.converged) {
           Pose relative = Pose::Identity();
           relative.matrix() = r.transform;
-          try_start(normalized(previous_scan_pose_ * relative), gate);
+          try_start(normalized(previous_pose_ * relative), gate);
         }
       } catch (const std::exception&) {
         // Unusable for global registration (too few points): the other starts stand.
       }
     }
-    if (judge_fit(best, fit_history_, check) != FitVerdict::kGood) {
+    if (judge_fit(best, fit_history_, check) == FitVerdict::kPoorOverlap) {
       GlobalInitConfig global;
       global.voxel_m = config_.global_init_voxel_m > 0.0 ? config_.global_init_voxel_m
                                                          : 3.0 * config_.voxel_size_m;
@@ -113,7 +122,7 @@ void OdometryEngine::check_and_recover(Prepared& prepared, const PlaneTarget& ta
   }
   const FitVerdict verdict = judge_fit(best, fit_history_, check);
   report(best);
-  if (verdict != FitVerdict::kGood) {
+  if (verdict == FitVerdict::kPoorOverlap) {
     out.flags |= kSlid;
     out.error = "slid: " + percent(best.tight_share) +
                 " of the scan lies on the map within the session's noise (the session's " +

@@ -1,28 +1,40 @@
 #include "registration/plane_icp.hpp"
 
-#include <Eigen/Dense>
-#include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
+
+#include "odometry/scan_to_map_icp.hpp"
 
 namespace waymark::registration {
 
 namespace {
 
-// Left-multiplied update exp([omega, delta]) as a 4x4 (rotation from the
-// axis-angle vector, translation applied after it).
-Eigen::Matrix4d update_matrix(const Eigen::Matrix<double, 6, 1>& x) {
-  Eigen::Matrix4d m = Eigen::Matrix4d::Identity();
-  const Eigen::Vector3d omega = x.head<3>();
-  const double angle = omega.norm();
-  if (angle > 1e-12) {
-    m.topLeftCorner<3, 3>() = Eigen::AngleAxisd(angle, omega / angle).toRotationMatrix();
+// The grid as the odometry solver's plane target: nearest kept point within
+// the gate, with its surface normal (points on a line have none).
+class GridTarget final : public odometry::PlaneTarget {
+ public:
+  explicit GridTarget(const PointGrid& grid) : grid_(grid) {}
+  bool match(const Eigen::Vector3f& query, float max_distance_sq, Eigen::Vector3f& point,
+             Eigen::Vector3f& normal) const override {
+    const int j = grid_.nearest(query, std::sqrt(max_distance_sq));
+    if (j < 0 || !grid_.surface_normal(static_cast<std::size_t>(j), normal)) return false;
+    point = grid_.point(static_cast<std::size_t>(j));
+    return true;
   }
-  m.topRightCorner<3, 1>() = x.tail<3>();
-  return m;
-}
+
+ private:
+  const PointGrid& grid_;
+};
 
 }  // namespace
 
+// One point-to-plane Gauss-Newton for the project: this is the odometry's
+// solver (odometry/scan_to_map_icp.hpp) run in stages. What differs here is
+// only policy: the correspondence distance starts wide and halves each time
+// the pose settles, the Geman-McClure scale is a third of it (no adaptive
+// kernel: a pair of clouds has no session noise to fit one to), partners are
+// searched every iteration, and no direction is held (there is no prior to
+// hold it at; only directions with no information at all are left alone).
 PlaneIcpResult plane_icp(const std::vector<Eigen::Vector3f>& source, const PointGrid& target,
                          const Eigen::Matrix4d& initial, const PlaneIcpOptions& options) {
   PlaneIcpResult result;
@@ -31,51 +43,38 @@ PlaneIcpResult plane_icp(const std::vector<Eigen::Vector3f>& source, const Point
     result.degenerate = true;
     return result;
   }
+  const GridTarget planes(target);
+  odometry::IcpConfig config;
+  config.kernel = odometry::RobustKernel::kGemanMcClure;
+  config.kernel_mad_factor = 0.0;
+  config.reassociate_m = 0.0;
+  config.degeneracy_threshold = 0.0;
+  config.min_correspondences = static_cast<int>(options.min_correspondences);
+  odometry::Pose pose;
+  pose.matrix() = initial;
+  pose = odometry::normalized(pose);
   float distance = std::max(options.max_correspondence_m, options.min_correspondence_m);
-  for (int iteration = 0; iteration < options.max_iterations; ++iteration) {
-    result.iterations = iteration + 1;
-    const Eigen::Matrix3f rotation = result.transform.topLeftCorner<3, 3>().cast<float>();
-    const Eigen::Vector3f translation = result.transform.topRightCorner<3, 1>().cast<float>();
-    // Geman-McClure scale: a third of the correspondence distance.
-    const double scale_sq = static_cast<double>(distance) * static_cast<double>(distance) / 9.0;
-    Eigen::Matrix<double, 6, 6> hessian = Eigen::Matrix<double, 6, 6>::Zero();
-    Eigen::Matrix<double, 6, 1> gradient = Eigen::Matrix<double, 6, 1>::Zero();
-    std::size_t used = 0;
-    for (const Eigen::Vector3f& p : source) {
-      const Eigen::Vector3f q = rotation * p + translation;
-      const int j = target.nearest(q, distance);
-      Eigen::Vector3f n;
-      if (j < 0 || !target.surface_normal(static_cast<std::size_t>(j), n)) continue;
-      const double r = n.dot(q - target.point(static_cast<std::size_t>(j)));
-      const double g = scale_sq + r * r;
-      const double w = scale_sq * scale_sq / (g * g);
-      Eigen::Matrix<double, 6, 1> jac;
-      jac.head<3>() = q.cross(n).cast<double>();
-      jac.tail<3>() = n.cast<double>();
-      hessian.noalias() += w * jac * jac.transpose();
-      gradient.noalias() += w * r * jac;
-      ++used;
-    }
-    result.correspondences = used;
-    if (used < options.min_correspondences) {
-      result.degenerate = true;
-      return result;
-    }
-    const Eigen::Matrix<double, 6, 1> step = hessian.ldlt().solve(-gradient);
-    if (!step.allFinite()) {
-      result.degenerate = true;
-      return result;
-    }
-    result.transform = update_matrix(step) * result.transform;
-    // Coarse stages only need to settle roughly before the distance shrinks.
+  while (result.iterations < options.max_iterations) {
     const bool last_stage = distance <= options.min_correspondence_m;
+    // Coarse stages only need to settle roughly before the distance shrinks.
     const double looseness = last_stage ? 1.0 : 10.0;
-    const bool settled = step.head<3>().norm() < looseness * options.rotation_epsilon_rad &&
-                         step.tail<3>().norm() < looseness * options.translation_epsilon_m;
-    if (!settled) continue;
+    config.converged_translation_m = looseness * options.translation_epsilon_m;
+    config.converged_rotation_rad = looseness * options.rotation_epsilon_rad;
+    config.max_iterations = options.max_iterations - result.iterations;
+    const odometry::IcpResult stage =
+        odometry::align_point_to_plane(source, planes, pose, distance, distance / 3.0, config);
+    result.iterations += std::max(stage.iterations, 1);
+    result.correspondences = stage.correspondences;
+    if (!stage.valid) {
+      result.degenerate = true;
+      return result;
+    }
+    pose = stage.pose;
+    result.transform = pose.matrix();
+    if (!stage.converged) break;  // the iteration budget ran out
     if (last_stage) {
       result.converged = true;
-      return result;
+      break;
     }
     distance = std::max(0.5f * distance, options.min_correspondence_m);
   }

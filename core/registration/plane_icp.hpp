@@ -2,7 +2,8 @@
 // Point-to-plane ICP refinement against a PointGrid, for a registration that
 // already has a coarse pose (from RANSAC, FPFH or a user guess).
 //
-// Gauss-Newton on n . (R p + t - q) with a Geman-McClure weight; the
+// Gauss-Newton on n . (R p + t - q) with a Geman-McClure weight (the
+// odometry's solver, odometry/scan_to_map_icp.hpp, run in stages); the
 // correspondence distance starts wide and halves each time the pose settles,
 // down to the finest stage.
 #include <Eigen/Core>

@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include "odometry/frame_check.hpp"
+#include "odometry/keyframe_selector.hpp"
 #include "odometry/odometry.hpp"
 #include "test_odometry_scenes.hpp"
 
@@ -38,7 +40,7 @@ OdometryConfig without_recovery() {
   return c;
 }
 
-struct Run {
+struct WalkRun {
   std::vector<FrameResult> frames;
   std::vector<Pose> truth;
   // The largest error of an unflagged frame's step against the true step.
@@ -49,9 +51,9 @@ struct Run {
   int recovered = 0;
 };
 
-Run run(const OdometryConfig& c, const test::Scene& scene, const std::vector<Pose>& truth,
-        double interval_s, const std::vector<int>& dropped = {}) {
-  Run out;
+WalkRun run_walk(const OdometryConfig& c, const test::Scene& scene, const std::vector<Pose>& truth,
+                 double interval_s, const std::vector<int>& dropped = {}) {
+  WalkRun out;
   Odometry odometry(c);
   for (std::size_t k = 0; k < truth.size(); ++k) {
     if (std::find(dropped.begin(), dropped.end(), static_cast<int>(k)) != dropped.end()) continue;
@@ -94,13 +96,13 @@ std::vector<Pose> sudden_turn_walk() {
 TEST(OdometryRecovery, SuddenTurnAtTwoHertz) {
   const test::Scene hall = test::hall_scene();
   const std::vector<Pose> truth = sudden_turn_walk();
-  const Run with = run(config(), hall, truth, 0.5);
+  const WalkRun with = run_walk(config(), hall, truth, 0.5);
   for (const FrameResult& r : with.frames) EXPECT_FALSE(r.failed()) << r.index << ": " << r.error;
   EXPECT_LT(with.worst_pose_m, 0.05);
   EXPECT_LT(with.worst_unflagged_step_deg, 0.5);
   EXPECT_GE(with.recovered, 1) << "the turn was registered without any recovery";
   // Without the self-check the same scans leave a step far off, unflagged.
-  const Run without = run(without_self_check(), hall, truth, 0.5);
+  const WalkRun without = run_walk(without_self_check(), hall, truth, 0.5);
   EXPECT_GT(without.worst_unflagged_step_m + without.worst_unflagged_step_deg / 10.0, 0.05);
 }
 
@@ -115,10 +117,10 @@ TEST(OdometryRecovery, StopAfterFastTurnIsRecoveredOrFlagged) {
     truth.push_back(p);
     p = p * pose_xyz_yaw(k < 4 ? 0.25 : 0.0, 0.0, 0.0, k < 4 ? 30.0 : 0.0);
   }
-  const Run with = run(config(), hall, truth, 0.5);
+  const WalkRun with = run_walk(config(), hall, truth, 0.5);
   for (const FrameResult& r : with.frames) EXPECT_FALSE(r.failed()) << r.index << ": " << r.error;
   EXPECT_LT(with.worst_pose_m, 0.05);
-  const Run detect_only = run(without_recovery(), hall, truth, 0.5);
+  const WalkRun detect_only = run_walk(without_recovery(), hall, truth, 0.5);
   EXPECT_LT(detect_only.worst_unflagged_step_m, 0.05) << "a slid step went unflagged";
   EXPECT_LT(detect_only.worst_unflagged_step_deg, 1.0);
 }
@@ -134,11 +136,11 @@ TEST(OdometryRecovery, DroppedFrameWhileTurning) {
     truth.push_back(p);
     p = p * pose_xyz_yaw(0.2, 0.0, 0.0, 25.0);
   }
-  const Run with = run(config(), hall, truth, 0.0, {5});
+  const WalkRun with = run_walk(config(), hall, truth, 0.0, {5});
   for (const FrameResult& r : with.frames) EXPECT_FALSE(r.failed()) << r.index << ": " << r.error;
   EXPECT_LT(with.worst_pose_m, 0.05);
   EXPECT_LT(with.worst_unflagged_step_deg, 0.5);
-  const Run without = run(without_self_check(), hall, truth, 0.0, {5});
+  const WalkRun without = run_walk(without_self_check(), hall, truth, 0.0, {5});
   EXPECT_GT(without.worst_unflagged_step_m + without.worst_unflagged_step_deg / 10.0, 0.05);
 }
 
@@ -190,7 +192,7 @@ TEST(OdometryRecovery, FeaturelessCorridorIsDegenerateNotSlid) {
   const test::Scene corridor = test::corridor_scene();
   std::vector<Pose> truth;
   for (int k = 0; k < 8; ++k) truth.push_back(pose_xyz_yaw(0.4 * k, 0.0, 0.0, 0.0));
-  const Run with = run(config(), corridor, truth, 0.1);
+  const WalkRun with = run_walk(config(), corridor, truth, 0.1);
   int degenerate = 0;
   for (std::size_t k = 1; k < with.frames.size(); ++k) {
     const FrameResult& r = with.frames[k];
@@ -201,6 +203,62 @@ TEST(OdometryRecovery, FeaturelessCorridorIsDegenerateNotSlid) {
   EXPECT_GE(degenerate, 5);
   EXPECT_EQ(with.slid, 0);
   EXPECT_EQ(with.recovered, 0);
+}
+
+// The verdict is relative to the session: the same score passes against a
+// session that fits like it and fails against one that fits much better.
+TEST(OdometryFitCheck, VerdictFollowsTheSessionsOwnFits) {
+  FitCheckConfig check;
+  FitHistory history;
+  FitScore good;
+  good.points = 1000;
+  good.tight_share = 0.9;
+  good.residual_sigma_m = 0.02;
+  FitScore weak = good;
+  weak.tight_share = 0.5;
+  FitScore noisy = good;
+  noisy.residual_sigma_m = 0.05;
+  // Too little history: nothing to judge against yet.
+  EXPECT_EQ(judge_fit(weak, history, check), FitVerdict::kGood);
+  for (int k = 0; k < 5; ++k) history.add(good);
+  EXPECT_EQ(judge_fit(good, history, check), FitVerdict::kGood);
+  EXPECT_EQ(judge_fit(weak, history, check), FitVerdict::kPoorOverlap);
+  EXPECT_EQ(judge_fit(noisy, history, check), FitVerdict::kNoisy);
+  // A session in a sparse scene, whose frames fit like `weak`, accepts it.
+  FitHistory sparse;
+  for (int k = 0; k < 5; ++k) sparse.add(weak);
+  EXPECT_EQ(judge_fit(weak, sparse, check), FitVerdict::kGood);
+  EXPECT_TRUE(fits_better(good, weak));
+  EXPECT_FALSE(fits_better(weak, good));
+  EXPECT_TRUE(fits_better(good, noisy));  // equal shares: the lower sigma
+}
+
+// The scored share at the true pose is high and at a pose turned 30 degrees
+// low, against a map of the same hall.
+TEST(OdometryFitCheck, ScoreSeparatesTheRightPoseFromATurnedOne) {
+  const test::Scene hall = test::hall_scene();
+  Odometry odometry(config());
+  ASSERT_FALSE(odometry.register_scan(test::scan_at(hall, Pose::Identity(), {}, 1)).failed());
+  const PointCloud next = test::scan_at(hall, pose_xyz_yaw(0.2, 0.0, 0.0, 0.0), {}, 2);
+  const FrameResult r = odometry.register_scan(next);
+  ASSERT_FALSE(r.failed()) << r.error;
+  EXPECT_GT(r.fit_share, 0.7);
+  EXPECT_GT(r.fit_sigma_m, 0.0);
+  EXPECT_LT(r.fit_sigma_m, 0.03);  // the scans' 1 cm noise, plus the map's
+}
+
+TEST(OdometryKeyframes, SelectorTakesByDistanceAngleAndCount) {
+  KeyframeSelector selector({1.0, 10.0, 4});
+  EXPECT_TRUE(selector.offer(Pose::Identity()));  // the first always
+  EXPECT_FALSE(selector.offer(pose_xyz_yaw(0.5, 0, 0, 0)));
+  EXPECT_TRUE(selector.offer(pose_xyz_yaw(1.05, 0, 0, 0)));   // 1 m
+  EXPECT_FALSE(selector.offer(pose_xyz_yaw(1.05, 0, 0, 5)));  // 5 deg
+  EXPECT_TRUE(selector.offer(pose_xyz_yaw(1.05, 0, 0, 11)));  // 11 deg
+  EXPECT_FALSE(selector.offer(pose_xyz_yaw(1.1, 0, 0, 11)));
+  EXPECT_FALSE(selector.offer(pose_xyz_yaw(1.1, 0, 0, 11)));
+  EXPECT_FALSE(selector.offer(pose_xyz_yaw(1.1, 0, 0, 11)));
+  EXPECT_TRUE(selector.offer(pose_xyz_yaw(1.1, 0, 0, 11)));  // the 4th frame since
+  EXPECT_NEAR(selector.last_keyframe().translation().x(), 1.1, 1e-12);
 }
 
 }  // namespace
