@@ -24,12 +24,15 @@ FitScore score_fit(const std::vector<Eigen::Vector3f>& source, const PlaneTarget
   const Eigen::Vector3f translation = pose.translation().cast<float>();
   const auto gate_sq = static_cast<float>(gate_m * gate_m);
   std::vector<float> residuals;
+  std::vector<bool> wall;
   residuals.reserve(source.size());
+  wall.reserve(source.size());
   Eigen::Vector3f partner, normal;
   for (const Eigen::Vector3f& p : source) {
     const Eigen::Vector3f q = rotation * p + translation;
     if (!target.match(q, gate_sq, partner, normal)) continue;
     residuals.push_back(std::abs(normal.dot(q - partner)));
+    wall.push_back(std::abs(normal.z()) < 0.7071f);
   }
   const auto n = static_cast<double>(source.size());
   score.points = source.size();
@@ -41,24 +44,35 @@ FitScore score_fit(const std::vector<Eigen::Vector3f>& source, const PlaneTarget
   score.residual_sigma_m = 1.4826 * static_cast<double>(*middle);
   const double noise = std::max(noise_m > 0.0 ? noise_m : score.residual_sigma_m, min_noise_m);
   const auto tight = static_cast<float>(std::min(gate_m, 3.0 * noise));
-  std::size_t tight_count = 0;
-  for (const float r : residuals) tight_count += r <= tight ? 1 : 0;
+  std::size_t tight_count = 0, wall_count = 0;
+  for (std::size_t i = 0; i < residuals.size(); ++i) {
+    if (residuals[i] > tight) continue;
+    ++tight_count;
+    if (wall[i]) ++wall_count;
+  }
   score.tight_share = static_cast<double>(tight_count) / n;
+  score.wall_share = static_cast<double>(wall_count) / n;
   return score;
 }
 
 void FitHistory::add(const FitScore& score) {
   if (!score.valid()) return;
   tight_.push_back(score.tight_share);
+  wall_.push_back(score.wall_share);
   sigma_.push_back(score.residual_sigma_m);
   if (tight_.size() > window_) {
     tight_.erase(tight_.begin());
+    wall_.erase(wall_.begin());
     sigma_.erase(sigma_.begin());
   }
 }
 
 double FitHistory::tight_share() const {
   return median_of(tight_);
+}
+
+double FitHistory::wall_share() const {
+  return median_of(wall_);
 }
 
 double FitHistory::residual_sigma_m() const {
@@ -72,6 +86,10 @@ FitVerdict judge_fit(const FitScore& score, const FitHistory& history,
   if (score.tight_share < config.min_share_ratio * history.tight_share()) {
     return FitVerdict::kPoorOverlap;
   }
+  const double walls = history.wall_share();
+  if (walls >= config.min_wall_share && score.wall_share < config.min_share_ratio * walls) {
+    return FitVerdict::kPoorOverlap;
+  }
   if (score.residual_sigma_m > config.max_sigma_ratio * history.residual_sigma_m()) {
     return FitVerdict::kNoisy;
   }
@@ -80,8 +98,10 @@ FitVerdict judge_fit(const FitScore& score, const FitHistory& history,
 
 bool fits_better(const FitScore& a, const FitScore& b, double margin) {
   if (!b.valid()) return a.valid();
-  if (a.tight_share > b.tight_share + margin) return true;
-  if (a.tight_share < b.tight_share - margin) return false;
+  const double fit_a = a.tight_share + a.wall_share;
+  const double fit_b = b.tight_share + b.wall_share;
+  if (fit_a > fit_b + margin) return true;
+  if (fit_a < fit_b - margin) return false;
   return a.residual_sigma_m < b.residual_sigma_m;
 }
 

@@ -20,9 +20,14 @@
 namespace waymark::odometry {
 
 struct FitScore {
-  std::size_t points = 0;         // source points scored
-  double partner_share = 0.0;     // with a map partner within the gate
-  double tight_share = 0.0;       // ... and |point-to-plane residual| <= the tight bound
+  std::size_t points = 0;      // source points scored
+  double partner_share = 0.0;  // with a map partner within the gate
+  double tight_share = 0.0;    // ... and |point-to-plane residual| <= the tight bound
+  // ... of them on a surface that is not floor or ceiling (map normal more
+  // than 45 degrees from the world's z, the first scan's up): floor and
+  // ceiling fit a wrong heading or a horizontal slide as well as the right
+  // one, and in a hall they are most of the scan.
+  double wall_share = 0.0;
   double residual_sigma_m = 0.0;  // 1.4826 median |residual| over the partners
   bool valid() const { return points > 0; }
 };
@@ -42,16 +47,19 @@ class FitHistory {
   void add(const FitScore& score);
   void clear() {
     tight_.clear();
+    wall_.clear();
     sigma_.clear();
   }
   std::size_t size() const { return tight_.size(); }
   // Medians (0 when empty).
   double tight_share() const;
+  double wall_share() const;
   double residual_sigma_m() const;
 
  private:
   std::size_t window_;
   std::vector<double> tight_;
+  std::vector<double> wall_;
   std::vector<double> sigma_;
 };
 
@@ -59,11 +67,13 @@ struct FitCheckConfig {
   // Accepted frames the session needs before a frame can fail the relative
   // checks (until then only the absolute floor applies).
   std::size_t min_history = 1;
-  // A registration fails when its share of points tight on a surface falls
-  // below this fraction of the session's median ...
+  // A registration fails when its share of points tight on a surface (or
+  // on a wall, where the session's walls hold at least min_wall_share)
+  // falls below this fraction of the session's median ...
   double min_share_ratio = 0.7;
   // ... or its residual sigma rises above this multiple of the session's.
   double max_sigma_ratio = 2.0;
+  double min_wall_share = 0.05;
 };
 
 enum class FitVerdict { kGood, kPoorOverlap, kNoisy };
@@ -71,8 +81,8 @@ enum class FitVerdict { kGood, kPoorOverlap, kNoisy };
 FitVerdict judge_fit(const FitScore& score, const FitHistory& history,
                      const FitCheckConfig& config);
 
-// Whether `a` fits clearly better than `b` (more points tight on a surface;
-// equal shares within `margin` are decided by the lower residual sigma).
+// Whether `a` fits clearly better than `b` (more points tight on a surface,
+// walls counted twice; equal within `margin`: the lower residual sigma).
 bool fits_better(const FitScore& a, const FitScore& b, double margin = 0.01);
 
 }  // namespace waymark::odometry

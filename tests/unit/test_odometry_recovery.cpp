@@ -106,16 +106,20 @@ TEST(OdometryRecovery, SuddenTurnAtTwoHertz) {
   EXPECT_GT(without.worst_unflagged_step_m + without.worst_unflagged_step_deg / 10.0, 0.05);
 }
 
-// A stop after a fast turn (the real Ouster walk's frame 67): turning 30
-// degrees a frame, then the hand stops; constant velocity predicts another
-// 30 degrees. Detection alone (no recovery) must at least flag the frame.
+// A stop after a fast turn (the real Ouster walk's frame 67): a few steps
+// straight, then turning 30 degrees a frame, then the hand stops; constant
+// velocity predicts another 30 degrees. Detection alone (no recovery) must
+// at least flag the frames it cannot register. (The session's first
+// registered frame has no session to be judged against: a walk that starts
+// with such a turn is not covered.)
 TEST(OdometryRecovery, StopAfterFastTurnIsRecoveredOrFlagged) {
   const test::Scene hall = test::hall_scene();
   std::vector<Pose> truth;
   Pose p = Pose::Identity();
-  for (int k = 0; k < 9; ++k) {
+  for (int k = 0; k < 11; ++k) {
     truth.push_back(p);
-    p = p * pose_xyz_yaw(k < 4 ? 0.25 : 0.0, 0.0, 0.0, k < 4 ? 30.0 : 0.0);
+    const bool turning = k >= 3 && k < 7;
+    p = p * pose_xyz_yaw(k < 7 ? 0.25 : 0.0, 0.0, 0.0, turning ? 30.0 : 0.0);
   }
   const WalkRun with = run_walk(config(), hall, truth, 0.5);
   for (const FrameResult& r : with.frames) EXPECT_FALSE(r.failed()) << r.index << ": " << r.error;
@@ -123,24 +127,26 @@ TEST(OdometryRecovery, StopAfterFastTurnIsRecoveredOrFlagged) {
   const WalkRun detect_only = run_walk(without_recovery(), hall, truth, 0.5);
   EXPECT_LT(detect_only.worst_unflagged_step_m, 0.05) << "a slid step went unflagged";
   EXPECT_LT(detect_only.worst_unflagged_step_deg, 1.0);
+  const WalkRun without = run_walk(without_self_check(), hall, truth, 0.5);
+  EXPECT_GT(without.worst_unflagged_step_m + without.worst_unflagged_step_deg / 10.0, 0.05);
 }
 
 // A dropped frame while turning 25 degrees a frame (no timestamps, so the
 // prediction cannot scale with time): the scan after the gap has turned
-// twice as far as predicted.
+// twice as far as predicted. The walk goes straight for its first steps.
 TEST(OdometryRecovery, DroppedFrameWhileTurning) {
   const test::Scene hall = test::hall_scene();
   std::vector<Pose> truth;
   Pose p = Pose::Identity();
-  for (int k = 0; k < 9; ++k) {
+  for (int k = 0; k < 11; ++k) {
     truth.push_back(p);
-    p = p * pose_xyz_yaw(0.2, 0.0, 0.0, 25.0);
+    p = p * pose_xyz_yaw(0.2, 0.0, 0.0, k >= 3 ? 25.0 : 0.0);
   }
-  const WalkRun with = run_walk(config(), hall, truth, 0.0, {5});
+  const WalkRun with = run_walk(config(), hall, truth, 0.0, {7});
   for (const FrameResult& r : with.frames) EXPECT_FALSE(r.failed()) << r.index << ": " << r.error;
   EXPECT_LT(with.worst_pose_m, 0.05);
   EXPECT_LT(with.worst_unflagged_step_deg, 0.5);
-  const WalkRun without = run_walk(without_self_check(), hall, truth, 0.0, {5});
+  const WalkRun without = run_walk(without_self_check(), hall, truth, 0.0, {7});
   EXPECT_GT(without.worst_unflagged_step_m + without.worst_unflagged_step_deg / 10.0, 0.05);
 }
 
