@@ -85,6 +85,13 @@ OdometryConfig OdometryConfig::solid_state() {
   c.keyframe_distance_m = 0.3;
   c.keyframe_angle_deg = 15.0;
   c.keyframe_max_frames = 3;  // a keyframe at least every 3 frames (0.1 s)
+  // No self-assessment (yet) for this profile: against 3-frame sub-maps and
+  // through a 70 degree field of view the share of a frame on the map
+  // swings with every turn far more than a slide moves it (the simulated
+  // corridor walk of test_odometry_corridor: 39 of 200 frames judged slid,
+  // none of them wrong), so the relative check would need its own
+  // reference here. The profile keeps its FPFH restart on a low inlier ratio.
+  c.self_check = false;
   return c;
 }
 

@@ -86,12 +86,17 @@ FitVerdict judge_fit(const FitScore& score, const FitHistory& history,
   if (score.tight_share < config.min_share_ratio * history.tight_share()) {
     return FitVerdict::kPoorOverlap;
   }
+
+  if (score.residual_sigma_m > config.max_sigma_ratio * history.residual_sigma_m()) {
+    return FitVerdict::kSuspect;
+  }
+  // Few points on walls only makes the frame suspect: along a street the
+  // share on facades swings with every gap between buildings (the
+  // simulated urban loop judged 53 of 446 right frames slid on it), while
+  // floor and ground keep the total share of a wrong heading high.
   const double walls = history.wall_share();
   if (walls >= config.min_wall_share && score.wall_share < config.min_share_ratio * walls) {
-    return FitVerdict::kPoorOverlap;
-  }
-  if (score.residual_sigma_m > config.max_sigma_ratio * history.residual_sigma_m()) {
-    return FitVerdict::kNoisy;
+    return FitVerdict::kSuspect;
   }
   return FitVerdict::kGood;
 }

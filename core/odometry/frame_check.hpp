@@ -67,16 +67,20 @@ struct FitCheckConfig {
   // Accepted frames the session needs before a frame can fail the relative
   // checks (until then only the absolute floor applies).
   std::size_t min_history = 1;
-  // A registration fails when its share of points tight on a surface (or
-  // on a wall, where the session's walls hold at least min_wall_share)
-  // falls below this fraction of the session's median ...
+  // A registration fails when its share of points tight on a surface falls
+  // below this fraction of the session's median (suspect when only its
+  // share on walls does, where the session's walls hold min_wall_share) ...
   double min_share_ratio = 0.7;
-  // ... or its residual sigma rises above this multiple of the session's.
+  // ... and is suspect when its residual sigma rises above this multiple of
+  // the session's.
   double max_sigma_ratio = 2.0;
   double min_wall_share = 0.05;
 };
 
-enum class FitVerdict { kGood, kPoorOverlap, kNoisy };
+// kPoorOverlap: the frame slid. kSuspect: noisier residuals than the
+// session's, or fewer points on walls: worth registering from other starts,
+// not enough to call it slid.
+enum class FitVerdict { kGood, kPoorOverlap, kSuspect };
 
 FitVerdict judge_fit(const FitScore& score, const FitHistory& history,
                      const FitCheckConfig& config);

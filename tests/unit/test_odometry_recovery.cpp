@@ -229,7 +229,7 @@ TEST(OdometryFitCheck, VerdictFollowsTheSessionsOwnFits) {
   for (int k = 0; k < 5; ++k) history.add(good);
   EXPECT_EQ(judge_fit(good, history, check), FitVerdict::kGood);
   EXPECT_EQ(judge_fit(weak, history, check), FitVerdict::kPoorOverlap);
-  EXPECT_EQ(judge_fit(noisy, history, check), FitVerdict::kNoisy);
+  EXPECT_EQ(judge_fit(noisy, history, check), FitVerdict::kSuspect);
   // A session in a sparse scene, whose frames fit like `weak`, accepts it.
   FitHistory sparse;
   for (int k = 0; k < 5; ++k) sparse.add(weak);
