@@ -84,6 +84,32 @@ TEST(OdometryCli, AnUnreadableScanIsReportedAndTheSessionGoesOn) {
   EXPECT_EQ(eval::read_trajectory(poses, eval::PoseFormat::kKitti).size(), 5u);
 }
 
+// The new counts are in the JSON; with no frame registered (every scan
+// unreadable) the poses are still written but the command exits 1.
+TEST(OdometryCli, SlidAndRecoveredCountsAndExitOneWhenNothingRegistered) {
+  test::TempDir dir;
+  write_sequence(dir.path(), 4);
+  const std::string poses = dir.file("poses.txt");
+  const auto j =
+      parse_json(test::run_cli("odometry " + dir.path().string() +
+                               " --rows 32 --cols 1024 --voxel 0.5 --out " + poses + " --json"));
+  EXPECT_EQ(j["slid_frames"], 0);
+  EXPECT_TRUE(j.contains("recovered_frames"));
+  EXPECT_EQ(j["registered_frames"], 4);
+  for (int i = 0; i < 4; ++i) {
+    char name[32];
+    std::snprintf(name, sizeof name, "%06d.bin", i);
+    std::ofstream(dir.path() / "velodyne" / name, std::ios::binary | std::ios::trunc) << "garbage";
+  }
+  const auto r = test::run_cli("odometry " + dir.path().string() + " --out " + poses + " --json");
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("no frame registered"), std::string::npos) << r.err;
+  const auto none = nlohmann::json::parse(r.out);
+  EXPECT_EQ(none["registered_frames"], 0);
+  EXPECT_EQ(none["failed_frames"], 4);
+  EXPECT_EQ(eval::read_trajectory(poses, eval::PoseFormat::kKitti).size(), 4u);
+}
+
 // The true poses as a fused prior (--prior with its sigmas) are followed;
 // sigmas without a prior file, or only one of them, are a usage error.
 TEST(OdometryCli, FusedPriorFileIsFollowed) {
