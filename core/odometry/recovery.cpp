@@ -81,7 +81,7 @@ void OdometryEngine::check_and_recover(Prepared& prepared, const PlaneTarget& ta
     try_start(normalized(last_pose_ * last_motion_ * last_motion_), max_distance);
   }
   // Global starts, when no local one fits: the scan registered against the
-  // previous accepted scan without a guess (link3d, then bev, then fpfh),
+  // previous accepted frame without a guess (link3d, then bev, then fpfh),
   // and FPFH + RANSAC against the local map. A descriptor match is good to
   // a voxel or two: refined with a wider gate than tracking.
   // Residuals noisier than the session's alone only ask for the local
@@ -93,14 +93,14 @@ void OdometryEngine::check_and_recover(Prepared& prepared, const PlaneTarget& ta
     if (!previous_points_.empty() && !prepared.map_points.empty()) {
       // Both frames' map samples (sensor frames, deskewed): `auto` tries
       // link3d, bev, then fpfh, and keeps the first pose its check accepts.
-      PointCloud source, target;
+      PointCloud source, previous;
       source.xyz = prepared.map_points;
-      target.xyz = previous_points_;
+      previous.xyz = previous_points_;
       registration::RegisterOptions options;
       options.method = registration::Method::kAuto;
       try {
         const registration::RegisterResult r =
-            registration::register_clouds(source, target, options);
+            registration::register_clouds(source, previous, options);
         if (r.converged) {
           Pose relative = Pose::Identity();
           relative.matrix() = r.transform;

@@ -62,7 +62,8 @@ PlaneIcpResult plane_icp(const std::vector<Eigen::Vector3f>& source, const Point
     config.converged_rotation_rad = looseness * options.rotation_epsilon_rad;
     config.max_iterations = options.max_iterations - result.iterations;
     const odometry::IcpResult stage =
-        odometry::align_point_to_plane(source, planes, pose, distance, distance / 3.0, config);
+        odometry::align_point_to_plane(source, planes, pose, static_cast<double>(distance),
+                                       static_cast<double>(distance) / 3.0, config);
     result.iterations += std::max(stage.iterations, 1);
     result.correspondences = stage.correspondences;
     if (!stage.valid) {
