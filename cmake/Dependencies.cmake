@@ -8,6 +8,7 @@ if(WAYMARK_WITH_POSTGRES)
 endif()
 find_package(Ceres REQUIRED)
 find_package(draco REQUIRED)
+find_package(OpenSSL REQUIRED)  # libssl-dev: API key hashing
 
 # PCL: only the components we use, and never VTK (it drags in a GUI stack).
 set(CMAKE_DISABLE_FIND_PACKAGE_VTK ON)

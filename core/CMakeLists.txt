@@ -34,3 +34,5 @@ if(WAYMARK_WITH_POSTGRES)
   target_link_libraries(waymark_core PRIVATE PostgreSQL::PostgreSQL)
   set_source_files_properties(store/open_store.cpp PROPERTIES COMPILE_DEFINITIONS WAYMARK_WITH_POSTGRES=1)
 endif()
+# OpenSSL's libcrypto: API keys (random keys, salted HMAC-SHA-256, constant-time compare).
+target_link_libraries(waymark_core PRIVATE OpenSSL::Crypto)

@@ -9,7 +9,7 @@ packages=(
   # libraries
   libeigen3-dev libpcl-dev libceres-dev libgeographiclib-dev libdraco-dev
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
-  libsqlite3-dev sqlite3 libpq-dev nlohmann-json3-dev
+  libsqlite3-dev sqlite3 libpq-dev nlohmann-json3-dev libssl-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
   draco  # draco_decoder: an independent reader of our 3D Tiles in the tests

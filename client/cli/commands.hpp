@@ -24,6 +24,9 @@ int run_eval(const Args& args);
 int run_simulate(const Args& args);
 int run_features(const Args& args);
 int run_register(const Args& args);
+int run_admin(const Args& args);
+// stream, upload, export, watch: the commands that talk to waymarkd.
+int run_remote(const std::string& name, const Args& args);
 
 // All commands, in the order `waymark --help` lists them.
 const std::vector<Command>& commands();

@@ -17,13 +17,26 @@ const std::vector<Command>& commands() {
       {"info", "print the size, fields and bounds of a point cloud file", &run_info},
       {"align-aerial", "UAV cloud onto a LiDAR map: scale, rotation, shift", &run_align_aerial},
       {"map", "build maps from scan sequences, export them, write session poses", &run_map},
-      {"tile-encode", "encode a cloud file as Draco map tiles; size, speed, max error", &run_tile_encode},
+      {"tile-encode", "encode a cloud file as Draco map tiles; size, speed, max error",
+       &run_tile_encode},
       {"odometry", "LiDAR odometry over a sequence of scans, one pose per scan", &run_odometry},
       {"eval", "KITTI t_rel/r_rel, ATE and RPE of a trajectory against ground truth", &run_eval},
       {"simulate", "simulate LiDAR scans with ground truth (KITTI layout)", &run_simulate},
       {"features", "LinK3D keypoints of a scan: keypoints, edge points, time", &run_features},
       {"register", "register SOURCE onto TARGET (link3d|bev|icp|gicp|fpfh|auto): T_target_source",
        &run_register},
+      {"admin", "tenants and API keys of a store: create-key, list-keys, revoke-key, grant-map",
+       &run_admin},
+#ifdef WAYMARK_WITH_CLIENT
+      {"stream", "stream a scan folder to waymarkd (--server), a pose per scan back",
+       [](const Args& a) { return run_remote("stream", a); }},
+      {"upload", "upload a scan folder to waymarkd (--server), resumable",
+       [](const Args& a) { return run_remote("upload", a); }},
+      {"export", "export a map held by waymarkd (--server)",
+       [](const Args& a) { return run_remote("export", a); }},
+      {"watch", "print a map's events from waymarkd (--server) as JSON Lines",
+       [](const Args& a) { return run_remote("watch", a); }},
+#endif
   };
   return kCommands;
 }

@@ -40,6 +40,27 @@ class MapStore {
   virtual std::vector<MapInfo> list_maps() = 0;
   virtual void set_geodetic_origin(MapId map, const geo::Geodetic& origin) = 0;
 
+  // Deletes a map with everything it holds (sessions, keyframes, tiles).
+  // Throws InputError for an unknown id.
+  virtual void delete_map(MapId map) = 0;
+
+  // ---- tenants and API keys (the server's access control) ----
+  // Throws InputError when a tenant of that name exists or the name is empty.
+  virtual TenantInfo create_tenant(const std::string& name) = 0;
+  virtual std::optional<TenantInfo> find_tenant(const std::string& name) = 0;
+  virtual TenantInfo get_tenant(TenantId tenant) = 0;
+  virtual std::vector<TenantInfo> list_tenants() = 0;
+  // Gives a map to a tenant (bumps the map's version).
+  virtual void set_map_tenant(MapId map, TenantId tenant) = 0;
+  // Stores a key record; throws InputError when its id is taken or its tenant unknown.
+  virtual void add_api_key(const ApiKeyRecord& key) = 0;
+  // Revoked keys too (the caller checks the flag).
+  virtual std::optional<ApiKeyRecord> find_api_key(const std::string& id) = 0;
+  // Ordered by creation; all tenants' keys when `tenant` is empty.
+  virtual std::vector<ApiKeyRecord> list_api_keys(std::optional<TenantId> tenant) = 0;
+  // Marks a key revoked; false when there is no live key with that id.
+  virtual bool revoke_api_key(const std::string& id) = 0;
+
   // ---- sessions ----
   virtual SessionInfo create_session(MapId map, const std::string& name,
                                      const std::string& sensor) = 0;

@@ -25,6 +25,7 @@ using MapId = std::int64_t;
 using SessionId = std::int64_t;
 using KeyframeId = std::int64_t;
 using EdgeId = std::int64_t;
+using TenantId = std::int64_t;
 
 // How a map's tiles are cut and compressed; fixed when the map is created.
 struct TilingConfig {
@@ -44,6 +45,35 @@ struct MapInfo {
   std::int64_t version = 0;
   std::optional<geo::Geodetic> origin;  // the map frame's ENU origin, once known
   TilingConfig tiling;
+  // The tenant that owns the map (the server's access control); none for a
+  // map made in-process by the CLI, which only an admin key reaches.
+  std::optional<TenantId> tenant;
+};
+
+// An organisation using the service: it owns maps and API keys.
+struct TenantInfo {
+  TenantId id = 0;
+  std::string name;
+};
+
+// What an API key lets its holder do. Roles are ordered: each includes the
+// ones before it (read < ingest < admin).
+enum class KeyRole : std::int32_t {
+  kRead = 0,    // maps, tiles, export, watch, register
+  kIngest = 1,  // and sessions, scans, map creation
+  kAdmin = 2,   // and map deletion, every tenant's maps
+};
+
+// A stored API key: never the key itself, only a salted hash of its secret
+// (auth/api_key.hpp makes and checks them).
+struct ApiKeyRecord {
+  std::string id;  // public key id, the part of the key before its secret
+  TenantId tenant = 0;
+  KeyRole role = KeyRole::kRead;
+  std::string salt;           // random bytes
+  std::string hash;           // keyed hash of the secret with the salt
+  double created_unix_s = 0;  // seconds since 1970
+  bool revoked = false;
 };
 
 struct SessionInfo {

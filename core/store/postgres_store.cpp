@@ -22,10 +22,16 @@ namespace {
 // binary results always carry 8 bytes of a known type.
 constexpr const char* kSchema[] = {
     "CREATE TABLE waymark_schema (version BIGINT NOT NULL, application TEXT NOT NULL)",
+    "CREATE TABLE tenants (id BIGSERIAL PRIMARY KEY, name TEXT NOT NULL UNIQUE)",
     "CREATE TABLE maps (id BIGSERIAL PRIMARY KEY, name TEXT NOT NULL UNIQUE,"
     " version BIGINT NOT NULL, origin_lat DOUBLE PRECISION, origin_lon DOUBLE PRECISION,"
     " origin_h DOUBLE PRECISION, tile_edge DOUBLE PRECISION NOT NULL,"
-    " tile_precision DOUBLE PRECISION NOT NULL, lod TEXT NOT NULL)",
+    " tile_precision DOUBLE PRECISION NOT NULL, lod TEXT NOT NULL,"
+    " tenant_id BIGINT REFERENCES tenants(id))",
+    "CREATE TABLE api_keys (n BIGSERIAL PRIMARY KEY, key_id TEXT NOT NULL UNIQUE,"
+    " tenant_id BIGINT NOT NULL REFERENCES tenants(id) ON DELETE CASCADE,"
+    " role BIGINT NOT NULL, salt BYTEA NOT NULL, hash BYTEA NOT NULL,"
+    " created DOUBLE PRECISION NOT NULL, revoked BIGINT NOT NULL DEFAULT 0)",
     "CREATE TABLE sessions (id BIGSERIAL PRIMARY KEY,"
     " map_id BIGINT NOT NULL REFERENCES maps(id) ON DELETE CASCADE,"
     " name TEXT NOT NULL, sensor TEXT NOT NULL)",
@@ -255,8 +261,8 @@ std::int64_t bump_version(Connection& c, MapId map) {
 }
 
 constexpr const char* kMapColumns =
-    "SELECT id, name, version, origin_lat, origin_lon, origin_h, tile_edge, tile_precision, lod"
-    " FROM maps";
+    "SELECT id, name, version, origin_lat, origin_lon, origin_h, tile_edge, tile_precision, lod,"
+    " tenant_id FROM maps";
 
 MapInfo read_map_row(const Result& r, int row, const std::string& source) {
   MapInfo m;
@@ -268,7 +274,25 @@ MapInfo read_map_row(const Result& r, int row, const std::string& source) {
   m.tiling.precision_m = r.real(row, 7);
   m.tiling.lod = parse_lod(r.text(row, 8), source);
   check_tiling_config(m.tiling, source + ": map '" + m.name + "'");
+  if (!r.is_null(row, 9)) m.tenant = r.integer(row, 9);
   return m;
+}
+
+constexpr const char* kKeyColumns =
+    "SELECT key_id, tenant_id, role, salt, hash, created, revoked FROM api_keys";
+
+ApiKeyRecord read_key_row(const Result& r, int row, const std::string& source) {
+  ApiKeyRecord k;
+  k.id = r.text(row, 0);
+  k.tenant = r.integer(row, 1);
+  const std::int64_t role = r.integer(row, 2);
+  if (role < 0 || role > 2) throw InputError(source, "corrupt store: unknown key role");
+  k.role = static_cast<KeyRole>(role);
+  k.salt = std::string(r.bytes(row, 3));
+  k.hash = std::string(r.bytes(row, 4));
+  k.created_unix_s = r.real(row, 5);
+  k.revoked = r.integer(row, 6) != 0;
+  return k;
 }
 
 MapId owner_map(Connection& c, const char* sql, std::int64_t id, const char* what) {
@@ -318,7 +342,8 @@ void check_or_create_schema(Connection& c, const StoreOptions& options) {
   if (version != kPostgresSchemaVersion) {
     throw InputError(c.location, "store schema version " + std::to_string(version) +
                                      ", this build reads version " +
-                                     std::to_string(kPostgresSchemaVersion));
+                                     std::to_string(kPostgresSchemaVersion) +
+                                     schema_upgrade_hint(version));
   }
 }
 
@@ -404,6 +429,108 @@ void PostgresStore::set_geodetic_origin(MapId map, const geo::Geodetic& origin) 
              Params().add(origin.lat_deg).add(origin.lon_deg).add(origin.h_m).add(map));
   bump_version(*impl_, map);
   scope.commit();
+}
+
+void PostgresStore::delete_map(MapId map) {
+  WriteScope scope(*impl_);
+  require_map(*impl_, map);
+  // Keyframe rows carry their map without a foreign key; sessions cascade
+  // to them, and they to scans, edges and cells.
+  impl_->run("DELETE FROM sessions WHERE map_id = $1", Params().add(map));
+  impl_->run("DELETE FROM maps WHERE id = $1", Params().add(map));
+  scope.commit();
+}
+
+TenantInfo PostgresStore::create_tenant(const std::string& name) {
+  if (name.empty()) throw InputError(impl_->location, "a tenant needs a name");
+  WriteScope scope(*impl_);
+  if (find_tenant(name)) {
+    throw InputError(impl_->location, "a tenant named '" + name + "' exists");
+  }
+  Result r =
+      impl_->run("INSERT INTO tenants (name) VALUES ($1) RETURNING id", Params().add_text(name));
+  const TenantInfo tenant{r.integer(0, 0), name};
+  scope.commit();
+  return tenant;
+}
+
+std::optional<TenantInfo> PostgresStore::find_tenant(const std::string& name) {
+  Result r = impl_->run("SELECT id, name FROM tenants WHERE name = $1", Params().add_text(name));
+  if (r.rows() == 0) return std::nullopt;
+  return TenantInfo{r.integer(0, 0), r.text(0, 1)};
+}
+
+TenantInfo PostgresStore::get_tenant(TenantId tenant) {
+  Result r = impl_->run("SELECT id, name FROM tenants WHERE id = $1", Params().add(tenant));
+  if (r.rows() == 0) {
+    throw InputError(impl_->location, "no tenant with id " + std::to_string(tenant));
+  }
+  return TenantInfo{r.integer(0, 0), r.text(0, 1)};
+}
+
+std::vector<TenantInfo> PostgresStore::list_tenants() {
+  Result r = impl_->run("SELECT id, name FROM tenants ORDER BY id");
+  std::vector<TenantInfo> out;
+  for (int i = 0; i < r.rows(); ++i) out.push_back({r.integer(i, 0), r.text(i, 1)});
+  return out;
+}
+
+void PostgresStore::set_map_tenant(MapId map, TenantId tenant) {
+  WriteScope scope(*impl_);
+  require_map(*impl_, map);
+  get_tenant(tenant);
+  impl_->run("UPDATE maps SET tenant_id = $1 WHERE id = $2", Params().add(tenant).add(map));
+  bump_version(*impl_, map);
+  scope.commit();
+}
+
+void PostgresStore::add_api_key(const ApiKeyRecord& key) {
+  check_api_key(key, impl_->location);
+  WriteScope scope(*impl_);
+  get_tenant(key.tenant);
+  if (find_api_key(key.id)) {
+    throw InputError(impl_->location, "an API key with id '" + key.id + "' exists");
+  }
+  impl_->run(
+      "INSERT INTO api_keys (key_id, tenant_id, role, salt, hash, created, revoked)"
+      " VALUES ($1, $2, $3, $4, $5, $6, $7)",
+      Params()
+          .add_text(key.id)
+          .add(key.tenant)
+          .add(static_cast<std::int64_t>(key.role))
+          .add_bytes(key.salt)
+          .add_bytes(key.hash)
+          .add(key.created_unix_s)
+          .add(std::int64_t{key.revoked ? 1 : 0}));
+  scope.commit();
+}
+
+std::optional<ApiKeyRecord> PostgresStore::find_api_key(const std::string& id) {
+  Result r =
+      impl_->run((std::string(kKeyColumns) + " WHERE key_id = $1").c_str(), Params().add_text(id));
+  if (r.rows() == 0) return std::nullopt;
+  return read_key_row(r, 0, impl_->location);
+}
+
+std::vector<ApiKeyRecord> PostgresStore::list_api_keys(std::optional<TenantId> tenant) {
+  Params params;
+  if (tenant)
+    params.add(*tenant);
+  else
+    params.add_null_int();
+  Result r = impl_->run(
+      (std::string(kKeyColumns) + " WHERE ($1::BIGINT IS NULL OR tenant_id = $1) ORDER BY n")
+          .c_str(),
+      params);
+  std::vector<ApiKeyRecord> out;
+  for (int i = 0; i < r.rows(); ++i) out.push_back(read_key_row(r, i, impl_->location));
+  return out;
+}
+
+bool PostgresStore::revoke_api_key(const std::string& id) {
+  Result r = impl_->run("UPDATE api_keys SET revoked = 1 WHERE key_id = $1 AND revoked = 0",
+                        Params().add_text(id));
+  return r.changed() > 0;
 }
 
 SessionInfo PostgresStore::create_session(MapId map, const std::string& name,

@@ -139,4 +139,31 @@ tiles::LodConfig parse_lod(const std::string& text, const std::string& source) {
   return lod;
 }
 
+void check_api_key(const map::ApiKeyRecord& key, const std::string& store) {
+  if (key.id.empty() || key.id.size() > 64) {
+    throw InputError(store, "an API key id must have 1 to 64 characters");
+  }
+  for (const char c : key.id) {
+    const bool ok = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') ||
+                    c == '_' || c == '-';
+    if (!ok) throw InputError(store, "an API key id may hold only letters, digits, '_' and '-'");
+  }
+  if (key.salt.empty() || key.hash.empty()) {
+    throw InputError(store, "an API key record needs its salt and hash");
+  }
+  const auto role = static_cast<std::int32_t>(key.role);
+  if (role < 0 || role > 2) throw InputError(store, "unknown API key role");
+  if (!std::isfinite(key.created_unix_s)) {
+    throw InputError(store, "an API key's creation time must be finite");
+  }
+}
+
+std::string schema_upgrade_hint(std::int64_t version) {
+  if (version == 1) {
+    return " (version 1 was written by a build without tenants and API keys: export its maps"
+           " with that build, or start a new store)";
+  }
+  return "";
+}
+
 }  // namespace waymark::store

@@ -25,9 +25,15 @@ constexpr std::int32_t kApplicationId = 0x574D524B;
 
 constexpr const char* kSchema[] = {
     "CREATE TABLE waymark_schema (version INTEGER NOT NULL, application TEXT NOT NULL)",
+    "CREATE TABLE tenants (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE)",
     "CREATE TABLE maps (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE,"
     " version INTEGER NOT NULL, origin_lat REAL, origin_lon REAL, origin_h REAL,"
-    " tile_edge REAL NOT NULL, tile_precision REAL NOT NULL, lod TEXT NOT NULL)",
+    " tile_edge REAL NOT NULL, tile_precision REAL NOT NULL, lod TEXT NOT NULL,"
+    " tenant_id INTEGER REFERENCES tenants(id))",
+    "CREATE TABLE api_keys (n INTEGER PRIMARY KEY, key_id TEXT NOT NULL UNIQUE,"
+    " tenant_id INTEGER NOT NULL REFERENCES tenants(id) ON DELETE CASCADE,"
+    " role INTEGER NOT NULL, salt BLOB NOT NULL, hash BLOB NOT NULL, created REAL NOT NULL,"
+    " revoked INTEGER NOT NULL DEFAULT 0)",
     "CREATE TABLE sessions (id INTEGER PRIMARY KEY,"
     " map_id INTEGER NOT NULL REFERENCES maps(id) ON DELETE CASCADE,"
     " name TEXT NOT NULL, sensor TEXT NOT NULL)",
@@ -202,12 +208,30 @@ MapInfo read_map_row(const Statement& s, const std::string& source) {
   m.tiling.precision_m = s.real(7);
   m.tiling.lod = parse_lod(s.text(8), source);
   check_tiling_config(m.tiling, source + ": map '" + m.name + "'");
+  if (!s.is_null(9)) m.tenant = s.integer(9);
   return m;
 }
 
 constexpr const char* kMapColumns =
-    "SELECT id, name, version, origin_lat, origin_lon, origin_h, tile_edge, tile_precision, lod"
-    " FROM maps";
+    "SELECT id, name, version, origin_lat, origin_lon, origin_h, tile_edge, tile_precision, lod,"
+    " tenant_id FROM maps";
+
+ApiKeyRecord read_key_row(const Statement& s, const std::string& source) {
+  ApiKeyRecord k;
+  k.id = s.text(0);
+  k.tenant = s.integer(1);
+  const std::int64_t role = s.integer(2);
+  if (role < 0 || role > 2) throw InputError(source, "corrupt store: unknown key role");
+  k.role = static_cast<KeyRole>(role);
+  k.salt = std::string(s.blob(3));
+  k.hash = std::string(s.blob(4));
+  k.created_unix_s = s.real(5);
+  k.revoked = s.integer(6) != 0;
+  return k;
+}
+
+constexpr const char* kKeyColumns =
+    "SELECT key_id, tenant_id, role, salt, hash, created, revoked FROM api_keys";
 
 MapId session_map(Connection& impl, SessionId session) {
   Statement s(impl, "SELECT map_id FROM sessions WHERE id = ?");
@@ -283,7 +307,8 @@ void check_or_create_schema(Connection& impl) {
   if (version != kSqliteSchemaVersion) {
     throw InputError(impl.path, "store schema version " + std::to_string(version) +
                                     ", this build reads version " +
-                                    std::to_string(kSqliteSchemaVersion));
+                                    std::to_string(kSqliteSchemaVersion) +
+                                    schema_upgrade_hint(version));
   }
 }
 
@@ -392,6 +417,111 @@ void SqliteStore::set_geodetic_origin(MapId map, const geo::Geodetic& origin) {
   s.bind(1, origin.lat_deg).bind(2, origin.lon_deg).bind(3, origin.h_m).bind(4, map).run();
   bump_version(*impl_, map);
   scope.commit();
+}
+
+void SqliteStore::delete_map(MapId map) {
+  WriteScope scope(*impl_);
+  require_map(*impl_, map);
+  // Keyframe rows carry their map without a foreign key; sessions cascade
+  // to them, and they to scans, edges and cells.
+  Statement sessions(*impl_, "DELETE FROM sessions WHERE map_id = ?");
+  sessions.bind(1, map).run();
+  Statement s(*impl_, "DELETE FROM maps WHERE id = ?");
+  s.bind(1, map).run();
+  scope.commit();
+}
+
+TenantInfo SqliteStore::create_tenant(const std::string& name) {
+  if (name.empty()) throw InputError(impl_->path, "a tenant needs a name");
+  WriteScope scope(*impl_);
+  if (find_tenant(name)) throw InputError(impl_->path, "a tenant named '" + name + "' exists");
+  Statement s(*impl_, "INSERT INTO tenants (name) VALUES (?) RETURNING id");
+  s.bind_text(1, name);
+  if (!s.step()) impl_->fail("cannot create tenant");
+  const TenantInfo tenant{s.integer(0), name};
+  s.run();
+  scope.commit();
+  return tenant;
+}
+
+std::optional<TenantInfo> SqliteStore::find_tenant(const std::string& name) {
+  Statement s(*impl_, "SELECT id, name FROM tenants WHERE name = ?");
+  s.bind_text(1, name);
+  if (!s.step()) return std::nullopt;
+  return TenantInfo{s.integer(0), s.text(1)};
+}
+
+TenantInfo SqliteStore::get_tenant(TenantId tenant) {
+  Statement s(*impl_, "SELECT id, name FROM tenants WHERE id = ?");
+  s.bind(1, tenant);
+  if (!s.step()) throw InputError(impl_->path, "no tenant with id " + std::to_string(tenant));
+  return TenantInfo{s.integer(0), s.text(1)};
+}
+
+std::vector<TenantInfo> SqliteStore::list_tenants() {
+  Statement s(*impl_, "SELECT id, name FROM tenants ORDER BY id");
+  std::vector<TenantInfo> out;
+  while (s.step()) out.push_back({s.integer(0), s.text(1)});
+  return out;
+}
+
+void SqliteStore::set_map_tenant(MapId map, TenantId tenant) {
+  WriteScope scope(*impl_);
+  require_map(*impl_, map);
+  get_tenant(tenant);
+  Statement s(*impl_, "UPDATE maps SET tenant_id = ? WHERE id = ?");
+  s.bind(1, tenant).bind(2, map).run();
+  bump_version(*impl_, map);
+  scope.commit();
+}
+
+void SqliteStore::add_api_key(const ApiKeyRecord& key) {
+  check_api_key(key, impl_->path);
+  WriteScope scope(*impl_);
+  get_tenant(key.tenant);
+  if (find_api_key(key.id))
+    throw InputError(impl_->path, "an API key with id '" + key.id + "' exists");
+  Statement s(*impl_,
+              "INSERT INTO api_keys (key_id, tenant_id, role, salt, hash, created, revoked)"
+              " VALUES (?, ?, ?, ?, ?, ?, ?)");
+  s.bind_text(1, key.id)
+      .bind(2, key.tenant)
+      .bind(3, static_cast<std::int64_t>(key.role))
+      .bind_blob(4, key.salt)
+      .bind_blob(5, key.hash)
+      .bind(6, key.created_unix_s)
+      .bind(7, std::int64_t{key.revoked ? 1 : 0})
+      .run();
+  scope.commit();
+}
+
+std::optional<ApiKeyRecord> SqliteStore::find_api_key(const std::string& id) {
+  Statement s(*impl_, (std::string(kKeyColumns) + " WHERE key_id = ?").c_str());
+  s.bind_text(1, id);
+  if (!s.step()) return std::nullopt;
+  return read_key_row(s, impl_->path);
+}
+
+std::vector<ApiKeyRecord> SqliteStore::list_api_keys(std::optional<TenantId> tenant) {
+  Statement s(
+      *impl_,
+      (std::string(kKeyColumns) + " WHERE (?1 IS NULL OR tenant_id = ?1) ORDER BY n").c_str());
+  if (tenant)
+    s.bind(1, *tenant);
+  else
+    s.bind_null(1);
+  std::vector<ApiKeyRecord> out;
+  while (s.step()) out.push_back(read_key_row(s, impl_->path));
+  return out;
+}
+
+bool SqliteStore::revoke_api_key(const std::string& id) {
+  WriteScope scope(*impl_);
+  Statement s(*impl_, "UPDATE api_keys SET revoked = 1 WHERE key_id = ? AND revoked = 0");
+  s.bind_text(1, id).run();
+  const bool changed = sqlite3_changes(impl_->db) > 0;
+  scope.commit();
+  return changed;
 }
 
 SessionInfo SqliteStore::create_session(MapId map, const std::string& name,

@@ -13,7 +13,7 @@
 namespace waymark::store {
 
 // The schema this build reads and writes.
-inline constexpr int kSqliteSchemaVersion = 1;
+inline constexpr int kSqliteSchemaVersion = 2;
 
 class SqliteStore final : public map::MapStore {
  public:
@@ -37,6 +37,17 @@ class SqliteStore final : public map::MapStore {
   map::MapInfo get_map(map::MapId map) override;
   std::vector<map::MapInfo> list_maps() override;
   void set_geodetic_origin(map::MapId map, const geo::Geodetic& origin) override;
+  void delete_map(map::MapId map) override;
+
+  map::TenantInfo create_tenant(const std::string& name) override;
+  std::optional<map::TenantInfo> find_tenant(const std::string& name) override;
+  map::TenantInfo get_tenant(map::TenantId tenant) override;
+  std::vector<map::TenantInfo> list_tenants() override;
+  void set_map_tenant(map::MapId map, map::TenantId tenant) override;
+  void add_api_key(const map::ApiKeyRecord& key) override;
+  std::optional<map::ApiKeyRecord> find_api_key(const std::string& id) override;
+  std::vector<map::ApiKeyRecord> list_api_keys(std::optional<map::TenantId> tenant) override;
+  bool revoke_api_key(const std::string& id) override;
 
   map::SessionInfo create_session(map::MapId map, const std::string& name,
                                   const std::string& sensor) override;

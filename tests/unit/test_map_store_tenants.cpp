@@ -1,0 +1,224 @@
+// Tenants, map ownership and API key records: part of the MapStore contract,
+// so these run on every backend (SQLite here, PostgreSQL through its
+// instantiation in test_map_store_postgres.cpp). Also the key format and
+// hashing of auth/api_key.hpp.
+#include <gtest/gtest.h>
+
+#include <sqlite3.h>
+
+#include <set>
+
+#include "auth/api_key.hpp"
+#include "common/error.hpp"
+#include "map_fixtures.hpp"
+#include "map_store_contract.hpp"
+#include "store/sqlite_store.hpp"
+
+namespace waymark::test {
+namespace {
+
+using map::KeyRole;
+
+TEST_P(MapStoreContract, TenantsAreCreatedOnceAndFoundByName) {
+  auto store = open();
+  const map::TenantInfo acme = store->create_tenant("acme");
+  const map::TenantInfo zeta = store->create_tenant("zeta");
+  EXPECT_NE(acme.id, zeta.id);
+  EXPECT_THROW(store->create_tenant("acme"), InputError);
+  EXPECT_THROW(store->create_tenant(""), InputError);
+  ASSERT_TRUE(store->find_tenant("zeta"));
+  EXPECT_EQ(store->find_tenant("zeta")->id, zeta.id);
+  EXPECT_FALSE(store->find_tenant("nobody"));
+  EXPECT_EQ(store->get_tenant(acme.id).name, "acme");
+  EXPECT_THROW(store->get_tenant(acme.id + zeta.id + 100), InputError);
+  const auto all = store->list_tenants();
+  ASSERT_EQ(all.size(), 2u);
+  EXPECT_EQ(all[0].name, "acme");
+  EXPECT_EQ(all[1].name, "zeta");
+}
+
+TEST_P(MapStoreContract, AMapBelongsToItsTenantAcrossReopening) {
+  {
+    auto store = open();
+    const map::TenantInfo acme = store->create_tenant("acme");
+    const map::MapInfo owned = store->create_map("owned");
+    const map::MapInfo free = store->create_map("free");
+    EXPECT_FALSE(owned.tenant);
+    const std::int64_t before = store->get_map(owned.id).version;
+    store->set_map_tenant(owned.id, acme.id);
+    EXPECT_GT(store->get_map(owned.id).version, before);
+    EXPECT_THROW(store->set_map_tenant(owned.id, acme.id + 100), InputError);
+    EXPECT_THROW(store->set_map_tenant(free.id + owned.id + 100, acme.id), InputError);
+  }
+  auto store = open();
+  const auto acme = store->find_tenant("acme");
+  ASSERT_TRUE(acme);
+  ASSERT_TRUE(store->find_map("owned")->tenant);
+  EXPECT_EQ(*store->find_map("owned")->tenant, acme->id);
+  EXPECT_FALSE(store->find_map("free")->tenant);
+  for (const map::MapInfo& m : store->list_maps()) {
+    EXPECT_EQ(m.tenant.has_value(), m.name == "owned") << m.name;
+  }
+}
+
+TEST_P(MapStoreContract, DeletingAMapRemovesEverythingItHolds) {
+  auto store = open();
+  const map::MapInfo doomed = store->create_map("doomed");
+  const map::MapInfo kept = store->create_map("kept");
+  const map::SessionInfo s = store->create_session(doomed.id, "run", "hdl64");
+  const map::KeyframeId k1 = store->add_keyframe(synthetic_keyframe(s.id, 0, pose_at(0, 0), 50, 1));
+  const map::KeyframeId k2 = store->add_keyframe(synthetic_keyframe(s.id, 5, pose_at(2, 0), 50, 2));
+  map::Edge edge;
+  edge.from = k1;
+  edge.to = k2;
+  store->add_edge(edge);
+  store->put_scans(s.id, {{0, 0.0, k1, Eigen::Isometry3d::Identity()}});
+  store->put_tile(doomed.id, tiles::TileKey{tiles::CellKey{0, 0, 0}, 0}, "tile", 3);
+  store->set_keyframe_cells(k1, {tiles::CellKey{0, 0, 0}});
+  const map::SessionInfo other = store->create_session(kept.id, "run", "hdl64");
+  store->add_keyframe(synthetic_keyframe(other.id, 0, pose_at(0, 0), 50, 3));
+
+  store->delete_map(doomed.id);
+  EXPECT_FALSE(store->find_map("doomed"));
+  EXPECT_THROW(store->get_session(s.id), InputError);
+  EXPECT_THROW(store->get_keyframe(k1), InputError);
+  EXPECT_TRUE(store->list_keyframes(doomed.id).empty());
+  EXPECT_TRUE(store->list_edges(doomed.id).empty());
+  EXPECT_TRUE(store->list_tiles(doomed.id).empty());
+  EXPECT_TRUE(store->cell_keyframes(doomed.id, tiles::CellKey{0, 0, 0}).empty());
+  EXPECT_EQ(store->list_keyframes(kept.id).size(), 1u);
+  EXPECT_THROW(store->delete_map(doomed.id), InputError);
+  // The name is free again.
+  EXPECT_NO_THROW(store->create_map("doomed"));
+}
+
+TEST_P(MapStoreContract, ApiKeyRecordsRoundTripAndRevoke) {
+  auto store = open();
+  const map::TenantInfo acme = store->create_tenant("acme");
+  const map::TenantInfo zeta = store->create_tenant("zeta");
+  const auth::NewKey a = auth::make_api_key(acme.id, KeyRole::kIngest);
+  const auth::NewKey b = auth::make_api_key(zeta.id, KeyRole::kRead);
+  const auth::NewKey c = auth::make_api_key(acme.id, KeyRole::kAdmin);
+  store->add_api_key(a.record);
+  store->add_api_key(b.record);
+  store->add_api_key(c.record);
+  EXPECT_THROW(store->add_api_key(a.record), InputError);  // id taken
+  map::ApiKeyRecord orphan = auth::make_api_key(acme.id + zeta.id + 100, KeyRole::kRead).record;
+  EXPECT_THROW(store->add_api_key(orphan), InputError);  // no such tenant
+  map::ApiKeyRecord bad = auth::make_api_key(acme.id, KeyRole::kRead).record;
+  bad.id = "has space";
+  EXPECT_THROW(store->add_api_key(bad), InputError);
+
+  const auto found = store->find_api_key(a.record.id);
+  ASSERT_TRUE(found);
+  EXPECT_EQ(found->tenant, acme.id);
+  EXPECT_EQ(found->role, KeyRole::kIngest);
+  EXPECT_EQ(found->salt, a.record.salt);  // binary bytes kept exactly
+  EXPECT_EQ(found->hash, a.record.hash);
+  EXPECT_DOUBLE_EQ(found->created_unix_s, a.record.created_unix_s);
+  EXPECT_FALSE(found->revoked);
+  EXPECT_TRUE(auth::verify_secret(*found, auth::parse_api_key(a.key)->secret));
+  EXPECT_FALSE(auth::verify_secret(*found, auth::parse_api_key(b.key)->secret));
+  EXPECT_FALSE(store->find_api_key("0000000000000000"));
+
+  const auto all = store->list_api_keys(std::nullopt);
+  ASSERT_EQ(all.size(), 3u);
+  EXPECT_EQ(all[0].id, a.record.id);  // in creation order
+  EXPECT_EQ(all[2].id, c.record.id);
+  const auto acme_keys = store->list_api_keys(acme.id);
+  ASSERT_EQ(acme_keys.size(), 2u);
+  for (const auto& k : acme_keys) EXPECT_EQ(k.tenant, acme.id);
+
+  EXPECT_TRUE(store->revoke_api_key(a.record.id));
+  EXPECT_FALSE(store->revoke_api_key(a.record.id));  // already revoked
+  EXPECT_FALSE(store->revoke_api_key("0000000000000000"));
+  const auto revoked = store->find_api_key(a.record.id);
+  ASSERT_TRUE(revoked);
+  EXPECT_TRUE(revoked->revoked);
+  EXPECT_FALSE(auth::verify_secret(*revoked, auth::parse_api_key(a.key)->secret));
+}
+
+TEST(StoreFiles, AVersionOneStoreIsRefusedWithWhatToDo) {
+  TempDir dir;
+  const std::string path = dir.file("v1.db");
+  { store::SqliteStore store(path); }
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, "UPDATE waymark_schema SET version = 1", nullptr, nullptr, nullptr),
+            SQLITE_OK);
+  sqlite3_close(db);
+  try {
+    store::SqliteStore store(path);
+    FAIL() << "opened a version-1 store";
+  } catch (const InputError& e) {
+    const std::string message = e.what();
+    EXPECT_NE(message.find("store schema version 1, this build reads version 2"), std::string::npos)
+        << message;
+    EXPECT_NE(message.find("without tenants and API keys"), std::string::npos) << message;
+  }
+}
+
+TEST(ApiKey, KeysAreRandomWellFormedAndOnlyTheirOwnSecretVerifies) {
+  std::set<std::string> keys, ids;
+  for (int i = 0; i < 50; ++i) {
+    const auth::NewKey k = auth::make_api_key(1, KeyRole::kRead);
+    EXPECT_EQ(k.key.size(), 4u + 16u + 1u + 64u) << k.key;
+    EXPECT_EQ(k.key.rfind("wmk_", 0), 0u);
+    keys.insert(k.key);
+    ids.insert(k.record.id);
+    const auto parts = auth::parse_api_key(k.key);
+    ASSERT_TRUE(parts);
+    EXPECT_EQ(parts->id, k.record.id);
+    EXPECT_EQ(parts->secret.size(), auth::kSecretBytes);
+    EXPECT_EQ(k.record.salt.size(), auth::kSaltBytes);
+    EXPECT_EQ(k.record.hash.size(), 32u);
+    // The hash is not the secret, nor the secret with the salt.
+    EXPECT_EQ(k.key.find(k.record.hash), std::string::npos);
+    EXPECT_TRUE(auth::verify_secret(k.record, parts->secret));
+    std::string flipped = parts->secret;
+    flipped[i % flipped.size()] ^= 1;
+    EXPECT_FALSE(auth::verify_secret(k.record, flipped));
+  }
+  EXPECT_EQ(keys.size(), 50u);
+  EXPECT_EQ(ids.size(), 50u);
+}
+
+TEST(ApiKey, TheSameSecretHashesDifferentlyUnderAnotherSalt) {
+  const std::string secret(32, 'x');
+  EXPECT_NE(auth::hash_secret("salt-one-1234567", secret),
+            auth::hash_secret("salt-two-1234567", secret));
+  EXPECT_EQ(auth::hash_secret("salt-one-1234567", secret),
+            auth::hash_secret("salt-one-1234567", secret));
+}
+
+TEST(ApiKey, MalformedKeysAreRefused) {
+  const std::string good = auth::make_api_key(1, KeyRole::kRead).key;
+  EXPECT_TRUE(auth::parse_api_key(good));
+  EXPECT_FALSE(auth::parse_api_key(""));
+  EXPECT_FALSE(auth::parse_api_key("Bearer " + good));
+  EXPECT_FALSE(auth::parse_api_key(good.substr(0, good.size() - 1)));
+  EXPECT_FALSE(auth::parse_api_key(good + "0"));
+  std::string upper = good;
+  upper.back() = 'G';
+  EXPECT_FALSE(auth::parse_api_key(upper));
+  std::string no_sep = good;
+  no_sep[20] = 'a';
+  EXPECT_FALSE(auth::parse_api_key(no_sep));
+  std::string other_prefix = good;
+  other_prefix[0] = 'x';
+  EXPECT_FALSE(auth::parse_api_key(other_prefix));
+}
+
+TEST(ApiKey, RolesParseAndIncludeTheLowerOnes) {
+  for (const KeyRole r : {KeyRole::kRead, KeyRole::kIngest, KeyRole::kAdmin}) {
+    EXPECT_EQ(auth::parse_role(auth::role_name(r)), r);
+  }
+  EXPECT_FALSE(auth::parse_role("root"));
+  EXPECT_TRUE(auth::role_allows(KeyRole::kAdmin, KeyRole::kIngest));
+  EXPECT_TRUE(auth::role_allows(KeyRole::kIngest, KeyRole::kRead));
+  EXPECT_FALSE(auth::role_allows(KeyRole::kRead, KeyRole::kIngest));
+  EXPECT_FALSE(auth::role_allows(KeyRole::kIngest, KeyRole::kAdmin));
+}
+
+}  // namespace
+}  // namespace waymark::test
