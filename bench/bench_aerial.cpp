@@ -47,6 +47,7 @@
 #include "aerial/features.hpp"
 #include "aerial/open_ground.hpp"
 #include "aerial/trials.hpp"
+#include "bench_record.hpp"
 #include "bench_support.hpp"
 
 namespace {
@@ -339,6 +340,7 @@ int main(int argc, char** argv) {
   }
   const std::vector<Method> all = methods(tuning);
   Json out;
+  out["invocation"] = bench::invocation<Json>(argc, argv);
   out["benchmark"] = "aerial";
   out["success"] = "converged, |s/s_true-1| < 0.01, rotation < 1 deg, translation < 1 m";
   out["located"] = "converged, |s/s_true-1| < 0.05, rotation < 5 deg, translation < 10 m";

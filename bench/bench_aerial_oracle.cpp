@@ -35,6 +35,7 @@
 #include "aerial/height_map.hpp"
 #include "aerial/tin_refine.hpp"
 #include "aerial/trials.hpp"
+#include "bench_record.hpp"
 #include "bench_support.hpp"
 
 namespace {
@@ -237,6 +238,9 @@ int main(int argc, char** argv) {
   }
   const std::filesystem::path path = data_dir(data) / "airborne" / (only + ".las");
   Json out;
+  out["invocation"] = bench::invocation<Json>(argc, argv);
+  // Every cost here starts from the true similarity, whatever the flags.
+  out["invocation"]["truth_seeded"] = true;
   out["benchmark"] = "aerial_oracle";
   out["what"] = "each cost minimised from the true similarity; errors = where its minimum lies";
   out["bars"] = "|ds| <= 0.002, rotation <= 0.05 deg, translation <= 0.05 m";

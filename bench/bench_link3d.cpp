@@ -42,6 +42,7 @@
 
 #include <sys/resource.h>
 
+#include "bench_record.hpp"
 #include "bench_support.hpp"
 #include "cloud/io.hpp"
 #include "features/link3d.hpp"
@@ -684,6 +685,7 @@ int main(int argc, char** argv) {
   };
   const std::filesystem::path data = shared_data();
   Json out;
+  out["invocation"] = waymark::bench::invocation<Json>(argc, argv);
   out["benchmark"] = "link3d";
   out["threads"] = 1;
   out["hardware_threads"] = std::thread::hardware_concurrency();

@@ -21,10 +21,11 @@
 #include <random>
 #include <set>
 
+#include "bench_record.hpp"
 #include "cloud/io.hpp"
 #include "store/sqlite_store.hpp"
 #include "tiles/cloud_tiling.hpp"
-#include "tiles/tile_builder.hpp"
+#include "map/tile_builder.hpp"
 
 namespace {
 
@@ -244,11 +245,11 @@ ordered_json urban(tiles::TileOrder order) {
       }
       tx.commit();
     }
-    tiles::TileBuilderOptions build_options;
+    map::TileBuilderOptions build_options;
     build_options.order = order;
-    tiles::TileBuilder builder(store, info.id, build_options);
+    map::TileBuilder builder(store, info.id, build_options);
     double cpu_start = thread_cpu_seconds();
-    const tiles::TileBuildStats build = builder.update();
+    const map::TileBuildStats build = builder.update();
     const double build_cpu = thread_cpu_seconds() - cpu_start;
     std::uint64_t bytes = 0;
     std::set<tiles::CellKey> cells;
@@ -282,7 +283,7 @@ ordered_json urban(tiles::TileOrder order) {
     }
     store.update_poses(moved);
     cpu_start = thread_cpu_seconds();
-    const tiles::TileBuildStats rebuild = builder.update();
+    const map::TileBuildStats rebuild = builder.update();
     const double rebuild_cpu = thread_cpu_seconds() - cpu_start;
     j["loop_closure"] = {
         {"keyframes_moved", moved.size()},        {"dirty_keyframes", rebuild.dirty_keyframes},
@@ -297,9 +298,10 @@ ordered_json urban(tiles::TileOrder order) {
 
 }  // namespace
 
-int main() {
+int main(int argc, char** argv) {
   try {
     ordered_json out;
+    out["invocation"] = bench::invocation<ordered_json>(argc, argv);
     out["benchmark"] = "tiles";
     out["airborne"] = airborne();
     out["urban_loop"] = urban(tiles::TileOrder::kChain);

@@ -6,7 +6,6 @@ find_package(SQLite3 REQUIRED)
 if(WAYMARK_WITH_POSTGRES)
   find_package(PostgreSQL REQUIRED)  # libpq-dev
 endif()
-find_package(Ceres REQUIRED)
 find_package(draco REQUIRED)
 find_package(OpenSSL REQUIRED)  # libssl-dev: API key hashing
 

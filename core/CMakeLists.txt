@@ -7,7 +7,9 @@ file(GLOB WAYMARK_CLOUD_SOURCES CONFIGURE_DEPENDS
 list(APPEND WAYMARK_CLOUD_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/eval/trajectory.cpp)
 add_library(waymark_cloud STATIC ${WAYMARK_CLOUD_SOURCES})
 target_include_directories(waymark_cloud PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(waymark_cloud PUBLIC Eigen3::Eigen PRIVATE waymark_warnings)
+# nlohmann_json: the sequence reader looks into a simulated drive's sim.json.
+target_link_libraries(waymark_cloud PUBLIC Eigen3::Eigen PRIVATE waymark_warnings
+                                           nlohmann_json::nlohmann_json)
 
 # waymark_store_codecs decodes what a store or a tile file holds (Draco tiles,
 # keyframe cloud blobs): outside bytes too, kept apart so their fuzz targets

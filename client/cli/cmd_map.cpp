@@ -15,14 +15,13 @@
 #include <sstream>
 
 #include "args.hpp"
-#include "cloud/io.hpp"
 #include "commands.hpp"
 #include "common/error.hpp"
+#include "cloud/sequence.hpp"
 #include "map/export.hpp"
-#include "map/map_store.hpp"
+#include "mapping/map_builder.hpp"
 #include "odometry/odometry.hpp"
 #include "output.hpp"
-#include "tiles/tile_builder.hpp"
 
 namespace waymark::cli {
 
@@ -43,15 +42,15 @@ std::vector<double> parse_numbers(const std::string& text, const std::string& op
   return values;
 }
 
-std::unique_ptr<map::MapStore> open_existing_store(const ArgParser& parser) {
+mapping::StoreFactory existing_store(const ArgParser& parser) {
   map::StoreOptions options;
   options.create = false;
-  return map::open_map_store(parser.require("store"), options);
+  return mapping::store_factory(parser.require("store"), options);
 }
 
-map::MapInfo find_map(map::MapStore& store, const std::string& name) {
-  const auto info = store.find_map(name);
-  if (!info) throw InputError(store.location(), "no map named '" + name + "'");
+map::MapInfo find_map(mapping::MapBuilder& builder, const std::string& name) {
+  const auto info = builder.find_map(name);
+  if (!info) throw InputError(builder.location(), "no map named '" + name + "'");
   return *info;
 }
 
@@ -120,9 +119,9 @@ int run_export(const Args& args) {
   if (!(options.las_scale > 0)) throw UsageError("--las-scale must be positive");
   const std::string map_name = parser.require("map");
 
-  const auto store = open_existing_store(parser);
-  const map::MapInfo info = find_map(*store, map_name);
-  const map::ExportStats stats = map::export_map(*store, info.id, options);
+  mapping::MapBuilder builder(existing_store(parser));
+  const map::MapInfo info = find_map(builder, map_name);
+  const map::ExportStats stats = builder.export_map(info.id, options);
   Json j;
   j["map"] = info.name;
   j["format"] = format;
@@ -187,199 +186,69 @@ int run_poses(const Args& args) {
   const std::string out_path = parser.require("out");
   const std::string map_name = parser.require("map");
 
-  const auto store = open_existing_store(parser);
-  const map::MapInfo info = find_map(*store, map_name);
-  const map::SessionInfo session = store->get_session(session_id);
-  if (session.map != info.id) {
-    throw InputError(store->location(),
-                     "session " + std::to_string(session_id) + " is not in map '" + map_name + "'");
-  }
-  map::KeyframeFilter filter;
-  filter.session = session.id;
-  const auto keyframes = store->list_keyframes(info.id, filter);
-  std::map<map::KeyframeId, Eigen::Isometry3d> keyframe_pose;
-  for (const auto& k : keyframes) keyframe_pose[k.id] = k.pose;
-
-  // Scan poses follow their keyframe; without recorded scans, keyframes stand in.
-  std::vector<std::pair<double, Eigen::Isometry3d>> poses;
-  for (const map::ScanPose& s : store->list_scans(session.id)) {
-    const auto it = keyframe_pose.find(s.keyframe);
-    if (it == keyframe_pose.end()) {
-      throw InputError(store->location(),
-                       "scan " + std::to_string(s.sequence) + " refers to a missing keyframe");
-    }
-    poses.emplace_back(s.timestamp, it->second * s.keyframe_T_scan);
-  }
-  if (poses.empty()) {
-    for (const auto& k : keyframes) poses.emplace_back(k.timestamp, k.pose);
-  }
+  mapping::MapBuilder builder(existing_store(parser));
+  const map::MapInfo info = find_map(builder, map_name);
+  const std::vector<mapping::ScanPoseInMap> poses = builder.scan_poses(info.id, session_id);
   std::ofstream out(out_path);
   if (!out) throw InputError(out_path, "cannot create the pose file");
   const Eigen::Isometry3d first_inverse = frame == "first" && !poses.empty()
-                                              ? poses.front().second.inverse()
+                                              ? poses.front().pose.inverse()
                                               : Eigen::Isometry3d::Identity();
-  for (const auto& [time, pose] : poses)
-    write_pose(out, first_inverse * pose, time, format == "tum");
+  for (const mapping::ScanPoseInMap& p : poses)
+    write_pose(out, first_inverse * p.pose, p.timestamp, format == "tum");
   out.close();
   if (!out) throw InputError(out_path, "write failed");
 
   Json j;
   j["map"] = info.name;
-  j["session"] = session.id;
-  j["keyframes"] = keyframes.size();
+  j["session"] = session_id;
+  j["keyframes"] = builder.keyframe_count(info.id, session_id);
   j["poses"] = poses.size();
   j["out"] = out_path;
   if (parser.has("json")) {
     print_json(j);
   } else {
-    std::printf("wrote %zu poses (%zu keyframes) of session %lld to %s\n", poses.size(),
-                keyframes.size(), static_cast<long long>(session.id), out_path.c_str());
+    std::printf("wrote %zu poses of session %ld to %s\n", poses.size(), session_id,
+                out_path.c_str());
   }
   return 0;
 }
 
 // ---- map build ----------------------------------------------------------------
 
-namespace fs = std::filesystem;
-
-// Files of a sequence: KITTI layout (INPUT/velodyne/*.bin, INPUT/times.txt)
-// or a folder of clouds, in name order with digit runs compared as numbers.
-struct Sequence {
-  std::vector<std::string> files;
-  std::vector<double> times;
-};
-
-std::string digits_padded(const std::string& name) {
-  std::string key;
-  for (std::size_t i = 0; i < name.size();) {
-    if (!std::isdigit(static_cast<unsigned char>(name[i]))) {
-      key += name[i++];
-      continue;
-    }
-    std::size_t end = i;
-    while (end < name.size() && std::isdigit(static_cast<unsigned char>(name[end]))) ++end;
-    const std::string run = name.substr(i, end - i);
-    key += std::string(run.size() < 20 ? 20 - run.size() : 0, '0') + run;
-    i = end;
-  }
-  return key;
-}
-
-Sequence list_sequence(const std::string& input) {
-  std::error_code ec;
-  if (!fs::is_directory(input, ec)) throw InputError(input, "not a directory of scans");
-  Sequence s;
-  fs::path folder = input;
-  if (fs::is_directory(folder / "velodyne", ec)) {
-    std::ifstream times(folder / "times.txt");
-    for (double t; times >> t;) s.times.push_back(t);
-    folder /= "velodyne";
-  }
-  for (const auto& entry : fs::directory_iterator(folder, ec)) {
-    const std::string path = entry.path().string();
-    if (entry.is_regular_file() && io::format_from_path(path) != io::Format::kUnknown)
-      s.files.push_back(path);
-  }
-  std::sort(s.files.begin(), s.files.end(), [](const std::string& a, const std::string& b) {
-    return digits_padded(fs::path(a).filename().string()) <
-           digits_padded(fs::path(b).filename().string());
-  });
-  if (s.files.empty())
-    throw InputError(folder.string(), "no point cloud files (.bin .pcd .ply .las)");
-  return s;
-}
-
-// Keeps the first point of every voxel: keyframe clouds are the map's
-// source of truth, kept at a density tiles at centimetre precision can use.
-PointCloud voxel_downsample(const PointCloud& cloud, double voxel) {
-  if (voxel <= 0.0) return cloud;
-  std::vector<std::pair<std::array<std::int64_t, 3>, std::uint32_t>> keyed;
-  keyed.reserve(cloud.size());
-  for (std::size_t i = 0; i < cloud.size(); ++i) {
-    const Vec3d p = cloud.position(i);
-    if (!p.allFinite() || p.cwiseAbs().maxCoeff() > 1e7) continue;
-    keyed.push_back({{static_cast<std::int64_t>(std::floor(p.x() / voxel)),
-                      static_cast<std::int64_t>(std::floor(p.y() / voxel)),
-                      static_cast<std::int64_t>(std::floor(p.z() / voxel))},
-                     static_cast<std::uint32_t>(i)});
-  }
-  std::sort(keyed.begin(), keyed.end());
-  PointCloud out = cloud.empty_like();
-  for (std::size_t k = 0; k < keyed.size(); ++k) {
-    if (k == 0 || keyed[k].first != keyed[k - 1].first) out.push_back_from(cloud, keyed[k].second);
-  }
-  return out;
-}
-
-struct SessionResult {
+struct SessionRun {
   map::SessionId id = 0;
-  std::size_t scans = 0;
-  std::size_t keyframes = 0;
+  std::string name;
+  std::int64_t resumed_from = 0;
+  std::size_t scans = 0;  // processed in this run
   std::size_t failed = 0;
+  std::size_t keyframes = 0;  // the session holds, after this run
 };
 
-Eigen::Matrix<double, 6, 6> edge_information(const odometry::FrameResult& r) {
-  if (!(r.information.array() > 0.0).all()) return Eigen::Matrix<double, 6, 6>::Identity();
-  return r.information.asDiagonal();
-}
-
-// One sequence through odometry: every keyframe is committed together with
-// the scans that precede it and the odometry edge to the previous keyframe.
-SessionResult build_session(map::MapStore& store, map::MapId map, const std::string& input,
-                            const std::string& profile, double keyframe_voxel) {
-  const Sequence sequence = list_sequence(input);
-  const auto config = odometry::config_for_profile(profile);
-  odometry::Odometry odometry(*config);
-  SessionResult result;
-  result.id =
-      store.create_session(map, fs::path(input).lexically_normal().filename().string(), profile).id;
-  std::optional<map::KeyframeId> keyframe;
-  Eigen::Isometry3d keyframe_pose = Eigen::Isometry3d::Identity();
-  std::vector<map::ScanPose> pending;
-  for (std::size_t i = 0; i < sequence.files.size(); ++i) {
-    PointCloud scan;
+// One sequence into its session, resuming after the session's last durable
+// scan: scan i of the folder is the session's sequence number i.
+SessionRun build_session(mapping::MapBuilder& builder, map::MapId map, const std::string& input,
+                         const mapping::SessionOptions& options) {
+  const io::ScanSequence sequence(input);
+  const auto session = builder.open_session(map, sequence.name(), options);
+  SessionRun run;
+  run.id = session->info().id;
+  run.name = sequence.name();
+  run.resumed_from = session->resumed_from();
+  for (auto i = static_cast<std::size_t>(session->next_sequence()); i < sequence.size(); ++i) {
+    io::SequenceScan scan;
     try {
-      scan = io::read_cloud(sequence.files[i]).cloud;
+      scan = sequence.read(i);
     } catch (const InputError& e) {
       std::cerr << "warning: " << e.what() << " (scan skipped)\n";
     }
-    if (i < sequence.times.size()) scan.timestamp = sequence.times[i];
-    const odometry::FrameResult r = odometry.register_scan(scan);
-    ++result.scans;
-    if (r.failed()) ++result.failed;
-    const auto sequence_number = static_cast<std::int64_t>(i);
-    if (keyframe && !r.keyframe) {
-      pending.push_back(
-          {sequence_number, r.timestamp, *keyframe, keyframe_pose.inverse() * r.pose});
-      continue;
-    }
-    if (r.failed() || scan.empty()) continue;  // a keyframe needs a registered scan
-    map::Transaction tx(store);
-    map::Keyframe k;
-    k.session = result.id;
-    k.sequence = sequence_number;
-    k.timestamp = r.timestamp;
-    k.pose = r.pose;
-    k.cloud = voxel_downsample(scan, keyframe_voxel);
-    const map::KeyframeId id = store.add_keyframe(k);
-    if (keyframe) {
-      map::Edge edge;
-      edge.from = *keyframe;
-      edge.to = id;
-      edge.from_T_to = keyframe_pose.inverse() * r.pose;
-      edge.information = edge_information(r);
-      store.add_edge(edge);
-    }
-    pending.push_back({sequence_number, r.timestamp, id, Eigen::Isometry3d::Identity()});
-    store.put_scans(result.id, pending);
-    tx.commit();
-    pending.clear();
-    keyframe = id;
-    keyframe_pose = r.pose;
-    ++result.keyframes;
+    if (!scan.warning.empty() && i == 0) std::cerr << "warning: " << scan.warning << "\n";
+    const mapping::ScanResult r = session->add_scan(scan.cloud);
+    ++run.scans;
+    if (r.frame.failed()) ++run.failed;
   }
-  if (!pending.empty()) store.put_scans(result.id, pending);
-  return result;
+  run.keyframes = session->keyframes();
+  return run;
 }
 
 int run_build(const Args& args) {
@@ -412,39 +281,49 @@ int run_build(const Args& args) {
   const double keyframe_voxel = parser.get_double("keyframe-voxel", 0.05);
   if (keyframe_voxel < 0) throw UsageError("--keyframe-voxel must be 0 or more");
   const std::string map_name = parser.require("map");
-  const auto store = map::open_map_store(parser.require("store"));
-  map::MapInfo info;
-  if (const auto existing = store->find_map(map_name)) {
-    info = *existing;
-  } else {
-    map::TilingConfig tiling;
-    tiling.tile_edge_m = parser.get_double("edge", 32.0);
-    tiling.precision_m = parser.get_double("precision", 0.01);
-    tiling.lod.resolution_m = parser.get_double("resolution", 0.05);
-    if (!(tiling.lod.resolution_m >= 0.0)) throw UsageError("--resolution must be 0 or more");
-    info = store->create_map(map_name, tiling);
-  }
+  map::TilingConfig tiling;  // for a new map; an existing one keeps its own
+  tiling.tile_edge_m = parser.get_double("edge", 32.0);
+  tiling.precision_m = parser.get_double("precision", 0.01);
+  tiling.lod.resolution_m = parser.get_double("resolution", 0.05);
+  if (!(tiling.lod.resolution_m >= 0.0)) throw UsageError("--resolution must be 0 or more");
+  mapping::SessionOptions options;
+  options.profile = profile;
+  options.keyframe_voxel_m = keyframe_voxel;
+  mapping::MapBuilder builder(mapping::store_factory(parser.require("store")));
+  const map::MapInfo info = builder.open_map(map_name, tiling);
   Json session_ids = Json::array();
+  Json per_session = Json::array();
   std::size_t keyframes = 0, scans = 0, failed = 0;
   for (const std::string& input : parser.positional()) {
-    const SessionResult s = build_session(*store, info.id, input, profile, keyframe_voxel);
+    const SessionRun s = build_session(builder, info.id, input, options);
     session_ids.push_back(s.id);
+    per_session.push_back({{"id", s.id},
+                           {"name", s.name},
+                           {"scans", s.scans},
+                           {"keyframes", s.keyframes},
+                           {"resumed_from", s.resumed_from}});
     keyframes += s.keyframes;
     scans += s.scans;
     failed += s.failed;
   }
-  const tiles::TileBuildStats tiled = tiles::TileBuilder(*store, info.id).update();
+  builder.flush(info.id);
+  const mapping::MapWorkStats work = builder.work_stats(info.id);
   Json j;
   j["map"] = info.name;
   j["sessions"] = session_ids.size();
   j["session_ids"] = session_ids;
+  j["per_session"] = per_session;
+  j["resumed_from"] = per_session.front()["resumed_from"];
   j["keyframes"] = keyframes;
   j["scans"] = scans;
   j["failed_frames"] = failed;
-  j["loops"] = 0;  // loop closure joins in a later issue
-  j["tiles_written"] = tiled.tiles_written;
-  j["tile_points"] = tiled.points;
-  j["keyframe_points_tiled"] = tiled.gathered_points;
+  if (work.counts_loops) {  // only once a stage closes loops
+    j["loops"] = work.loops_accepted;
+    j["loops_rejected"] = work.loops_rejected;
+  }
+  j["tiles_written"] = work.last_tiling.tiles_written;
+  j["tile_points"] = work.last_tiling.points;
+  j["keyframe_points_tiled"] = work.last_tiling.gathered_points;
   j["ms_total"] =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   if (parser.has("json")) {
@@ -452,7 +331,8 @@ int run_build(const Args& args) {
   } else {
     std::printf(
         "map '%s': %zu sessions, %zu scans, %zu keyframes (%zu frames failed), %zu tiles written\n",
-        info.name.c_str(), session_ids.size(), scans, keyframes, failed, tiled.tiles_written);
+        info.name.c_str(), session_ids.size(), scans, keyframes, failed,
+        work.last_tiling.tiles_written);
   }
   return 0;
 }

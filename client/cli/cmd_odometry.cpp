@@ -12,7 +12,7 @@
 #include <optional>
 
 #include "args.hpp"
-#include "cloud/io.hpp"
+#include "cloud/sequence.hpp"
 #include "commands.hpp"
 #include "common/error.hpp"
 #include "eval/trajectory.hpp"
@@ -23,94 +23,7 @@ namespace waymark::cli {
 
 namespace {
 
-namespace fs = std::filesystem;
 using odometry::OdometryConfig;
-
-// "scan2" before "scan10": runs of digits compare as numbers.
-bool natural_less(const std::string& a, const std::string& b) {
-  std::size_t i = 0;
-  std::size_t j = 0;
-  while (i < a.size() && j < b.size()) {
-    if (std::isdigit(static_cast<unsigned char>(a[i])) &&
-        std::isdigit(static_cast<unsigned char>(b[j]))) {
-      std::size_t ie = i;
-      std::size_t je = j;
-      while (ie < a.size() && std::isdigit(static_cast<unsigned char>(a[ie]))) ++ie;
-      while (je < b.size() && std::isdigit(static_cast<unsigned char>(b[je]))) ++je;
-      std::string da = a.substr(i, ie - i);
-      std::string db = b.substr(j, je - j);
-      da.erase(0, std::min(da.find_first_not_of('0'), da.size()));
-      db.erase(0, std::min(db.find_first_not_of('0'), db.size()));
-      if (da.size() != db.size()) return da.size() < db.size();
-      if (da != db) return da < db;
-      i = ie;
-      j = je;
-      continue;
-    }
-    if (a[i] != b[j]) return a[i] < b[j];
-    ++i;
-    ++j;
-  }
-  return a.size() - i < b.size() - j;
-}
-
-struct Sequence {
-  std::vector<std::string> files;
-  std::vector<double> times;  // from a KITTI times.txt, when present
-  fs::path point_times;       // DIR/times/ with float32 per-point times (the simulator's)
-};
-
-// Per-point times (float32 seconds since the sweep start, one per point)
-// from the simulator's DIR/times/NAME.bin beside DIR/velodyne/NAME.bin.
-// Returns false (and leaves the scan alone) when there is no such file or
-// it does not have one time per point.
-bool attach_point_times(const fs::path& folder, const std::string& scan_file, PointCloud& scan) {
-  const fs::path path = folder / fs::path(scan_file).filename();
-  std::error_code ec;
-  if (folder.empty() || !fs::exists(path, ec)) return false;
-  std::ifstream in(path, std::ios::binary);
-  std::vector<float> times(scan.size());
-  in.read(reinterpret_cast<char*>(times.data()),
-          static_cast<std::streamsize>(times.size() * sizeof(float)));
-  if (!in || in.peek() != std::char_traits<char>::eof()) return false;
-  scan.enable(kTime);
-  for (std::size_t i = 0; i < times.size(); ++i) scan.time[i] = times[i];
-  return true;
-}
-
-std::vector<double> read_times(const fs::path& path) {
-  std::vector<double> times;
-  std::ifstream in(path);
-  for (double t; in >> t;) times.push_back(t);
-  return times;
-}
-
-Sequence list_sequence(const std::string& input) {
-  Sequence s;
-  const fs::path root(input);
-  std::error_code ec;
-  if (!fs::is_directory(root, ec)) {
-    throw InputError(input, "not a directory (expected a KITTI sequence or a folder of clouds)");
-  }
-  fs::path folder = root;
-  if (fs::is_directory(root / "velodyne", ec)) {
-    folder = root / "velodyne";
-    if (fs::exists(root / "times.txt", ec)) s.times = read_times(root / "times.txt");
-    if (fs::is_directory(root / "times", ec)) s.point_times = root / "times";
-  }
-  for (const auto& entry : fs::directory_iterator(folder, ec)) {
-    if (!entry.is_regular_file()) continue;
-    const std::string path = entry.path().string();
-    if (io::format_from_path(path) != io::Format::kUnknown) s.files.push_back(path);
-  }
-  if (ec) throw InputError(folder.string(), "cannot list the folder: " + ec.message());
-  std::sort(s.files.begin(), s.files.end(), [](const std::string& a, const std::string& b) {
-    return natural_less(fs::path(a).filename().string(), fs::path(b).filename().string());
-  });
-  if (s.files.empty())
-    throw InputError(folder.string(), "no point cloud files (.bin .pcd .ply .las)");
-  return s;
-}
 
 OdometryConfig build_config(const ArgParser& parser) {
   const std::string profile = parser.get("profile").value_or("spinning");
@@ -215,14 +128,14 @@ int run_odometry(const Args& args) {
     throw UsageError(e.what());
   }
   const OdometryConfig config = build_config(parser);
-  const Sequence sequence = list_sequence(parser.positional()[0]);
+  const io::ScanSequence sequence(parser.positional()[0]);
   std::optional<eval::Trajectory> priors;
   if (const auto prior_path = parser.get("prior")) {
     priors = eval::read_trajectory(*prior_path, eval::PoseFormat::kKitti);
     // One pose per scan: a shorter or longer file is most likely another sequence's.
-    if (priors->size() != sequence.files.size()) {
+    if (priors->size() != sequence.size()) {
       throw InputError(*prior_path, "has " + std::to_string(priors->size()) + " poses for " +
-                                        std::to_string(sequence.files.size()) +
+                                        std::to_string(sequence.size()) +
                                         " scans; --prior needs one pose per scan");
     }
   }
@@ -241,20 +154,17 @@ int run_odometry(const Args& args) {
   Json failed = Json::array();
   std::vector<std::size_t> keyframes;
   std::size_t degenerate = 0;
-  for (std::size_t i = 0; i < sequence.files.size(); ++i) {
-    const std::string& file = sequence.files[i];
+  for (std::size_t i = 0; i < sequence.size(); ++i) {
+    const std::string& file = sequence.file(i);
     PointCloud scan;
     std::string read_error;
     try {
-      scan = io::read_cloud(file).cloud;
+      io::SequenceScan read = sequence.read(i);
+      if (!read.warning.empty() && i == 0)
+        std::cerr << "warning: " << read.warning << "; not deskewing by time\n";
+      scan = std::move(read.cloud);
     } catch (const InputError& e) {
       read_error = e.what();  // registered as an empty scan: flagged, dead-reckoned
-    }
-    if (i < sequence.times.size()) scan.timestamp = sequence.times[i];
-    if (read_error.empty() && !sequence.point_times.empty() &&
-        !attach_point_times(sequence.point_times, file, scan) && i == 0) {
-      std::cerr << "warning: " << sequence.point_times.string()
-                << " has no per-point times matching the scans; not deskewing by time\n";
     }
     std::optional<odometry::PosePrior> prior;
     if (priors) {

@@ -4,13 +4,17 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
 #include <map>
 #include <set>
 
 #include "common/error.hpp"
 #include "map/export_writers.hpp"
+#include "map/tile_builder.hpp"
+#include "tiles/cloud_tiling.hpp"
 #include "tiles/lod.hpp"
-#include "tiles/tile_builder.hpp"
 
 namespace waymark::map {
 
@@ -114,7 +118,7 @@ void export_from_keyframes(MapStore& store, const MapInfo& map, const ExportFilt
   range.time_min = filter.time_min;
   range.time_max = filter.time_max;
   const std::set<SessionId> sessions(filter.sessions.begin(), filter.sessions.end());
-  tiles::KeyframeCache cache(store, grid, 64);
+  KeyframeCache cache(store, grid, 64);
   std::map<CellKey, std::vector<KeyframeId>> contributors;
   for (const KeyframeMeta& k : store.list_keyframes(map.id, range)) {
     if (!sessions.empty() && !sessions.contains(k.session)) continue;
@@ -128,7 +132,7 @@ void export_from_keyframes(MapStore& store, const MapInfo& map, const ExportFilt
   const int levels = map.tiling.lod.levels();
   const int last = filter.max_level >= 0 ? filter.max_level : levels - 1;
   for (const auto& [cell, ids] : contributors) {
-    TilePoints points = tiles::gather_cell_points(cache, cell, ids);
+    TilePoints points = gather_cell_points(cache, cell, ids);
     if (filter.bbox) {
       ExportFilter box_only;  // sessions and times were applied to the keyframes
       box_only.bbox = filter.bbox;
@@ -205,6 +209,80 @@ ExportStats export_map(MapStore& store, MapId map_id, const ExportOptions& optio
     export_stored_tiles(store, map, options.filter, *writer);
   }
   return writer->finish();
+}
+
+namespace {
+
+namespace fs = std::filesystem;
+
+// A private folder under the system's temporary directory, removed with it.
+class ScratchFolder {
+ public:
+  ScratchFolder() {
+    std::string pattern = (fs::temp_directory_path() / "waymark-export-XXXXXX").string();
+    if (!::mkdtemp(pattern.data())) throw InputError(pattern, "cannot create a scratch folder");
+    path_ = pattern;
+  }
+  ~ScratchFolder() {
+    std::error_code ignored;
+    fs::remove_all(path_, ignored);
+  }
+  ScratchFolder(const ScratchFolder&) = delete;
+  ScratchFolder& operator=(const ScratchFolder&) = delete;
+  const fs::path& path() const { return path_; }
+
+ private:
+  fs::path path_;
+};
+
+void stream_file(const fs::path& file, const std::string& name, ExportSink& sink) {
+  std::ifstream in(file, std::ios::binary);
+  if (!in) throw InputError(file.string(), "cannot read the exported file back");
+  sink.begin_file(name, fs::file_size(file));
+  std::string chunk(ExportSink::kChunkBytes, '\0');
+  while (in) {
+    in.read(chunk.data(), static_cast<std::streamsize>(chunk.size()));
+    const auto got = static_cast<std::size_t>(in.gcount());
+    if (got > 0) sink.write(std::string_view(chunk.data(), got));
+  }
+  sink.end_file();
+}
+
+bool is_index_file(const std::string& name) {
+  return name == "tileset.json" || name == "tiles.json";
+}
+
+}  // namespace
+
+ExportStats export_map(MapStore& store, MapId map_id, const ExportOptions& options,
+                       ExportSink& sink) {
+  const ScratchFolder scratch;
+  ExportOptions local = options;
+  const bool single_file = options.format == ExportFormat::kLas ||
+                           options.format == ExportFormat::kPly ||
+                           options.format == ExportFormat::kPcd;
+  const fs::path root = scratch.path() / "export";
+  local.out = single_file ? (scratch.path() / (std::string("map.") +
+                                                export_format_name(options.format)))
+                                .string()
+                          : root.string();
+  const ExportStats stats = export_map(store, map_id, local);
+  if (single_file) {
+    stream_file(local.out, fs::path(local.out).filename().string(), sink);
+    return stats;
+  }
+  std::vector<std::string> names;
+  for (const auto& entry : fs::recursive_directory_iterator(root)) {
+    if (entry.is_regular_file()) names.push_back(fs::relative(entry.path(), root).generic_string());
+  }
+  // Tiles first, in name order, then the index that refers to them: a
+  // reader that stops early never holds an index to missing tiles.
+  std::sort(names.begin(), names.end(), [](const std::string& a, const std::string& b) {
+    if (is_index_file(a) != is_index_file(b)) return is_index_file(b);
+    return a < b;
+  });
+  for (const std::string& name : names) stream_file(root / name, name, sink);
+  return stats;
 }
 
 }  // namespace waymark::map

@@ -10,6 +10,7 @@
 //
 // Without a time filter the stored tiles are read; with one, each cell is
 // rebuilt from the keyframes recorded in the time range.
+#include <cstddef>
 #include <cstdint>
 #include <limits>
 #include <optional>
@@ -62,6 +63,24 @@ struct ExportStats {
 // Throws InputError for an unknown map, invalid options (UTM without a
 // geodetic origin) or an output that cannot be written.
 ExportStats export_map(MapStore& store, MapId map, const ExportOptions& options);
+
+// Where a streamed export goes (an RPC stream, a socket, memory): the files
+// of the export one after another, each in chunks of at most kChunkBytes. A
+// single-file format (las, ply, pcd) is one file named "map.<format>"; a
+// directory format (drc, 3dtiles) is its files by relative path, index last.
+class ExportSink {
+ public:
+  static constexpr std::size_t kChunkBytes = 1 << 20;
+  virtual ~ExportSink() = default;
+  virtual void begin_file(const std::string& relative_path, std::uint64_t bytes) = 0;
+  virtual void write(std::string_view chunk) = 0;
+  virtual void end_file() = 0;
+};
+
+// As above, into a sink (options.out is not used). The export is written to
+// a scratch folder first (LAS, PLY and PCD fill in their point counts at the
+// end) and streamed from there, so memory stays bounded by one chunk.
+ExportStats export_map(MapStore& store, MapId map, const ExportOptions& options, ExportSink& sink);
 
 // The WKT written for a map: a local ENU engineering CRS, or WGS84 / UTM.
 std::string export_crs_wkt(const MapInfo& map, ExportCoordinates coordinates);

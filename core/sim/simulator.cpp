@@ -88,22 +88,27 @@ void write_u32(std::ostream& out, std::uint32_t v) {
   out.write(b, 4);
 }
 
-void write_frame_truth(const fs::path& dir, std::size_t i, const PointCloud& cloud) {
+// Per-point times are written only for sweeps that still carry the motion:
+// beside deskewed points they would make odometry deskew a second time.
+void write_frame_truth(const fs::path& dir, std::size_t i, const PointCloud& cloud,
+                       bool point_times) {
   io::write_cloud((dir / "velodyne" / frame_name(i, ".bin")).string(), cloud);
   const fs::path labels = dir / "labels" / frame_name(i, ".label");
-  const fs::path times = dir / "times" / frame_name(i, ".bin");
   std::ofstream lout(labels, std::ios::binary | std::ios::trunc);
-  std::ofstream tout(times, std::ios::binary | std::ios::trunc);
   if (!lout) throw InputError(labels.string(), "cannot open file for writing");
+  for (std::size_t k = 0; k < cloud.size(); ++k)
+    write_u32(lout, label_word(static_cast<SimClass>(cloud.label[k]), cloud.instance[k]));
+  if (!lout) throw InputError(labels.string(), "write failed (disk full or I/O error)");
+  if (!point_times) return;
+  const fs::path times = dir / "times" / frame_name(i, ".bin");
+  std::ofstream tout(times, std::ios::binary | std::ios::trunc);
   if (!tout) throw InputError(times.string(), "cannot open file for writing");
   for (std::size_t k = 0; k < cloud.size(); ++k) {
-    write_u32(lout, label_word(static_cast<SimClass>(cloud.label[k]), cloud.instance[k]));
     const float t = static_cast<float>(cloud.time[k]);
     std::uint32_t bits = 0;
     std::memcpy(&bits, &t, sizeof(bits));
     write_u32(tout, bits);
   }
-  if (!lout) throw InputError(labels.string(), "write failed (disk full or I/O error)");
   if (!tout) throw InputError(times.string(), "write failed (disk full or I/O error)");
 }
 
@@ -267,17 +272,18 @@ SimSummary run_simulation(const SimConfig& config, std::ostream* log) {
   if (write) {
     make_dir(dir / "velodyne");
     make_dir(dir / "labels");
-    make_dir(dir / "times");
+    if (!config.deskew) make_dir(dir / "times");
   }
   const Pose frame0_inverse = sim.world_from_frame0().inverse();
   const double period = sim.sensor().period_s();
   for (std::size_t i = 0; i < frames; ++i) {
     const Scan scan = sim.frame(i);
     summary.points += scan.cloud.size();
-    if (write) write_frame_truth(dir, i, scan.cloud);
+    if (write) write_frame_truth(dir, i, scan.cloud, !config.deskew);
     poses_text += kitti_pose_line(frame0_inverse * scan.pose) + "\n";
-    char buf[32];
-    std::snprintf(buf, sizeof(buf), "%.6e\n", scan.time - sim.frame_time(0));
+    // %.17g round-trips: a reader gets the very double the simulator used.
+    char buf[40];
+    std::snprintf(buf, sizeof(buf), "%.17g\n", scan.time - sim.frame_time(0));
     times_text += buf;
     if (gnss_mode != GnssMode::kNone) {
       // Fixes falling inside this sweep, against the tiles it prepared.

@@ -2,16 +2,33 @@
 
 #include <time.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <map>
 #include <unordered_map>
 
 #include "common/error.hpp"
-#include "tiles/tile_builder.hpp"
 #include "tiles/tile_key.hpp"
 
 namespace waymark::tiles {
+
+std::vector<TilePoints> split_levels(const TilePoints& points,
+                                     const std::vector<std::uint8_t>& levels, int level_count) {
+  std::vector<TilePoints> parts(static_cast<std::size_t>(level_count));
+  for (TilePoints& part : parts) {
+    part.cloud = points.cloud.empty_like();
+    part.has_session = points.has_session;
+  }
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    if (levels[i] == kDroppedLevel) continue;
+    const std::size_t level = std::min<std::size_t>(levels[i], parts.size() - 1);
+    parts[level].cloud.push_back_from(points.cloud, i);
+    if (points.has_session) parts[level].session.push_back(points.session[i]);
+  }
+  return parts;
+}
+
 
 namespace {
 

@@ -4,12 +4,18 @@
 // measure sizes, single-core throughput and the largest per-point error.
 // Behind `waymark tile-encode` and bench/bench_tiles.
 #include <cstdint>
+#include <vector>
 
 #include "cloud/point_cloud.hpp"
 #include "tiles/lod.hpp"
 #include "tiles/tile_codec.hpp"
 
 namespace waymark::tiles {
+
+// Splits a tile into its levels of detail (index = level) by the levels
+// assign_levels gave its points; kDroppedLevel points are left out.
+std::vector<TilePoints> split_levels(const TilePoints& points,
+                                     const std::vector<std::uint8_t>& levels, int level_count);
 
 struct CloudTilingOptions {
   double tile_edge = 32.0;  // in the cloud's units

@@ -21,7 +21,7 @@
 #include "map_fixtures.hpp"
 #include "store/sqlite_store.hpp"
 #include "test_support.hpp"
-#include "tiles/tile_builder.hpp"
+#include "map/tile_builder.hpp"
 #include "tiles/tile_codec.hpp"
 
 namespace waymark::map {
@@ -68,7 +68,7 @@ class MapExport : public ::testing::Test {
       total += k.cloud.size();
       frames.push_back(std::move(k));
     }
-    tiles::TileBuilder(*store, info.id).update();
+    map::TileBuilder(*store, info.id).update();
   }
 
   ExportStats run(ExportFormat format, const std::string& out, ExportFilter filter = {},

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <set>
 #include <fstream>
 #include <limits>
 #include <sstream>
@@ -77,7 +78,12 @@ TEST(Pcd, Hdl32BinaryAgreesWithPcl) {
 
 TEST(Pcd, OusterBinaryAgreesWithPcl) {
   WAYMARK_SHARED_FILE(folder, "ouster-handheld");
-  int files = 0;
+  // The frames the shared data's README names (0-9, 20-29, 40-79); the folder
+  // may hold more, and every full*.pcd in it must read the same way as well.
+  std::set<int> expected;
+  for (const auto& [first, last] : {std::pair{0, 9}, std::pair{20, 29}, std::pair{40, 79}})
+    for (int i = first; i <= last; ++i) expected.insert(i);
+  std::set<int> seen;
   for (const auto& entry : std::filesystem::directory_iterator(folder)) {
     const std::string name = entry.path().filename().string();
     if (name.rfind("full", 0) != 0 || entry.path().extension() != ".pcd") continue;
@@ -85,9 +91,9 @@ TEST(Pcd, OusterBinaryAgreesWithPcl) {
     EXPECT_TRUE(r.cloud.has_intensity()) << name;
     // normal_x ... curvature are not PointCloud fields.
     EXPECT_EQ(r.cloud.field_names(), (std::vector<std::string>{"x", "y", "z", "intensity"}));
-    ++files;
+    seen.insert(std::stoi(entry.path().stem().string().substr(4)));
   }
-  EXPECT_EQ(files, 20);
+  for (int frame : expected) EXPECT_TRUE(seen.contains(frame)) << "full" << frame << ".pcd missing";
 }
 
 TEST(Pcd, KinectCompressedOrganisedAgreesWithPcl) {

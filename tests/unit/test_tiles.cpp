@@ -12,16 +12,20 @@
 #include <string>
 
 #include "common/error.hpp"
+#include "map/tile_builder.hpp"
 #include "map_fixtures.hpp"
 #include "store/sqlite_store.hpp"
 #include "test_support.hpp"
+#include "tiles/cloud_tiling.hpp"
 #include "tiles/lod.hpp"
-#include "tiles/tile_builder.hpp"
 #include "tiles/tile_codec.hpp"
 #include "tiles/tile_key.hpp"
 
 namespace waymark::tiles {
 namespace {
+
+using map::TileBuilder;
+using map::TileBuildStats;
 
 // ---- keys and grid ----------------------------------------------------------
 
@@ -460,6 +464,15 @@ TEST(TileBuilder, RebuildsOnlyCellsTouchedByNewOrMovedKeyframes) {
   EXPECT_EQ(first.points, total_points);
 
   const auto tiles_before = store.list_tiles(info.id);
+  // Every tile written is reported with the version the store gave it.
+  ASSERT_EQ(first.changes.size(), tiles_before.size());
+  std::map<TileKey, std::int64_t> stored_versions;
+  for (const auto& t : tiles_before) stored_versions[t.key] = t.version;
+  for (const map::TileChange& change : first.changes) {
+    ASSERT_TRUE(stored_versions.contains(change.key));
+    EXPECT_EQ(change.version, stored_versions[change.key]);
+    EXPECT_FALSE(change.removed);
+  }
   std::uint64_t stored_points = 0;
   for (const auto& t : tiles_before) {
     stored_points += t.points;

@@ -1,11 +1,15 @@
-#include "tiles/tile_builder.hpp"
+#include "map/tile_builder.hpp"
 
 #include <algorithm>
 #include <chrono>
 #include <map>
 #include <set>
 
-namespace waymark::tiles {
+#include "tiles/cloud_tiling.hpp"
+
+namespace waymark::map {
+
+using tiles::kDroppedLevel;
 
 namespace {
 
@@ -27,7 +31,7 @@ void append_point(TilePoints& out, const PointCloud& source, std::size_t i, cons
 
 }  // namespace
 
-PlacedKeyframe place_keyframe(map::Keyframe keyframe, const TileGrid& grid) {
+PlacedKeyframe place_keyframe(Keyframe keyframe, const TileGrid& grid) {
   PlacedKeyframe placed;
   placed.keyframe = std::move(keyframe);
   const PointCloud& cloud = placed.keyframe.cloud;
@@ -48,10 +52,10 @@ PlacedKeyframe place_keyframe(map::Keyframe keyframe, const TileGrid& grid) {
   return placed;
 }
 
-KeyframeCache::KeyframeCache(map::MapStore& store, const TileGrid& grid, std::size_t capacity)
+KeyframeCache::KeyframeCache(MapStore& store, const TileGrid& grid, std::size_t capacity)
     : store_(store), grid_(grid), capacity_(std::max<std::size_t>(capacity, 1)) {}
 
-const PlacedKeyframe& KeyframeCache::get(map::KeyframeId id) {
+const PlacedKeyframe& KeyframeCache::get(KeyframeId id) {
   if (const auto it = index_.find(id); it != index_.end()) {
     entries_.splice(entries_.begin(), entries_, it->second);
     return entries_.front();
@@ -66,14 +70,14 @@ const PlacedKeyframe& KeyframeCache::get(map::KeyframeId id) {
 }
 
 TilePoints gather_cell_points(KeyframeCache& keyframes, const CellKey& cell,
-                              const std::vector<map::KeyframeId>& ids) {
+                              const std::vector<KeyframeId>& ids) {
   TilePoints out;
   out.cloud.origin = keyframes.grid().cell_origin(cell);
   out.has_session = true;
   // First pass: which fields the tile carries and how many points it gets.
   std::uint32_t fields = 0;
   std::size_t total = 0;
-  for (map::KeyframeId id : ids) {
+  for (KeyframeId id : ids) {
     const PlacedKeyframe& k = keyframes.get(id);
     const auto it = std::lower_bound(k.cells.begin(), k.cells.end(), cell);
     if (it == k.cells.end() || *it != cell) continue;
@@ -83,7 +87,7 @@ TilePoints gather_cell_points(KeyframeCache& keyframes, const CellKey& cell,
   out.cloud.enable(fields);
   out.cloud.reserve(total);
   out.session.reserve(total);
-  for (map::KeyframeId id : ids) {
+  for (KeyframeId id : ids) {
     const PlacedKeyframe& k = keyframes.get(id);
     const auto it = std::lower_bound(k.cells.begin(), k.cells.end(), cell);
     if (it == k.cells.end() || *it != cell) continue;
@@ -97,23 +101,7 @@ TilePoints gather_cell_points(KeyframeCache& keyframes, const CellKey& cell,
   return out;
 }
 
-std::vector<TilePoints> split_levels(const TilePoints& points,
-                                     const std::vector<std::uint8_t>& levels, int level_count) {
-  std::vector<TilePoints> parts(static_cast<std::size_t>(level_count));
-  for (TilePoints& part : parts) {
-    part.cloud = points.cloud.empty_like();
-    part.has_session = points.has_session;
-  }
-  for (std::size_t i = 0; i < points.size(); ++i) {
-    if (levels[i] == kDroppedLevel) continue;
-    const std::size_t level = std::min<std::size_t>(levels[i], parts.size() - 1);
-    parts[level].cloud.push_back_from(points.cloud, i);
-    if (points.has_session) parts[level].session.push_back(points.session[i]);
-  }
-  return parts;
-}
-
-TileBuilder::TileBuilder(map::MapStore& store, map::MapId map, const TileBuilderOptions& options)
+TileBuilder::TileBuilder(MapStore& store, MapId map, const TileBuilderOptions& options)
     : store_(store), map_(map), options_(options) {}
 
 TileBuildStats TileBuilder::update() {
@@ -126,26 +114,26 @@ TileBuildStats TileBuilder::rebuild_all() {
 TileBuildStats TileBuilder::build(bool everything) {
   const auto start = std::chrono::steady_clock::now();
   TileBuildStats stats;
-  map::Transaction transaction(store_);
-  const map::MapInfo info = store_.get_map(map_);
+  Transaction transaction(store_);
+  const MapInfo info = store_.get_map(map_);
   const TileGrid grid(info.tiling.tile_edge_m);
   KeyframeCache cache(store_, grid, options_.keyframe_cache);
 
-  std::vector<map::KeyframeId> dirty;
+  std::vector<KeyframeId> dirty;
   if (everything) {
-    for (const map::KeyframeMeta& k : store_.list_keyframes(map_)) dirty.push_back(k.id);
+    for (const KeyframeMeta& k : store_.list_keyframes(map_)) dirty.push_back(k.id);
   } else {
     dirty = store_.untiled_keyframes(map_);
   }
   stats.dirty_keyframes = dirty.size();
-  const std::set<map::KeyframeId> dirty_set(dirty.begin(), dirty.end());
+  const std::set<KeyframeId> dirty_set(dirty.begin(), dirty.end());
 
   // Cells to rebuild: where dirty keyframes were (their recorded cells) and
   // where they are now; for a full rebuild also every cell holding a tile.
   std::set<CellKey> cells;
-  std::map<CellKey, std::vector<map::KeyframeId>> arriving;  // dirty keyframes now in a cell
-  std::map<map::KeyframeId, std::vector<CellKey>> footprints;
-  for (map::KeyframeId id : dirty) {
+  std::map<CellKey, std::vector<KeyframeId>> arriving;  // dirty keyframes now in a cell
+  std::map<KeyframeId, std::vector<CellKey>> footprints;
+  for (KeyframeId id : dirty) {
     for (const CellKey& c : store_.keyframe_cells(id)) cells.insert(c);
     const PlacedKeyframe& placed = cache.get(id);
     footprints[id] = placed.cells;
@@ -155,12 +143,12 @@ TileBuildStats TileBuilder::build(bool everything) {
     }
   }
   std::set<TileKey> existing;
-  for (const map::TileMeta& t : store_.list_tiles(map_)) {
+  for (const TileMeta& t : store_.list_tiles(map_)) {
     existing.insert(t.key);
     if (everything) cells.insert(t.key.cell);
   }
 
-  TileCodecOptions codec;
+  tiles::TileCodecOptions codec;
   codec.precision_m = info.tiling.precision_m;
   codec.method = options_.method;
   codec.order = options_.order;
@@ -168,9 +156,9 @@ TileBuildStats TileBuilder::build(bool everything) {
   for (const CellKey& cell : cells) {
     // Keyframes that stay where they were keep feeding the cell; dirty ones
     // feed it only if they are in it now.
-    std::vector<map::KeyframeId> ids;
+    std::vector<KeyframeId> ids;
     if (!everything) {
-      for (map::KeyframeId k : store_.cell_keyframes(map_, cell)) {
+      for (KeyframeId k : store_.cell_keyframes(map_, cell)) {
         if (!dirty_set.count(k)) ids.push_back(k);
       }
     }
@@ -179,8 +167,8 @@ TileBuildStats TileBuilder::build(bool everything) {
     }
     std::sort(ids.begin(), ids.end());
     const TilePoints points = gather_cell_points(cache, cell, ids);
-    const auto levels = assign_levels(points.cloud, info.tiling.lod, grid.cell_origin(cell));
-    const std::vector<TilePoints> parts = split_levels(points, levels, info.tiling.lod.levels());
+    const auto levels = tiles::assign_levels(points.cloud, info.tiling.lod, grid.cell_origin(cell));
+    const std::vector<TilePoints> parts = tiles::split_levels(points, levels, info.tiling.lod.levels());
     for (int level = 0; level < static_cast<int>(parts.size()); ++level) {
       const TileKey key{cell, level};
       const TilePoints& part = parts[static_cast<std::size_t>(level)];
@@ -188,11 +176,13 @@ TileBuildStats TileBuilder::build(bool everything) {
         if (existing.count(key)) {
           store_.remove_tile(map_, key);
           ++stats.tiles_removed;
+          stats.changes.push_back({key, 0, true});
         }
         continue;
       }
-      const std::string data = encode_tile(part, codec);
-      store_.put_tile(map_, key, data, part.size());
+      const std::string data = tiles::encode_tile(part, codec);
+      const std::int64_t version = store_.put_tile(map_, key, data, part.size());
+      stats.changes.push_back({key, version, false});
       ++stats.tiles_written;
       stats.bytes += data.size();
       stats.points += part.size();
@@ -207,4 +197,4 @@ TileBuildStats TileBuilder::build(bool everything) {
   return stats;
 }
 
-}  // namespace waymark::tiles
+}  // namespace waymark::map

@@ -1,5 +1,5 @@
 #pragma once
-// Builds a map's tiles from its keyframes, incrementally: only the cells
+// Map upkeep: builds a map's tiles from its keyframes, incrementally: only the cells
 // touched by new or moved keyframes (at their old or new pose) are rebuilt,
 // and every tile written gets a new version.
 #include <cstddef>
@@ -12,48 +12,57 @@
 #include "tiles/tile_codec.hpp"
 #include "tiles/tile_key.hpp"
 
-namespace waymark::tiles {
+namespace waymark::map {
+
+using tiles::CellKey;
+using tiles::TileGrid;
+using tiles::TileKey;
+using tiles::TilePoints;
 
 // A keyframe with its points sorted into the grid cells they fall in at its
 // current pose (points beyond the grid or not finite are left out).
 struct PlacedKeyframe {
-  map::Keyframe keyframe;
+  Keyframe keyframe;
   std::vector<CellKey> cells;                       // sorted
   std::vector<std::vector<std::uint32_t>> members;  // point indices, one list per cell
 };
 
-PlacedKeyframe place_keyframe(map::Keyframe keyframe, const TileGrid& grid);
+PlacedKeyframe place_keyframe(Keyframe keyframe, const TileGrid& grid);
 
 // Keyframes loaded and placed on demand, the most recently used kept.
 class KeyframeCache {
  public:
-  KeyframeCache(map::MapStore& store, const TileGrid& grid, std::size_t capacity);
-  const PlacedKeyframe& get(map::KeyframeId id);
+  KeyframeCache(MapStore& store, const TileGrid& grid, std::size_t capacity);
+  const PlacedKeyframe& get(KeyframeId id);
   const TileGrid& grid() const { return grid_; }
 
  private:
-  map::MapStore& store_;
+  MapStore& store_;
   TileGrid grid_;
   std::size_t capacity_;
   std::list<PlacedKeyframe> entries_;  // most recent first
-  std::unordered_map<map::KeyframeId, std::list<PlacedKeyframe>::iterator> index_;
+  std::unordered_map<KeyframeId, std::list<PlacedKeyframe>::iterator> index_;
 };
 
 // The points of `cell` from the given keyframes, in the map frame relative to
 // the cell origin, each with its keyframe's session id. Fields are the union
 // of the keyframes' intensity, label and RGB (zero where a keyframe lacks one).
 TilePoints gather_cell_points(KeyframeCache& keyframes, const CellKey& cell,
-                              const std::vector<map::KeyframeId>& ids);
-
-// Splits a tile into its levels of detail (index = level).
-std::vector<TilePoints> split_levels(const TilePoints& points,
-                                     const std::vector<std::uint8_t>& levels, int level_count);
+                              const std::vector<KeyframeId>& ids);
 
 struct TileBuilderOptions {
-  TileMethod method = TileMethod::kSequential;
-  TileOrder order = TileOrder::kChain;  // kHilbert: about 4x faster to encode, a little larger
+  tiles::TileMethod method = tiles::TileMethod::kSequential;
+  tiles::TileOrder order = tiles::TileOrder::kChain;  // kHilbert: about 4x faster to encode, a little larger
   int speed = 5;
   std::size_t keyframe_cache = 64;  // keyframe clouds held in memory while building
+};
+
+// One tile written or removed by a build, with the version it now has
+// (what a client compares to fetch only what changed).
+struct TileChange {
+  TileKey key;
+  std::int64_t version = 0;  // 0 for a removed tile
+  bool removed = false;
 };
 
 struct TileBuildStats {
@@ -65,11 +74,12 @@ struct TileBuildStats {
   std::size_t points = 0;           // of those, points the rebuilt tiles keep
   std::size_t bytes = 0;   // encoded bytes written
   double ms = 0.0;
+  std::vector<TileChange> changes;  // every tile written or removed, in key order
 };
 
 class TileBuilder {
  public:
-  TileBuilder(map::MapStore& store, map::MapId map, const TileBuilderOptions& options = {});
+  TileBuilder(MapStore& store, MapId map, const TileBuilderOptions& options = {});
 
   // Rebuilds the cells touched by untiled keyframes, in one transaction.
   TileBuildStats update();
@@ -79,9 +89,9 @@ class TileBuilder {
  private:
   TileBuildStats build(bool everything);
 
-  map::MapStore& store_;
-  map::MapId map_;
+  MapStore& store_;
+  MapId map_;
   TileBuilderOptions options_;
 };
 
-}  // namespace waymark::tiles
+}  // namespace waymark::map

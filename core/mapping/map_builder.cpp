@@ -1,0 +1,136 @@
+#include "mapping/map_builder.hpp"
+
+#include <memory>
+#include <utility>
+
+#include "common/error.hpp"
+
+namespace waymark::mapping {
+
+StoreFactory store_factory(const std::string& uri, const map::StoreOptions& options) {
+  map::open_map_store(uri, options);  // creates it, or names what is wrong with it
+  map::StoreOptions existing = options;
+  existing.create = false;
+  return [uri, existing] { return map::open_map_store(uri, existing); };
+}
+
+MapBuilder::MapBuilder(StoreFactory stores, MapBuilderOptions options)
+    : stores_(std::move(stores)), options_(std::move(options)), store_(stores_()) {}
+
+// Workers finish their queues before the builder's connection goes.
+MapBuilder::~MapBuilder() { workers_.clear(); }
+
+std::string MapBuilder::location() {
+  const std::lock_guard lock(mutex_);
+  return store_->location();
+}
+
+std::size_t MapBuilder::keyframe_count(map::MapId map, map::SessionId session) {
+  const std::lock_guard lock(mutex_);
+  map::KeyframeFilter filter;
+  filter.session = session;
+  return store_->list_keyframes(map, filter).size();
+}
+
+map::MapInfo MapBuilder::open_map(const std::string& name, const map::TilingConfig& tiling) {
+  const std::lock_guard lock(mutex_);
+  if (auto existing = store_->find_map(name)) return *existing;
+  return store_->create_map(name, tiling);
+}
+
+std::optional<map::MapInfo> MapBuilder::find_map(const std::string& name) {
+  const std::lock_guard lock(mutex_);
+  return store_->find_map(name);
+}
+
+map::MapInfo MapBuilder::get_map(map::MapId map) {
+  const std::lock_guard lock(mutex_);
+  return store_->get_map(map);
+}
+
+std::vector<map::MapInfo> MapBuilder::list_maps() {
+  const std::lock_guard lock(mutex_);
+  return store_->list_maps();
+}
+
+std::vector<map::SessionInfo> MapBuilder::list_sessions(map::MapId map) {
+  const std::lock_guard lock(mutex_);
+  return store_->list_sessions(map);
+}
+
+std::unique_ptr<Session> MapBuilder::open_session(map::MapId map, const std::string& name,
+                                                  const SessionOptions& options) {
+  map::SessionInfo info;
+  {
+    const std::lock_guard lock(mutex_);
+    store_->get_map(map);  // an unknown map is an error naming the store
+    std::optional<map::SessionInfo> existing;
+    for (const map::SessionInfo& s : store_->list_sessions(map)) {
+      if (s.name == name) existing = s;
+    }
+    if (existing && existing->sensor != options.profile) {
+      throw InputError(store_->location(), "session '" + name + "' of this map was recorded with " +
+                                               "the " + existing->sensor + " profile, not " +
+                                               options.profile);
+    }
+    info = existing ? *existing : store_->create_session(map, name, options.profile);
+  }
+  MapWorker& work = worker(map);
+  return std::unique_ptr<Session>(new Session(stores_(), info, options, work, events_));
+}
+
+MapWorker& MapBuilder::worker(map::MapId map) {
+  const std::lock_guard lock(mutex_);
+  auto& slot = workers_[map];
+  if (!slot) {
+    std::vector<std::unique_ptr<KeyframeStage>> stages;
+    if (options_.stages) stages = options_.stages(map);
+    slot = std::make_unique<MapWorker>(stores_(), map, std::move(stages), options_.mode,
+                                       options_.tiling, options_.tiles, events_);
+  }
+  return *slot;
+}
+
+std::vector<ScanPoseInMap> MapBuilder::scan_poses(map::MapId map, map::SessionId session_id) {
+  const std::lock_guard lock(mutex_);
+  const map::SessionInfo session = store_->get_session(session_id);
+  if (session.map != map) {
+    throw InputError(store_->location(), "session " + std::to_string(session_id) +
+                                             " is not in map " + std::to_string(map));
+  }
+  map::KeyframeFilter filter;
+  filter.session = session.id;
+  const auto keyframes = store_->list_keyframes(map, filter);
+  std::map<map::KeyframeId, const map::KeyframeMeta*> by_id;
+  for (const auto& k : keyframes) by_id[k.id] = &k;
+  std::vector<ScanPoseInMap> poses;
+  for (const map::ScanPose& s : store_->list_scans(session.id)) {
+    const auto it = by_id.find(s.keyframe);
+    if (it == by_id.end()) {
+      throw InputError(store_->location(),
+                       "scan " + std::to_string(s.sequence) + " refers to a missing keyframe");
+    }
+    poses.push_back({s.sequence, s.timestamp, it->second->pose * s.keyframe_T_scan});
+  }
+  if (poses.empty()) {
+    for (const auto& k : keyframes) poses.push_back({k.sequence, k.timestamp, k.pose});
+  }
+  return poses;
+}
+
+void MapBuilder::flush(map::MapId map) { worker(map).flush(); }
+
+MapWorkStats MapBuilder::work_stats(map::MapId map) { return worker(map).stats(); }
+
+map::ExportStats MapBuilder::export_map(map::MapId map, const map::ExportOptions& options) {
+  const std::lock_guard lock(mutex_);
+  return map::export_map(*store_, map, options);
+}
+
+map::ExportStats MapBuilder::export_map(map::MapId map, const map::ExportOptions& options,
+                                        map::ExportSink& sink) {
+  const std::lock_guard lock(mutex_);
+  return map::export_map(*store_, map, options, sink);
+}
+
+}  // namespace waymark::mapping

@@ -1,0 +1,126 @@
+#pragma once
+// Map-level work: what happens to a map after its sessions commit keyframes.
+//
+//   keyframe committed -> stages (place recognition -> loop verification ->
+//   pose graph, in the order given) -> moved keyframes written to the store
+//   -> re-tiling of the cells they touch -> events
+//
+// One MapWorker per map serialises this work (never two stages of one map at
+// a time), either inline on the caller's thread (CLI, tests, benches: the
+// result is deterministic) or on a thread of its own (the server: sessions
+// do not wait for it). A worker has its own store connection.
+#include <condition_variable>
+#include <cstddef>
+#include <cstdint>
+#include <deque>
+#include <exception>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <unordered_map>
+#include <thread>
+#include <utility>
+#include <vector>
+
+#include "map/map_store.hpp"
+#include "map/tile_builder.hpp"
+#include "mapping/events.hpp"
+
+namespace waymark::mapping {
+
+// What one stage did with a keyframe.
+struct StageResult {
+  // Keyframes the stage moved (T_map_keyframe); written to the store, which
+  // marks them for re-tiling.
+  std::vector<std::pair<map::KeyframeId, Eigen::Isometry3d>> moved;
+  std::size_t loops_accepted = 0;
+  std::size_t loops_rejected = 0;
+};
+
+// One step of map-level work, run on every committed keyframe of its map in
+// commit order. Place recognition and the pose graph plug in here. A stage
+// is owned by one map's worker and is only ever called from it.
+class KeyframeStage {
+ public:
+  virtual ~KeyframeStage() = default;
+  // Whether this stage closes loops (the CLI then reports loop counts).
+  virtual bool counts_loops() const { return false; }
+  virtual StageResult on_keyframe(map::MapStore& store, const KeyframeCommitted& keyframe) = 0;
+};
+
+enum class WorkMode {
+  kInline,      // on the committing thread, before add_scan returns
+  kBackground,  // on the map's own worker thread
+};
+
+struct TilingPolicy {
+  // Re-tile once this many keyframes are waiting (0: only when flushed, the
+  // end of a batch build: every cell is then encoded once).
+  std::size_t every_keyframes = 0;
+  // Background mode: re-tile when the queue runs dry and this long has
+  // passed since the last re-tiling (bounds how stale the served tiles are).
+  double idle_seconds = 2.0;
+};
+
+struct MapWorkStats {
+  std::size_t keyframes = 0;
+  std::size_t loops_accepted = 0;
+  std::size_t loops_rejected = 0;
+  std::size_t poses_moved = 0;
+  std::size_t retilings = 0;
+  map::TileBuildStats last_tiling;  // of the latest re-tiling
+  std::size_t tiles_written = 0;    // over all re-tilings
+  bool counts_loops = false;        // a stage closes loops
+};
+
+class MapWorker {
+ public:
+  MapWorker(std::unique_ptr<map::MapStore> store, map::MapId map,
+            std::vector<std::unique_ptr<KeyframeStage>> stages, WorkMode mode,
+            const TilingPolicy& tiling, const map::TileBuilderOptions& tile_options,
+            const EventBus& events);
+  ~MapWorker();  // finishes the queued work (not a last re-tiling)
+  MapWorker(const MapWorker&) = delete;
+  MapWorker& operator=(const MapWorker&) = delete;
+
+  map::MapId map() const { return map_; }
+
+  // Hands over a committed keyframe. Inline: processed before this returns.
+  void keyframe_committed(const KeyframeCommitted& keyframe);
+  // Processes everything queued and re-tiles what is dirty; returns when done.
+  // Rethrows the first error the background thread met since the last flush.
+  void flush();
+  MapWorkStats stats() const;
+  // The latest pose map-level work gave a keyframe, if it moved it.
+  std::optional<Eigen::Isometry3d> moved_pose(map::KeyframeId keyframe) const;
+
+ private:
+  void process(const KeyframeCommitted& keyframe);
+  void retile();
+  bool retile_due_by_count() const;
+  void run();
+
+  std::unique_ptr<map::MapStore> store_;
+  map::MapId map_;
+  std::vector<std::unique_ptr<KeyframeStage>> stages_;
+  WorkMode mode_;
+  TilingPolicy tiling_;
+  map::TileBuilderOptions tile_options_;
+  const EventBus& events_;
+
+  std::mutex inline_turn_;     // inline mode: one caller's work at a time
+  mutable std::mutex mutex_;  // guards what follows
+  std::condition_variable wake_;
+  std::condition_variable idle_;
+  std::deque<KeyframeCommitted> queue_;
+  std::size_t untiled_ = 0;  // keyframes processed since the last re-tiling
+  std::uint64_t flush_wanted_ = 0;
+  std::uint64_t flush_done_ = 0;
+  bool stopping_ = false;
+  std::exception_ptr error_;
+  MapWorkStats stats_;
+  std::unordered_map<map::KeyframeId, Eigen::Isometry3d> moved_;
+  std::thread thread_;
+};
+
+}  // namespace waymark::mapping

@@ -1,0 +1,194 @@
+#include "mapping/session.hpp"
+
+#include <utility>
+
+#include "common/error.hpp"
+#include "mapping/events.hpp"
+#include "mapping/map_work.hpp"
+#include "odometry/voxel_hash.hpp"
+
+namespace waymark::mapping {
+
+namespace {
+
+// The keyframe's copy of the scan: the first point of every voxel, every
+// field kept (tiles take intensity, labels and colour from it).
+PointCloud keyframe_cloud(const PointCloud& scan, double voxel_m) {
+  if (!(voxel_m > 0.0)) return scan;
+  std::vector<std::uint32_t> all(scan.size());
+  for (std::size_t i = 0; i < all.size(); ++i) all[i] = static_cast<std::uint32_t>(i);
+  odometry::VoxelIndexTable table;
+  const std::vector<std::uint32_t> kept =
+      odometry::voxel_downsample(scan.xyz, all, static_cast<float>(voxel_m), table);
+  PointCloud out = scan.empty_like();
+  out.reserve(kept.size());
+  for (const std::uint32_t i : kept) out.push_back_from(scan, i);
+  return out;
+}
+
+// The odometry edge's weight: ICP's information along its six directions,
+// or the identity where ICP measured none.
+Eigen::Matrix<double, 6, 6> edge_information(const odometry::FrameResult& frame) {
+  if (!(frame.information.array() > 0.0).all()) return Eigen::Matrix<double, 6, 6>::Identity();
+  return frame.information.asDiagonal();
+}
+
+odometry::OdometryConfig session_config(const SessionOptions& options) {
+  if (options.odometry) return *options.odometry;
+  const auto config = odometry::config_for_profile(options.profile);
+  if (!config) {
+    throw InputError("session", "unknown odometry profile '" + options.profile +
+                                    "' (spinning or solid-state)");
+  }
+  return *config;
+}
+
+}  // namespace
+
+Session::Session(std::unique_ptr<map::MapStore> store, const map::SessionInfo& info,
+                 const SessionOptions& options, MapWorker& worker, const EventBus& events)
+    : store_(std::move(store)),
+      info_(info),
+      options_(options),
+      worker_(worker),
+      events_(events),
+      odometry_(std::make_unique<odometry::Odometry>(session_config(options))) {
+  resume();
+}
+
+Session::~Session() = default;
+
+void Session::resume() {
+  const std::vector<map::ScanPose> scans = store_->list_scans(info_.id);
+  if (scans.empty()) return;
+  map::KeyframeFilter mine;
+  mine.session = info_.id;
+  const std::vector<map::KeyframeMeta> keyframes = store_->list_keyframes(info_.map, mine);
+  if (keyframes.empty()) {
+    throw InputError(store_->location(), "session " + std::to_string(info_.id) +
+                                             " holds scans but no keyframe");
+  }
+  keyframes_ = keyframes.size();
+  next_sequence_ = scans.back().sequence + 1;
+  resumed_from_ = next_sequence_;
+
+  // Odometry starts again on the newest keyframe's cloud, whose frame becomes
+  // the odometry's world.
+  map::Keyframe last = store_->get_keyframe(keyframes.back().id);
+  last_keyframe_ = last.id;
+  last_keyframe_odometry_ = Eigen::Isometry3d::Identity();
+  map_T_odometry_ = last.pose;
+  PointCloud seed = std::move(last.cloud);
+  seed.timestamp = last.timestamp;
+  odometry_->register_scan(seed);
+
+  // The next two scans start from the motion of the last two durable ones,
+  // until the odometry has measured a velocity of its own.
+  const auto map_pose = [&](const map::ScanPose& s) {
+    for (const map::KeyframeMeta& k : keyframes)
+      if (k.id == s.keyframe) return k.pose * s.keyframe_T_scan;
+    throw InputError(store_->location(), "scan " + std::to_string(s.sequence) +
+                                             " refers to a keyframe of another session");
+  };
+  const Eigen::Isometry3d newest = map_pose(scans.back());
+  resume_pose_ = map_T_odometry_.inverse() * newest;
+  resume_step_ = scans.size() > 1 ? map_pose(scans[scans.size() - 2]).inverse() * newest
+                                  : Eigen::Isometry3d::Identity();
+  resume_scans_left_ = 2;
+}
+
+ScanResult Session::add_scan(const PointCloud& scan, const ScanExtras& extras) {
+  ScanResult result;
+  if (extras.sequence) {
+    if (*extras.sequence < next_sequence_) {
+      result.sequence = *extras.sequence;
+      result.duplicate = true;
+      return result;
+    }
+    if (*extras.sequence > next_sequence_) {
+      throw InputError("session " + std::to_string(info_.id),
+                       "scan " + std::to_string(*extras.sequence) + " arrives before scan " +
+                           std::to_string(next_sequence_) + " (sequence numbers are consecutive)");
+    }
+  }
+  result.sequence = next_sequence_;
+  pending_gnss_.insert(pending_gnss_.end(), extras.gnss.begin(), extras.gnss.end());
+
+  odometry::FrameResult frame;
+  if (extras.prior) {
+    odometry::PosePrior prior = *extras.prior;
+    prior.pose = map_T_odometry_.inverse() * prior.pose;
+    frame = odometry_->register_scan(scan, prior);
+  } else if (resume_scans_left_ > 0) {
+    frame = odometry_->register_scan(scan, odometry::PosePrior{resume_pose_ * resume_step_});
+    resume_pose_ = frame.pose;
+    --resume_scans_left_;
+  } else {
+    frame = odometry_->register_scan(scan);
+  }
+  follow_moved_keyframe();
+  result.pose_map = map_T_odometry_ * frame.pose;
+  commit(scan, frame, result);
+  ++next_sequence_;
+  result.frame = std::move(frame);
+  return result;
+}
+
+void Session::follow_moved_keyframe() {
+  // When map-level work moved the newest keyframe (a loop closure), the
+  // odometry's world moves with it, so what comes next joins it seamlessly.
+  if (!last_keyframe_) return;
+  if (const auto moved = worker_.moved_pose(*last_keyframe_))
+    map_T_odometry_ = *moved * last_keyframe_odometry_.inverse();
+}
+
+void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
+                     ScanResult& result) {
+  const bool usable = !frame.failed() && !scan.empty();
+  const bool becomes_keyframe = usable && (frame.keyframe || !last_keyframe_);
+  if (!becomes_keyframe && !last_keyframe_) return;  // nothing to hang the scan on yet
+
+  map::Transaction transaction(*store_);
+  if (!becomes_keyframe) {
+    const Eigen::Isometry3d keyframe_T_scan = last_keyframe_odometry_.inverse() * frame.pose;
+    store_->put_scans(info_.id, {{result.sequence, frame.timestamp, *last_keyframe_,
+                                  keyframe_T_scan}});
+    transaction.commit();
+    result.durable = true;
+    return;
+  }
+  map::Keyframe keyframe;
+  keyframe.session = info_.id;
+  keyframe.sequence = result.sequence;
+  keyframe.timestamp = frame.timestamp;
+  keyframe.pose = result.pose_map;
+  keyframe.cloud = keyframe_cloud(scan, options_.keyframe_voxel_m);
+  keyframe.gnss = pending_gnss_;
+  const map::KeyframeId id = store_->add_keyframe(keyframe);
+  if (last_keyframe_) {
+    map::Edge edge;
+    edge.from = *last_keyframe_;
+    edge.to = id;
+    edge.from_T_to = last_keyframe_odometry_.inverse() * frame.pose;
+    edge.information = edge_information(frame);
+    store_->add_edge(edge);
+  }
+  store_->put_scans(info_.id,
+                    {{result.sequence, frame.timestamp, id, Eigen::Isometry3d::Identity()}});
+  transaction.commit();
+
+  pending_gnss_.clear();
+  last_keyframe_ = id;
+  last_keyframe_odometry_ = frame.pose;
+  ++keyframes_;
+  result.durable = true;
+  result.keyframe = id;
+  const KeyframeCommitted event{info_.map, info_.id, id, result.sequence, frame.timestamp,
+                                result.pose_map};
+  events_.publish(event);
+  worker_.keyframe_committed(event);
+}
+
+void Session::close() { worker_.flush(); }
+
+}  // namespace waymark::mapping
