@@ -12,12 +12,13 @@
 #include <fstream>
 #include <iostream>
 #include <map>
+#include <set>
 #include <sstream>
 
 #include "args.hpp"
+#include "cloud/sequence.hpp"
 #include "commands.hpp"
 #include "common/error.hpp"
-#include "cloud/sequence.hpp"
 #include "map/export.hpp"
 #include "mapping/map_builder.hpp"
 #include "odometry/odometry.hpp"
@@ -216,6 +217,8 @@ int run_poses(const Args& args) {
 
 // ---- map build ----------------------------------------------------------------
 
+namespace fs = std::filesystem;
+
 struct SessionRun {
   map::SessionId id = 0;
   std::string name;
@@ -275,6 +278,14 @@ int run_build(const Args& args) {
     return 0;
   }
   const auto start = std::chrono::steady_clock::now();
+  std::set<std::string> session_names;
+  for (const std::string& input : parser.positional()) {
+    const std::string name = io::ScanSequence::name_of(input);
+    if (!session_names.insert(name).second) {
+      throw UsageError("INPUT '" + input + "' names session '" + name +
+                       "' twice (a session is named after its folder)");
+    }
+  }
   const std::string profile = *parser.get("profile");
   if (!odometry::config_for_profile(profile))
     throw UsageError("unknown --profile '" + profile + "'");

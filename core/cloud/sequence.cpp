@@ -18,7 +18,9 @@ namespace {
 
 namespace fs = std::filesystem;
 
-bool is_digit(char c) { return std::isdigit(static_cast<unsigned char>(c)) != 0; }
+bool is_digit(char c) {
+  return std::isdigit(static_cast<unsigned char>(c)) != 0;
+}
 
 std::vector<double> read_sweep_times(const fs::path& path) {
   std::ifstream in(path);
@@ -34,8 +36,8 @@ std::vector<double> read_sweep_times(const fs::path& path) {
       used = 0;
     }
     if (used != token.size() || !std::isfinite(t)) {
-      throw InputError(path.string(), "line " + std::to_string(times.size() + 1) +
-                                          ": '" + token + "' is not a time in seconds");
+      throw InputError(path.string(), "line " + std::to_string(times.size() + 1) + ": '" + token +
+                                          "' is not a time in seconds");
     }
     times.push_back(t);
   }
@@ -112,14 +114,20 @@ bool natural_less(const std::string& a, const std::string& b) {
   return a.size() - i < b.size() - j;
 }
 
+std::string ScanSequence::name_of(const std::string& input) {
+  std::error_code ec;
+  fs::path path = fs::absolute(fs::path(input), ec).lexically_normal();
+  if (path.has_filename()) return path.filename().string();
+  return path.parent_path().filename().string();  // "runs/a/" ends in a separator
+}
+
 ScanSequence::ScanSequence(const std::string& input) : input_(input) {
   const fs::path root(input);
   std::error_code ec;
   if (!fs::is_directory(root, ec)) {
     throw InputError(input, "not a directory (expected a KITTI sequence or a folder of clouds)");
   }
-  name_ = root.lexically_normal().filename().string();
-  if (name_.empty() || name_ == ".") name_ = fs::absolute(root, ec).parent_path().filename().string();
+  name_ = name_of(input);
   fs::path folder = root;
   if (fs::is_directory(root / "velodyne", ec)) {
     folder = root / "velodyne";

@@ -38,6 +38,8 @@ class ScanSequence {
   // The folder's own name (KITTI's "00", a walk's "handheld-2"): the name a
   // map session gets.
   const std::string& name() const { return name_; }
+  // The name a sequence folder gives, without listing it ("runs/a/" -> "a").
+  static std::string name_of(const std::string& input);
   const std::string& input() const { return input_; }
   // False when the sequence declares its points motion compensated.
   bool uses_point_times() const { return use_point_times_; }

@@ -262,10 +262,10 @@ ExportStats export_map(MapStore& store, MapId map_id, const ExportOptions& optio
                            options.format == ExportFormat::kPly ||
                            options.format == ExportFormat::kPcd;
   const fs::path root = scratch.path() / "export";
-  local.out = single_file ? (scratch.path() / (std::string("map.") +
-                                                export_format_name(options.format)))
-                                .string()
-                          : root.string();
+  local.out =
+      single_file
+          ? (scratch.path() / (std::string("map.") + export_format_name(options.format))).string()
+          : root.string();
   const ExportStats stats = export_map(store, map_id, local);
   if (single_file) {
     stream_file(local.out, fs::path(local.out).filename().string(), sink);

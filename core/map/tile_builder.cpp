@@ -168,7 +168,8 @@ TileBuildStats TileBuilder::build(bool everything) {
     std::sort(ids.begin(), ids.end());
     const TilePoints points = gather_cell_points(cache, cell, ids);
     const auto levels = tiles::assign_levels(points.cloud, info.tiling.lod, grid.cell_origin(cell));
-    const std::vector<TilePoints> parts = tiles::split_levels(points, levels, info.tiling.lod.levels());
+    const std::vector<TilePoints> parts =
+        tiles::split_levels(points, levels, info.tiling.lod.levels());
     for (int level = 0; level < static_cast<int>(parts.size()); ++level) {
       const TileKey key{cell, level};
       const TilePoints& part = parts[static_cast<std::size_t>(level)];

@@ -52,7 +52,8 @@ TilePoints gather_cell_points(KeyframeCache& keyframes, const CellKey& cell,
 
 struct TileBuilderOptions {
   tiles::TileMethod method = tiles::TileMethod::kSequential;
-  tiles::TileOrder order = tiles::TileOrder::kChain;  // kHilbert: about 4x faster to encode, a little larger
+  tiles::TileOrder order =
+      tiles::TileOrder::kChain;  // kHilbert: about 4x faster to encode, a little larger
   int speed = 5;
   std::size_t keyframe_cache = 64;  // keyframe clouds held in memory while building
 };
@@ -72,7 +73,7 @@ struct TileBuildStats {
   std::size_t tiles_removed = 0;
   std::size_t gathered_points = 0;  // keyframe points falling in the rebuilt cells
   std::size_t points = 0;           // of those, points the rebuilt tiles keep
-  std::size_t bytes = 0;   // encoded bytes written
+  std::size_t bytes = 0;            // encoded bytes written
   double ms = 0.0;
   std::vector<TileChange> changes;  // every tile written or removed, in key order
 };

@@ -18,7 +18,9 @@ MapBuilder::MapBuilder(StoreFactory stores, MapBuilderOptions options)
     : stores_(std::move(stores)), options_(std::move(options)), store_(stores_()) {}
 
 // Workers finish their queues before the builder's connection goes.
-MapBuilder::~MapBuilder() { workers_.clear(); }
+MapBuilder::~MapBuilder() {
+  workers_.clear();
+}
 
 std::string MapBuilder::location() {
   const std::lock_guard lock(mutex_);
@@ -118,9 +120,13 @@ std::vector<ScanPoseInMap> MapBuilder::scan_poses(map::MapId map, map::SessionId
   return poses;
 }
 
-void MapBuilder::flush(map::MapId map) { worker(map).flush(); }
+void MapBuilder::flush(map::MapId map) {
+  worker(map).flush();
+}
 
-MapWorkStats MapBuilder::work_stats(map::MapId map) { return worker(map).stats(); }
+MapWorkStats MapBuilder::work_stats(map::MapId map) {
+  return worker(map).stats();
+}
 
 map::ExportStats MapBuilder::export_map(map::MapId map, const map::ExportOptions& options) {
   const std::lock_guard lock(mutex_);

@@ -136,9 +136,8 @@ void MapWorker::run() {
     lock.lock();
   };
   while (true) {
-    wake_.wait_for(lock, idle, [&] {
-      return stopping_ || !queue_.empty() || flush_wanted_ > flush_done_;
-    });
+    wake_.wait_for(lock, idle,
+                   [&] { return stopping_ || !queue_.empty() || flush_wanted_ > flush_done_; });
     if (!queue_.empty()) {
       const KeyframeCommitted keyframe = queue_.front();
       queue_.pop_front();

@@ -17,8 +17,8 @@
 #include <memory>
 #include <mutex>
 #include <optional>
-#include <unordered_map>
 #include <thread>
+#include <unordered_map>
 #include <utility>
 #include <vector>
 
@@ -108,7 +108,7 @@ class MapWorker {
   map::TileBuilderOptions tile_options_;
   const EventBus& events_;
 
-  std::mutex inline_turn_;     // inline mode: one caller's work at a time
+  std::mutex inline_turn_;    // inline mode: one caller's work at a time
   mutable std::mutex mutex_;  // guards what follows
   std::condition_variable wake_;
   std::condition_variable idle_;

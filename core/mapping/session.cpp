@@ -37,8 +37,8 @@ odometry::OdometryConfig session_config(const SessionOptions& options) {
   if (options.odometry) return *options.odometry;
   const auto config = odometry::config_for_profile(options.profile);
   if (!config) {
-    throw InputError("session", "unknown odometry profile '" + options.profile +
-                                    "' (spinning or solid-state)");
+    throw InputError(
+        "session", "unknown odometry profile '" + options.profile + "' (spinning or solid-state)");
   }
   return *config;
 }
@@ -65,8 +65,8 @@ void Session::resume() {
   mine.session = info_.id;
   const std::vector<map::KeyframeMeta> keyframes = store_->list_keyframes(info_.map, mine);
   if (keyframes.empty()) {
-    throw InputError(store_->location(), "session " + std::to_string(info_.id) +
-                                             " holds scans but no keyframe");
+    throw InputError(store_->location(),
+                     "session " + std::to_string(info_.id) + " holds scans but no keyframe");
   }
   keyframes_ = keyframes.size();
   next_sequence_ = scans.back().sequence + 1;
@@ -151,8 +151,8 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
   map::Transaction transaction(*store_);
   if (!becomes_keyframe) {
     const Eigen::Isometry3d keyframe_T_scan = last_keyframe_odometry_.inverse() * frame.pose;
-    store_->put_scans(info_.id, {{result.sequence, frame.timestamp, *last_keyframe_,
-                                  keyframe_T_scan}});
+    store_->put_scans(info_.id,
+                      {{result.sequence, frame.timestamp, *last_keyframe_, keyframe_T_scan}});
     transaction.commit();
     result.durable = true;
     return;
@@ -183,12 +183,14 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
   ++keyframes_;
   result.durable = true;
   result.keyframe = id;
-  const KeyframeCommitted event{info_.map, info_.id, id, result.sequence, frame.timestamp,
-                                result.pose_map};
+  const KeyframeCommitted event{info_.map,       info_.id,        id,
+                                result.sequence, frame.timestamp, result.pose_map};
   events_.publish(event);
   worker_.keyframe_committed(event);
 }
 
-void Session::close() { worker_.flush(); }
+void Session::close() {
+  worker_.flush();
+}
 
 }  // namespace waymark::mapping

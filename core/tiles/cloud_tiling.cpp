@@ -29,7 +29,6 @@ std::vector<TilePoints> split_levels(const TilePoints& points,
   return parts;
 }
 
-
 namespace {
 
 // CPU time of this thread: throughput on one core, which other processes

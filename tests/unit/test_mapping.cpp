@@ -1,7 +1,7 @@
 // The mapping pipeline (core/mapping): MapBuilder and Session driven
 // directly and through `waymark map build`, on simulated drives.
-#include <gtest/gtest.h>
 #include <fcntl.h>
+#include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -201,7 +201,9 @@ TEST(MapBuilder, CliAndSessionBuildTheSameMap) {
   const std::string direct_store = dir.file("direct.db");
   {
     MapBuilder builder(store_factory(direct_store));
-    const map::MapInfo m = builder.open_map("m");
+    map::TilingConfig tiling;  // map build's defaults
+    tiling.lod.resolution_m = 0.05;
+    const map::MapInfo m = builder.open_map("m", tiling);
     const auto session = builder.open_session(m.id, "drive");
     sim::Simulation sim(config);
     for (std::size_t i = 0; i < sim.frame_count(); ++i)
@@ -286,7 +288,8 @@ TEST(MapBuild, ResumesAfterSigkillWithNoScanLostOrTwice) {
   ASSERT_EQ(sessions.size(), 1u);
   const auto scans = store.list_scans(sessions[0].id);
   ASSERT_EQ(scans.size(), frames) << "scans lost";
-  for (std::size_t i = 0; i < scans.size(); ++i) EXPECT_EQ(scans[i].sequence, static_cast<std::int64_t>(i));
+  for (std::size_t i = 0; i < scans.size(); ++i)
+    EXPECT_EQ(scans[i].sequence, static_cast<std::int64_t>(i));
   std::set<std::int64_t> keyframe_scans;
   for (const auto& k : store.list_keyframes(map_id))
     EXPECT_TRUE(keyframe_scans.insert(k.sequence).second) << "scan " << k.sequence << " twice";
