@@ -26,6 +26,7 @@ include(Dependencies)
 add_subdirectory(core)
 if(WAYMARK_BUILD_SERVER)
   add_subdirectory(proto)
+  add_subdirectory(server)
 endif()
 add_subdirectory(client)
 

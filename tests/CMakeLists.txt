@@ -32,3 +32,32 @@ if(WAYMARK_WITH_POSTGRES)
                        PROPERTIES TIMEOUT 300 FIXTURES_REQUIRED postgres
                        ENVIRONMENT WAYMARK_TEST_POSTGRES=${pg_state})
 endif()
+
+# waymarkd end to end (tests/server/*.cpp): a real server on 127.0.0.1 with a
+# free port, in-process or as a child process, and the C++ client.
+if(WAYMARK_BUILD_SERVER)
+  file(GLOB WAYMARK_SERVER_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/server/*.cpp)
+  add_executable(waymark_server_tests ${WAYMARK_SERVER_TESTS}
+                 ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_support.cpp)
+  target_include_directories(waymark_server_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}
+                             ${CMAKE_CURRENT_SOURCE_DIR}/server)
+  target_link_libraries(waymark_server_tests PRIVATE waymark_server waymark_client waymark_core
+                        waymark_warnings GTest::gtest GTest::gtest_main nlohmann_json::nlohmann_json)
+  target_compile_definitions(waymark_server_tests PRIVATE
+    WAYMARK_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    WAYMARK_CLI_PATH="$<TARGET_FILE:waymark>"
+    WAYMARKD_PATH="$<TARGET_FILE:waymarkd>")
+  add_dependencies(waymark_server_tests waymark waymarkd)
+  # The health-checking protocol's client stub, for the health test.
+  target_sources(waymark_server_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/server/health.proto)
+  target_include_directories(waymark_server_tests PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/server)
+  protobuf_generate(TARGET waymark_server_tests LANGUAGE cpp
+                    IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}/server
+                    PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR}/server)
+  protobuf_generate(TARGET waymark_server_tests LANGUAGE grpc
+                    GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
+                    PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>"
+                    IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}/server
+                    PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR}/server)
+  gtest_discover_tests(waymark_server_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+endif()

@@ -1,0 +1,364 @@
+// The commands that talk to waymarkd (--server ADDR): stream, upload,
+// export, watch. They read scan folders with io::ScanSequence, like the
+// in-process commands, and print the JSON of CLI.md.
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "args.hpp"
+#include "cloud/sequence.hpp"
+#include "commands.hpp"
+#include "common/error.hpp"
+#include "output.hpp"
+#include "waymark_client.hpp"
+
+namespace waymark::cli {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+namespace pb = ::waymark::v1;
+
+void add_server_options(ArgParser& parser) {
+  parser.option("server", "waymarkd's address, host:port")
+      .option("key", "API key (default: the WAYMARK_KEY environment variable)")
+      .option("tls-ca", "the server's CA certificate (PEM): speak TLS")
+      .option("tls-cert", "client certificate (PEM), for mutual TLS")
+      .option("tls-key", "client certificate's key (PEM)")
+      .flag("json", "print one JSON object on stdout");
+}
+
+client::ClientOptions client_options(const ArgParser& parser) {
+  client::ClientOptions options;
+  options.address = parser.require("server");
+  if (const auto key = parser.get("key")) {
+    options.key = *key;
+  } else if (const char* env = std::getenv("WAYMARK_KEY")) {
+    options.key = env;
+  }
+  if (options.key.empty()) throw UsageError("no API key: give --key or set WAYMARK_KEY");
+  options.tls_ca = parser.get("tls-ca").value_or("");
+  options.tls_cert = parser.get("tls-cert").value_or("");
+  options.tls_key = parser.get("tls-key").value_or("");
+  if (options.tls_cert.empty() != options.tls_key.empty()) {
+    throw UsageError("--tls-cert and --tls-key go together");
+  }
+  return options;
+}
+
+double percentile(std::vector<double> values, double q) {
+  if (values.empty()) return 0.0;
+  std::sort(values.begin(), values.end());
+  const double rank = q * static_cast<double>(values.size() - 1);
+  const std::size_t lo = static_cast<std::size_t>(rank);
+  const std::size_t hi = std::min(lo + 1, values.size() - 1);
+  return values[lo] + (values[hi] - values[lo]) * (rank - static_cast<double>(lo));
+}
+
+double seconds(Clock::duration d) {
+  return std::chrono::duration<double>(d).count();
+}
+
+PointCloud read_scan(const io::ScanSequence& sequence, std::size_t i) {
+  io::SequenceScan scan = sequence.read(i);
+  if (!scan.warning.empty()) std::cerr << "warning: " << scan.warning << "\n";
+  return std::move(scan.cloud);
+}
+
+int run_stream(const Args& args) {
+  ArgParser parser("stream", "--server ADDR --map NAME INPUT [--profile P] [--rate HZ] [--json]");
+  add_server_options(parser);
+  parser.option("map", "the map (created when new)")
+      .option("session", "session name (default: the input folder's name)")
+      .option("profile", "odometry profile: spinning or solid-state", std::string("spinning"))
+      .option("rate",
+              "send this many scans a second, as a sensor would (default: as fast as"
+              " acknowledged)")
+      .option("max-scans", "send at most this many scans")
+      .positionals(1, 1, "INPUT");
+  parser.parse(args);
+  if (parser.help_requested()) {
+    std::cout << parser.usage()
+              << "\nStreams a scan folder to the server; resumes a session after its last durable"
+                 " scan.\n";
+    return 0;
+  }
+  const double rate = parser.get_double("rate", 0.0);
+  if (rate < 0.0) throw UsageError("--rate must be positive");
+  const io::ScanSequence sequence(parser.positional()[0]);
+  const std::string map_name = parser.require("map");
+  const std::string session_name = parser.get("session").value_or(sequence.name());
+  client::Client client(client_options(parser));
+  client.open_map(map_name);
+  client::RemoteSessionOptions session_options;
+  session_options.profile = *parser.get("profile");
+  auto session = client.open_session(map_name, session_name, session_options);
+  const std::size_t first = static_cast<std::size_t>(session->next_sequence());
+  std::size_t end = sequence.size();
+  if (parser.has("max-scans")) {
+    end = std::min(end, first + static_cast<std::size_t>(parser.get_int("max-scans", 0)));
+  }
+
+  std::vector<double> latency_ms;
+  double behind_max = 0.0;
+  std::size_t acked = 0, durable = 0, sent = 0;
+  const Clock::time_point t0 = Clock::now();
+  if (rate <= 0.0) {
+    // Lockstep: the next scan goes when the last one is acknowledged.
+    for (std::size_t i = first; i < end; ++i) {
+      const PointCloud scan = read_scan(sequence, i);
+      const Clock::time_point send = Clock::now();
+      const client::RemoteScanResult r = session->add_scan(scan);
+      const Clock::time_point ack = Clock::now();
+      ++sent;
+      ++acked;
+      durable += r.durable ? 1 : 0;
+      latency_ms.push_back(seconds(ack - send) * 1000.0);
+      if (!r.error.empty()) std::cerr << "scan " << r.sequence << ": " << r.error << "\n";
+    }
+    session->close();
+  } else {
+    // A sensor's schedule: scan k goes at t0 + k / rate (or as soon as flow
+    // control lets it); acknowledgements are read on this thread.
+    std::mutex mutex;
+    std::vector<Clock::time_point> sent_at(end - first), due_at(end - first);
+    std::exception_ptr send_failure;
+    std::thread sender([&] {
+      try {
+        for (std::size_t i = first; i < end; ++i) {
+          const PointCloud scan = read_scan(sequence, i);
+          const Clock::time_point due =
+              t0 + std::chrono::duration_cast<Clock::duration>(
+                       std::chrono::duration<double>(static_cast<double>(i - first) / rate));
+          std::this_thread::sleep_until(due);
+          {
+            const std::lock_guard lock(mutex);
+            due_at[i - first] = due;
+            sent_at[i - first] = Clock::now();
+          }
+          session->send(scan);
+        }
+      } catch (...) {
+        send_failure = std::current_exception();
+      }
+    });
+    std::size_t k = 0;
+    while (k < end - first) {
+      std::optional<client::RemoteScanResult> r = session->next_ack();
+      if (!r) break;
+      const Clock::time_point ack = Clock::now();
+      {
+        const std::lock_guard lock(mutex);
+        latency_ms.push_back(seconds(ack - sent_at[k]) * 1000.0);
+        behind_max = std::max(behind_max, seconds(ack - due_at[k]));
+      }
+      ++k;
+      ++acked;
+      durable += r->durable ? 1 : 0;
+    }
+    sender.join();
+    sent = end - first;
+    if (send_failure) std::rethrow_exception(send_failure);
+    session->close();
+  }
+  if (rate <= 0.0) behind_max = 0.0;
+  Json j;
+  j["scans"] = sequence.size();
+  j["sent"] = sent;
+  j["acked"] = acked;
+  j["durable"] = durable;
+  j["resumed_from"] = first;
+  j["ms_per_scan_median"] = percentile(latency_ms, 0.5);
+  j["ms_per_scan_p99"] = percentile(latency_ms, 0.99);
+  j["behind_max_s"] = behind_max;
+  j["session"] = session_name;
+  j["ms_total"] = seconds(Clock::now() - t0) * 1000.0;
+  if (parser.has("json")) {
+    print_json(j);
+  } else {
+    std::printf("session %s: %zu scans acknowledged (%zu durable), %.1f ms median, %.1f ms p99\n",
+                session_name.c_str(), acked, durable, j["ms_per_scan_median"].get<double>(),
+                j["ms_per_scan_p99"].get<double>());
+  }
+  return 0;
+}
+
+int run_upload(const Args& args) {
+  ArgParser parser("upload", "--server ADDR --map NAME INPUT [--session ID] [--json]");
+  add_server_options(parser);
+  parser.option("map", "the map (created when new)")
+      .option("session", "session name (default: the input folder's name)")
+      .option("profile", "odometry profile: spinning or solid-state", std::string("spinning"))
+      .positionals(1, 1, "INPUT");
+  parser.parse(args);
+  if (parser.help_requested()) {
+    std::cout << parser.usage()
+              << "\nUploads a scan folder; a re-run resumes after the session's last durable"
+                 " scan.\n";
+    return 0;
+  }
+  const io::ScanSequence sequence(parser.positional()[0]);
+  const std::string map_name = parser.require("map");
+  const std::string session_name = parser.get("session").value_or(sequence.name());
+  client::Client client(client_options(parser));
+  client.open_map(map_name);
+  client::RemoteSessionOptions session_options;
+  session_options.profile = *parser.get("profile");
+  const Clock::time_point t0 = Clock::now();
+  const client::UploadOutcome outcome =
+      client.upload(map_name, session_name, session_options, sequence.size(),
+                    [&](std::size_t i) { return read_scan(sequence, i); });
+  Json j;
+  j["session"] = session_name;
+  j["scans"] = sequence.size();
+  j["sent"] = outcome.sent;
+  j["acked"] = outcome.reply.session().last_durable_sequence() + 1;
+  j["resumed_from"] = outcome.resumed_from;
+  j["duplicates"] = outcome.reply.duplicates();
+  j["keyframes"] = outcome.reply.session().keyframes();
+  j["ms_total"] = seconds(Clock::now() - t0) * 1000.0;
+  if (parser.has("json")) {
+    print_json(j);
+  } else {
+    std::printf("session %s: sent %zu from %lld; %lld scans durable\n", session_name.c_str(),
+                static_cast<std::size_t>(outcome.sent),
+                static_cast<long long>(outcome.resumed_from),
+                static_cast<long long>(j["acked"].get<std::int64_t>()));
+  }
+  return 0;
+}
+
+// A relative path from the server that stays inside the output folder.
+std::filesystem::path safe_relative(const std::string& path) {
+  const std::filesystem::path p(path);
+  if (p.empty() || p.is_absolute()) throw InputError(path, "the server sent an absolute file path");
+  for (const auto& part : p) {
+    if (part == "..") throw InputError(path, "the server sent a path leaving the output folder");
+  }
+  return p;
+}
+
+int run_export(const Args& args) {
+  ArgParser parser("export",
+                   "--server ADDR --map NAME --format las|ply|pcd|drc|3dtiles --out PATH"
+                   " [--frame map|enu|utm] [--json]");
+  add_server_options(parser);
+  parser.option("map", "the map")
+      .option("format", "las, ply, pcd, drc or 3dtiles", std::string("las"))
+      .option("frame", "map (= enu) or utm", std::string("map"))
+      .option("out", "a file (las, ply, pcd) or a directory (drc, 3dtiles)");
+  parser.parse(args);
+  if (parser.help_requested()) {
+    std::cout << parser.usage() << "\nExports a map held by the server.\n";
+    return 0;
+  }
+  if (!parser.has("server")) {
+    throw UsageError("export talks to a server: give --server (in-process: waymark map export)");
+  }
+  const std::string format = *parser.get("format");
+  const std::filesystem::path out = parser.require("out");
+  const bool directory = format == "drc" || format == "3dtiles";
+  client::Client client(client_options(parser));
+  std::ofstream file;
+  std::uint64_t files = 0;
+  const pb::ExportChunk totals = client.export_map(
+      parser.require("map"), format, *parser.get("frame"), [&](const pb::ExportChunk& chunk) {
+        if (!chunk.path().empty()) {
+          std::filesystem::path target = out;
+          if (directory) {
+            target = out / safe_relative(chunk.path());
+            std::filesystem::create_directories(target.parent_path());
+          } else if (out.has_parent_path()) {
+            std::filesystem::create_directories(out.parent_path());
+          }
+          file = std::ofstream(target, std::ios::binary | std::ios::trunc);
+          if (!file) throw InputError(target.string(), "cannot open for writing");
+          ++files;
+        }
+        if (!chunk.data().empty()) {
+          if (!file.is_open()) throw InputError(out.string(), "the server sent data before a file");
+          file.write(chunk.data().data(), static_cast<std::streamsize>(chunk.data().size()));
+        }
+        if (chunk.end_of_file()) {
+          file.close();
+          if (!file) throw InputError(out.string(), "write error");
+        }
+      });
+  Json j;
+  j["points"] = totals.points();
+  j["bytes"] = totals.bytes();
+  j["tiles"] = totals.tiles();
+  j["files"] = files;
+  j["out"] = out.string();
+  if (parser.has("json")) {
+    print_json(j);
+  } else {
+    std::printf("%llu points, %llu bytes in %s\n", static_cast<unsigned long long>(totals.points()),
+                static_cast<unsigned long long>(totals.bytes()), out.string().c_str());
+  }
+  return 0;
+}
+
+int run_watch(const Args& args) {
+  ArgParser parser("watch", "--server ADDR --map NAME [--events N] [--keyframes]");
+  add_server_options(parser);
+  parser.option("map", "the map")
+      .option("events", "stop after this many events (default: until interrupted)")
+      .flag("keyframes", "also report each committed keyframe");
+  parser.parse(args);
+  if (parser.help_requested()) {
+    std::cout << parser.usage()
+              << "\nPrints one JSON object per map event (JSON Lines): version, changed_tiles,"
+                 " poses_updated.\n";
+    return 0;
+  }
+  const long limit = parser.get_int("events", 0);
+  if (limit < 0) throw UsageError("--events must be positive");
+  client::Client client(client_options(parser));
+  long seen = 0;
+  client.watch(parser.require("map"), parser.has("keyframes"), [&](const pb::MapEvent& event) {
+    Json j;
+    j["version"] = event.version();
+    Json tiles = Json::array();
+    for (const pb::TileInfo& t : event.changed_tiles()) {
+      tiles.push_back({{"x", t.key().x()},
+                       {"y", t.key().y()},
+                       {"z", t.key().z()},
+                       {"level", t.key().level()},
+                       {"version", t.version()}});
+    }
+    j["changed_tiles"] = tiles;
+    Json poses = Json::array();
+    for (const pb::PoseUpdate& p : event.poses_updated()) poses.push_back(p.keyframe_id());
+    j["poses_updated"] = poses;
+    if (event.has_keyframe()) {
+      j["keyframe"] = {{"id", event.keyframe().keyframe_id()},
+                       {"session_id", event.keyframe().session_id()},
+                       {"sequence", event.keyframe().sequence()}};
+    }
+    std::cout << j.dump() << std::endl;
+    ++seen;
+    return limit == 0 || seen < limit;
+  });
+  return 0;
+}
+
+}  // namespace
+
+int run_remote(const std::string& name, const Args& args) {
+  if (name == "stream") return run_stream(args);
+  if (name == "upload") return run_upload(args);
+  if (name == "export") return run_export(args);
+  if (name == "watch") return run_watch(args);
+  throw UsageError("unknown command " + name);
+}
+
+}  // namespace waymark::cli

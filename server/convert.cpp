@@ -1,0 +1,247 @@
+#include "convert.hpp"
+
+#include <Eigen/LU>
+#include <cmath>
+#include <cstring>
+
+#include "common/error.hpp"
+#include "tiles/tile_codec.hpp"
+
+namespace waymark::server {
+
+void to_proto(const Eigen::Matrix4d& m, pb::Transform* out) {
+  out->clear_m();
+  for (int k = 0; k < 16; ++k) out->add_m(m(k / 4, k % 4));
+}
+
+void to_proto(const Eigen::Isometry3d& pose, pb::Transform* out) {
+  to_proto(pose.matrix(), out);
+}
+
+Eigen::Matrix4d from_proto(const pb::Transform& t, const std::string& field, bool rigid) {
+  if (t.m_size() != 16) {
+    throw InvalidRequest(field + ": a transform needs 16 numbers (a row-major 4x4), got " +
+                         std::to_string(t.m_size()));
+  }
+  Eigen::Matrix4d m;
+  for (int k = 0; k < 16; ++k) {
+    const double v = t.m(k);
+    if (!std::isfinite(v)) {
+      throw InvalidRequest(field + ": number " + std::to_string(k) + " is not finite");
+    }
+    m(k / 4, k % 4) = v;
+  }
+  if (rigid) {
+    const Eigen::Matrix3d r = m.topLeftCorner<3, 3>();
+    const bool ok = (r.transpose() * r - Eigen::Matrix3d::Identity()).norm() < 1e-3 &&
+                    r.determinant() > 0.0 && m.row(3).isApprox(Eigen::RowVector4d(0, 0, 0, 1));
+    if (!ok) {
+      throw InvalidRequest(field +
+                           ": not a rigid transform (a rotation in the upper-left 3x3"
+                           " and 0 0 0 1 as the last row)");
+    }
+  }
+  return m;
+}
+
+namespace {
+
+template <class T>
+void unpack(const std::string& bytes, std::size_t count, std::vector<T>& out) {
+  out.resize(count);
+  if (count > 0) std::memcpy(out.data(), bytes.data(), count * sizeof(T));
+}
+
+void check_size(const std::string& bytes, std::size_t expected, const std::string& field,
+                const char* what) {
+  if (bytes.size() != expected) {
+    throw InvalidRequest(field + ": " + what + " holds " + std::to_string(bytes.size()) +
+                         " bytes, the point count needs " + std::to_string(expected));
+  }
+}
+
+}  // namespace
+
+PointCloud decode_points(const pb::PointCloud& cloud, const Limits& limits,
+                         const std::string& field) {
+  static_assert(std::endian::native == std::endian::little, "packed arrays are little-endian");
+  const std::uint32_t n = cloud.point_count();
+  if (n > limits.max_points_per_scan) {
+    throw InvalidRequest(field + ": " + std::to_string(n) + " points, the server takes at most " +
+                             std::to_string(limits.max_points_per_scan) + " per scan",
+                         /*limit=*/true);
+  }
+  PointCloud out;
+  if (!cloud.draco().empty()) {
+    if (!cloud.xyz().empty()) {
+      throw InvalidRequest(field + ": send either xyz or draco, not both");
+    }
+    try {
+      out = tiles::decode_tile(cloud.draco(), field + ".draco").cloud;
+    } catch (const InputError& e) {
+      throw InvalidRequest(e.what());
+    }
+    if (out.size() > limits.max_points_per_scan) {
+      throw InvalidRequest(field + ".draco: " + std::to_string(out.size()) +
+                               " points, the server takes at most " +
+                               std::to_string(limits.max_points_per_scan) + " per scan",
+                           true);
+    }
+    if (n != 0 && n != out.size()) {
+      throw InvalidRequest(field + ": point_count " + std::to_string(n) +
+                           " but the Draco stream holds " + std::to_string(out.size()) + " points");
+    }
+  } else {
+    if (n == 0) throw InvalidRequest(field + ": a scan needs points (point_count is 0)");
+    check_size(cloud.xyz(), std::size_t{n} * 12, field + ".xyz", "xyz");
+    out.xyz.resize(n);
+    const char* p = cloud.xyz().data();
+    for (std::uint32_t i = 0; i < n; ++i) {
+      float v[3];
+      std::memcpy(v, p + std::size_t{i} * 12, 12);
+      out.xyz[i] = Vec3f(v[0], v[1], v[2]);
+    }
+    if (!cloud.intensity().empty()) {
+      check_size(cloud.intensity(), std::size_t{n} * 4, field + ".intensity", "intensity");
+      out.enable(kIntensity);
+      unpack(cloud.intensity(), n, out.intensity);
+      for (const float v : out.intensity) {
+        if (!std::isfinite(v))
+          throw InvalidRequest(field + ".intensity: a value is NaN or infinite");
+      }
+    }
+    if (!cloud.ring().empty()) {
+      check_size(cloud.ring(), std::size_t{n} * 2, field + ".ring", "ring");
+      out.enable(kRing);
+      unpack(cloud.ring(), n, out.ring);
+    }
+    if (!cloud.time_s().empty()) {
+      check_size(cloud.time_s(), std::size_t{n} * 4, field + ".time_s", "time_s");
+      std::vector<float> times;
+      unpack(cloud.time_s(), n, times);
+      out.enable(kTime);
+      out.time.resize(n);
+      for (std::uint32_t i = 0; i < n; ++i) {
+        if (!std::isfinite(times[i])) {
+          throw InvalidRequest(field + ".time_s: point " + std::to_string(i) +
+                               " has a NaN or infinite time");
+        }
+        out.time[i] = times[i];
+      }
+    }
+  }
+  for (std::size_t i = 0; i < out.size(); ++i) {
+    if (!out.xyz[i].allFinite()) {
+      throw InvalidRequest(field + ": point " + std::to_string(i) +
+                           " has a NaN or infinite coordinate (drop such points before sending)");
+    }
+  }
+  return out;
+}
+
+void encode_points(const PointCloud& cloud, pb::PointCloud* out) {
+  const std::size_t n = cloud.size();
+  out->set_point_count(static_cast<std::uint32_t>(n));
+  std::string xyz(n * 12, '\0');
+  for (std::size_t i = 0; i < n; ++i) {
+    const Vec3d p = cloud.xyz[i].cast<double>() + cloud.origin;
+    const float v[3] = {static_cast<float>(p.x()), static_cast<float>(p.y()),
+                        static_cast<float>(p.z())};
+    std::memcpy(xyz.data() + i * 12, v, 12);
+  }
+  out->set_xyz(std::move(xyz));
+  if (cloud.has_intensity()) {
+    out->set_intensity(std::string(reinterpret_cast<const char*>(cloud.intensity.data()), n * 4));
+  }
+  if (cloud.has_ring()) {
+    out->set_ring(std::string(reinterpret_cast<const char*>(cloud.ring.data()), n * 2));
+  }
+  if (cloud.has_time()) {
+    std::string t(n * 4, '\0');
+    for (std::size_t i = 0; i < n; ++i) {
+      const float v = static_cast<float>(cloud.time[i]);
+      std::memcpy(t.data() + i * 4, &v, 4);
+    }
+    out->set_time_s(std::move(t));
+  }
+}
+
+geo::Geodetic from_proto(const pb::GeodeticPoint& point, const std::string& field) {
+  const double lat = point.latitude_deg(), lon = point.longitude_deg(), h = point.height_m();
+  if (!std::isfinite(lat) || !std::isfinite(lon) || !std::isfinite(h)) {
+    throw InvalidRequest(field + ": latitude, longitude and height must be finite");
+  }
+  if (std::abs(lat) > 90.0 || std::abs(lon) > 180.0) {
+    throw InvalidRequest(field +
+                         ": latitude must lie in [-90, 90] and longitude in [-180, 180]"
+                         " degrees");
+  }
+  return geo::Geodetic{lat, lon, h};
+}
+
+map::GnssFix from_proto(const pb::GnssFix& fix, const std::string& field) {
+  map::GnssFix out;
+  if (!std::isfinite(fix.timestamp_s())) throw InvalidRequest(field + ".timestamp_s is not finite");
+  out.time = fix.timestamp_s();
+  out.position = from_proto(fix.position(), field + ".position");
+  const double s[3] = {fix.sigma_east_m(), fix.sigma_north_m(), fix.sigma_up_m()};
+  for (int i = 0; i < 3; ++i) {
+    if (!std::isfinite(s[i]) || s[i] <= 0.0) {
+      throw InvalidRequest(field +
+                           ": sigma_east_m, sigma_north_m and sigma_up_m must be positive"
+                           " metres");
+    }
+  }
+  out.sigma_enu_m = Eigen::Vector3d(s[0], s[1], s[2]);
+  return out;
+}
+
+void to_proto(const map::GnssFix& fix, pb::GnssFix* out) {
+  out->set_timestamp_s(fix.time);
+  out->mutable_position()->set_latitude_deg(fix.position.lat_deg);
+  out->mutable_position()->set_longitude_deg(fix.position.lon_deg);
+  out->mutable_position()->set_height_m(fix.position.h_m);
+  out->set_sigma_east_m(fix.sigma_enu_m.x());
+  out->set_sigma_north_m(fix.sigma_enu_m.y());
+  out->set_sigma_up_m(fix.sigma_enu_m.z());
+}
+
+void to_proto(const tiles::TileKey& key, pb::TileKey* out) {
+  out->set_x(key.cell.x);
+  out->set_y(key.cell.y);
+  out->set_z(key.cell.z);
+  out->set_level(static_cast<std::uint32_t>(key.level));
+}
+
+tiles::TileKey from_proto(const pb::TileKey& key, const std::string& field) {
+  tiles::TileKey out{tiles::CellKey{key.x(), key.y(), key.z()}, static_cast<int>(key.level())};
+  if (key.level() >= static_cast<std::uint32_t>(tiles::kMaxLevels) || !tiles::in_range(out)) {
+    throw InvalidRequest(field + ": cell indices must lie in [" +
+                         std::to_string(tiles::kMinCellIndex) + ", " +
+                         std::to_string(tiles::kMaxCellIndex) + "] and the level below " +
+                         std::to_string(tiles::kMaxLevels));
+  }
+  return out;
+}
+
+void to_proto(const map::TileMeta& meta, pb::TileInfo* out) {
+  to_proto(meta.key, out->mutable_key());
+  out->set_version(meta.version);
+  out->set_points(meta.points);
+  out->set_bytes(meta.bytes);
+}
+
+void check_name(const std::string& name, const std::string& field) {
+  if (name.empty()) throw InvalidRequest(field + " is empty: give a name");
+  if (name.size() > 128) throw InvalidRequest(field + " is longer than 128 characters");
+  for (const char c : name) {
+    const bool ok = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') ||
+                    c == '.' || c == '_' || c == '-';
+    if (!ok) {
+      throw InvalidRequest(field + " '" + name +
+                           "' may hold only letters, digits, '.', '_' and '-'");
+    }
+  }
+}
+
+}  // namespace waymark::server

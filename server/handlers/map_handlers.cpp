@@ -1,0 +1,72 @@
+#include "handlers/map_handlers.hpp"
+
+#include <cmath>
+
+#include "rpc_error.hpp"
+
+namespace waymark::server {
+
+void CreateMapHandler::handle(const Principal& who, const pb::CreateMapRequest& request,
+                              pb::MapInfo* reply) {
+  check_name(request.name(), "name");
+  map::TilingConfig tiling;
+  if (request.tile_edge_m() != 0.0) {
+    if (!std::isfinite(request.tile_edge_m()) || request.tile_edge_m() < 1.0 ||
+        request.tile_edge_m() > 1024.0) {
+      throw InvalidRequest("tile_edge_m must lie in [1, 1024] metres (0: the default 32)");
+    }
+    tiling.tile_edge_m = request.tile_edge_m();
+  }
+  if (request.tile_precision_m() != 0.0) {
+    if (!std::isfinite(request.tile_precision_m()) || request.tile_precision_m() < 1e-4 ||
+        request.tile_precision_m() > 1.0) {
+      throw InvalidRequest("tile_precision_m must lie in [0.0001, 1] metres (0: the default 0.01)");
+    }
+    tiling.precision_m = request.tile_precision_m();
+  }
+  std::optional<geo::Geodetic> origin;
+  if (request.has_origin()) origin = from_proto(request.origin(), "origin");
+
+  auto store = context_.stores().lease();
+  map::Transaction tx(*store);
+  if (store->find_map(request.name())) {
+    throw RpcError(grpc::StatusCode::ALREADY_EXISTS,
+                   "the map name '" + request.name() + "' is taken; choose another");
+  }
+  const map::MapInfo created = store->create_map(request.name(), tiling);
+  store->set_map_tenant(created.id, who.tenant);
+  if (origin) store->set_geodetic_origin(created.id, *origin);
+  tx.commit();
+  context_.describe(*store, store->get_map(created.id), reply);
+}
+
+void GetMapHandler::handle(const Principal& who, const pb::GetMapRequest& request,
+                           pb::MapInfo* reply) {
+  auto store = context_.stores().lease();
+  context_.describe(*store, resolve_map(*store, who, request.name()), reply);
+}
+
+void ListMapsHandler::handle(const Principal& who, const pb::ListMapsRequest&,
+                             pb::ListMapsResponse* reply) {
+  auto store = context_.stores().lease();
+  for (const map::MapInfo& m : store->list_maps()) {
+    const bool visible = who.role == map::KeyRole::kAdmin || (m.tenant && *m.tenant == who.tenant);
+    if (visible) context_.describe(*store, m, reply->add_maps());
+  }
+}
+
+void DeleteMapHandler::handle(const Principal& who, const pb::DeleteMapRequest& request,
+                              pb::DeleteMapResponse*) {
+  auto store = context_.stores().lease();
+  const map::MapInfo found = resolve_map(*store, who, request.name());
+  if (const std::size_t open = context_.sessions().open_in(found.id); open > 0) {
+    throw RpcError(grpc::StatusCode::FAILED_PRECONDITION,
+                   "map '" + found.name + "' has " + std::to_string(open) +
+                       " session(s) streaming or uploading; end them first");
+  }
+  // Queued map-level work must not write into a deleted map.
+  context_.builder().flush(found.id);
+  store->delete_map(found.id);
+}
+
+}  // namespace waymark::server

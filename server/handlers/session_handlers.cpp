@@ -1,0 +1,269 @@
+#include "handlers/session_handlers.hpp"
+
+#include <cmath>
+#include <numbers>
+
+#include "common/error.hpp"
+#include "rpc_error.hpp"
+
+namespace waymark::server {
+
+OpenedSession open_session(ServiceContext& context, const Principal& who,
+                           const pb::SessionStart& start) {
+  check_name(start.session(), "start.session");
+  const std::string profile = checked_profile(start.profile());
+  std::optional<geo::Geodetic> origin;
+  if (start.has_origin()) origin = from_proto(start.origin(), "start.origin");
+  map::MapInfo found;
+  bool resumed = false;
+  {
+    auto store = context.stores().lease();
+    found = resolve_map(*store, who, start.map());
+    if (origin) {
+      if (!found.origin) {
+        store->set_geodetic_origin(found.id, *origin);
+      } else if (std::abs(found.origin->lat_deg - origin->lat_deg) > 1e-9 ||
+                 std::abs(found.origin->lon_deg - origin->lon_deg) > 1e-9 ||
+                 std::abs(found.origin->h_m - origin->h_m) > 1e-4) {
+        throw RpcError(grpc::StatusCode::FAILED_PRECONDITION,
+                       "map '" + found.name +
+                           "' already has another geodetic origin; leave start.origin unset");
+      }
+    }
+    for (const map::SessionInfo& s : store->list_sessions(found.id)) {
+      if (s.name == start.session()) {
+        resumed = true;
+        if (s.sensor != profile) {
+          throw RpcError(grpc::StatusCode::FAILED_PRECONDITION,
+                         "session '" + s.name + "' was recorded with profile " + s.sensor +
+                             ", not " + profile + "; resume it with its profile");
+        }
+      }
+    }
+  }
+  SessionRegistry::Claim claim = context.sessions().claim(found.id, start.session());
+  mapping::SessionOptions options;
+  options.profile = profile;
+  std::unique_ptr<mapping::Session> session;
+  try {
+    session = context.builder().open_session(found.id, start.session(), options);
+  } catch (const InputError& e) {
+    throw RpcError(grpc::StatusCode::FAILED_PRECONDITION, e.what());
+  }
+  const std::int64_t last_durable = session->next_sequence() - 1;
+  return OpenedSession{found, std::move(claim), std::move(session), resumed, last_durable};
+}
+
+ScanItem scan_item(const pb::Scan& scan, const Limits& limits, bool need_sequence,
+                   std::uint64_t index, std::vector<map::GnssFix>& pending_gnss) {
+  const std::string field = "scan " + std::to_string(index);
+  ScanItem item;
+  if (scan.has_sequence()) {
+    if (scan.sequence() < 0) throw InvalidRequest(field + ": sequence must be >= 0");
+    item.extras.sequence = scan.sequence();
+  } else if (need_sequence) {
+    throw InvalidRequest(field +
+                         ": an upload needs a sequence number on every scan (from 0,"
+                         " consecutive), so that a re-sent scan is not processed twice");
+  }
+  if (!std::isfinite(scan.timestamp_s()))
+    throw InvalidRequest(field + ": timestamp_s is not finite");
+  item.cloud = decode_points(scan.cloud(), limits, field + ".cloud");
+  item.cloud.timestamp = scan.timestamp_s();
+  if (scan.has_prior()) {
+    odometry::PosePrior prior;
+    prior.pose = Eigen::Isometry3d(from_proto(scan.prior(), field + ".prior", true));
+    const double sm = scan.prior_sigma_m(), sd = scan.prior_sigma_deg();
+    if (!std::isfinite(sm) || !std::isfinite(sd) || sm < 0.0 || sd < 0.0 ||
+        ((sm > 0.0) != (sd > 0.0))) {
+      throw InvalidRequest(field +
+                           ": prior_sigma_m and prior_sigma_deg must both be positive (the"
+                           " prior is fused) or both 0 (it is only the initial value)");
+    }
+    prior.translation_sigma_m = sm;
+    prior.rotation_sigma_rad = sd * std::numbers::pi / 180.0;
+    prior.hold_weak_directions = sm > 0.0;  // an outside source: weak directions keep it
+    item.extras.prior = prior;
+  }
+  item.extras.gnss = std::move(pending_gnss);
+  pending_gnss.clear();
+  for (int i = 0; i < scan.gnss_size(); ++i) {
+    item.extras.gnss.push_back(from_proto(scan.gnss(i), field + ".gnss " + std::to_string(i)));
+  }
+  return item;
+}
+
+void ack_of(const mapping::ScanResult& result, pb::ScanAck* ack) {
+  ack->set_sequence(result.sequence);
+  ack->set_durable(result.durable);
+  ack->set_duplicate(result.duplicate);
+  to_proto(result.pose_map, ack->mutable_pose());
+  ack->set_keyframe(result.keyframe.has_value());
+  if (result.keyframe) ack->set_keyframe_id(*result.keyframe);
+  ack->set_degenerate(result.frame.has(odometry::kDegenerate));
+  ack->set_failed(!result.duplicate && result.frame.failed());
+  ack->set_error(result.frame.error);
+  ack->set_odometry_ms(result.frame.ms.total_ms);
+}
+
+void OpenSessionHandler::handle(const Principal& who, const pb::OpenSessionRequest& request,
+                                pb::SessionInfo* reply) {
+  OpenedSession opened = open_session(context_, who, request.start());
+  describe_session(opened.map, *opened.session, opened.last_durable, opened.resumed, reply);
+}
+
+void CloseSessionHandler::handle(const Principal& who, const pb::CloseSessionRequest& request,
+                                 pb::SessionInfo* reply) {
+  map::MapInfo found;
+  std::string profile;
+  {
+    auto store = context_.stores().lease();
+    found = resolve_map(*store, who, request.map());
+    for (const map::SessionInfo& s : store->list_sessions(found.id)) {
+      if (s.name == request.session()) profile = s.sensor;
+    }
+  }
+  if (profile.empty()) {
+    throw RpcError(grpc::StatusCode::NOT_FOUND,
+                   "map '" + found.name + "' has no session named '" + request.session() + "'");
+  }
+  pb::SessionStart start;
+  start.set_map(request.map());
+  start.set_session(request.session());
+  start.set_profile(profile);
+  OpenedSession opened = open_session(context_, who, start);
+  opened.session->close();  // waits for the map-level work it caused
+  describe_session(opened.map, *opened.session, opened.last_durable, true, reply);
+}
+
+void ListSessionsHandler::handle(const Principal& who, const pb::ListSessionsRequest& request,
+                                 pb::ListSessionsResponse* reply) {
+  auto store = context_.stores().lease();
+  const map::MapInfo found = resolve_map(*store, who, request.map());
+  for (const map::SessionInfo& s : store->list_sessions(found.id)) {
+    pb::SessionInfo* out = reply->add_sessions();
+    out->set_map(found.name);
+    out->set_session(s.name);
+    out->set_session_id(s.id);
+    out->set_profile(s.sensor);
+    const std::vector<map::ScanPose> scans = store->list_scans(s.id);
+    const std::int64_t last = scans.empty() ? -1 : scans.back().sequence;
+    out->set_last_durable_sequence(last);
+    out->set_next_sequence(last + 1);
+    map::KeyframeFilter filter;
+    filter.session = s.id;
+    out->set_keyframes(store->list_keyframes(found.id, filter).size());
+    out->set_resumed(true);
+  }
+}
+
+void StreamScansHandler::handle(const Principal& who, Stream& stream) {
+  pb::StreamScansRequest request;
+  if (!stream.Read(&request)) return;  // the client left before starting
+  if (!request.has_start()) {
+    throw InvalidRequest("the first message of StreamScans must be `start` (a SessionStart)");
+  }
+  OpenedSession opened = open_session(context_, who, request.start());
+  pb::StreamScansResponse started;
+  describe_session(opened.map, *opened.session, opened.last_durable, opened.resumed,
+                   started.mutable_started());
+  if (!stream.Write(started)) return;
+
+  bool client_gone = false;
+  SessionPipeline pipeline(*opened.session, context_.limits().session_queue,
+                           [&](const mapping::ScanResult& result, const ScanItem&) {
+                             pb::StreamScansResponse reply;
+                             ack_of(result, reply.mutable_ack());
+                             if (!stream.Write(reply)) {
+                               client_gone = true;
+                               throw RpcError(grpc::StatusCode::CANCELLED, "the client went away");
+                             }
+                             if (result.keyframe && !result.duplicate) {
+                               pb::StreamScansResponse event;
+                               pb::KeyframeEvent* k = event.mutable_keyframe();
+                               k->set_keyframe_id(*result.keyframe);
+                               k->set_session(opened.session->info().name);
+                               k->set_session_id(opened.session->info().id);
+                               k->set_sequence(result.sequence);
+                               k->set_timestamp_s(result.frame.timestamp);
+                               to_proto(result.pose_map, k->mutable_pose());
+                               if (!stream.Write(event)) client_gone = true;
+                             }
+                           });
+  std::vector<map::GnssFix> pending_gnss;
+  std::uint64_t index = 0;
+  bool drained = false;
+  while (!context_.draining()) {
+    pb::StreamScansRequest next;
+    if (!stream.Read(&next)) break;
+    if (next.has_gnss()) {
+      pending_gnss.push_back(from_proto(next.gnss(), "gnss after scan " + std::to_string(index)));
+      continue;
+    }
+    if (next.has_start()) throw InvalidRequest("`start` may only be the first message");
+    if (!next.has_scan()) throw InvalidRequest("a message without a body");
+    ScanItem item = scan_item(next.scan(), context_.limits(), false, index++, pending_gnss);
+    if (!pipeline.push(std::move(item))) break;  // the worker failed: finish() says why
+  }
+  drained = context_.draining();
+  pipeline.finish();
+  if (client_gone) return;
+  if (drained) {
+    throw RpcError(grpc::StatusCode::UNAVAILABLE,
+                   "the server is shutting down; every acknowledged durable scan is kept: resume"
+                   " the session after its last durable sequence");
+  }
+  opened.session->close();  // the stream's scans are mapped and tiled when it ends
+}
+
+void UploadScansHandler::handle(const Principal& who, Stream& stream,
+                                pb::UploadScansResponse* reply) {
+  pb::UploadScansRequest request;
+  if (!stream.Read(&request) || !request.has_start()) {
+    throw InvalidRequest("the first message of UploadScans must be `start` (a SessionStart)");
+  }
+  OpenedSession opened = open_session(context_, who, request.start());
+  std::int64_t last_durable = opened.last_durable;
+  std::uint64_t processed = 0, duplicates = 0, not_durable = 0;
+  SessionPipeline pipeline(*opened.session, context_.limits().session_queue,
+                           [&](const mapping::ScanResult& result, const ScanItem&) {
+                             if (result.duplicate) {
+                               ++duplicates;
+                               return;
+                             }
+                             ++processed;
+                             if (result.durable) {
+                               last_durable = std::max(last_durable, result.sequence);
+                             } else {
+                               ++not_durable;
+                             }
+                           });
+  std::vector<map::GnssFix> no_gnss;
+  std::uint64_t received = 0;
+  bool drained = false;
+  while (!context_.draining()) {
+    pb::UploadScansRequest next;
+    if (!stream.Read(&next)) break;
+    if (next.has_start()) throw InvalidRequest("`start` may only be the first message");
+    if (!next.has_scan()) throw InvalidRequest("a message without a body");
+    ScanItem item = scan_item(next.scan(), context_.limits(), true, received++, no_gnss);
+    if (!pipeline.push(std::move(item))) break;
+  }
+  drained = context_.draining();
+  pipeline.finish();
+  if (drained) {
+    throw RpcError(grpc::StatusCode::UNAVAILABLE,
+                   "the server is shutting down after scan " + std::to_string(last_durable) +
+                       " (the last durable one); upload again from " +
+                       std::to_string(last_durable + 1));
+  }
+  opened.session->close();
+  describe_session(opened.map, *opened.session, last_durable, opened.resumed,
+                   reply->mutable_session());
+  reply->set_received(received);
+  reply->set_processed(processed);
+  reply->set_duplicates(duplicates);
+  reply->set_not_durable(not_durable);
+}
+
+}  // namespace waymark::server

@@ -1,0 +1,105 @@
+#include "server.hpp"
+
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/health_check_service_interface.h>
+#include <grpcpp/security/server_credentials.h>
+#include <grpcpp/server_builder.h>
+
+#include <chrono>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+#include "common/error.hpp"
+#include "map_service.hpp"
+#include "mapping/map_builder.hpp"
+#include "service_context.hpp"
+
+namespace waymark::server {
+
+namespace {
+
+std::string read_pem(const std::string& path, const char* flag) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error(std::string(flag) + ": cannot read " + path);
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (text.str().empty()) throw std::runtime_error(std::string(flag) + ": " + path + " is empty");
+  return text.str();
+}
+
+std::shared_ptr<grpc::ServerCredentials> credentials(const ServerOptions& options) {
+  if (options.tls_cert.empty() && options.tls_key.empty()) {
+    if (!options.tls_client_ca.empty()) {
+      throw std::runtime_error("--tls-client-ca needs --tls-cert and --tls-key");
+    }
+    return grpc::InsecureServerCredentials();
+  }
+  if (options.tls_cert.empty() || options.tls_key.empty()) {
+    throw std::runtime_error("TLS needs both --tls-cert and --tls-key");
+  }
+  grpc::SslServerCredentialsOptions ssl;
+  ssl.pem_key_cert_pairs.push_back(
+      {read_pem(options.tls_key, "--tls-key"), read_pem(options.tls_cert, "--tls-cert")});
+  if (!options.tls_client_ca.empty()) {
+    ssl.pem_root_certs = read_pem(options.tls_client_ca, "--tls-client-ca");
+    ssl.client_certificate_request = GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY;
+  }
+  return grpc::SslServerCredentials(ssl);
+}
+
+}  // namespace
+
+WaymarkServer::WaymarkServer(const ServerOptions& options) : options_(options) {}
+
+WaymarkServer::~WaymarkServer() {
+  shutdown();
+}
+
+void WaymarkServer::start() {
+  if (options_.store_uri.empty()) throw std::runtime_error("--store is required");
+  mapping::StoreFactory stores = mapping::store_factory(options_.store_uri);
+  mapping::MapBuilderOptions builder_options;
+  builder_options.mode = mapping::WorkMode::kBackground;
+  builder_options.tiling.idle_seconds = options_.retile_idle_seconds;
+  builder_ = std::make_unique<mapping::MapBuilder>(stores, builder_options);
+  context_ = std::make_unique<ServiceContext>(*builder_, stores, options_.limits);
+  service_ = std::make_unique<MapService>(*context_);
+
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(options_.grpc_address, credentials(options_), &port_);
+  builder.RegisterService(service_.get());
+  const int max_bytes = static_cast<int>(options_.limits.max_message_bytes);
+  builder.SetMaxReceiveMessageSize(max_bytes);
+  builder.SetMaxSendMessageSize(max_bytes);
+  server_ = builder.BuildAndStart();
+  if (!server_ || port_ == 0) {
+    throw std::runtime_error("cannot listen on " + options_.grpc_address +
+                             " (address in use, or not an address of this machine)");
+  }
+  if (auto* health = server_->GetHealthCheckService()) {
+    health->SetServingStatus(true);
+    health->SetServingStatus("waymark.v1.MapService", true);
+  }
+}
+
+void WaymarkServer::wait() {
+  if (server_) server_->Wait();
+}
+
+void WaymarkServer::shutdown() {
+  if (shut_down_ || !server_) return;
+  shut_down_ = true;
+  if (auto* health = server_->GetHealthCheckService()) health->SetServingStatus(false);
+  context_->start_draining();
+  const auto deadline =
+      std::chrono::system_clock::now() +
+      std::chrono::milliseconds(static_cast<long>(options_.drain_seconds * 1000.0));
+  server_->Shutdown(deadline);
+  // Every map's queued work (and the last re-tiling) before the store closes.
+  for (const map::MapInfo& m : builder_->list_maps()) builder_->flush(m.id);
+}
+
+}  // namespace waymark::server
