@@ -16,8 +16,8 @@
 #include <tuple>
 
 #include "auth/api_key.hpp"
-#include "health.grpc.pb.h"
 #include "cloud/sequence.hpp"
+#include "health.grpc.pb.h"
 #include "map/map_store.hpp"
 #include "server.hpp"
 #include "server_test_support.hpp"
@@ -372,7 +372,8 @@ TEST_F(ServerTest, ServerWatchSeesTheTilesAStreamWrites) {
   EXPECT_GT(last.version(), 0);
   // Every tile announced is in the store at that version or a later one.
   std::map<std::tuple<int, int, int, unsigned>, std::int64_t> listed;
-  for (const pb::TileInfo& t : reader.list_tiles("site").tiles()) {
+  const pb::ListTilesResponse now_listed = reader.list_tiles("site");
+  for (const pb::TileInfo& t : now_listed.tiles()) {
     listed[{t.key().x(), t.key().y(), t.key().z(), t.key().level()}] = t.version();
   }
   for (const pb::TileInfo& t : last.changed_tiles()) {
