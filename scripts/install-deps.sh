@@ -13,6 +13,7 @@ packages=(
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
   draco  # draco_decoder: an independent reader of our 3D Tiles in the tests
+  openssl  # test certificates for the TLS tests
   postgresql  # a throwaway server for the PostgreSQL store tests (tests/tools/pg_temp.sh)
 )
 
