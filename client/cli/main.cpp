@@ -28,6 +28,18 @@ const std::vector<Command>& commands() {
       {"compare",
        "cloud-to-cloud distance of CLOUD to REFERENCE: mean, std, median, p95, histogram",
        &run_compare},
+      {"admin", "tenants and API keys of a store: create-key, list-keys, revoke-key, grant-map",
+       &run_admin},
+#ifdef WAYMARK_WITH_CLIENT
+      {"stream", "stream a scan folder to waymarkd (--server), a pose per scan back",
+       [](const Args& a) { return run_remote("stream", a); }},
+      {"upload", "upload a scan folder to waymarkd (--server), resumable",
+       [](const Args& a) { return run_remote("upload", a); }},
+      {"export", "export a map held by waymarkd (--server)",
+       [](const Args& a) { return run_remote("export", a); }},
+      {"watch", "print a map's events from waymarkd (--server) as JSON Lines",
+       [](const Args& a) { return run_remote("watch", a); }},
+#endif
   };
   return kCommands;
 }
