@@ -1,4 +1,5 @@
 #include "server.hpp"
+#include "mapping/loop_closure.hpp"
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
@@ -62,6 +63,12 @@ void WaymarkServer::start() {
   mapping::MapBuilderOptions builder_options;
   builder_options.mode = mapping::WorkMode::kBackground;
   builder_options.tiling.idle_seconds = options_.retile_idle_seconds;
+  // Loops across every session of a map, and the pose graph that moves them.
+  builder_options.stages = [](map::MapId map) {
+    std::vector<std::unique_ptr<mapping::KeyframeStage>> stages;
+    stages.push_back(std::make_unique<mapping::LoopClosureStage>(map));
+    return stages;
+  };
   builder_ = std::make_unique<mapping::MapBuilder>(stores, builder_options);
   context_ = std::make_unique<ServiceContext>(*builder_, stores, options_.limits);
   service_ = std::make_unique<MapService>(*context_);

@@ -1,3 +1,5 @@
+#include <map>
+
 #include "handlers/cloud_handlers.hpp"
 
 #include <cmath>
@@ -85,12 +87,25 @@ void AlignAerialHandler::handle(const Principal&, const pb::AlignAerialRequest& 
 }
 
 void QueryPlaceHandler::handle(const Principal& who, const pb::QueryPlaceRequest& request,
-                               pb::QueryPlaceResponse*) {
-  auto store = context_.stores().lease();
-  resolve_map(*store, who, request.map());  // NOT_FOUND before UNIMPLEMENTED
-  throw RpcError(grpc::StatusCode::UNIMPLEMENTED,
-                 "QueryPlace needs the map's place database (core/place), which this server does"
-                 " not have yet; no answer is given rather than a guessed one");
+                               pb::QueryPlaceResponse* reply) {
+  map::MapInfo info;
+  {
+    auto store = context_.stores().lease();
+    info = resolve_map(*store, who, request.map());
+  }
+  const PointCloud scan = decode_points(request.cloud(), context_.limits(), "cloud");
+  if (scan.empty()) throw RpcError(grpc::StatusCode::INVALID_ARGUMENT, "cloud: no points");
+  const int top = request.max_results() > 0 ? static_cast<int>(request.max_results()) : 5;
+  std::map<map::SessionId, std::string> names;
+  for (const map::SessionInfo& s : context_.builder().list_sessions(info.id)) names[s.id] = s.name;
+  for (const mapping::PlaceMatch& m : context_.builder().query_place(info.id, scan, top)) {
+    pb::PlaceMatch* out = reply->add_matches();
+    out->set_session(names[m.session]);
+    out->set_keyframe_id(m.keyframe);
+    out->set_score(m.score);
+    out->set_fitness(m.fitness);
+    to_proto(m.T_map_scan, out->mutable_transform());
+  }
 }
 
 }  // namespace waymark::server

@@ -1,6 +1,6 @@
 #pragma once
 // Register, AlignAerial, QueryPlace: calls on core that take clouds rather
-// than a map (QueryPlace waits for the place database: UNIMPLEMENTED).
+// than a map (QueryPlace: re-localisation against the map's place database).
 #include "auth.hpp"
 #include "service_context.hpp"
 

@@ -17,6 +17,7 @@
 
 #include "auth/api_key.hpp"
 #include "cloud/sequence.hpp"
+#include "convert.hpp"
 #include "health.grpc.pb.h"
 #include "map/map_store.hpp"
 #include "server.hpp"
@@ -385,17 +386,35 @@ TEST_F(ServerTest, ServerWatchSeesTheTilesAStreamWrites) {
   }
 }
 
-TEST_F(ServerTest, ServerQueryPlaceIsUnimplementedNotFaked) {
+TEST_F(ServerTest, ServerQueryPlaceFindsWhereAStreamedScanWasTaken) {
+  Client ingest = client(keys_.acme_ingest);
+  ingest.open_map("site");
+  auto session = ingest.open_session("site", "walk");
+  std::vector<Eigen::Isometry3d> poses;
+  for (std::size_t i = 0; i < 6; ++i)
+    poses.push_back(session->add_scan(scans().read(i).cloud).pose_map);
+  session->close();
+
   Client reader = client(keys_.acme_read);
-  client(keys_.acme_ingest).open_map("site");
   pb::QueryPlaceRequest request;
   request.set_map("site");
+  encode_points(scans().read(4).cloud, request.mutable_cloud());
   pb::QueryPlaceResponse reply;
   auto context = reader.context();
   const grpc::Status status = reader.stub().QueryPlace(context.get(), request, &reply);
-  EXPECT_EQ(status.error_code(), grpc::StatusCode::UNIMPLEMENTED);
-  EXPECT_NE(status.error_message().find("place database"), std::string::npos);
-  EXPECT_EQ(reply.matches_size(), 0);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  ASSERT_GT(reply.matches_size(), 0);
+  EXPECT_EQ(reply.matches(0).session(), "walk");
+  Eigen::Matrix4d T;
+  for (int k = 0; k < 16; ++k) T(k / 4, k % 4) = reply.matches(0).transform().m(k);
+  EXPECT_LT((T.block<3, 1>(0, 3) - poses[4].translation()).norm(), 0.2);
+
+  // Another tenant's key does not reach the map; an empty cloud is refused.
+  pb::QueryPlaceRequest empty;
+  empty.set_map("site");
+  auto context2 = reader.context();
+  EXPECT_EQ(reader.stub().QueryPlace(context2.get(), empty, &reply).error_code(),
+            grpc::StatusCode::INVALID_ARGUMENT);
 }
 
 TEST_F(ServerTest, ServerRegistersTwoClouds) {
