@@ -19,11 +19,7 @@ using test::rotation_error_deg;
 using test::translation_error;
 
 OdometryConfig config() {
-  OdometryConfig c = OdometryConfig::spinning();
-  c.voxel_size_m = 0.5;
-  c.range_image.rows = 32;
-  c.range_image.cols = 1024;
-  return c;
+  return test::small_spinning_config();
 }
 
 // Registers `bad` between two good scans of the hall and checks the bad

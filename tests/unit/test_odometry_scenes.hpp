@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "cloud/point_cloud.hpp"
+#include "odometry/odometry.hpp"
 #include "odometry/se3.hpp"
 
 namespace waymark::test {
@@ -177,6 +178,16 @@ inline double translation_error(const odometry::Pose& a, const odometry::Pose& b
 
 inline double rotation_error_deg(const odometry::Pose& a, const odometry::Pose& b) {
   return odometry::rotation_angle(a.inverse() * b) * 180.0 / std::numbers::pi;
+}
+
+// The spinning profile on the synthetic scenes' 32 x 1024 sensor, with a
+// 0.5 m map voxel for their small rooms.
+inline odometry::OdometryConfig small_spinning_config() {
+  odometry::OdometryConfig c = odometry::OdometryConfig::spinning();
+  c.voxel_size_m = 0.5;
+  c.range_image.rows = 32;
+  c.range_image.cols = 1024;
+  return c;
 }
 
 }  // namespace waymark::test
