@@ -10,6 +10,7 @@
 #include <map>
 #include <set>
 
+#include "common/enum_names.hpp"
 #include "common/error.hpp"
 #include "map/export_writers.hpp"
 #include "map/tile_builder.hpp"
@@ -19,6 +20,12 @@
 namespace waymark::map {
 
 namespace {
+
+constexpr EnumNames<ExportFormat, 5> kExportFormatNames{{{{ExportFormat::kLas, "las"},
+                                                          {ExportFormat::kPly, "ply"},
+                                                          {ExportFormat::kPcd, "pcd"},
+                                                          {ExportFormat::kDrc, "drc"},
+                                                          {ExportFormat::k3dTiles, "3dtiles"}}}};
 
 using tiles::CellKey;
 using tiles::TileKey;
@@ -151,28 +158,12 @@ void export_from_keyframes(MapStore& store, const MapInfo& map, const ExportFilt
 }  // namespace
 
 std::optional<ExportFormat> export_format_from_name(std::string_view name) {
-  if (name == "las") return ExportFormat::kLas;
-  if (name == "ply") return ExportFormat::kPly;
-  if (name == "pcd") return ExportFormat::kPcd;
-  if (name == "drc") return ExportFormat::kDrc;
-  if (name == "3dtiles") return ExportFormat::k3dTiles;
-  return std::nullopt;
+  return kExportFormatNames.from_name(name);
 }
 
 const char* export_format_name(ExportFormat format) {
-  switch (format) {
-    case ExportFormat::kLas:
-      return "las";
-    case ExportFormat::kPly:
-      return "ply";
-    case ExportFormat::kPcd:
-      return "pcd";
-    case ExportFormat::kDrc:
-      return "drc";
-    case ExportFormat::k3dTiles:
-      return "3dtiles";
-  }
-  return "unknown";
+  // The table's names are string literals, so their data is NUL-terminated.
+  return kExportFormatNames.to_name(format).data();
 }
 
 Vec3d detail::ExportContext::output_position(const Vec3d& map_point) const {
