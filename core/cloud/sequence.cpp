@@ -59,7 +59,7 @@ bool attach_point_times(const fs::path& path, PointCloud& scan, std::string& rea
   for (std::size_t i = 0; i < scan.size(); ++i) {
     float t = 0.0f;
     std::memcpy(&t, bytes.data() + i * sizeof(float), sizeof(float));
-    scan.time[i] = t;
+    scan.time[i] = static_cast<double>(t);
   }
   return true;
 }
