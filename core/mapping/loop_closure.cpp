@@ -153,7 +153,7 @@ StageResult LoopClosureStage::on_keyframe(map::MapStore& store, const KeyframeCo
   if (new_loop || gnss_due) {
     StageResult optimised = optimise(store);
     result.loops_rejected += optimised.loops_rejected;
-    result.loops_accepted -= std::min(result.loops_accepted, optimised.loops_accepted);
+    result.loops_withdrawn = optimised.loops_withdrawn;
   }
   result.moved = unstored_poses();
   return result;
@@ -176,7 +176,8 @@ std::vector<std::pair<map::KeyframeId, Eigen::Isometry3d>> LoopClosureStage::uns
 }
 
 // Runs the graph; loops it now refuses leave the store (counted as
-// rejected, and taken off `loops_accepted` when they were this keyframe's).
+// rejected and withdrawn: they had been counted as accepted, this keyframe's
+// or an earlier one's).
 StageResult LoopClosureStage::optimise(map::MapStore& store) {
   StageResult result;
   const graph::OptimizeReport report = graph_.optimize();
@@ -185,7 +186,7 @@ StageResult LoopClosureStage::optimise(map::MapStore& store) {
     if (!rejected_.insert(r.index).second || r.index >= loop_edges_.size()) continue;
     store.remove_edge(loop_edges_[r.index]);
     ++result.loops_rejected;
-    if (r.index + 1 == loop_edges_.size()) ++result.loops_accepted;  // this keyframe's loop
+    ++result.loops_withdrawn;
   }
   if (const auto origin = graph_.origin(); origin && !store.get_map(map_).origin)
     store.set_geodetic_origin(map_, *origin);

@@ -1,5 +1,6 @@
 #include "mapping/map_work.hpp"
 
+#include <algorithm>
 #include <chrono>
 
 namespace waymark::mapping {
@@ -89,6 +90,7 @@ void MapWorker::process(const KeyframeCommitted& keyframe) {
     total.moved.insert(total.moved.end(), r.moved.begin(), r.moved.end());
     total.loops_accepted += r.loops_accepted;
     total.loops_rejected += r.loops_rejected;
+    total.loops_withdrawn += r.loops_withdrawn;
   }
   if (!total.moved.empty()) {
     store_->update_poses(total.moved);
@@ -99,6 +101,7 @@ void MapWorker::process(const KeyframeCommitted& keyframe) {
   ++stats_.keyframes;
   ++untiled_;
   stats_.loops_accepted += total.loops_accepted;
+  stats_.loops_accepted -= std::min(stats_.loops_accepted, total.loops_withdrawn);
   stats_.loops_rejected += total.loops_rejected;
   stats_.poses_moved += total.moved.size();
 }

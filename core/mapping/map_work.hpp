@@ -35,6 +35,9 @@ struct StageResult {
   std::vector<std::pair<map::KeyframeId, Eigen::Isometry3d>> moved;
   std::size_t loops_accepted = 0;
   std::size_t loops_rejected = 0;
+  // Loops accepted before (by this or an earlier keyframe) that the stage
+  // now refuses: they leave the accepted count and are among the rejected.
+  std::size_t loops_withdrawn = 0;
 };
 
 // One step of map-level work, run on every committed keyframe of its map in
