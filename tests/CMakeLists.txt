@@ -7,9 +7,16 @@ add_executable(waymark_tests ${WAYMARK_UNIT_TESTS})
 target_include_directories(waymark_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(waymark_tests PRIVATE waymark_core waymark_trials waymark_pcl waymark_warnings GTest::gtest GTest::gtest_main
                                             nlohmann_json::nlohmann_json)
-target_compile_definitions(waymark_tests PRIVATE
-  WAYMARK_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-  WAYMARK_CLI_PATH="$<TARGET_FILE:waymark>")
+# The build's absolute paths reach the tests through test_support.cpp alone
+# (see test_support.hpp): on every target's command line they would make each
+# test object differ between clones and defeat ccache.
+set(test_paths WAYMARK_TEST_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+               WAYMARK_TEST_CLI_PATH="$<TARGET_FILE:waymark>")
+if(WAYMARK_BUILD_SERVER)
+  list(APPEND test_paths WAYMARK_TEST_WAYMARKD_PATH="$<TARGET_FILE:waymarkd>")
+endif()
+set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/unit/test_support.cpp PROPERTIES
+                            COMPILE_DEFINITIONS "${test_paths}")
 add_dependencies(waymark_tests waymark)
 if(WAYMARK_WITH_POSTGRES)
   target_link_libraries(waymark_tests PRIVATE PostgreSQL::PostgreSQL)
@@ -43,10 +50,6 @@ if(WAYMARK_BUILD_SERVER)
                              ${CMAKE_CURRENT_SOURCE_DIR}/server)
   target_link_libraries(waymark_server_tests PRIVATE waymark_server waymark_client waymark_core
                         waymark_warnings GTest::gtest GTest::gtest_main nlohmann_json::nlohmann_json)
-  target_compile_definitions(waymark_server_tests PRIVATE
-    WAYMARK_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-    WAYMARK_CLI_PATH="$<TARGET_FILE:waymark>"
-    WAYMARKD_PATH="$<TARGET_FILE:waymarkd>")
   add_dependencies(waymark_server_tests waymark waymarkd)
   # The health-checking protocol's client stub, for the health test (its own
   # library: generated code is not held to our warnings).

@@ -9,6 +9,24 @@
 
 namespace waymark::test {
 
+// Absolute paths of this build: the sources, the CLI, and waymarkd ("" when
+// the server is not built). They live in one translation unit
+// (test_support.cpp) so every other test compiles to the same object in any
+// clone and a fresh clone's build gets ccache hits.
+const char* source_dir();
+const char* cli_path();
+const char* waymarkd_path();
+
+#ifndef WAYMARK_SOURCE_DIR
+#define WAYMARK_SOURCE_DIR ::waymark::test::source_dir()
+#endif
+#ifndef WAYMARK_CLI_PATH
+#define WAYMARK_CLI_PATH ::waymark::test::cli_path()
+#endif
+#ifndef WAYMARKD_PATH
+#define WAYMARKD_PATH ::waymark::test::waymarkd_path()
+#endif
+
 // ../shared/data beside the repository, or $WAYMARK_SHARED_DATA.
 inline std::filesystem::path shared_data() {
   if (const char* env = std::getenv("WAYMARK_SHARED_DATA")) return env;
@@ -18,8 +36,8 @@ inline std::filesystem::path shared_data() {
 
 // Path of a file under shared data; the calling test is skipped when the
 // file is absent (the data is not part of the project).
-#define WAYMARK_SHARED_FILE(var, relative)                                          \
-  const std::filesystem::path var = ::waymark::test::shared_data() / (relative);   \
+#define WAYMARK_SHARED_FILE(var, relative)                                       \
+  const std::filesystem::path var = ::waymark::test::shared_data() / (relative); \
   if (!std::filesystem::exists(var)) GTEST_SKIP() << "shared data absent: " << (relative)
 
 // A fresh temporary directory removed when the object goes out of scope.
@@ -50,7 +68,7 @@ struct CommandResult {
 };
 
 // Runs the waymark CLI with the given argument string (shell-quoted by the
-// caller) and captures stdout and stderr.
-CommandResult run_cli(const std::string& args);
+// caller) and captures stdout and stderr; `env` is "NAME=VALUE ..." to set.
+CommandResult run_cli(const std::string& args, const std::string& env = "");
 
 }  // namespace waymark::test

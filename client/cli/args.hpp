@@ -2,6 +2,7 @@
 // A small command-line parser for the `waymark` subcommands: each command
 // declares its flags and options, then reads them back by name. Bad usage
 // throws UsageError, which main() turns into exit code 2.
+#include <limits>
 #include <map>
 #include <optional>
 #include <stdexcept>
@@ -24,6 +25,17 @@ class ArgParser {
   // --name VALUE or --name=VALUE; `fallback` is used when absent.
   ArgParser& option(const std::string& name, const std::string& help,
                     std::optional<std::string> fallback = std::nullopt);
+  // --name NUMBER, refused at parse time (a UsageError naming the flag and
+  // the range) unless a finite number within [min, max]. Every numeric
+  // option is declared this way, so no value can make the work explode.
+  ArgParser& number(const std::string& name, const std::string& help,
+                    std::optional<std::string> fallback, double min, double max);
+  // --name INTEGER within [min, max].
+  ArgParser& integer(const std::string& name, const std::string& help,
+                     std::optional<std::string> fallback, long min, long max);
+  // --name VALUE, one of `choices`.
+  ArgParser& choice(const std::string& name, const std::string& help,
+                    std::optional<std::string> fallback, std::vector<std::string> choices);
   // Positional arguments are checked against [min, max].
   ArgParser& positionals(std::size_t min, std::size_t max, const std::string& names);
 
@@ -41,11 +53,19 @@ class ArgParser {
   std::string usage() const;
 
  private:
+  enum class Kind { kFlag, kText, kNumber, kInteger, kChoice };
   struct Spec {
-    bool takes_value = false;
+    Kind kind = Kind::kText;
     std::string help;
     std::optional<std::string> fallback;
+    double min = 0.0;
+    double max = 0.0;
+    std::vector<std::string> choices;
   };
+
+  ArgParser& add(const std::string& name, Spec spec);
+  void check_value(const std::string& name, const Spec& spec, const std::string& value) const;
+  static std::string describe(const Spec& spec);
 
   std::string command_;
   std::string synopsis_;

@@ -50,14 +50,14 @@ int run_align_aerial(const Args& args) {
                    "UAV LIDAR [--json] [--method heightmap|fpfh|open-ground] [--no-refine] "
                    "[--max-tilt-deg D]");
   parser.flag("json", "print one JSON object on stdout")
-      .option("method",
+      .choice("method",
               "heightmap (2D height-map keypoints; falls back to open-ground when it declines), "
               "fpfh (3D FPFH features) or open-ground (the street network's shape, for a "
               "street-level LiDAR map)",
-              "heightmap")
+              "heightmap", {"heightmap", "fpfh", "open-ground"})
       .flag("no-refine", "stop after the coarse estimate (no point-to-plane refinement)")
-      .option("max-tilt-deg", "largest tilt between the clouds' up axes to accept", "10")
-      .option("seed", "random seed of the RANSAC", "1")
+      .number("max-tilt-deg", "largest tilt between the clouds' up axes to accept", "10", 0.1, 90)
+      .integer("seed", "random seed of the RANSAC", "1", 0, 2147483647)
       .positionals(2, 2, "UAV LIDAR");
   parser.parse(args);
   if (parser.help_requested()) {

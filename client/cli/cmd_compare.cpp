@@ -19,8 +19,9 @@ int run_compare(const Args& args) {
                    "REFERENCE CLOUD [--align] [--max-distance M] [--bins N] [--plot PNG] [--json]");
   parser.flag("json", "print one JSON object on stdout")
       .flag("align", "align CLOUD onto REFERENCE first (ICP from the identity, then global)")
-      .option("max-distance", "leave points farther than M metres out (counted as outside)")
-      .option("bins", "histogram bins (default 20)", std::string("20"))
+      .number("max-distance", "leave points farther than M metres out (counted as outside)",
+              std::nullopt, 0.001, 100000)
+      .integer("bins", "histogram bins (default 20)", std::string("20"), 1, 1000)
       .option("plot", "write the histogram and a box plot to this PNG")
       .flag("drop-invalid", "skip points with NaN/Inf coordinates instead of refusing a file")
       .positionals(2, 2, "REFERENCE CLOUD");

@@ -9,6 +9,7 @@
 #include "args.hpp"
 #include "commands.hpp"
 #include "common/error.hpp"
+#include "common/input_file.hpp"
 #include "eval/metrics.hpp"
 #include "eval/trajectory.hpp"
 #include "output.hpp"
@@ -18,11 +19,7 @@ namespace waymark::cli {
 namespace {
 
 std::string read_text_file(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(path, "cannot open file");
-  std::ostringstream buffer;
-  buffer << in.rdbuf();
-  return buffer.str();
+  return read_input_file(path);
 }
 
 std::vector<double> parse_lengths(const std::string& text) {
@@ -77,13 +74,14 @@ int run_eval(const Args& args) {
                    "[--segments 100,200,...] [--json]");
   parser.option("gt", "ground-truth pose file")
       .option("est", "estimated pose file")
-      .option("format", "pose format of EST (and of GT unless --gt-format): kitti or tum", "kitti")
-      .option("gt-format", "pose format of GT")
+      .choice("format", "pose format of EST (and of GT unless --gt-format): kitti or tum", "kitti",
+              {"kitti", "tum"})
+      .choice("gt-format", "pose format of GT", std::nullopt, {"kitti", "tum"})
       .option("calib", "KITTI calib.txt: GT is camera-0 poses, turn them into LiDAR poses with Tr")
       .option("segments", "segment lengths in metres for t_rel/r_rel (default 100,...,800)")
-      .option("step", "start a segment every N frames", "10")
-      .option("rpe-delta", "frame distance of the RPE pairs", "1")
-      .option("max-dt", "TUM: largest timestamp difference when pairing poses (s)", "0.02")
+      .integer("step", "start a segment every N frames", "10", 1, 1000000)
+      .integer("rpe-delta", "frame distance of the RPE pairs", "1", 1, 10000000)
+      .number("max-dt", "TUM: largest timestamp difference when pairing poses (s)", "0.02", 0, 10)
       .flag("json", "print one JSON object on stdout")
       .positionals(0, 0, "");
   parser.parse(args);
@@ -116,6 +114,11 @@ int run_eval(const Args& args) {
     throw InputError(est_path, "only " + std::to_string(gt_poses.size()) +
                                    " poses pair with the ground truth; need at least 2");
   }
+  // An RPE over zero pairs would print a perfect 0: refuse it instead.
+  if (static_cast<std::size_t>(delta) >= gt_poses.size()) {
+    throw UsageError("--rpe-delta " + std::to_string(delta) + " is not shorter than the " +
+                     std::to_string(gt_poses.size()) + " paired poses");
+  }
 
   const eval::KittiError kitti =
       eval::kitti_relative_error(gt_poses, est_poses, lengths, static_cast<std::size_t>(step));
@@ -131,6 +134,7 @@ int run_eval(const Args& args) {
   j["rpe_trans_m"] = rpe.trans_rmse_m;
   j["rpe_rot_deg"] = rpe.rot_rmse_deg;
   j["rpe_delta_frames"] = delta;
+  j["rpe_pairs"] = rpe.pairs;
   j["segments_m"] = lengths;
   j["segments_evaluated"] = kitti.segments;
   j["frames"] = gt_poses.size();

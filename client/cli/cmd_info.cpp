@@ -25,7 +25,8 @@ int run_info(const Args& args) {
   options.drop_invalid = parser.has("drop-invalid");
   if (const auto name = parser.get("format")) {
     options.format = io::format_from_name(*name);
-    if (options.format == io::Format::kUnknown) throw UsageError("unknown --format '" + *name + "'");
+    if (options.format == io::Format::kUnknown)
+      throw UsageError("unknown --format '" + *name + "'");
   }
   const std::string& path = parser.positional()[0];
   const io::ReadResult result = io::read_cloud(path, options);
@@ -62,7 +63,8 @@ int run_info(const Args& args) {
     std::printf("bbox min %.3f %.3f %.3f\n", bounds.min.x(), bounds.min.y(), bounds.min.z());
     std::printf("bbox max %.3f %.3f %.3f\n", bounds.max.x(), bounds.max.y(), bounds.max.z());
   }
-  if (!cloud.meta.crs_wkt.empty()) std::printf("crs      WKT (%zu chars)\n", cloud.meta.crs_wkt.size());
+  if (!cloud.meta.crs_wkt.empty())
+    std::printf("crs      WKT (%zu chars)\n", cloud.meta.crs_wkt.size());
   if (!cloud.meta.crs_geokeys.empty()) std::printf("crs      %s\n", cloud.meta.crs_geokeys.c_str());
   return 0;
 }

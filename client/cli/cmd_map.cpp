@@ -99,11 +99,12 @@ int run_export(const Args& args) {
       .option("format", "las, ply, pcd, drc (a directory of Draco tiles) or 3dtiles (a directory)")
       .option("out", "output file (las, ply, pcd) or directory (drc, 3dtiles)")
       .option("bbox", "only points in this map-frame box: minx,miny,minz,maxx,maxy,maxz")
-      .option("level", "only levels of detail 0..N (0 is the coarsest)")
+      .integer("level", "only levels of detail 0..N (0 is the coarsest)", std::nullopt, 0, 30)
       .option("sessions", "only these sessions: ID[,ID...]")
       .option("time", "only keyframes stamped in START,END (seconds)")
-      .option("crs", "coordinates: map (default) or utm (needs a geodetic origin)", "map")
-      .option("las-scale", "LAS quantisation step in metres", "0.001");
+      .choice("crs", "coordinates: map (default) or utm (needs a geodetic origin)", "map",
+              {"map", "utm"})
+      .number("las-scale", "LAS quantisation step in metres", "0.001", 0.00001, 1);
   parser.parse(args);
   if (parser.help_requested()) {
     std::cout << parser.usage();
@@ -153,12 +154,12 @@ int run_poses(const Args& args) {
   parser.flag("json", "print one JSON object on stdout")
       .option("store", "the map store (a file, or sqlite:FILE)")
       .option("map", "name of the map")
-      .option("session", "session id")
+      .integer("session", "session id", std::nullopt, 0, 9223372036854775807)
       .option("out", "pose file to write")
       .option("format", "kitti (12 numbers a line) or tum (t tx ty tz qx qy qz qw)", "kitti")
-      .option("frame",
+      .choice("frame",
               "first: relative to the session's first scan (KITTI convention); map: map frame",
-              "first");
+              "first", {"first", "map"});
   parser.parse(args);
   if (parser.help_requested()) {
     std::cout << parser.usage();
@@ -249,19 +250,20 @@ int run_build(const Args& args) {
   parser.flag("json", "print one JSON object on stdout")
       .option("store", "the map store (a file, or sqlite:FILE); created when absent")
       .option("map", "name of the map; created when absent")
-      .option("profile", "odometry profile: spinning or solid-state", "spinning")
-      .option("keyframe-voxel", "keyframe clouds keep one point per voxel of this size (m; 0: all)",
-              "0.05")
-      .option("edge", "tile edge of a new map (m)", "32")
-      .option("precision", "tile precision of a new map (m)", "0.01")
-      .option("resolution",
+      .choice("profile", "odometry profile: spinning or solid-state", "spinning",
+              {"spinning", "solid-state"})
+      .number("keyframe-voxel", "keyframe clouds keep one point per voxel of this size (m; 0: all)",
+              "0.05", 0, 10)
+      .number("edge", "tile edge of a new map (m)", "32", 1, 10000)
+      .number("precision", "tile precision of a new map (m)", "0.01", 0.0001, 0.5)
+      .number("resolution",
               "tiles of a new map keep one point per voxel of this size across keyframes (m; 0: "
               "every keyframe point)",
-              "0.05")
-      .option("loops",
+              "0.05", 0, 10)
+      .choice("loops",
               "on: place recognition closes loops across all sessions of the map and the pose "
               "graph moves keyframes; off: odometry only",
-              "on")
+              "on", {"on", "off"})
       .positionals(1, 1000, "INPUT...");
   parser.parse(args);
   if (parser.help_requested()) {
@@ -360,7 +362,7 @@ int run_query(const Args& args) {
   parser.flag("json", "print one JSON object on stdout")
       .option("store", "the map store (a file, or sqlite:FILE)")
       .option("map", "name of the map")
-      .option("top", "at most this many verified matches", "5")
+      .integer("top", "at most this many verified matches", "5", 1, 1000)
       .positionals(1, 1, "SCAN");
   parser.parse(args);
   if (parser.help_requested()) {

@@ -96,25 +96,30 @@ int run_odometry(const Args& args) {
       "odometry",
       "INPUT --out POSES [--profile spinning|solid-state] [--format kitti|tum] [--json]");
   parser.option("out", "pose file to write (one pose per scan, in the first scan's frame)")
-      .option("profile", "spinning (rotating LiDAR) or solid-state (hand-held depth camera)",
-              "spinning")
-      .option("format", "pose file format: kitti or tum", "kitti")
+      .choice("profile", "spinning (rotating LiDAR) or solid-state (hand-held depth camera)",
+              "spinning", {"spinning", "solid-state"})
+      .choice("format", "pose file format: kitti or tum", "kitti", {"kitti", "tum"})
       .option("prior", "KITTI pose file with one prior pose per scan (GNSS/INS, wheel odometry)")
-      .option(
+      .number(
           "prior-sigma-m",
           "with --prior-sigma-deg: the prior's uncertainty; it is then fused into ICP, not only "
-          "the initial value")
-      .option("prior-sigma-deg", "the prior's rotation uncertainty (degrees)")
-      .option("association", "nn (voxel-map nearest neighbour) or projective (range image)")
-      .option("normals", "range-image (edge-aware) or knn (PCA over nearest neighbours)")
-      .option("deskew", "auto, off, time (per-point time) or azimuth")
-      .option("deskew-reference",
-              "sweep fraction the poses refer to: 0 sweep start (default), 0.5 middle, 1 end")
-      .option("rows", "range image rows (about the number of beams)")
-      .option("cols", "range image columns")
-      .option("voxel", "local map voxel size in metres")
-      .option("min-range", "drop points nearer than this (m)")
-      .option("max-range", "drop points farther than this (m)")
+          "the initial value",
+          std::nullopt, 0, 10000)
+      .number("prior-sigma-deg", "the prior's rotation uncertainty (degrees)", std::nullopt, 0, 180)
+      .choice("association", "nn (voxel-map nearest neighbour) or projective (range image)",
+              std::nullopt, {"nn", "projective"})
+      .choice("normals", "range-image (edge-aware) or knn (PCA over nearest neighbours)",
+              std::nullopt, {"range-image", "knn"})
+      .choice("deskew", "auto, off, time (per-point time) or azimuth", std::nullopt,
+              {"auto", "off", "time", "azimuth"})
+      .number("deskew-reference",
+              "sweep fraction the poses refer to: 0 sweep start (default), 0.5 middle, 1 end",
+              std::nullopt, 0, 1)
+      .integer("rows", "range image rows (about the number of beams)", std::nullopt, 1, 1024)
+      .integer("cols", "range image columns", std::nullopt, 8, 16384)
+      .number("voxel", "local map voxel size in metres", std::nullopt, 0.01, 10)
+      .number("min-range", "drop points nearer than this (m)", std::nullopt, 0, 1000)
+      .number("max-range", "drop points farther than this (m)", std::nullopt, 0.1, 100000)
       .flag("verbose", "one line per scan on stderr")
       .flag("json", "print one JSON object on stdout")
       .positionals(1, 1, "INPUT");

@@ -68,10 +68,13 @@ int run_register(const Args& args) {
                    "SOURCE TARGET [--method link3d|bev|icp|gicp|fpfh|auto] [--init \"16 numbers\"] "
                    "[--voxel M] [--min-fitness F] [--json]");
   parser.flag("json", "print one JSON object on stdout")
-      .option("method", "link3d, bev, icp, gicp, fpfh or auto", std::string("auto"))
+      .choice("method", "link3d, bev, icp, gicp, fpfh or auto", std::string("auto"),
+              {"link3d", "bev", "icp", "gicp", "fpfh", "auto"})
       .option("init", "initial T_target_source, 16 numbers row-major (local methods start here)")
-      .option("voxel", "working resolution in metres (default: from the clouds)")
-      .option("min-fitness", "structure overlap needed to report convergence (default 0.4)")
+      .number("voxel", "working resolution in metres (default: from the clouds)", std::nullopt,
+              0.005, 20)
+      .number("min-fitness", "structure overlap needed to report convergence (default 0.4)",
+              std::nullopt, 0, 1)
       .option("format", "read both files as this format instead of guessing from the extension")
       .flag("drop-invalid", "skip points with NaN/Inf coordinates instead of refusing a file")
       .positionals(2, 2, "SOURCE TARGET");
@@ -94,6 +97,7 @@ int run_register(const Args& args) {
     // An explicit threshold holds for every pose, two-way checked or not.
     options.min_fitness = parser.get_double("min-fitness", options.min_fitness);
     options.min_fitness_two_way = options.min_fitness;
+    options.min_fitness_bev_sure = options.min_fitness;
   }
 
   const std::string& source_path = parser.positional()[0];

@@ -78,11 +78,13 @@ int run_stream(const Args& args) {
   add_server_options(parser);
   parser.option("map", "the map (created when new)")
       .option("session", "session name (default: the input folder's name)")
-      .option("profile", "odometry profile: spinning or solid-state", std::string("spinning"))
-      .option("rate",
+      .choice("profile", "odometry profile: spinning or solid-state", std::string("spinning"),
+              {"spinning", "solid-state"})
+      .number("rate",
               "send this many scans a second, as a sensor would (default: as fast as"
-              " acknowledged)")
-      .option("max-scans", "send at most this many scans")
+              " acknowledged)",
+              std::nullopt, 0.01, 1000)
+      .integer("max-scans", "send at most this many scans", std::nullopt, 1, 1000000000)
       .positionals(1, 1, "INPUT");
   parser.parse(args);
   if (parser.help_requested()) {
@@ -196,7 +198,8 @@ int run_upload(const Args& args) {
   add_server_options(parser);
   parser.option("map", "the map (created when new)")
       .option("session", "session name (default: the input folder's name)")
-      .option("profile", "odometry profile: spinning or solid-state", std::string("spinning"))
+      .choice("profile", "odometry profile: spinning or solid-state", std::string("spinning"),
+              {"spinning", "solid-state"})
       .positionals(1, 1, "INPUT");
   parser.parse(args);
   if (parser.help_requested()) {
@@ -253,7 +256,7 @@ int run_export(const Args& args) {
   add_server_options(parser);
   parser.option("map", "the map")
       .option("format", "las, ply, pcd, drc or 3dtiles", std::string("las"))
-      .option("frame", "map (= enu) or utm", std::string("map"))
+      .choice("frame", "map (= enu) or utm", std::string("map"), {"map", "enu", "utm"})
       .option("out", "a file (las, ply, pcd) or a directory (drc, 3dtiles)");
   parser.parse(args);
   if (parser.help_requested()) {
@@ -311,7 +314,8 @@ int run_watch(const Args& args) {
   ArgParser parser("watch", "--server ADDR --map NAME [--events N] [--keyframes]");
   add_server_options(parser);
   parser.option("map", "the map")
-      .option("events", "stop after this many events (default: until interrupted)")
+      .integer("events", "stop after this many events (default: until interrupted)", std::nullopt,
+               1, 1000000000)
       .flag("keyframes", "also report each committed keyframe");
   parser.parse(args);
   if (parser.help_requested()) {

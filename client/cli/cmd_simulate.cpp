@@ -71,26 +71,32 @@ int run_simulate(const Args& args) {
       "simulate",
       "--scene urban|campus|indoor|river --sensor hdl64|hdl32|vlp16|os0|l515|uav "
       "--trajectory loop|figure8|random|kitti:POSES --length-m L --seed N --out DIR [--json]");
-  parser.option("scene", "procedural scene", "urban")
-      .option("sensor", "simulated sensor", "hdl64")
+  parser.choice("scene", "procedural scene", "urban", {"urban", "campus", "indoor", "river"})
+      .choice("sensor", "simulated sensor", "hdl64",
+              {"hdl64", "hdl32", "vlp16", "os0", "l515", "uav"})
       .option("trajectory", "loop, figure8, random (hand-held walk) or kitti:POSES_FILE", "loop")
-      .option("length-m", "length of the trajectory in metres", "200")
-      .option("seed", "scene and noise seed (same seed, same bytes)", "1")
+      .number("length-m", "length of the trajectory in metres", "200", 1, 100000)
+      .integer("seed", "scene and noise seed (same seed, same bytes)", "1", 0, 2147483647)
       .option("out", "output directory (KITTI layout plus ground truth)")
-      .option("frames", "stop after this many sweeps")
-      .option("rate", "sweep rate in Hz (default: the sensor's, 10 or 30)")
-      .option("speed", "platform speed in m/s (default: car 8, boat 3, walker 1.2)")
-      .option("gnss", "GNSS fixes into gnss.csv: none, standard or rtk", "none")
-      .option("gnss-rate", "GNSS fix rate in Hz (default 1 standard, 5 rtk)")
+      .integer("frames", "stop after this many sweeps", std::nullopt, 1, 10000000)
+      .number("rate", "sweep rate in Hz (default: the sensor's, 10 or 30)", std::nullopt, 0.1, 1000)
+      .number("speed", "platform speed in m/s (default: car 8, boat 3, walker 1.2)", std::nullopt,
+              0.01, 100)
+      .choice("gnss", "GNSS fixes into gnss.csv: none, standard or rtk", "none",
+              {"none", "standard", "rtk"})
+      .number("gnss-rate", "GNSS fix rate in Hz (default 1 standard, 5 rtk)", std::nullopt, 0.01,
+              100)
       .option("origin", "geodetic origin of the world frame: LAT,LON[,H]", "49.0110,8.4240,115")
       .flag("deskew", "report points in the sweep-start frame (no motion distortion)")
-      .option("noise-m", "range noise sigma in metres (default: the sensor's)")
-      .option("dropout", "share of beams lost at random (default: the sensor's)")
+      .number("noise-m", "range noise sigma in metres (default: the sensor's)", std::nullopt, 0, 1)
+      .number("dropout", "share of beams lost at random (default: the sensor's)", std::nullopt, 0,
+              0.99)
       .option("preview", "write a top-view PNG of one frame")
-      .option("preview-frame", "the frame to draw with --preview", "0")
-      .option("preview-extent", "half width of the --preview picture in metres (default: by scene)")
-      .option("threads", "ray-casting threads", "2")
-      .option("uav-density", "uav: points per square metre", "10")
+      .integer("preview-frame", "the frame to draw with --preview", "0", 0, 10000000)
+      .number("preview-extent", "half width of the --preview picture in metres (default: by scene)",
+              std::nullopt, 1, 100000)
+      .integer("threads", "ray-casting threads", "2", 1, 256)
+      .number("uav-density", "uav: points per square metre", "10", 0.01, 10000)
       .flag("dry-run", "simulate without writing files (timing)")
       .flag("json", "print one JSON object on stdout");
   parser.parse(args);

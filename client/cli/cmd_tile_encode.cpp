@@ -39,14 +39,17 @@ int run_tile_encode(const Args& args) {
       "FILE [--precision M] [--step S] [--edge M] [--no-lod] [--method sequential|kd-tree] "
       "[--order chain|hilbert] [--speed 0..10] [--attributes] [--json]");
   parser.flag("json", "print one JSON object on stdout")
-      .option("precision", "guaranteed maximum position error per point, in the file's units",
-              "0.01")
-      .option("step", "quantise on this grid step per axis instead (e.g. a LAS file's scale)")
-      .option("edge", "tile edge, in the file's units", "32")
+      .number("precision", "guaranteed maximum position error per point, in the file's units",
+              "0.01", 0.0001, 0.25)
+      .number("step", "quantise on this grid step per axis instead (e.g. a LAS file's scale)",
+              std::nullopt, 0.00001, 0.25)
+      .number("edge", "tile edge, in the file's units", "32", 1, 100000)
       .flag("no-lod", "one tile per cell instead of a level-of-detail pyramid")
-      .option("method", "Draco coding: sequential (default) or kd-tree", "sequential")
-      .option("order", "sequential point order: chain (smallest) or hilbert (faster)", "chain")
-      .option("speed", "Draco speed, 0 (smallest) to 10 (fastest)", "5")
+      .choice("method", "Draco coding: sequential (default) or kd-tree", "sequential",
+              {"sequential", "kd-tree"})
+      .choice("order", "sequential point order: chain (smallest) or hilbert (faster)", "chain",
+              {"chain", "hilbert"})
+      .integer("speed", "Draco speed, 0 (smallest) to 10 (fastest)", "5", 0, 10)
       .flag("attributes", "also measure the bytes each attribute takes")
       .option("format", "read FILE as this format instead of guessing from its extension")
       .positionals(1, 1, "FILE");
@@ -116,8 +119,15 @@ int run_tile_encode(const Args& args) {
     std::printf("encode     %.2f Mpts/s, decode %.2f Mpts/s (one core)\n", r.encode_mpts_s(),
                 r.decode_mpts_s());
   }
-  // A decoded point without an original means the codec broke its promise.
-  return r.unmatched == 0 ? 0 : 1;
+  // A decoded point without an original, or one farther from it than the
+  // guaranteed error, means the codec broke its promise: say so, exit 1.
+  const bool kept_promise = r.unmatched == 0 && r.max_error <= r.error_bound;
+  if (!kept_promise) {
+    std::cerr << "error: " << path << ": the decoded tiles break the codec's guarantee ("
+              << r.unmatched << " points without an original, max error " << r.max_error
+              << " against the guaranteed " << r.error_bound << ")\n";
+  }
+  return kept_promise ? 0 : 1;
 }
 
 }  // namespace waymark::cli

@@ -46,6 +46,51 @@ const std::vector<Command>& commands() {
 
 namespace {
 
+// Length of the valid UTF-8 sequence at s[i], or 0 when it is not one.
+std::size_t utf8_length(const std::string& s, std::size_t i) {
+  const auto c = static_cast<unsigned char>(s[i]);
+  const std::size_t n = c >= 0xF0 && c <= 0xF4 ? 4 : c >= 0xE0 ? 3 : c >= 0xC2 && c < 0xE0 ? 2 : 0;
+  if (n == 0 || i + n > s.size()) return 0;
+  for (std::size_t k = 1; k < n; ++k) {
+    if ((static_cast<unsigned char>(s[i + k]) & 0xC0) != 0x80) return 0;
+  }
+  return n;
+}
+
+// Messages reach a terminal as one line: line breaks (libpq's two-line
+// errors, say) become "; ", and bytes that are neither printable ASCII nor
+// valid UTF-8 (a binary file's header quoted back) are shown as \xNN.
+std::string one_line(const std::string& message) {
+  std::string out;
+  for (std::size_t i = 0; i < message.size(); ++i) {
+    const auto c = static_cast<unsigned char>(message[i]);
+    if (c == '\n' || c == '\r') {
+      while (!out.empty() && out.back() == ' ') out.pop_back();
+      if (!out.empty() && out.back() != ';' && i + 1 < message.size()) out += "; ";
+      continue;
+    }
+    if (c >= 0x20 && c < 0x7F) {
+      out += static_cast<char>(c);
+      continue;
+    }
+    if (const std::size_t n = c >= 0x80 ? utf8_length(message, i) : 0; n > 0) {
+      out.append(message, i, n);
+      i += n - 1;
+      continue;
+    }
+    static const char* kHex = "0123456789abcdef";
+    out += c == '\t' ? std::string(" ") : std::string{'\\', 'x', kHex[c >> 4], kHex[c & 15]};
+  }
+  while (!out.empty() && (out.back() == ' ' || out.back() == ';')) out.pop_back();
+  return out;
+}
+
+// A core error about a command-line value names the flag as its source
+// ("--preview-frame: ..."): that is bad usage, exit 2, like the parser's.
+bool names_a_flag(const waymark::InputError& e) {
+  return e.source().rfind("--", 0) == 0;
+}
+
 void print_help(std::ostream& out) {
   out << "usage: waymark COMMAND [ARGS] [--json]\n\ncommands:\n";
   for (const Command& c : commands()) out << "  " << c.name << "\t" << c.summary << "\n";
@@ -77,17 +122,22 @@ int main(int argc, char** argv) {
     try {
       return command.run(args);
     } catch (const UsageError& e) {
-      std::cerr << "waymark " << name << ": " << e.what() << " (see waymark " << name
+      std::cerr << "waymark " << name << ": " << one_line(e.what()) << " (see waymark " << name
                 << " --help)\n";
       return 2;
     } catch (const waymark::InputError& e) {
-      std::cerr << "error: " << e.what() << "\n";
+      if (names_a_flag(e)) {
+        std::cerr << "waymark " << name << ": " << one_line(e.what()) << "\n";
+        return 2;
+      }
+      std::cerr << "error: " << one_line(e.what()) << "\n";
       return 1;
     } catch (const std::bad_alloc&) {
-      std::cerr << "error: out of memory\n";
+      std::cerr << "error: out of memory (waymark " << name
+                << "; a cap such as WAYMARK_MAX_POINTS may help)\n";
       return 1;
     } catch (const std::exception& e) {
-      std::cerr << "error: " << e.what() << "\n";
+      std::cerr << "error: " << one_line(e.what()) << "\n";
       return 1;
     }
   }

@@ -2,13 +2,14 @@
 
 #include <algorithm>
 #include <cctype>
+#include <filesystem>
 #include <fstream>
 #include <optional>
-#include <sstream>
 
 #include "cloud/formats.hpp"
 #include "common/enum_names.hpp"
 #include "common/error.hpp"
+#include "common/input_file.hpp"
 
 namespace waymark::io {
 
@@ -74,12 +75,7 @@ Format format_from_name(std::string_view name) {
 }
 
 std::string read_file_bytes(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(path, "cannot open file for reading");
-  std::ostringstream buffer;
-  buffer << in.rdbuf();
-  if (in.bad()) throw InputError(path, "read error");
-  return std::move(buffer).str();
+  return read_input_file(path);
 }
 
 ReadResult decode_cloud(std::string_view bytes, Format format, const std::string& source,
@@ -105,6 +101,7 @@ ReadResult decode_cloud(std::string_view bytes, Format format, const std::string
 }
 
 ReadResult read_cloud(const std::string& path, const ReadOptions& options) {
+  check_input_file(path);  // a FIFO or device is named as such, whatever its extension
   const Format format = resolve(options.format, path);
   const std::string bytes = read_file_bytes(path);
   ReadResult result = decode_cloud(bytes, format, path, options);
@@ -112,29 +109,52 @@ ReadResult read_cloud(const std::string& path, const ReadOptions& options) {
   return result;
 }
 
-void write_cloud(const std::string& path, const PointCloud& cloud, const WriteOptions& options) {
-  const Format format = resolve(options.format, path);
-  cloud.check_consistent();
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  if (!out) throw InputError(path, "cannot open file for writing");
+namespace {
+
+void encode_as(std::ostream& out, Format format, const PointCloud& cloud,
+               const WriteOptions& options, const std::string& path) {
   switch (format) {
     case Format::kKittiBin:
       encode_kitti_bin(out, cloud);
-      break;
+      return;
     case Format::kPcd:
       encode_pcd(out, cloud, options.encoding);
-      break;
+      return;
     case Format::kPly:
       encode_ply(out, cloud, options.encoding);
-      break;
+      return;
     case Format::kLas:
       encode_las(out, cloud, options);
-      break;
+      return;
     default:
       throw InputError(path, std::string("writing ") + format_name(format) + " is not supported");
   }
-  out.flush();
-  if (!out) throw InputError(path, "write failed (disk full or I/O error)");
+}
+
+}  // namespace
+
+void write_cloud(const std::string& path, const PointCloud& cloud, const WriteOptions& options) {
+  const Format format = resolve(options.format, path);
+  cloud.check_consistent();
+  // Written under a temporary name and renamed on success, so a failed write
+  // never leaves a valid-looking partial file at `path`.
+  const std::string partial = path + ".partial";
+  try {
+    {
+      std::ofstream out(partial, std::ios::binary | std::ios::trunc);
+      if (!out) throw InputError(path, "cannot open file for writing");
+      encode_as(out, format, cloud, options, path);
+      out.flush();
+      if (!out) throw InputError(path, "write failed (disk full or I/O error)");
+    }
+    std::error_code ec;
+    std::filesystem::rename(partial, path, ec);
+    if (ec) throw InputError(path, "cannot move the written file into place: " + ec.message());
+  } catch (...) {
+    std::error_code ignored;
+    std::filesystem::remove(partial, ignored);
+    throw;
+  }
 }
 
 }  // namespace waymark::io

@@ -6,6 +6,7 @@
 
 #include "cloud/formats.hpp"
 #include "common/bytes.hpp"
+#include "common/input_file.hpp"
 
 namespace waymark::io {
 
@@ -29,6 +30,7 @@ ReadResult decode_kitti_bin(std::string_view bytes, const std::string& source,
                                  " bytes is not a multiple of 16 (float32 x y z reflectance)");
   }
   const std::size_t n = bytes.size() / kKittiStride;
+  check_point_count(n, source);
   ReadResult result;
   PointCloud& cloud = result.cloud;
   cloud.meta.source_format = "kitti";
@@ -66,6 +68,7 @@ ReadResult decode_nclt_bin(std::string_view bytes, const std::string& source,
                                  " bytes is not a multiple of 8 (uint16 x y z, uint8 i, uint8 l)");
   }
   const std::size_t n = bytes.size() / kNcltStride;
+  check_point_count(n, source);
   ReadResult result;
   PointCloud& cloud = result.cloud;
   cloud.meta.source_format = "nclt";

@@ -12,6 +12,7 @@
 #include "cloud/las.hpp"
 #include "cloud/las_layout.hpp"
 #include "common/bytes.hpp"
+#include "common/input_file.hpp"
 
 namespace waymark::io {
 
@@ -262,6 +263,7 @@ LasHeader parse_las_header(std::string_view bytes, const std::string& source) {
 }
 
 LasHeader read_las_header(const std::string& path) {
+  check_input_file(path, UINT64_MAX);  // only the header is read: no size cap
   std::ifstream in(path, std::ios::binary);
   if (!in) throw InputError(path, "cannot open file for reading");
   std::string bytes(kLasHeaderSize14, '\0');
@@ -293,6 +295,7 @@ ReadResult decode_las(std::string_view bytes, const std::string& source,
                                  " (waymark reads 0 to 10)");
   }
   check_point_area(h, layout, bytes.size(), source);
+  check_point_count(h.point_count, source);
 
   ReadResult result;
   PointCloud& cloud = result.cloud;

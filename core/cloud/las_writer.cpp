@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
 #include <fstream>
 #include <limits>
 #include <ostream>
@@ -129,6 +130,11 @@ constexpr std::size_t kBlockPoints = 65536;  // points encoded per write call
 
 struct LasWriter::State {
   std::unique_ptr<std::ofstream> file;  // set when opened by path
+  // Opened by path: written as `partial`, renamed to `path` by finish(), so
+  // a failed export never leaves a valid-looking file at `path`.
+  std::string path;
+  std::string partial;
+  bool in_place = false;  // renamed to `path`
   std::ostream* out = nullptr;
   std::string name;
   LasWriterOptions options;
@@ -276,13 +282,30 @@ struct LasWriter::State {
 };
 
 LasWriter::LasWriter() = default;
-LasWriter::~LasWriter() = default;
+
+LasWriter::~LasWriter() {
+  if (state_ && state_->file && !state_->in_place) {
+    state_->file.reset();
+    std::error_code ignored;
+    std::filesystem::remove(state_->partial, ignored);
+  }
+}
 
 void LasWriter::open(const std::string& path, const LasWriterOptions& options) {
-  auto file = std::make_unique<std::ofstream>(path, std::ios::binary | std::ios::trunc);
+  const std::string partial = path + ".partial";
+  auto file = std::make_unique<std::ofstream>(partial, std::ios::binary | std::ios::trunc);
   if (!*file) throw InputError(path, "cannot open file for writing");
-  open(*file, options, path);
+  try {
+    open(*file, options, path);
+  } catch (...) {
+    file.reset();
+    std::error_code ignored;
+    std::filesystem::remove(partial, ignored);
+    throw;
+  }
   state_->file = std::move(file);
+  state_->path = path;
+  state_->partial = partial;
 }
 
 void LasWriter::open(std::ostream& out, const LasWriterOptions& options, const std::string& name) {
@@ -404,7 +427,10 @@ void LasWriter::finish() {
   s.check_stream();
   if (s.file) {
     s.file->close();
-    if (!*s.file) s.fail("closing the file failed");
+    std::error_code ec;
+    if (*s.file) std::filesystem::rename(s.partial, s.path, ec);
+    if (!*s.file || ec) s.fail("closing the file failed");
+    s.in_place = true;
   }
 }
 

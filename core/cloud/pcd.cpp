@@ -37,6 +37,7 @@
 #include "cloud/lzf.hpp"
 #include "common/bytes.hpp"
 #include "common/error.hpp"
+#include "common/input_file.hpp"
 
 namespace waymark::io {
 
@@ -448,6 +449,8 @@ Records compressed_records(std::string_view body, const Header& header, const st
                                  " bytes but the " + promised(header) + " of " +
                                  std::to_string(header.point_size) + " bytes");
   }
+  // A few MB of LZF can promise gigabytes: the cap holds before inflating.
+  check_point_count(header.points, source);
   if (compressed_size > reader.remaining()) {
     throw InputError(source, "truncated: binary_compressed data is " +
                                  std::to_string(compressed_size) + " bytes, body holds " +
@@ -961,6 +964,7 @@ ReadResult decode_pcd(std::string_view bytes, const std::string& source,
       break;
   }
   const auto n = static_cast<std::size_t>(header.points);
+  check_point_count(n, source);
   read_positions({column_of(header, records, *xyz[0]), column_of(header, records, *xyz[1]),
                   column_of(header, records, *xyz[2])},
                  n, cloud);

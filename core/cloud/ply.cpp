@@ -22,6 +22,7 @@
 
 #include "cloud/formats.hpp"
 #include "common/error.hpp"
+#include "common/input_file.hpp"
 
 namespace waymark::io {
 
@@ -547,7 +548,11 @@ class VertexBuilder {
     }
   }
 
-  void reserve(std::uint64_t n) { cloud_.reserve(static_cast<std::size_t>(n)); }
+  // After the body was found to hold `n` rows, before allocating them.
+  void reserve(std::uint64_t n) {
+    check_point_count(n, source_);
+    cloud_.reserve(static_cast<std::size_t>(n));
+  }
 
   void add(std::uint64_t row, const std::vector<double>& values) {
     const Vec3d p(values[column_[kRoleX]], values[column_[kRoleY]], values[column_[kRoleZ]]);

@@ -1,3 +1,4 @@
+#include "common/input_file.hpp"
 #include "cloud/sequence.hpp"
 
 #include <algorithm>
@@ -33,8 +34,8 @@ bool declared_deskewed(const fs::path& root) {
   const fs::path path = root / "sim.json";
   std::error_code ec;
   if (!fs::exists(path, ec)) return false;
-  std::ifstream in(path);
-  const auto doc = nlohmann::json::parse(in, nullptr, /*allow_exceptions=*/false);
+  const auto doc = nlohmann::json::parse(read_input_file(path.string()), nullptr,
+                                         /*allow_exceptions=*/false);
   if (doc.is_discarded()) throw InputError(path.string(), "not valid JSON");
   const auto it = doc.find("deskewed");
   return it != doc.end() && it->is_boolean() && it->get<bool>();

@@ -1,3 +1,4 @@
+#include "common/input_file.hpp"
 #include "eval/trajectory.hpp"
 
 #include <cmath>
@@ -132,11 +133,7 @@ Trajectory parse_trajectory(std::string_view text, PoseFormat format, const std:
 }
 
 Trajectory read_trajectory(const std::string& path, PoseFormat format) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(path, "cannot open pose file");
-  std::ostringstream buffer;
-  buffer << in.rdbuf();
-  return parse_trajectory(buffer.str(), format, path);
+  return parse_trajectory(read_input_file(path), format, path);
 }
 
 namespace {

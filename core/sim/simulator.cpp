@@ -263,6 +263,14 @@ SimSummary run_simulation(const SimConfig& config, std::ostream* log) {
   if (frames == 0) {
     throw InputError("--length-m", "the trajectory is too short for one sweep of the sensor");
   }
+  // Checked before the first sweep: a preview that can never be drawn is a
+  // mistake to report, not a silent omission after minutes of simulation.
+  if (!config.preview_png.empty() &&
+      (config.preview_frame < 0 || static_cast<std::size_t>(config.preview_frame) >= frames)) {
+    throw InputError("--preview-frame", "frame " + std::to_string(config.preview_frame) +
+                                            " is past the last of the " + std::to_string(frames) +
+                                            " sweeps (0 to " + std::to_string(frames - 1) + ")");
+  }
   const GnssMode gnss_mode = parse_gnss_mode(config.gnss);
   const geo::GeoFrame geo_frame(config.origin);
   GnssSimulator gnss(gnss_mode, hash_key(config.seed, 0x6E5ull), geo_frame);

@@ -52,12 +52,6 @@ struct GridHash {
   }
 };
 
-GridIndex grid_index(const Vec3f& p, double step) {
-  return {static_cast<std::int64_t>(std::floor(static_cast<double>(p.x()) / step)),
-          static_cast<std::int64_t>(std::floor(static_cast<double>(p.y()) / step)),
-          static_cast<std::int64_t>(std::floor(static_cast<double>(p.z()) / step))};
-}
-
 // The points of one cell, positions relative to its origin.
 TilePoints cell_points(const PointCloud& cloud, const std::vector<std::uint32_t>& members,
                        const Vec3d& origin, const CloudTilingOptions& options) {
@@ -76,34 +70,68 @@ TilePoints cell_points(const PointCloud& cloud, const std::vector<std::uint32_t>
   return t;
 }
 
-// Pairs every decoded point with the nearest unused original of the same
-// label in the neighbouring grid cells (a correct decode lies within one
-// step of its original) and returns the largest distance found.
-double matched_error(const TilePoints& original, const TilePoints& decoded, double step,
-                     std::uint64_t& unmatched) {
-  std::unordered_map<GridIndex, std::vector<std::uint32_t>, GridHash> cells;
+// The quantisation cell a tile-relative position rounds to.
+GridIndex quantum_of(const Vec3d& p, const TileQuantization& q) {
+  const Vec3d k = ((p - q.grid_origin) / q.step).array().round();
+  return {static_cast<std::int64_t>(k.x()), static_cast<std::int64_t>(k.y()),
+          static_cast<std::int64_t>(k.z())};
+}
+
+bool same_label(const TilePoints& original, std::uint32_t i, const TilePoints& decoded,
+                std::size_t j) {
+  return !original.cloud.has_label() || !decoded.cloud.has_label() ||
+         original.cloud.label[i] == decoded.cloud.label[j];
+}
+
+// Pairs every decoded point with an original and returns the largest
+// distance of a pair. The codec reorders points, so pairs are found by
+// position: first an unused original that rounds to the same quantum (a
+// correct decode sits on its original's quantum, so in a dense scan this
+// pairs every point with its own original, where a greedy nearest-neighbour
+// match would let one decode take a neighbour's original and leave the
+// neighbour a worse one); the few left over (an original on a rounding
+// boundary) take the nearest unused original one quantum away.
+double matched_error(const TilePoints& original, const TilePoints& decoded,
+                     const TileQuantization& q, std::uint64_t& unmatched) {
+  std::unordered_map<GridIndex, std::vector<std::uint32_t>, GridHash> quanta;
   for (std::size_t i = 0; i < original.size(); ++i) {
-    cells[grid_index(original.cloud.xyz[i], step)].push_back(static_cast<std::uint32_t>(i));
+    quanta[quantum_of(original.cloud.xyz[i].cast<double>(), q)].push_back(
+        static_cast<std::uint32_t>(i));
   }
   const Vec3d shift = decoded.cloud.origin - original.cloud.origin;
   std::vector<bool> used(original.size(), false);
+  std::vector<GridIndex> keys(decoded.size());
+  std::vector<std::size_t> left_over;
   double worst = 0.0;
+  const auto pair = [&](const Vec3d& p, std::uint32_t i) {
+    used[i] = true;
+    worst = std::max(worst, (original.cloud.xyz[i].cast<double>() - p).norm());
+  };
   for (std::size_t j = 0; j < decoded.size(); ++j) {
     const Vec3d p = shift + decoded.cloud.xyz[j].cast<double>();
-    const GridIndex g = grid_index(p.cast<float>(), step);
+    keys[j] = quantum_of(p, q);
+    bool paired = false;
+    if (const auto it = quanta.find(keys[j]); it != quanta.end()) {
+      for (std::uint32_t i : it->second) {
+        if (used[i] || !same_label(original, i, decoded, j)) continue;
+        pair(p, i);
+        paired = true;
+        break;
+      }
+    }
+    if (!paired) left_over.push_back(j);
+  }
+  for (std::size_t j : left_over) {
+    const Vec3d p = shift + decoded.cloud.xyz[j].cast<double>();
     double best = std::numeric_limits<double>::infinity();
     std::uint32_t best_index = 0;
     for (std::int64_t dx = -1; dx <= 1; ++dx) {
       for (std::int64_t dy = -1; dy <= 1; ++dy) {
         for (std::int64_t dz = -1; dz <= 1; ++dz) {
-          const auto it = cells.find({g.x + dx, g.y + dy, g.z + dz});
-          if (it == cells.end()) continue;
+          const auto it = quanta.find({keys[j].x + dx, keys[j].y + dy, keys[j].z + dz});
+          if (it == quanta.end()) continue;
           for (std::uint32_t i : it->second) {
-            if (used[i]) continue;
-            if (original.cloud.has_label() && decoded.cloud.has_label() &&
-                original.cloud.label[i] != decoded.cloud.label[j]) {
-              continue;
-            }
+            if (used[i] || !same_label(original, i, decoded, j)) continue;
             const double d = (original.cloud.xyz[i].cast<double>() - p).norm();
             if (d < best) {
               best = d;
@@ -117,8 +145,7 @@ double matched_error(const TilePoints& original, const TilePoints& decoded, doub
       ++unmatched;
       continue;
     }
-    used[best_index] = true;
-    worst = std::max(worst, best);
+    pair(p, best_index);
   }
   return worst;
 }
@@ -199,8 +226,8 @@ CloudTilingReport encode_cloud_as_tiles(const PointCloud& cloud,
   for (std::size_t t = 0; t < originals.size(); ++t) {
     const TileQuantization q = plan_quantization(originals[t].cloud, options.codec);
     report.error_bound = std::max(report.error_bound, q.error_bound);
-    report.max_error = std::max(report.max_error,
-                                matched_error(originals[t], decoded[t], q.step, report.unmatched));
+    report.max_error =
+        std::max(report.max_error, matched_error(originals[t], decoded[t], q, report.unmatched));
     if (decoded[t].size() != originals[t].size()) {
       report.unmatched += originals[t].size() > decoded[t].size()
                               ? originals[t].size() - decoded[t].size()

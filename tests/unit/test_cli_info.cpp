@@ -110,7 +110,7 @@ TEST(CliInfo, LazIsRefusedClearly) {
 
 TEST(CliInfo, MissingFile) {
   expect_one_line_error(run_cli("info /nonexistent/scan.bin"), "/nonexistent/scan.bin",
-                        "cannot open");
+                        "no such file");
 }
 
 TEST(CliInfo, BadUsageExitsTwo) {

@@ -535,14 +535,24 @@ TEST(LasWriter, RefusesWhatLasCannotHold) {
                      dir.file("scale.las"), "scale");
 }
 
-TEST(LasWriter, UnfinishedFileReadsAsEmpty) {
+TEST(LasWriter, AnUnfinishedFileLeavesNothingAtItsPath) {
   TempDir dir;
   {
     LasWriter writer;
-    writer.open(dir.file("partial.las"));
+    writer.open(dir.file("out.las"));
     writer.write(make_cloud(10, {0, 0, 0}, 5));
-  }  // destroyed without finish()
-  EXPECT_EQ(read_cloud(dir.file("partial.las")).cloud.size(), 0u);
+    // While written, the points go to a temporary name beside the path.
+    EXPECT_FALSE(std::filesystem::exists(dir.file("out.las")));
+  }  // destroyed without finish(): a failed export
+  EXPECT_TRUE(std::filesystem::is_empty(dir.path()));
+  {
+    LasWriter writer;
+    writer.open(dir.file("out.las"));
+    writer.write(make_cloud(10, {0, 0, 0}, 5));
+    writer.finish();
+  }
+  EXPECT_EQ(read_cloud(dir.file("out.las")).cloud.size(), 10u);
+  EXPECT_FALSE(std::filesystem::exists(dir.file("out.las.partial")));
 }
 
 TEST(LasWriter, EncodeKeepsTheSourceQuantisation) {
