@@ -14,6 +14,7 @@ packages=(
   libgtest-dev libgmock-dev libbenchmark-dev
   draco  # draco_decoder: an independent reader of our 3D Tiles in the tests
   openssl  # test certificates for the TLS tests
+  python3-grpcio python3-protobuf  # the Python client (client/python), its stubs made by grpc_python_plugin
   postgresql  # a throwaway server for the PostgreSQL store tests (tests/tools/pg_temp.sh)
 )
 

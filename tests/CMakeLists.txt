@@ -65,3 +65,15 @@ if(WAYMARK_BUILD_SERVER)
   target_link_libraries(waymark_server_tests PRIVATE waymark_test_health)
   gtest_discover_tests(waymark_server_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endif()
+
+# The Python client (client/python) against a real waymarkd: the same scans as
+# the C++ client, the same poses. Runs with Debian's interpreter, which sees
+# python3-grpcio.
+if(WAYMARK_BUILD_SERVER AND TARGET waymark_python_stubs)
+  add_test(NAME server.python_client_same_poses_as_cpp
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/server/test_python_client.py
+                   $<TARGET_FILE:waymark> $<TARGET_FILE:waymarkd>
+                   ${PROJECT_SOURCE_DIR}/client/python ${WAYMARK_PYTHON_STUBS_DIR}
+                   ${CMAKE_CURRENT_BINARY_DIR}/python-client)
+  set_tests_properties(server.python_client_same_poses_as_cpp PROPERTIES TIMEOUT 600)
+endif()

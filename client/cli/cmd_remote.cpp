@@ -17,6 +17,7 @@
 #include "cloud/sequence.hpp"
 #include "commands.hpp"
 #include "common/error.hpp"
+#include "eval/trajectory.hpp"
 #include "output.hpp"
 #include "waymark_client.hpp"
 
@@ -83,6 +84,7 @@ int run_stream(const Args& args) {
               "send this many scans a second, as a sensor would (default: as fast as"
               " acknowledged)")
       .option("max-scans", "send at most this many scans")
+      .option("poses", "write the acknowledged poses (T_map_sensor) here, KITTI layout")
       .positionals(1, 1, "INPUT");
   parser.parse(args);
   if (parser.help_requested()) {
@@ -108,6 +110,7 @@ int run_stream(const Args& args) {
   }
 
   std::vector<double> latency_ms;
+  eval::Trajectory acked_poses;
   double behind_max = 0.0;
   std::size_t acked = 0, durable = 0, sent = 0;
   const Clock::time_point t0 = Clock::now();
@@ -122,6 +125,7 @@ int run_stream(const Args& args) {
       ++acked;
       durable += r.durable ? 1 : 0;
       latency_ms.push_back(seconds(ack - send) * 1000.0);
+      acked_poses.poses.push_back(r.pose_map);
       if (!r.error.empty()) std::cerr << "scan " << r.sequence << ": " << r.error << "\n";
     }
     session->close();
@@ -163,6 +167,8 @@ int run_stream(const Args& args) {
       ++k;
       ++acked;
       durable += r->durable ? 1 : 0;
+      acked_poses.poses.push_back(r->pose_map);
+      if (!r->error.empty()) std::cerr << "scan " << r->sequence << ": " << r->error << "\n";
     }
     sender.join();
     sent = end - first;
@@ -170,6 +176,9 @@ int run_stream(const Args& args) {
     session->close();
   }
   if (rate <= 0.0) behind_max = 0.0;
+  if (const auto poses = parser.get("poses")) {
+    eval::write_trajectory(*poses, acked_poses, eval::PoseFormat::kKitti);
+  }
   Json j;
   j["scans"] = sequence.size();
   j["sent"] = sent;

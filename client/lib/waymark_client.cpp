@@ -109,6 +109,7 @@ RemoteScanResult result_of(const pb::ScanAck& ack) {
   r.duplicate = ack.duplicate();
   r.keyframe = ack.keyframe();
   r.failed = ack.failed();
+  r.refused = ack.refused();
   r.error = ack.error();
   if (ack.pose().m_size() == 16) {
     Eigen::Matrix4d m;

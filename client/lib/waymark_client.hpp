@@ -71,6 +71,7 @@ struct RemoteScanResult {
   bool duplicate = false;
   bool keyframe = false;
   bool failed = false;
+  bool refused = false;  // the server refused the scan's content (error says why); not stored
   Eigen::Isometry3d pose_map = Eigen::Isometry3d::Identity();
   std::string error;
 };
