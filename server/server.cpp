@@ -3,9 +3,11 @@
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/health_check_service_interface.h>
+#include <grpcpp/resource_quota.h>
 #include <grpcpp/security/server_credentials.h>
 #include <grpcpp/server_builder.h>
 
+#include <algorithm>
 #include <chrono>
 #include <fstream>
 #include <sstream>
@@ -49,6 +51,17 @@ std::shared_ptr<grpc::ServerCredentials> credentials(const ServerOptions& option
   return grpc::SslServerCredentials(ssl);
 }
 
+// The memory gRPC's transport may hold for messages still arriving. gRPC
+// buffers a message whole before its size is checked, and opens its flow
+// control windows to fit the size the 5-byte prefix declares: without a
+// quota, a client declaring 2 GiB could make the server hold 2 GiB. With
+// one, the transport stops opening its windows under pressure and resets the
+// stream (ENHANCE_YOUR_CALM, "Buffers full") that exhausts it. Four maximal
+// messages fit, and never less than 64 MiB.
+std::size_t transport_memory_bytes(const Limits& limits) {
+  return std::max<std::size_t>(std::size_t{64} << 20, 4 * limits.max_message_bytes);
+}
+
 }  // namespace
 
 WaymarkServer::WaymarkServer(const ServerOptions& options) : options_(options) {}
@@ -81,6 +94,9 @@ void WaymarkServer::start() {
   const int max_bytes = static_cast<int>(options_.limits.max_message_bytes);
   builder.SetMaxReceiveMessageSize(max_bytes);
   builder.SetMaxSendMessageSize(max_bytes);
+  grpc::ResourceQuota quota("waymarkd");
+  quota.Resize(transport_memory_bytes(options_.limits));
+  builder.SetResourceQuota(quota);
   server_ = builder.BuildAndStart();
   if (!server_ || port_ == 0) {
     throw std::runtime_error("cannot listen on " + options_.grpc_address +

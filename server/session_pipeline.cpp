@@ -59,15 +59,11 @@ void SessionPipeline::run() {
     }
     changed_.notify_all();  // room in the queue
     try {
-      if (item.extras.sequence && *item.extras.sequence > session_.next_sequence()) {
-        throw RpcError(grpc::StatusCode::FAILED_PRECONDITION,
-                       "scan sequence " + std::to_string(*item.extras.sequence) +
-                           " skips ahead: the session expects " +
-                           std::to_string(session_.next_sequence()) +
-                           " next (resume from SessionInfo.next_sequence)");
+      if (item.refusal) {
+        on_result_(mapping::ScanResult{}, item);
+      } else {
+        run_one(item);
       }
-      const mapping::ScanResult result = session_.add_scan(item.cloud, item.extras);
-      on_result_(result, item);
     } catch (...) {
       const std::lock_guard lock(mutex_);
       failure_ = std::current_exception();
@@ -82,6 +78,18 @@ void SessionPipeline::run() {
     }
     changed_.notify_all();
   }
+}
+
+void SessionPipeline::run_one(const ScanItem& item) {
+  if (item.extras.sequence && *item.extras.sequence > session_.next_sequence()) {
+    throw RpcError(grpc::StatusCode::FAILED_PRECONDITION,
+                   "scan sequence " + std::to_string(*item.extras.sequence) +
+                       " skips ahead: the session expects " +
+                       std::to_string(session_.next_sequence()) +
+                       " next (resume from SessionInfo.next_sequence)");
+  }
+  const mapping::ScanResult result = session_.add_scan(item.cloud, item.extras);
+  on_result_(result, item);
 }
 
 void describe_session(const map::MapInfo& map, const mapping::Session& session,

@@ -9,6 +9,8 @@
 #include <exception>
 #include <functional>
 #include <mutex>
+#include <optional>
+#include <string>
 #include <thread>
 
 #include "mapping/session.hpp"
@@ -19,11 +21,15 @@ namespace waymark::server {
 struct ScanItem {
   PointCloud cloud;
   mapping::ScanExtras extras;
+  // A scan the reader refused (why): it is not run, but its place in the
+  // queue keeps its acknowledgement in order with the others.
+  std::optional<std::string> refusal;
 };
 
 class SessionPipeline {
  public:
-  // Called on the worker thread after each scan, in order. An exception
+  // Called on the worker thread after each scan, in order (for a refused
+  // item with a default ScanResult: nothing was run). An exception
   // from it stops the worker (finish() rethrows it).
   using OnResult = std::function<void(const mapping::ScanResult&, const ScanItem&)>;
 
@@ -43,6 +49,7 @@ class SessionPipeline {
 
  private:
   void run();
+  void run_one(const ScanItem& item);
 
   mapping::Session& session_;
   std::size_t capacity_;

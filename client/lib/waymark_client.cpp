@@ -110,6 +110,7 @@ RemoteScanResult result_of(const pb::ScanAck& ack) {
   r.keyframe = ack.keyframe();
   r.failed = ack.failed();
   r.refused = ack.refused();
+  r.odometry_ms = ack.odometry_ms();
   r.error = ack.error();
   if (ack.pose().m_size() == 16) {
     Eigen::Matrix4d m;

@@ -71,7 +71,8 @@ struct RemoteScanResult {
   bool duplicate = false;
   bool keyframe = false;
   bool failed = false;
-  bool refused = false;  // the server refused the scan's content (error says why); not stored
+  bool refused = false;      // the server refused the scan's content (error says why); not stored
+  double odometry_ms = 0.0;  // the server's odometry time for this scan
   Eigen::Isometry3d pose_map = Eigen::Isometry3d::Identity();
   std::string error;
 };

@@ -106,6 +106,32 @@ void ack_of(const mapping::ScanResult& result, pb::ScanAck* ack) {
   ack->set_odometry_ms(result.frame.ms.total_ms);
 }
 
+namespace {
+
+// A stream's scan, or (its content refused) an item that only carries why:
+// one bad scan is acknowledged with the reason and the stream goes on.
+ScanItem checked_scan_item(const pb::Scan& scan, const Limits& limits, std::uint64_t index,
+                           std::vector<map::GnssFix>& pending_gnss) {
+  try {
+    return scan_item(scan, limits, false, index, pending_gnss);
+  } catch (const InvalidRequest& e) {
+    ScanItem refused;
+    if (scan.has_sequence()) refused.extras.sequence = scan.sequence();
+    refused.refusal = std::string(e.limit() ? "RESOURCE_EXHAUSTED: " : "INVALID_ARGUMENT: ") +
+                      e.what() + "; the scan was not stored, the session goes on";
+    return refused;
+  }
+}
+
+void refused_ack(const ScanItem& item, pb::ScanAck* ack) {
+  ack->set_sequence(item.extras.sequence.value_or(-1));
+  ack->set_refused(true);
+  ack->set_failed(true);
+  ack->set_error(*item.refusal);
+}
+
+}  // namespace
+
 void OpenSessionHandler::handle(const Principal& who, const pb::OpenSessionRequest& request,
                                 pb::SessionInfo* reply) {
   OpenedSession opened = open_session(context_, who, request.start());
@@ -171,14 +197,18 @@ void StreamScansHandler::handle(const Principal& who, Stream& stream) {
 
   bool client_gone = false;
   SessionPipeline pipeline(*opened.session, context_.limits().session_queue,
-                           [&](const mapping::ScanResult& result, const ScanItem&) {
+                           [&](const mapping::ScanResult& result, const ScanItem& item) {
                              pb::StreamScansResponse reply;
-                             ack_of(result, reply.mutable_ack());
+                             if (item.refusal) {
+                               refused_ack(item, reply.mutable_ack());
+                             } else {
+                               ack_of(result, reply.mutable_ack());
+                             }
                              if (!stream.Write(reply)) {
                                client_gone = true;
                                throw RpcError(grpc::StatusCode::CANCELLED, "the client went away");
                              }
-                             if (result.keyframe && !result.duplicate) {
+                             if (!item.refusal && result.keyframe && !result.duplicate) {
                                pb::StreamScansResponse event;
                                pb::KeyframeEvent* k = event.mutable_keyframe();
                                k->set_keyframe_id(*result.keyframe);
@@ -202,7 +232,7 @@ void StreamScansHandler::handle(const Principal& who, Stream& stream) {
     }
     if (next.has_start()) throw InvalidRequest("`start` may only be the first message");
     if (!next.has_scan()) throw InvalidRequest("a message without a body");
-    ScanItem item = scan_item(next.scan(), context_.limits(), false, index++, pending_gnss);
+    ScanItem item = checked_scan_item(next.scan(), context_.limits(), index++, pending_gnss);
     if (!pipeline.push(std::move(item))) break;  // the worker failed: finish() says why
   }
   drained = context_.draining();

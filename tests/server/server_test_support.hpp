@@ -1,11 +1,18 @@
 #pragma once
 // Shared by the server tests: a simulated drive on disk, and API keys made
 // straight in a store.
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <memory>
 #include <sstream>
+#include <stdexcept>
 #include <string>
+#include <thread>
 
 #include "auth/api_key.hpp"
 #include "cloud/sequence.hpp"
@@ -65,5 +72,64 @@ inline Keys make_keys(const std::string& store_uri) {
   keys.zeta_ingest = add(zeta.id, map::KeyRole::kIngest);
   return keys;
 }
+
+// A waymarkd child; its port is read from the "port N" line it prints.
+class ServerProcess {
+ public:
+  explicit ServerProcess(const std::string& store_uri, const char* drain_seconds = "3") {
+    int out[2];
+    if (pipe(out) != 0) throw std::runtime_error("pipe failed");
+    pid_ = fork();
+    if (pid_ == 0) {
+      dup2(out[1], STDOUT_FILENO);
+      close(out[0]);
+      close(out[1]);
+      execl(WAYMARKD_PATH, WAYMARKD_PATH, "--grpc", "127.0.0.1:0", "--store", store_uri.c_str(),
+            "--drain-seconds", drain_seconds, static_cast<char*>(nullptr));
+      _exit(127);
+    }
+    close(out[1]);
+    std::string text;
+    char c = 0;
+    const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (std::chrono::steady_clock::now() < give_up && read(out[0], &c, 1) == 1) {
+      if (c == '\n') break;
+      text += c;
+    }
+    close(out[0]);
+    if (text.rfind("port ", 0) != 0) throw std::runtime_error("waymarkd did not start: " + text);
+    port_ = std::stoi(text.substr(5));
+  }
+  ~ServerProcess() {
+    if (pid_ > 0) {
+      kill(pid_, SIGKILL);
+      waitpid(pid_, nullptr, 0);
+    }
+  }
+  std::string address() const { return "127.0.0.1:" + std::to_string(port_); }
+  pid_t pid() const { return pid_; }
+  int port() const { return port_; }
+
+  // Sends the signal and waits (bounded) for the exit; the exit code, or -1
+  // for a crash or a time-out.
+  int stop(int signal, double timeout_s) {
+    kill(pid_, signal);
+    const auto give_up =
+        std::chrono::steady_clock::now() + std::chrono::milliseconds(long(timeout_s * 1000));
+    int status = 0;
+    while (std::chrono::steady_clock::now() < give_up) {
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return -1;
+  }
+
+ private:
+  pid_t pid_ = -1;
+  int port_ = 0;
+};
 
 }  // namespace waymark::test

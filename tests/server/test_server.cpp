@@ -165,32 +165,34 @@ TEST_F(ServerTest, ServerValidatesNamesAndScans) {
             grpc::StatusCode::INVALID_ARGUMENT);
 
   const PointCloud good = scans().read(0).cloud;
-  {  // A NaN coordinate ends the stream with INVALID_ARGUMENT naming the point.
-    auto session = ingest.open_session("site", "nan");
-    PointCloud bad = good;
-    bad.xyz[17].x() = std::numeric_limits<float>::quiet_NaN();
-    session->send(bad);
-    try {
-      session->close();
-      FAIL() << "a NaN point was accepted";
-    } catch (const ClientError& e) {
-      EXPECT_EQ(e.code(), grpc::StatusCode::INVALID_ARGUMENT);
-      EXPECT_NE(std::string(e.what()).find("point 17"), std::string::npos) << e.what();
-    }
-  }
-  {  // xyz shorter than the point count.
-    auto session = ingest.open_session("site", "short");
-    pb::Scan scan = client::scan_message(good, {});
-    scan.mutable_cloud()->mutable_xyz()->resize(scan.cloud().xyz().size() - 12);
-    session->send(scan);
-    EXPECT_EQ(code_of([&] { session->close(); }), grpc::StatusCode::INVALID_ARGUMENT);
-  }
-  {  // Above the server's points-per-scan limit (200 000 here).
-    auto session = ingest.open_session("site", "huge");
-    PointCloud huge;
+  {  // Bad scan content is refused per scan: an ack naming the problem, nothing
+     // stored, and the stream goes on (the next good scan is sequence 0).
+    auto session = ingest.open_session("site", "refusals");
+    PointCloud nan = good;
+    nan.xyz[17].x() = std::numeric_limits<float>::quiet_NaN();
+    const client::RemoteScanResult a = session->add_scan(nan);
+    EXPECT_TRUE(a.refused);
+    EXPECT_FALSE(a.durable);
+    EXPECT_EQ(a.sequence, -1);
+    EXPECT_NE(a.error.find("INVALID_ARGUMENT"), std::string::npos) << a.error;
+    EXPECT_NE(a.error.find("point 17"), std::string::npos) << a.error;
+    pb::Scan short_xyz = client::scan_message(good, {});  // xyz shorter than point_count
+    short_xyz.mutable_cloud()->mutable_xyz()->resize(short_xyz.cloud().xyz().size() - 12);
+    session->send(short_xyz);
+    const auto b = session->next_ack();
+    ASSERT_TRUE(b);
+    EXPECT_TRUE(b->refused);
+    EXPECT_NE(b->error.find("xyz"), std::string::npos) << b->error;
+    PointCloud huge;  // above the server's points-per-scan limit (200 000 here)
     huge.xyz.assign(200'001, Vec3f(1, 2, 3));
-    session->send(huge);
-    EXPECT_EQ(code_of([&] { session->close(); }), grpc::StatusCode::RESOURCE_EXHAUSTED);
+    const client::RemoteScanResult c = session->add_scan(huge);
+    EXPECT_TRUE(c.refused);
+    EXPECT_NE(c.error.find("RESOURCE_EXHAUSTED"), std::string::npos) << c.error;
+    const client::RemoteScanResult d = session->add_scan(good);
+    EXPECT_FALSE(d.refused) << d.error;
+    EXPECT_EQ(d.sequence, 0);
+    EXPECT_NO_THROW(session->close());
+    EXPECT_EQ(ingest.session_info("site", "refusals").next_sequence(), 1);
   }
   {  // An upload without sequence numbers.
     auto call = ingest.context(false);

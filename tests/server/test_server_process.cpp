@@ -25,64 +25,6 @@ namespace {
 using nlohmann::json;
 namespace pb = ::waymark::v1;
 
-// A waymarkd child; its port is read from the "port N" line it prints.
-class ServerProcess {
- public:
-  explicit ServerProcess(const std::string& store_uri) {
-    int out[2];
-    if (pipe(out) != 0) throw std::runtime_error("pipe failed");
-    pid_ = fork();
-    if (pid_ == 0) {
-      dup2(out[1], STDOUT_FILENO);
-      close(out[0]);
-      close(out[1]);
-      execl(WAYMARKD_PATH, WAYMARKD_PATH, "--grpc", "127.0.0.1:0", "--store", store_uri.c_str(),
-            "--drain-seconds", "3", static_cast<char*>(nullptr));
-      _exit(127);
-    }
-    close(out[1]);
-    std::string text;
-    char c = 0;
-    const auto give_up = std::chrono::steady_clock::now() + std::chrono::seconds(60);
-    while (std::chrono::steady_clock::now() < give_up && read(out[0], &c, 1) == 1) {
-      if (c == '\n') break;
-      text += c;
-    }
-    close(out[0]);
-    if (text.rfind("port ", 0) != 0) throw std::runtime_error("waymarkd did not start: " + text);
-    port_ = std::stoi(text.substr(5));
-  }
-  ~ServerProcess() {
-    if (pid_ > 0) {
-      kill(pid_, SIGKILL);
-      waitpid(pid_, nullptr, 0);
-    }
-  }
-  std::string address() const { return "127.0.0.1:" + std::to_string(port_); }
-  pid_t pid() const { return pid_; }
-
-  // Sends the signal and waits (bounded) for the exit; the exit code, or -1
-  // for a crash or a time-out.
-  int stop(int signal, double timeout_s) {
-    kill(pid_, signal);
-    const auto give_up =
-        std::chrono::steady_clock::now() + std::chrono::milliseconds(long(timeout_s * 1000));
-    int status = 0;
-    while (std::chrono::steady_clock::now() < give_up) {
-      if (waitpid(pid_, &status, WNOHANG) == pid_) {
-        pid_ = -1;
-        return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    }
-    return -1;
-  }
-
- private:
-  pid_t pid_ = -1;
-  int port_ = 0;
-};
-
 client::Client client_for(const ServerProcess& server, const std::string& key) {
   client::ClientOptions options;
   options.address = server.address();

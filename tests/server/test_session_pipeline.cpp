@@ -44,7 +44,7 @@ TEST_F(ServerSessionPipeline, ScansRunInOrderAndTheQueueStaysBounded) {
   const std::size_t n = drive_->sequence().size();
   const auto t0 = std::chrono::steady_clock::now();
   for (std::size_t i = 0; i < n; ++i) {
-    ASSERT_TRUE(pipeline.push(ScanItem{drive_->sequence().read(i).cloud, {}}));
+    ASSERT_TRUE(pipeline.push(ScanItem{drive_->sequence().read(i).cloud, {}, std::nullopt}));
     most_pending = std::max(most_pending, pipeline.pending());
   }
   const double pushing_s =
@@ -64,10 +64,10 @@ TEST_F(ServerSessionPipeline, AScanSkippingAheadStopsTheWorkerWithFailedPrecondi
   std::atomic<int> done{0};
   SessionPipeline pipeline(*session, 4,
                            [&](const mapping::ScanResult&, const ScanItem&) { ++done; });
-  ScanItem first{drive_->sequence().read(0).cloud, {}};
+  ScanItem first{drive_->sequence().read(0).cloud, {}, std::nullopt};
   first.extras.sequence = 0;
   ASSERT_TRUE(pipeline.push(std::move(first)));
-  ScanItem gap{drive_->sequence().read(1).cloud, {}};
+  ScanItem gap{drive_->sequence().read(1).cloud, {}, std::nullopt};
   gap.extras.sequence = 5;
   pipeline.push(std::move(gap));
   try {
@@ -79,7 +79,7 @@ TEST_F(ServerSessionPipeline, AScanSkippingAheadStopsTheWorkerWithFailedPrecondi
   }
   EXPECT_EQ(done.load(), 1);
   // After a failure the pipeline takes nothing more.
-  EXPECT_FALSE(pipeline.push(ScanItem{drive_->sequence().read(2).cloud, {}}));
+  EXPECT_FALSE(pipeline.push(ScanItem{drive_->sequence().read(2).cloud, {}, std::nullopt}));
 }
 
 }  // namespace
