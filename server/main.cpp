@@ -20,7 +20,7 @@ constexpr const char* kUsage =
     "usage: waymarkd --grpc ADDR --store sqlite:PATH|postgresql://... [--http ADDR]\n"
     "                [--tls-cert PEM --tls-key PEM [--tls-client-ca PEM]]\n"
     "                [--max-points N] [--max-message-mb N] [--max-sessions N]\n"
-    "                [--drain-seconds S]\n";
+    "                [--drain-seconds S] [--transport-memory-mb N]\n";
 
 long number(const std::string& flag, const std::string& text, long min, long max) {
   char* end = nullptr;
@@ -68,6 +68,9 @@ int main(int argc, char** argv) {
                                          << 20;
     } else if (flag == "--max-sessions") {
       options.limits.max_open_sessions = static_cast<std::size_t>(number(flag, value, 1, 100000));
+    } else if (flag == "--transport-memory-mb") {
+      options.transport_memory_bytes = static_cast<std::size_t>(number(flag, value, 16, 1 << 20))
+                                       << 20;
     } else if (flag == "--drain-seconds") {
       options.drain_seconds = static_cast<double>(number(flag, value, 0, 3600));
     } else {

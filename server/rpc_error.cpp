@@ -2,11 +2,23 @@
 
 #include <iostream>
 #include <new>
+#include <string>
 
 #include "common/error.hpp"
 #include "convert.hpp"
 
 namespace waymark::server {
+
+namespace {
+
+// SQLite's words for a write lock it waited for in vain (SQLITE_BUSY,
+// SQLITE_LOCKED): the store's fault for the moment, not the request's.
+bool store_busy(const std::string& what) {
+  return what.find("database is locked") != std::string::npos ||
+         what.find("database table is locked") != std::string::npos;
+}
+
+}  // namespace
 
 grpc::Status guarded(const char* rpc, const std::function<void()>& body) {
   try {
@@ -19,6 +31,13 @@ grpc::Status guarded(const char* rpc, const std::function<void()>& body) {
         e.limit() ? grpc::StatusCode::RESOURCE_EXHAUSTED : grpc::StatusCode::INVALID_ARGUMENT,
         e.what());
   } catch (const InputError& e) {
+    if (store_busy(e.what())) {
+      return grpc::Status(grpc::StatusCode::UNAVAILABLE,
+                          std::string(rpc) +
+                              ": the map store is busy (another writer held its write lock"
+                              " past the 10 s timeout); retry, and resume a stream or upload"
+                              " after its last durable sequence");
+    }
     return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, e.what());
   } catch (const std::bad_alloc&) {
     return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,

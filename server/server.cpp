@@ -55,11 +55,14 @@ std::shared_ptr<grpc::ServerCredentials> credentials(const ServerOptions& option
 // buffers a message whole before its size is checked, and opens its flow
 // control windows to fit the size the 5-byte prefix declares: without a
 // quota, a client declaring 2 GiB could make the server hold 2 GiB. With
-// one, the transport stops opening its windows under pressure and resets the
-// stream (ENHANCE_YOUR_CALM, "Buffers full") that exhausts it. Four maximal
-// messages fit, and never less than 64 MiB.
-std::size_t transport_memory_bytes(const Limits& limits) {
-  return std::max<std::size_t>(std::size_t{64} << 20, 4 * limits.max_message_bytes);
+// one, the transport stops opening its windows under pressure and resets a
+// stream (ENHANCE_YOUR_CALM, "Buffers full"). The quota also covers the
+// transport's read buffers of every connection, so it must leave room for
+// the legitimate load (bench_server: 8 sessions of 64-beam scans were reset
+// under 256 MiB).
+std::size_t transport_memory_bytes(const ServerOptions& options) {
+  if (options.transport_memory_bytes > 0) return options.transport_memory_bytes;
+  return std::max<std::size_t>(std::size_t{1} << 30, 8 * options.limits.max_message_bytes);
 }
 
 }  // namespace
@@ -95,7 +98,7 @@ void WaymarkServer::start() {
   builder.SetMaxReceiveMessageSize(max_bytes);
   builder.SetMaxSendMessageSize(max_bytes);
   grpc::ResourceQuota quota("waymarkd");
-  quota.Resize(transport_memory_bytes(options_.limits));
+  quota.Resize(transport_memory_bytes(options_));
   builder.SetResourceQuota(quota);
   server_ = builder.BuildAndStart();
   if (!server_ || port_ == 0) {

@@ -29,6 +29,9 @@ struct ServerOptions {
   Limits limits;
   double drain_seconds = 10.0;  // how long in-flight calls get on shutdown
   double retile_idle_seconds = 2.0;
+  // Memory gRPC's transport may hold for messages still arriving (a
+  // grpc::ResourceQuota); 0: 1 GiB, or 8 maximal messages when that is more.
+  std::size_t transport_memory_bytes = 0;
 };
 
 class WaymarkServer {

@@ -48,6 +48,8 @@ OpenedSession open_session(ServiceContext& context, const Principal& who,
   try {
     session = context.builder().open_session(found.id, start.session(), options);
   } catch (const InputError& e) {
+    // A busy store is no precondition of the session: `guarded` says UNAVAILABLE.
+    if (std::string(e.what()).find("database is locked") != std::string::npos) throw;
     throw RpcError(grpc::StatusCode::FAILED_PRECONDITION, e.what());
   }
   const std::int64_t last_durable = session->next_sequence() - 1;

@@ -100,6 +100,15 @@ void ExportMapHandler::handle(const Principal& who, const pb::ExportMapRequest& 
   } else {
     throw InvalidRequest("frame '" + frame + "' is unknown: use map, enu or utm");
   }
+  if (options.coordinates == map::ExportCoordinates::kUtm &&
+      (options.format == map::ExportFormat::kDrc ||
+       options.format == map::ExportFormat::k3dTiles)) {
+    // Tiles stay in the map frame: 3D Tiles georeference themselves with the
+    // root transform (ENU to Earth-centred), drc with tiles.json's origin.
+    throw InvalidRequest("frame 'utm' applies to las, ply and pcd; " + format +
+                         " tiles stay in the map frame and carry the geodetic origin"
+                         " themselves: export them with frame map");
+  }
   if (request.max_level() < -1) throw InvalidRequest("max_level must be >= -1 (-1: all levels)");
   options.filter.max_level = request.all_levels() ? -1 : request.max_level();
   auto store = context_.stores().lease();

@@ -8,6 +8,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <cstdlib>
 #include <fstream>
 #include <future>
 #include <iostream>
@@ -149,12 +150,13 @@ TEST_F(ServerWireTest, ServerWireMalformedProtobufGetsAStatusAndTheServerServesO
 }
 
 TEST_F(ServerWireTest, ServerWireTwoGigabyteDeclaredMessageIsRefusedWithoutBufferingIt) {
-  // This server takes messages of up to 16 MiB; its transport may buffer 64 MiB.
+  // This server takes messages of up to 16 MiB; its transport may hold 64 MiB.
   server_->shutdown();
   ServerOptions options;
   options.grpc_address = "127.0.0.1:0";
   options.store_uri = store_uri_;
   options.limits.max_message_bytes = std::size_t{16} << 20;
+  options.transport_memory_bytes = std::size_t{64} << 20;
   server_ = std::make_unique<WaymarkServer>(options);
   server_->start();
   address_ = "127.0.0.1:" + std::to_string(server_->port());
@@ -182,6 +184,10 @@ TEST_F(ServerWireTest, ServerWireTwoGigabyteDeclaredMessageIsRefusedWithoutBuffe
   EXPECT_LT(rss_peak, rss_before + (std::size_t{160} << 20))
       << "sent " << sent << " bytes; the resident set grew from " << rss_before << " to "
       << rss_peak;
+  RecordProperty("sent_bytes", std::to_string(sent));
+  RecordProperty("rss_growth_bytes", std::to_string(rss_peak - rss_before));
+  RecordProperty("grpc_status", std::to_string(status));
+  RecordProperty("reset", wire.reset(call) ? "yes" : "no");
   expect_serving_others("after-2gib");
 }
 
@@ -251,6 +257,25 @@ TEST_F(ServerWireTest, ServerWireScansForSessionsThatAreNotOpen) {
   EXPECT_EQ(resumed->next_sequence(), 2);
   EXPECT_EQ(resumed->add_scan(drive_->sequence().read(2).cloud).sequence, 2);
   resumed->close();
+}
+
+// The store's write lock held elsewhere past SQLite's 10 s busy timeout is
+// the store's fault for the moment: UNAVAILABLE (retry), not INVALID_ARGUMENT.
+TEST_F(ServerWireTest, ServerWireABusyStoreIsUnavailableNotInvalid) {
+  const std::string db = store_uri_.substr(std::string("sqlite:").size());
+  const std::string holder = "sqlite3 '" + db + "' 'BEGIN IMMEDIATE;' '.shell sleep 14' &";
+  ASSERT_EQ(std::system(holder.c_str()), 0);
+  std::this_thread::sleep_for(1s);  // the holder has the lock
+  Client ingest = client_at(address_, keys_.acme_ingest);
+  try {
+    ingest.open_map("busy");
+    ADD_FAILURE() << "a map was made while another process held the write lock";
+  } catch (const ClientError& e) {
+    EXPECT_EQ(e.code(), grpc::StatusCode::UNAVAILABLE) << e.what();
+    EXPECT_NE(std::string(e.what()).find("busy"), std::string::npos) << e.what();
+  }
+  std::this_thread::sleep_for(5s);  // the holder lets go
+  EXPECT_NO_THROW(ingest.open_map("busy"));
 }
 
 // Clients that never read (an HTTP/2 receive window of 0: the server can
