@@ -41,7 +41,7 @@ if(WAYMARK_BUILD_SERVER)
                  ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_support.cpp)
   target_include_directories(waymark_server_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}
                              ${CMAKE_CURRENT_SOURCE_DIR}/server)
-  target_link_libraries(waymark_server_tests PRIVATE waymark_server waymark_client waymark_core
+  target_link_libraries(waymark_server_tests PRIVATE waymark_server waymark_client waymark_core waymark_trials
                         waymark_warnings GTest::gtest GTest::gtest_main nlohmann_json::nlohmann_json)
   target_compile_definitions(waymark_server_tests PRIVATE
     WAYMARK_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
