@@ -17,6 +17,7 @@
 #include "cloud/sequence.hpp"
 #include "commands.hpp"
 #include "common/error.hpp"
+#include "eval/trajectory.hpp"
 #include "output.hpp"
 #include "waymark_client.hpp"
 
@@ -85,6 +86,7 @@ int run_stream(const Args& args) {
               " acknowledged)",
               std::nullopt, 0.01, 1000)
       .integer("max-scans", "send at most this many scans", std::nullopt, 1, 1000000000)
+      .option("poses", "write the acknowledged poses (T_map_sensor) here, KITTI layout")
       .positionals(1, 1, "INPUT");
   parser.parse(args);
   if (parser.help_requested()) {
@@ -110,6 +112,7 @@ int run_stream(const Args& args) {
   }
 
   std::vector<double> latency_ms;
+  eval::Trajectory acked_poses;
   double behind_max = 0.0;
   std::size_t acked = 0, durable = 0, sent = 0;
   const Clock::time_point t0 = Clock::now();
@@ -124,6 +127,7 @@ int run_stream(const Args& args) {
       ++acked;
       durable += r.durable ? 1 : 0;
       latency_ms.push_back(seconds(ack - send) * 1000.0);
+      acked_poses.poses.push_back(r.pose_map);
       if (!r.error.empty()) std::cerr << "scan " << r.sequence << ": " << r.error << "\n";
     }
     session->close();
@@ -165,6 +169,8 @@ int run_stream(const Args& args) {
       ++k;
       ++acked;
       durable += r->durable ? 1 : 0;
+      acked_poses.poses.push_back(r->pose_map);
+      if (!r->error.empty()) std::cerr << "scan " << r->sequence << ": " << r->error << "\n";
     }
     sender.join();
     sent = end - first;
@@ -172,6 +178,9 @@ int run_stream(const Args& args) {
     session->close();
   }
   if (rate <= 0.0) behind_max = 0.0;
+  if (const auto poses = parser.get("poses")) {
+    eval::write_trajectory(*poses, acked_poses, eval::PoseFormat::kKitti);
+  }
   Json j;
   j["scans"] = sequence.size();
   j["sent"] = sent;
