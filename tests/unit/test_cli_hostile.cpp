@@ -37,10 +37,10 @@ struct OptionHelp {
 // Options that take free text (paths, names, lists, addresses): no range to
 // check. A new option must be added here or declared with a range/choices.
 const std::set<std::string> kFreeText = {
-    "out",     "format", "store",  "map",   "trajectory", "origin",   "preview",
-    "init",    "gt",     "est",    "calib", "segments",   "bbox",     "sessions",
-    "time",    "prior",  "server", "key",   "tls-ca",     "tls-cert", "tls-key",
-    "session", "tenant", "role",   "id",    "plot",       "method",   "frame"};
+    "out",    "format", "store",  "map",      "trajectory", "origin",   "preview", "init",
+    "gt",     "est",    "calib",  "segments", "bbox",       "sessions", "time",    "prior",
+    "server", "key",    "tls-ca", "tls-cert", "tls-key",    "session",  "tenant",  "role",
+    "id",     "plot",   "method", "frame",    "poses"};
 
 std::vector<std::string> split(const std::string& text, char sep) {
   std::vector<std::string> out;
