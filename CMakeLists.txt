@@ -27,6 +27,7 @@ add_subdirectory(core)
 if(WAYMARK_BUILD_SERVER)
   add_subdirectory(proto)
   add_subdirectory(server)
+  add_subdirectory(web)
 endif()
 add_subdirectory(client)
 

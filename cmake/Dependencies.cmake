@@ -32,6 +32,9 @@ target_compile_definitions(waymark_pcl INTERFACE ${PCL_DEFINITIONS})
 if(WAYMARK_BUILD_SERVER)
   find_package(Protobuf REQUIRED)
   find_package(gRPC CONFIG REQUIRED)
+  # libcpp-httplib-dev: waymarkd's HTTP side (server/http) and the web viewer.
+  find_package(PkgConfig REQUIRED)
+  pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 endif()
 
 if(WAYMARK_BUILD_TESTS)

@@ -10,10 +10,12 @@ packages=(
   libeigen3-dev libpcl-dev libceres-dev libgeographiclib-dev libdraco-dev
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
   libsqlite3-dev sqlite3 libpq-dev nlohmann-json3-dev libssl-dev
+  libcpp-httplib-dev  # waymarkd's HTTP side (REST API, the web viewer)
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
   draco  # draco_decoder: an independent reader of our 3D Tiles in the tests
   openssl  # test certificates for the TLS tests
+  chromium  # headless browser for the web viewer tests (tests/web)
   postgresql  # a throwaway server for the PostgreSQL store tests (tests/tools/pg_temp.sh)
 )
 

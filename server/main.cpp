@@ -1,17 +1,23 @@
 // waymarkd: the gRPC map service for fleets.
 //   waymarkd --grpc ADDR --http ADDR --store sqlite:PATH|postgresql://...
 //            [--tls-cert F --tls-key F [--tls-client-ca F]]
+//            [--web-root DIR] [--http-cors-origin ORIGIN] [--http-link-seconds S]
 // Drains and exits 0 on SIGTERM (or SIGINT).
 #include <pthread.h>
+#include <unistd.h>
+
 #include <csignal>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <iostream>
 #include <map>
+#include <memory>
 #include <string>
 #include <thread>
 
 #include "common/error.hpp"
+#include "http/http_server.hpp"
 #include "server.hpp"
 
 namespace {
@@ -20,7 +26,8 @@ constexpr const char* kUsage =
     "usage: waymarkd --grpc ADDR --store sqlite:PATH|postgresql://... [--http ADDR]\n"
     "                [--tls-cert PEM --tls-key PEM [--tls-client-ca PEM]]\n"
     "                [--max-points N] [--max-message-mb N] [--max-sessions N]\n"
-    "                [--drain-seconds S]\n";
+    "                [--drain-seconds S]\n"
+    "                [--web-root DIR] [--http-cors-origin ORIGIN] [--http-link-seconds S]\n";
 
 long number(const std::string& flag, const std::string& text, long min, long max) {
   char* end = nullptr;
@@ -32,11 +39,24 @@ long number(const std::string& flag, const std::string& text, long min, long max
   return v;
 }
 
+// The viewer the build puts beside the server: <build>/web/dist for
+// <build>/server/waymarkd. Empty when there is none.
+std::string default_web_root() {
+  char self[4096];
+  const ssize_t n = ::readlink("/proc/self/exe", self, sizeof self - 1);
+  if (n <= 0) return {};
+  const std::filesystem::path exe(std::string(self, static_cast<std::size_t>(n)));
+  const std::filesystem::path dist = exe.parent_path().parent_path() / "web" / "dist";
+  return std::filesystem::is_regular_file(dist / "index.html") ? dist.string() : std::string();
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   using waymark::server::ServerOptions;
   ServerOptions options;
+  waymark::server::http::HttpOptions http;
+  bool web_root_given = false;
   for (int i = 1; i < argc; ++i) {
     const std::string flag = argv[i];
     if (flag == "--help" || flag == "-h") {
@@ -52,6 +72,14 @@ int main(int argc, char** argv) {
       options.grpc_address = value;
     } else if (flag == "--http") {
       options.http_address = value;
+      http.address = value;
+    } else if (flag == "--web-root") {
+      http.web_root = value;
+      web_root_given = true;
+    } else if (flag == "--http-cors-origin") {
+      http.cors_origin = value;
+    } else if (flag == "--http-link-seconds") {
+      http.link_seconds = static_cast<int>(number(flag, value, 10, 86400));
     } else if (flag == "--store") {
       options.store_uri = value;
     } else if (flag == "--tls-cert") {
@@ -98,17 +126,31 @@ int main(int argc, char** argv) {
   std::cerr << "waymarkd: listening on port " << server.port() << " (gRPC"
             << (options.tls_cert.empty() ? "" : ", TLS")
             << (options.tls_client_ca.empty() ? "" : ", client certificates required") << ")\n";
-  if (!options.http_address.empty()) {
-    std::cerr << "waymarkd: --http " << options.http_address
-              << " accepted; the web viewer is not served yet\n";
+  std::unique_ptr<waymark::server::http::HttpServer> web;
+  if (!http.address.empty()) {
+    if (!web_root_given) http.web_root = default_web_root();
+    web = std::make_unique<waymark::server::http::HttpServer>(server.context(), http);
+    try {
+      web->start();
+    } catch (const std::exception& e) {
+      std::cerr << "waymarkd: " << e.what() << "\n";
+      server.shutdown();
+      return 1;
+    }
+    std::cerr << "waymarkd: HTTP on port " << web->port()
+              << (http.web_root.empty() ? " (API only: no viewer built)" : " (API and viewer)")
+              << "\n";
   }
-  // A line on stdout for a parent process that waits for the port.
+  // A line on stdout for a parent process that waits for the port (the
+  // gRPC port first, then the HTTP port when serving it).
   std::cout << "port " << server.port() << std::endl;
+  if (web) std::cout << "http port " << web->port() << std::endl;
 
   std::thread waiter([&] {
     int received = 0;
     sigwait(&signals, &received);
     std::cerr << "waymarkd: " << (received == SIGTERM ? "SIGTERM" : "SIGINT") << ": draining\n";
+    if (web) web->stop();  // no new HTTP work while the gRPC side drains
     server.shutdown();
   });
   server.wait();

@@ -43,6 +43,8 @@ class WaymarkServer {
   void start();
   // The port bound (useful with port 0).
   int port() const { return port_; }
+  // What the handlers share, for the HTTP side (valid after start()).
+  ServiceContext& context() { return *context_; }
   // Blocks until shutdown() has finished.
   void wait();
   // Drains: health turns NOT_SERVING, streams stop taking scans, in-flight

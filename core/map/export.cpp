@@ -68,6 +68,10 @@ void check_options(const MapInfo& map, const ExportOptions& options, const std::
   if (!(options.las_scale > 0.0) || !std::isfinite(options.las_scale)) {
     throw InputError(source, "LAS scale must be a positive length");
   }
+  if (options.las_version_minor != 2 && options.las_version_minor != 4) {
+    throw InputError(source, "LAS version 1." + std::to_string(options.las_version_minor) +
+                                 " is not written: use 1.4 or 1.2");
+  }
   const ExportFilter& f = options.filter;
   if (f.max_level >= map.tiling.lod.levels()) {
     throw InputError(source, "level " + std::to_string(f.max_level) +

@@ -1,7 +1,8 @@
 #pragma once
 // Exporting a map, streaming tile by tile (never the whole map in memory):
 //   las      LAS 1.4, point format 6 (7 with RGB), with a WKT CRS and the
-//            session id of every point as extra bytes (Extra Bytes VLR)
+//            session id of every point as extra bytes (Extra Bytes VLR);
+//            or LAS 1.2, point format 0 (2 with RGB), las_version_minor = 2
 //   ply      binary little-endian PLY (double x y z)
 //   pcd      binary PCD 0.7 (float x y z in map coordinates, double in UTM)
 //   drc      one Draco file per tile plus tiles.json (origins, keys, versions)
@@ -52,6 +53,10 @@ struct ExportOptions {
   ExportFilter filter;
   ExportCoordinates coordinates = ExportCoordinates::kMap;
   double las_scale = 0.001;  // LAS quantisation step, metres
+  // 4: LAS 1.4 (point format 6/7, session ids as extra bytes). 2: LAS 1.2
+  // (point format 0/2) for readers that stop before 1.4; it has no room for
+  // session ids and keeps class labels 0-31 only.
+  int las_version_minor = 4;
 };
 
 struct ExportStats {

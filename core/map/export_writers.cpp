@@ -250,6 +250,9 @@ class PcdWriter final : public detail::ExportWriter {
 
 // ---- LAS ------------------------------------------------------------------
 
+constexpr std::uint16_t kLas12MaxClass = 31;
+constexpr std::uint16_t kLasUnclassified = 1;
+
 class LasExportWriter final : public detail::ExportWriter {
  public:
   explicit LasExportWriter(const detail::ExportContext& context) : context_(context) {}
@@ -266,6 +269,11 @@ class LasExportWriter final : public detail::ExportWriter {
     chunk.enable(points.cloud.fields & (kIntensity | kLabel | kRgb));
     if (chunk.has_intensity()) chunk.intensity = points.cloud.intensity;
     if (chunk.has_label()) chunk.label = points.cloud.label;
+    if (chunk.has_label() && context_.options.las_version_minor == 2) {
+      // LAS 1.2 classes are 5 bits; a label beyond them is written as
+      // "unclassified" rather than refusing the export.
+      for (auto& label : chunk.label) label = label > kLas12MaxClass ? kLasUnclassified : label;
+    }
     if (chunk.has_rgb()) chunk.rgb = points.cloud.rgb;
     if (with_session_) {
       // Tiles of one export agree on fields; a tile without session ids gets 0.
@@ -287,8 +295,13 @@ class LasExportWriter final : public detail::ExportWriter {
  private:
   void open(const TilePoints& first) {
     io::LasWriterOptions options;
-    options.version_minor = 4;
-    options.point_format = first.cloud.has_rgb() ? 7 : 6;
+    const bool las14 = context_.options.las_version_minor == 4;
+    options.version_minor = las14 ? 4 : 2;
+    if (las14) {
+      options.point_format = first.cloud.has_rgb() ? 7 : 6;
+    } else {
+      options.point_format = first.cloud.has_rgb() ? 2 : 0;
+    }
     options.scale = Vec3d::Constant(context_.options.las_scale);
     options.crs_wkt = export_crs_wkt(context_.map, context_.options.coordinates);
     options.generating_software = "waymark map export";
@@ -298,7 +311,8 @@ class LasExportWriter final : public detail::ExportWriter {
     options.intensity_scale = first.cloud.has_intensity() && max_intensity <= 1.0f ? 65535.0 : 1.0;
     // The map keeps a session id a point: LAS has no field for it, so it
     // travels as extra bytes, described in the Extra Bytes VLR.
-    with_session_ = first.has_session;
+    // LAS 1.2 has no Extra Bytes VLR to describe them: they are left out.
+    with_session_ = las14 && first.has_session;
     if (with_session_) options.extra_fields.push_back({"session", "waymark map session id"});
     writer_.open(context_.options.out, options);
     open_ = true;

@@ -1,0 +1,45 @@
+#pragma once
+// waymarkd's HTTP side (--http ADDR): a REST/JSON API under /api/v1 over the
+// same mapping core and store the gRPC service uses, and the web viewer's
+// static files. Keys are the gRPC keys (`Authorization: Bearer wmk_...`);
+// downloads a browser starts by navigation use signed links
+// (http/signed_link.hpp). Routes, caching and errors: docs/web.md.
+#include <memory>
+#include <string>
+
+namespace waymark::server {
+
+class ServiceContext;
+
+namespace http {
+
+struct HttpOptions {
+  std::string address;                     // host:port; port 0 picks a free one
+  std::string web_root;                    // folder of the viewer's files; empty: the API alone
+  std::string cors_origin;                 // an origin allowed to call the API; empty: no CORS
+  int link_seconds = 600;                  // lifetime of a signed download link
+  std::size_t max_body_bytes = 64 * 1024;  // the API takes small JSON bodies only
+};
+
+class HttpServer {
+ public:
+  HttpServer(ServiceContext& context, HttpOptions options);
+  ~HttpServer();
+  HttpServer(const HttpServer&) = delete;
+  HttpServer& operator=(const HttpServer&) = delete;
+
+  // Binds the address and serves on a thread of its own. Throws
+  // std::runtime_error when the address cannot be bound or the web root is
+  // not a folder.
+  void start();
+  int port() const;
+  // Stops taking connections and joins the thread. Idempotent.
+  void stop();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace http
+}  // namespace waymark::server
