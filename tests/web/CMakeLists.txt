@@ -1,7 +1,20 @@
-# Browser tests of the web viewer and the HTTP API (tests/web/*.mjs): a real
-# waymarkd on 127.0.0.1, maps streamed through the CLI, headless Debian
-# chromium driven by playwright-core from the build tree's node_modules.
-if(NOT WAYMARK_WEB_MODULES OR NOT TARGET waymarkd)
+# Tests of waymarkd's HTTP side and the web viewer.
+if(NOT TARGET waymark_http)
+  return()
+endif()
+include(GoogleTest)
+
+# The HTTP side's own pieces (signed links, the zip writer), in-process.
+add_executable(waymark_http_tests ${CMAKE_CURRENT_SOURCE_DIR}/http_unit_test.cpp)
+target_include_directories(waymark_http_tests PRIVATE ${PROJECT_SOURCE_DIR}/server)
+target_link_libraries(waymark_http_tests PRIVATE waymark_http waymark_warnings GTest::gtest
+                      GTest::gtest_main)
+gtest_discover_tests(waymark_http_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120)
+
+# The viewer and the API in a browser (viewer.test.mjs): a real waymarkd on
+# 127.0.0.1, maps streamed through the CLI, headless Debian chromium driven
+# by playwright-core from the build tree's node_modules.
+if(NOT WAYMARK_WEB_MODULES)
   return()
 endif()
 add_test(NAME web.viewer
