@@ -46,6 +46,16 @@ struct HttpServer::Impl {
     server.Get("/api/v1/health", [](const httplib::Request&, httplib::Response& a) {
       send_json(a, {{"status", "serving"}});
     });
+    // Writing maps stays with gRPC (streams, sessions, keys).
+    const auto read_only = [](const httplib::Request& q, httplib::Response& a) {
+      a.set_header("Allow", "GET");
+      error_body(a, 405,
+                 q.method + " is not served: the HTTP API reads maps (GET); write through gRPC");
+    };
+    server.Post(R"(/api/.*)", read_only);
+    server.Put(R"(/api/.*)", read_only);
+    server.Patch(R"(/api/.*)", read_only);
+    server.Delete(R"(/api/.*)", read_only);
     if (!options.web_root.empty()) mount_viewer();
     if (!options.cors_origin.empty()) allow_cross_origin();
     // Unknown routes, wrong methods and bodies over the limit get a JSON

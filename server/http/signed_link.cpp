@@ -30,7 +30,7 @@ std::string hex(const unsigned char* bytes, std::size_t n) {
 std::string canonical(std::string_view path, const std::map<std::string, std::string>& params) {
   std::string text(path);
   for (const auto& [name, value] : params) {
-    text += "\n" + name + "=" + value;
+    text.append("\n").append(name).append("=").append(value);
   }
   return text;
 }

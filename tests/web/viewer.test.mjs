@@ -82,6 +82,13 @@ async function checkRefusals(reader, stranger, tile) {
   await expectRefused(`/api/v1/maps/${MAP}/tiles/L0_999999_0_0.drc`, reader, 400);
   await expectRefused(`/api/v1/maps/${MAP}/tiles?since=-1`, reader, 400);
   await expectRefused('/api/v1/nothing-here', reader, 404);
+  const post = await fetch(`${fx.base}/api/v1/maps`, { method: 'POST', body: '{}', headers: { Authorization: `Bearer ${reader}` } });
+  assert.equal(post.status, 405);
+  const big = await fetch(`${fx.base}/api/v1/maps`, { method: 'POST', body: 'x'.repeat(100000) });
+  assert.equal(big.status, 413);
+  // CORS is off unless configured: no header lets another origin read answers.
+  const cross = await request('/api/v1/maps', reader, { Origin: 'http://elsewhere.example' });
+  assert.equal(cross.headers.get('access-control-allow-origin'), null);
 }
 
 async function checkCaching(reader, tile) {
@@ -148,9 +155,13 @@ async function checkLinks(reader, points) {
 }
 
 function watchConsole(page) {
-  const problems = { errors: [], warnings: [] };
+  const problems = { errors: [], warnings: [], networkChanged: 0 };
   page.on('console', (m) => {
-    if (m.type() === 'error') problems.errors.push(m.text());
+    // A network-level failure the viewer retried (the machine's interfaces
+    // changed under chromium): counted; a tile that then failed for good
+    // shows in window.waymark.errors and fails the test.
+    if (m.type() === 'error' && m.text().includes('net::ERR_NETWORK_CHANGED')) problems.networkChanged++;
+    else if (m.type() === 'error') problems.errors.push(m.text());
     if (m.type() === 'warning') problems.warnings.push(m.text());
   });
   page.on('pageerror', (e) => problems.errors.push(`uncaught: ${e.message}`));
@@ -206,13 +217,15 @@ async function checkDrawn(page, details) {
 }
 
 async function checkLiveGrowth(page, before, second, ingest) {
-  const streaming = fx.stream(MAP, second, ingest);
+  let streamEnded = false;
+  const streaming = fx.stream(MAP, second, ingest).finally(() => { streamEnded = true; });
   const started = Date.now();
   const grown = await waitFor('the live view to grow', async () => {
     const s = await viewerState(page);
     return s.sessions === 2 && s.points > before.points && s.version > before.version && s;
   }, 180000, 500);
   figures.live_growth_ms = Date.now() - started;
+  figures.grew_while_streaming = !streamEnded;
   figures.points_drawn_after_second_session = grown.points;
   figures.stream_b = await streaming;
 }
@@ -259,7 +272,9 @@ try {
   await waitFor('the short link to expire', async () => (await fetch(fx.base + expiring)).status === 401, 15000, 1000);
   await page.waitForTimeout(500);
   figures.console_warnings = problems.warnings;
+  figures.network_changed_retried = problems.networkChanged;
   assert.deepEqual(problems.errors, [], 'no console errors');
+  assert.deepEqual(await page.evaluate(() => window.waymark.errors), [], 'no tile failed to load');
   figures.seconds = (Date.now() - started) / 1000;
   const report = JSON.stringify({ ok: true, artifacts, ...figures }, null, 1);
   writeFileSync(join(artifacts, 'figures.json'), `${report}\n`);

@@ -236,7 +236,7 @@ function fitMap() {
   const centre = box.getCenter(new THREE.Vector3());
   const size = box.getSize(new THREE.Vector3()).length();
   controls.target.copy(centre);
-  camera.position.copy(centre).add(new THREE.Vector3(-0.45, -0.6, 0.65).multiplyScalar(size * 0.75));
+  camera.position.copy(centre).add(new THREE.Vector3(-0.45, -0.6, 0.65).multiplyScalar(size * 0.5));
   camera.far = Math.max(5000, size * 10);
   camera.updateProjectionMatrix();
 }

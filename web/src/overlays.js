@@ -4,7 +4,7 @@ import * as THREE from 'three';
 
 export function sessionColour(id) {  // the shader's palette, on the CPU
   const h = (id * 0.61803 + 0.1) % 1;
-  return new THREE.Color().setHSL(h, 0.9, 0.6);
+  return new THREE.Color().setHSL(h, 1.0, 0.8);
 }
 
 function disposeChildren(group) {

@@ -2,6 +2,7 @@
 // that colours by height, intensity, class label, session or RGB, and the
 // 3d-tiles-renderer plugin that turns a tile's bytes into points.
 import * as THREE from 'three';
+import { fetchRetrying } from './api.js';
 
 export class DecodePool {
   constructor(size = Math.max(1, Math.min(4, (navigator.hardwareConcurrency || 2) - 1))) {
@@ -110,6 +111,12 @@ export class DracoTilesPlugin {
     this.name = 'WAYMARK_DRACO_TILES';
     this.pool = pool;
     this.uniforms = uniforms;
+  }
+
+  // Tiles and tilesets are fetched again after a network-level failure
+  // rather than marked failed for good.
+  fetchData(url, options) {
+    return fetchRetrying(url, options);
   }
 
   parseToMesh(buffer, tile, extension) {
