@@ -6,7 +6,7 @@
 // machine. Prints one JSON object; records every setting and seed.
 //   node bench/bench_web.mjs --cli build/client/waymark --waymarkd build/server/waymarkd
 //     --dist build/web/dist --modules build/web/node_modules --las-check tests/tools/las_check.py
-//     [--sensor vlp16] [--length-m 300] [--seed 5] [--store-from DIR_WITH_store.db --map NAME]
+//     [--sensor vlp16] [--length-m 300] [--seed 5] [--budgets 3000000,50000]
 import { join } from 'node:path';
 import { pathToFileURL } from 'node:url';
 import { mkdtempSync } from 'node:fs';
@@ -23,7 +23,7 @@ const settings = {
   viewport: [1280, 720],
   chromium_flags: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
     '--disable-background-networking', '--disable-component-update', '--disable-sync'],
-  point_budgets: [3000000, 300000],
+  point_budgets: (args.budgets || '3000000,50000').split(',').map(Number),
   fps_window_s: 5,
 };
 const { chromium } = await import(pathToFileURL(join(args.modules, 'playwright-core/index.mjs')).href);

@@ -4,6 +4,7 @@
 // static files. Keys are the gRPC keys (`Authorization: Bearer wmk_...`);
 // downloads a browser starts by navigation use signed links
 // (http/signed_link.hpp). Routes, caching and errors: docs/web.md.
+#include <cstddef>
 #include <memory>
 #include <string>
 
@@ -14,11 +15,11 @@ class ServiceContext;
 namespace http {
 
 struct HttpOptions {
-  std::string address;                     // host:port; port 0 picks a free one
-  std::string web_root;                    // folder of the viewer's files; empty: the API alone
-  std::string cors_origin;                 // an origin allowed to call the API; empty: no CORS
-  int link_seconds = 600;                  // lifetime of a signed download link
-  std::size_t max_body_bytes = 64 * 1024;  // the API takes small JSON bodies only
+  std::string address;      // host:port; port 0 picks a free one
+  std::string web_root;     // folder of the viewer's files; empty: the API alone
+  std::string cors_origin;  // an origin allowed to call the API; empty: no CORS
+  int link_seconds = 600;   // lifetime of a signed download link
+  std::size_t max_body_bytes = std::size_t{64} * 1024;  // the API takes small JSON bodies only
 };
 
 class HttpServer {

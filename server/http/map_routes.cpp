@@ -178,15 +178,15 @@ void send_file(httplib::Response& a, const fs::path& path, const std::string& mi
   if (!*in) throw std::runtime_error(path.string() + ": cannot read the export back");
   const auto size = static_cast<std::size_t>(fs::file_size(path));
   a.set_header("Accept-Ranges", "bytes");
-  a.set_content_provider(
-      size, mime,
-      [in, keep_alive](std::size_t offset, std::size_t length, httplib::DataSink& sink) {
-        std::string chunk(std::min(length, kReadChunk), '\0');
-        in->seekg(static_cast<std::streamoff>(offset));
-        in->read(chunk.data(), static_cast<std::streamsize>(chunk.size()));
-        const auto got = static_cast<std::size_t>(in->gcount());
-        return got > 0 && sink.write(chunk.data(), got);
-      });
+  a.set_content_provider(size, mime,
+                         [in, keep_alive = std::move(keep_alive)](
+                             std::size_t offset, std::size_t length, httplib::DataSink& sink) {
+                           std::string chunk(std::min(length, kReadChunk), '\0');
+                           in->seekg(static_cast<std::streamoff>(offset));
+                           in->read(chunk.data(), static_cast<std::streamsize>(chunk.size()));
+                           const auto got = static_cast<std::size_t>(in->gcount());
+                           return got > 0 && sink.write(chunk.data(), got);
+                         });
 }
 
 }  // namespace
@@ -204,8 +204,8 @@ ScratchDir::~ScratchDir() {
   fs::remove_all(path_, ignored);
 }
 
-MapRoutes::MapRoutes(ServiceContext& context, const HttpOptions& options)
-    : context_(context), options_(options) {}
+MapRoutes::MapRoutes(ServiceContext& context, HttpOptions options)
+    : context_(context), options_(std::move(options)) {}
 
 void MapRoutes::install(httplib::Server& server) {
   const auto route =
@@ -266,12 +266,13 @@ void MapRoutes::trajectories(const httplib::Request& q, httplib::Response& a) {
   }
   json sessions = json::array();
   for (const map::SessionInfo& s : store->list_sessions(m.id)) {
-    json path = positions.count(s.id) != 0 ? positions[s.id] : json::array();
+    json path = positions.contains(s.id) ? positions[s.id] : json::array();
     sessions.push_back({{"id", s.id}, {"name", s.name}, {"positions", path}});
   }
   json loops = json::array();
   for (const map::Edge& e : store->list_edges(m.id)) {
-    if (e.kind != map::EdgeKind::kLoop || !by_id.count(e.from) || !by_id.count(e.to)) continue;
+    if (e.kind != map::EdgeKind::kLoop || !by_id.contains(e.from) || !by_id.contains(e.to))
+      continue;
     const map::KeyframeMeta& from = *by_id[e.from];
     const map::KeyframeMeta& to = *by_id[e.to];
     loops.push_back({{"from", vec(from.pose.translation())},
@@ -318,7 +319,7 @@ void MapRoutes::get_tile(const httplib::Request& q, httplib::Response& a) {
   a.set_header("Cache-Control", versioned ? kImmutable : kRevalidate);
   a.set_header("X-Waymark-Points", std::to_string(tile->meta.points));
   if (not_modified(q, a, "tile-" + std::to_string(tile->meta.version))) return;
-  a.set_content(std::move(tile->data), "application/octet-stream");
+  a.set_content(tile->data, "application/octet-stream");
 }
 
 void MapRoutes::live_tileset(const httplib::Request& q, httplib::Response& a) {

@@ -31,7 +31,7 @@ class ScratchDir {
 
 class MapRoutes {
  public:
-  MapRoutes(ServiceContext& context, const HttpOptions& options);
+  MapRoutes(ServiceContext& context, HttpOptions options);
   void install(httplib::Server& server);
 
  private:

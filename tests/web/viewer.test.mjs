@@ -202,7 +202,6 @@ async function checkDrawn(page, details) {
   }, 60000);
   figures.points_drawn = state.points;
   figures.map_points = details.tiles.points;
-  figures.first_full_view_ms = state.firstFullViewMs;
   await page.waitForTimeout(1500);  // a frame rate over a whole second
   figures.fps = (await viewerState(page)).fps;
   const shot = join(artifacts, 'viewer.png');
