@@ -6,17 +6,18 @@ set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 build_dir="$root/build-fuzz"
 seconds="${FUZZ_SECONDS:-20}"
-targets=(kitti nclt pcd ply las trajectory tile cloud_blob)
+targets=(kitti nclt pcd ply las trajectory tile cloud_blob signed_link)
 export CCACHE_BASEDIR="$root" CCACHE_NOHASHDIR=1
 
 CC=clang CXX=clang++ cmake -S "$root" -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DWAYMARK_FUZZ=ON -DWAYMARK_SANITIZE=address,undefined -DWAYMARK_BUILD_BENCH=OFF \
   -DWAYMARK_BUILD_SERVER=OFF >/dev/null
-cmake --build "$build_dir" -j 2 --target fuzz_seeds fuzz_store_seeds "${targets[@]/#/fuzz_}"
+cmake --build "$build_dir" -j 2 --target fuzz_seeds fuzz_store_seeds fuzz_link_seeds "${targets[@]/#/fuzz_}"
 
 corpus="$build_dir/corpus"
 "$build_dir/tests/fuzz/fuzz_seeds" "$build_dir/seeds"
 "$build_dir/tests/fuzz/fuzz_store_seeds" "$build_dir/seeds"
+"$build_dir/tests/fuzz/fuzz_link_seeds" "$build_dir/seeds"
 mkdir -p "$build_dir/crashes"
 for t in "${targets[@]}"; do
   mkdir -p "$corpus/$t" "$build_dir/seeds/$t"
