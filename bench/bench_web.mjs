@@ -3,7 +3,8 @@
 // against the peer of downloading the same map (LAS 1.4, and the standard
 // 3D Tiles export as a zip). Server (waymarkd on 127.0.0.1) and browser
 // (headless Debian chromium, software rendering: --disable-gpu) share the
-// machine. Prints one JSON object; records every setting and seed.
+// machine. Prints one JSON object; records every setting and seed. The map
+// is built in-process and served by a fresh waymarkd.
 //   node bench/bench_web.mjs --cli build/client/waymark --waymarkd build/server/waymarkd
 //     --dist build/web/dist --modules build/web/node_modules --las-check tests/tools/las_check.py
 //     [--sensor vlp16] [--length-m 300] [--seed 5] [--budgets 3000000,50000]
@@ -30,17 +31,22 @@ const { chromium } = await import(pathToFileURL(join(args.modules, 'playwright-c
 const fx = new Fixture(args);
 const MAP = 'bench';
 
-async function streamMap() {
+// The map is built in-process (`waymark map build`, the same MapBuilder the
+// server runs) and given to the bench's tenant, then served: the bench
+// measures the viewer, not ingestion.
+async function buildMap() {
   const drive = join(fx.work, 'drive');
-  const ingest = fx.key('bench', 'ingest');
   const { execFileSync } = await import('node:child_process');
-  execFileSync(args.cli, ['simulate', '--scene', settings.scene, '--sensor', settings.sensor, '--trajectory',
-    settings.trajectory, '--length-m', String(settings.length_m), '--seed', String(settings.seed), '--out', drive,
-    '--json'], { stdio: ['ignore', 'ignore', 'inherit'] });
-  await fx.start();
+  const run = (argv) => execFileSync(args.cli, argv, { stdio: ['ignore', 'pipe', 'inherit'], encoding: 'utf8' });
+  run(['simulate', '--scene', settings.scene, '--sensor', settings.sensor, '--trajectory', settings.trajectory,
+    '--length-m', String(settings.length_m), '--seed', String(settings.seed), '--out', drive, '--json']);
   const t = Date.now();
-  const stream = await fx.stream(MAP, drive, ingest);
-  return { scans: stream.scans, stream_s: (Date.now() - t) / 1000 };
+  const built = JSON.parse(run(['map', 'build', drive, '--store', fx.store, '--map', MAP, '--json']));
+  const buildSeconds = (Date.now() - t) / 1000;
+  fx.key('bench', 'read');  // makes the tenant
+  run(['admin', 'grant-map', '--store', fx.store, '--map', MAP, '--tenant', 'bench', '--json']);
+  await fx.start();
+  return { keyframes_built: built.keyframes, loops: built.loops, build_s: buildSeconds };
 }
 
 async function settled(key) {
@@ -105,7 +111,7 @@ async function fpsWithBudget(page, budget) {
 
 let browser = null;
 try {
-  const built = await streamMap();
+  const built = await buildMap();
   const reader = fx.key('bench', 'read');
   const details = await settled(reader);
   browser = await chromium.launchPersistentContext(mkdtempSync(join(fx.work, 'chromium-')), {
