@@ -60,3 +60,16 @@ export function countForeground(png, background, tolerance = 40) {
   }
   return count;
 }
+
+// Pixel coordinates [x, y] of every foreground pixel (see countForeground).
+export function foregroundPixels(png, background, tolerance = 40) {
+  const { width, height, channels, pixels } = png;
+  const out = [];
+  for (let i = 0; i < width * height; i++) {
+    const o = i * channels;
+    const d = Math.max(Math.abs(pixels[o] - background[0]), Math.abs(pixels[o + 1] - background[1]),
+      Math.abs(pixels[o + 2] - background[2]));
+    if (d > tolerance) out.push([i % width, Math.floor(i / width)]);
+  }
+  return out;
+}

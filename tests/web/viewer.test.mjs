@@ -10,7 +10,7 @@ import { existsSync, mkdirSync, mkdtempSync, writeFileSync } from 'node:fs';
 import { join } from 'node:path';
 import { pathToFileURL } from 'node:url';
 import { Fixture, parseArgs, waitFor } from './fixture.mjs';
-import { countForeground, decodePng } from './png_pixels.mjs';
+import { countForeground, decodePng, foregroundPixels } from './png_pixels.mjs';
 
 const CHROMIUM = '/usr/bin/chromium';
 const BACKGROUND = [0x0d, 0x11, 0x17];  // the viewer's clear colour
@@ -212,7 +212,25 @@ async function checkDrawn(page, details) {
   const foreground = countForeground(png, BACKGROUND);
   figures.map_pixels = foreground;
   assert.ok(foreground > 0.01 * clip.width * clip.height, `only ${foreground} map pixels in the screenshot`);
+  await checkMeasure(page, png, clip);
   return state;
+}
+
+// The measure tool (M, then two clicks) on two drawn pixels far apart: a
+// distance in metres, positive and within the map.
+async function checkMeasure(page, png, clip) {
+  const lit = foregroundPixels(png, BACKGROUND);
+  const centre = [clip.width / 2, clip.height / 2];
+  const near = (p, q) => Math.hypot(p[0] - q[0], p[1] - q[1]);
+  const a = lit.reduce((best, p) => (near(p, centre) < near(best, centre) ? p : best));
+  const b = lit.reduce((best, p) => (near(p, a) > near(best, a) && near(p, a) < 300 ? p : best), a);
+  await page.keyboard.press('m');
+  for (const [x, y] of [a, b]) await page.mouse.click(clip.x + x, clip.y + y);
+  const metres = await page.evaluate(() => window.waymark.lastMeasure);
+  await page.keyboard.press('Escape');
+  figures.measured_m = metres;
+  figures.measured_px = near(a, b);
+  assert.ok(metres > 0.5 && metres < 500, `measured ${metres} m between two map pixels ${near(a, b)} px apart`);
 }
 
 async function checkLiveGrowth(page, before, second, ingest) {
