@@ -7,6 +7,7 @@
 import assert from 'node:assert/strict';
 import { execFileSync } from 'node:child_process';
 import { existsSync, mkdirSync, mkdtempSync, writeFileSync } from 'node:fs';
+import { tmpdir } from 'node:os';
 import { join } from 'node:path';
 import { pathToFileURL } from 'node:url';
 import { Fixture, parseArgs, waitFor } from './fixture.mjs';
@@ -22,7 +23,7 @@ if (!existsSync(CHROMIUM)) {
   process.exit(77);
 }
 const { chromium } = await import(pathToFileURL(join(args.modules, 'playwright-core/index.mjs')).href);
-const artifacts = args.artifacts || mkdtempSync('/tmp/waymark-web-artifacts-');
+const artifacts = args.artifacts || mkdtempSync(join(tmpdir(), 'waymark-web-artifacts-'));
 mkdirSync(artifacts, { recursive: true });
 
 const fx = new Fixture(args);
