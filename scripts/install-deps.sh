@@ -15,7 +15,12 @@ packages=(
   draco  # draco_decoder: an independent reader of our 3D Tiles in the tests
   openssl  # test certificates for the TLS tests
   postgresql  # a throwaway server for the PostgreSQL store tests (tests/tools/pg_temp.sh)
+  # deploy/: the container image test (scripts/image.sh) builds a Debian base offline
+  debootstrap podman runc
 )
+# The Kubernetes manifests are checked client-side with kubectl: Debian's
+# kubernetes-client, unless a kubectl is already installed (the two conflict).
+command -v kubectl >/dev/null 2>&1 || packages+=(kubernetes-client)
 
 missing=()
 for p in "${packages[@]}"; do

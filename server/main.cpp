@@ -12,6 +12,8 @@
 #include <thread>
 
 #include "common/error.hpp"
+#include "map/map_store.hpp"
+#include "probe/health_probe.hpp"
 #include "server.hpp"
 
 namespace {
@@ -20,7 +22,8 @@ constexpr const char* kUsage =
     "usage: waymarkd --grpc ADDR --store sqlite:PATH|postgresql://... [--http ADDR]\n"
     "                [--tls-cert PEM --tls-key PEM [--tls-client-ca PEM]]\n"
     "                [--max-points N] [--max-message-mb N] [--max-sessions N]\n"
-    "                [--drain-seconds S]\n";
+    "                [--drain-seconds S]\n"
+    "       waymarkd --health-check HOST:PORT [--service NAME] [--tls-ca PEM ...]\n";
 
 long number(const std::string& flag, const std::string& text, long min, long max) {
   char* end = nullptr;
@@ -32,10 +35,29 @@ long number(const std::string& flag, const std::string& text, long min, long max
   return v;
 }
 
+// Opens the store once before serving: this applies any pending schema
+// migration (under the store's lock, so replicas starting together migrate
+// once) and says which version the store is at.
+void log_store_schema(const std::string& uri) {
+  const auto store = waymark::map::open_map_store(uri);
+  const waymark::map::SchemaInfo schema = store->schema();
+  std::cerr << "waymarkd: store " << store->location() << ": schema version " << schema.version;
+  if (schema.opened_at == 0) {
+    std::cerr << " (created)";
+  } else if (schema.opened_at != schema.version) {
+    std::cerr << " (migrated from version " << schema.opened_at << ")";
+  }
+  std::cerr << "\n";
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   using waymark::server::ServerOptions;
+  // A probe of a running server (container health checks), not a server.
+  if (argc > 1 && std::string(argv[1]) == "--health-check") {
+    return waymark::server::health_probe_main(argc, argv);
+  }
   ServerOptions options;
   for (int i = 1; i < argc; ++i) {
     const std::string flag = argv[i];
@@ -90,6 +112,7 @@ int main(int argc, char** argv) {
 
   waymark::server::WaymarkServer server(options);
   try {
+    log_store_schema(options.store_uri);
     server.start();
   } catch (const std::exception& e) {
     std::cerr << "waymarkd: " << e.what() << "\n";

@@ -33,6 +33,11 @@ if(WAYMARK_WITH_POSTGRES)
                        ENVIRONMENT WAYMARK_TEST_POSTGRES=${pg_state})
 endif()
 
+# The container image, compose file and Kubernetes manifests (deploy/).
+if(WAYMARK_BUILD_SERVER)
+  add_subdirectory(deploy)
+endif()
+
 # waymarkd end to end (tests/server/*.cpp): a real server on 127.0.0.1 with a
 # free port, in-process or as a child process, and the C++ client.
 if(WAYMARK_BUILD_SERVER)

@@ -8,6 +8,7 @@
 // Once a commit returns, its changes survive a crash of the process. Unknown
 // ids and bad stored bytes throw InputError naming the store. A store object
 // is used by one thread at a time; open one per thread.
+#include <cstdint>
 #include <memory>
 #include <optional>
 #include <string>
@@ -19,12 +20,20 @@
 
 namespace waymark::map {
 
+struct SchemaInfo {
+  std::int64_t version = 0;
+  std::int64_t opened_at = 0;
+};
+
 class MapStore {
  public:
   virtual ~MapStore() = default;
 
   // The store's location as used in messages (a file path, a URI).
   virtual std::string location() const = 0;
+  // The schema version the store holds, and the one it held when this
+  // object opened it (0: created now; lower: migrated on opening).
+  virtual SchemaInfo schema() const = 0;
 
   // ---- transactions ----
   virtual void begin() = 0;

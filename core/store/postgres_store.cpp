@@ -5,8 +5,10 @@
 #include <bit>
 #include <cmath>
 #include <cstring>
+#include <iterator>
 #include <set>
 #include <stdexcept>
+#include <vector>
 
 #include "common/error.hpp"
 #include "map/cloud_blob.hpp"
@@ -18,50 +20,71 @@ using namespace waymark::map;
 
 namespace {
 
+// The schema's history: each step takes a store from version N-1 to N. An
+// empty database runs every step; an older store runs the steps it lacks,
+// all in one transaction under the migration lock. Steps are never edited
+// once released: a change is a new step.
 // Every integer column is BIGINT and every real DOUBLE PRECISION, so that
 // binary results always carry 8 bytes of a known type.
-constexpr const char* kSchema[] = {
-    "CREATE TABLE waymark_schema (version BIGINT NOT NULL, application TEXT NOT NULL)",
-    "CREATE TABLE tenants (id BIGSERIAL PRIMARY KEY, name TEXT NOT NULL UNIQUE)",
-    "CREATE TABLE maps (id BIGSERIAL PRIMARY KEY, name TEXT NOT NULL UNIQUE,"
-    " version BIGINT NOT NULL, origin_lat DOUBLE PRECISION, origin_lon DOUBLE PRECISION,"
-    " origin_h DOUBLE PRECISION, tile_edge DOUBLE PRECISION NOT NULL,"
-    " tile_precision DOUBLE PRECISION NOT NULL, lod TEXT NOT NULL,"
-    " tenant_id BIGINT REFERENCES tenants(id))",
-    "CREATE TABLE api_keys (n BIGSERIAL PRIMARY KEY, key_id TEXT NOT NULL UNIQUE,"
-    " tenant_id BIGINT NOT NULL REFERENCES tenants(id) ON DELETE CASCADE,"
-    " role BIGINT NOT NULL, salt BYTEA NOT NULL, hash BYTEA NOT NULL,"
-    " created DOUBLE PRECISION NOT NULL, revoked BIGINT NOT NULL DEFAULT 0)",
-    "CREATE TABLE sessions (id BIGSERIAL PRIMARY KEY,"
-    " map_id BIGINT NOT NULL REFERENCES maps(id) ON DELETE CASCADE,"
-    " name TEXT NOT NULL, sensor TEXT NOT NULL)",
-    "CREATE INDEX sessions_by_map ON sessions(map_id)",
-    "CREATE TABLE keyframes (id BIGSERIAL PRIMARY KEY,"
-    " session_id BIGINT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,"
-    " map_id BIGINT NOT NULL, sequence BIGINT NOT NULL, timestamp DOUBLE PRECISION NOT NULL,"
-    " pose BYTEA NOT NULL, points BIGINT NOT NULL, cloud BYTEA NOT NULL,"
-    " descriptors BYTEA NOT NULL, gnss BYTEA NOT NULL, tiled BIGINT NOT NULL DEFAULT 0)",
-    "CREATE INDEX keyframes_by_map ON keyframes(map_id, timestamp)",
-    "CREATE INDEX keyframes_untiled ON keyframes(map_id) WHERE tiled = 0",
-    "CREATE TABLE scans (session_id BIGINT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,"
-    " sequence BIGINT NOT NULL, timestamp DOUBLE PRECISION NOT NULL,"
-    " keyframe_id BIGINT NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
-    " pose BYTEA NOT NULL, PRIMARY KEY (session_id, sequence))",
-    "CREATE TABLE edges (id BIGSERIAL PRIMARY KEY, map_id BIGINT NOT NULL,"
-    " from_kf BIGINT NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
-    " to_kf BIGINT NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
-    " kind BIGINT NOT NULL, transform BYTEA NOT NULL, information BYTEA NOT NULL)",
-    "CREATE INDEX edges_by_map ON edges(map_id)",
-    "CREATE TABLE tiles (map_id BIGINT NOT NULL REFERENCES maps(id) ON DELETE CASCADE,"
-    " tile_key BIGINT NOT NULL, version BIGINT NOT NULL, points BIGINT NOT NULL,"
-    " data BYTEA NOT NULL, PRIMARY KEY (map_id, tile_key))",
-    "CREATE TABLE keyframe_cells ("
-    " keyframe_id BIGINT NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
-    " map_id BIGINT NOT NULL, cell BIGINT NOT NULL, PRIMARY KEY (keyframe_id, cell))",
-    "CREATE INDEX keyframe_cells_by_cell ON keyframe_cells(map_id, cell)",
+struct Migration {
+  std::int64_t version;
+  std::vector<const char*> statements;
 };
 
-// Serialises schema creation between processes opening one database.
+const Migration kMigrations[] = {
+    {1,
+     {
+         "CREATE TABLE waymark_schema (version BIGINT NOT NULL, application TEXT NOT NULL)",
+         "CREATE TABLE maps (id BIGSERIAL PRIMARY KEY, name TEXT NOT NULL UNIQUE,"
+         " version BIGINT NOT NULL, origin_lat DOUBLE PRECISION, origin_lon DOUBLE PRECISION,"
+         " origin_h DOUBLE PRECISION, tile_edge DOUBLE PRECISION NOT NULL,"
+         " tile_precision DOUBLE PRECISION NOT NULL, lod TEXT NOT NULL)",
+         "CREATE TABLE sessions (id BIGSERIAL PRIMARY KEY,"
+         " map_id BIGINT NOT NULL REFERENCES maps(id) ON DELETE CASCADE,"
+         " name TEXT NOT NULL, sensor TEXT NOT NULL)",
+         "CREATE INDEX sessions_by_map ON sessions(map_id)",
+         "CREATE TABLE keyframes (id BIGSERIAL PRIMARY KEY,"
+         " session_id BIGINT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,"
+         " map_id BIGINT NOT NULL, sequence BIGINT NOT NULL, timestamp DOUBLE PRECISION NOT NULL,"
+         " pose BYTEA NOT NULL, points BIGINT NOT NULL, cloud BYTEA NOT NULL,"
+         " descriptors BYTEA NOT NULL, gnss BYTEA NOT NULL, tiled BIGINT NOT NULL DEFAULT 0)",
+         "CREATE INDEX keyframes_by_map ON keyframes(map_id, timestamp)",
+         "CREATE INDEX keyframes_untiled ON keyframes(map_id) WHERE tiled = 0",
+         "CREATE TABLE scans (session_id BIGINT NOT NULL REFERENCES sessions(id)"
+         " ON DELETE CASCADE, sequence BIGINT NOT NULL, timestamp DOUBLE PRECISION NOT NULL,"
+         " keyframe_id BIGINT NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+         " pose BYTEA NOT NULL, PRIMARY KEY (session_id, sequence))",
+         "CREATE TABLE edges (id BIGSERIAL PRIMARY KEY, map_id BIGINT NOT NULL,"
+         " from_kf BIGINT NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+         " to_kf BIGINT NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+         " kind BIGINT NOT NULL, transform BYTEA NOT NULL, information BYTEA NOT NULL)",
+         "CREATE INDEX edges_by_map ON edges(map_id)",
+         "CREATE TABLE tiles (map_id BIGINT NOT NULL REFERENCES maps(id) ON DELETE CASCADE,"
+         " tile_key BIGINT NOT NULL, version BIGINT NOT NULL, points BIGINT NOT NULL,"
+         " data BYTEA NOT NULL, PRIMARY KEY (map_id, tile_key))",
+         "CREATE TABLE keyframe_cells ("
+         " keyframe_id BIGINT NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+         " map_id BIGINT NOT NULL, cell BIGINT NOT NULL, PRIMARY KEY (keyframe_id, cell))",
+         "CREATE INDEX keyframe_cells_by_cell ON keyframe_cells(map_id, cell)",
+         "INSERT INTO waymark_schema (version, application) VALUES (1, 'waymark')",
+     }},
+    // Tenants and API keys; maps get an owning tenant (none for old maps).
+    {2,
+     {
+         "CREATE TABLE tenants (id BIGSERIAL PRIMARY KEY, name TEXT NOT NULL UNIQUE)",
+         "ALTER TABLE maps ADD COLUMN tenant_id BIGINT REFERENCES tenants(id)",
+         "CREATE TABLE api_keys (n BIGSERIAL PRIMARY KEY, key_id TEXT NOT NULL UNIQUE,"
+         " tenant_id BIGINT NOT NULL REFERENCES tenants(id) ON DELETE CASCADE,"
+         " role BIGINT NOT NULL, salt BYTEA NOT NULL, hash BYTEA NOT NULL,"
+         " created DOUBLE PRECISION NOT NULL, revoked BIGINT NOT NULL DEFAULT 0)",
+     }},
+};
+static_assert(std::size(kMigrations) == kPostgresSchemaVersion,
+              "one migration step per schema version");
+
+// Serialises schema creation and migration between processes opening one
+// database (a transaction-scoped advisory lock: it ends with the transaction,
+// also when the process dies in the middle).
 constexpr std::int64_t kSchemaLockKey = 0x574D524B;  // 'WMRK'
 
 // PostgreSQL type OIDs of the binary parameters we send.
@@ -320,38 +343,52 @@ bool has_schema_table(Connection& c) {
   return r.rows() == 1 && r.bytes(0, 0) == std::string_view("\x01", 1);
 }
 
-// Opening: refuse a database holding another version of the schema, create
-// the schema in an empty one.
-void check_or_create_schema(Connection& c, const StoreOptions& options) {
-  if (!has_schema_table(c)) {
-    if (!options.create) throw InputError(c.location, "no waymark store in this database");
-    WriteScope scope(c);
-    c.run("SELECT pg_advisory_xact_lock($1)", Params().add(kSchemaLockKey));
-    if (!has_schema_table(c)) {  // another process may have created it meanwhile
-      for (const char* sql : kSchema) c.exec(sql);
-      c.run("INSERT INTO waymark_schema (version, application) VALUES ($1, 'waymark')",
-            Params().add(std::int64_t{kPostgresSchemaVersion}));
-    }
-    scope.commit();
-  }
+// The version a database holds: 0 when it has no waymark schema yet.
+std::int64_t stored_version(Connection& c) {
+  if (!has_schema_table(c)) return 0;
   Result r = c.run("SELECT version, application FROM waymark_schema");
   if (r.rows() != 1 || r.text(0, 1) != "waymark") {
     throw InputError(c.location, "not a waymark store: the schema table is not ours");
   }
-  const std::int64_t version = r.integer(0, 0);
-  if (version != kPostgresSchemaVersion) {
-    throw InputError(c.location, "store schema version " + std::to_string(version) +
-                                     ", this build reads version " +
-                                     std::to_string(kPostgresSchemaVersion) +
-                                     schema_upgrade_hint(version));
+  return r.integer(0, 0);
+}
+
+[[noreturn]] void refuse_newer(Connection& c, std::int64_t version) {
+  throw InputError(c.location, "store schema version " + std::to_string(version) +
+                                   ", this build reads version " +
+                                   std::to_string(kPostgresSchemaVersion) +
+                                   ": the store is newer than this build; upgrade waymark");
+}
+
+// Opening: bring the schema to this build's version. The version is read
+// again under the lock, so of several replicas starting together one runs
+// the steps and the others find them done.
+SchemaInfo migrate(Connection& c, const StoreOptions& options) {
+  const std::int64_t seen = stored_version(c);
+  if (seen == kPostgresSchemaVersion) return {kPostgresSchemaVersion, seen};
+  if (seen > kPostgresSchemaVersion) refuse_newer(c, seen);
+  if (seen == 0 && !options.create) throw InputError(c.location, "no waymark store in this database");
+  WriteScope scope(c);
+  c.run("SELECT pg_advisory_xact_lock($1)", Params().add(kSchemaLockKey));
+  const std::int64_t found = stored_version(c);
+  if (found > kPostgresSchemaVersion) refuse_newer(c, found);
+  for (const Migration& step : kMigrations) {
+    if (step.version <= found) continue;
+    for (const char* sql : step.statements) c.exec(sql);
   }
+  c.run("UPDATE waymark_schema SET version = $1",
+        Params().add(std::int64_t{kPostgresSchemaVersion}));
+  scope.commit();
+  return {kPostgresSchemaVersion, found};
 }
 
 }  // namespace
 
 // ---- PostgresStore --------------------------------------------------------
 
-struct PostgresStore::Impl : Connection {};
+struct PostgresStore::Impl : Connection {
+  SchemaInfo schema;
+};
 
 PostgresStore::PostgresStore(const std::string& uri, const StoreOptions& options)
     : impl_(std::make_unique<Impl>()) {
@@ -365,13 +402,17 @@ PostgresStore::PostgresStore(const std::string& uri, const StoreOptions& options
       impl_->db, [](void*, const char*) {}, nullptr);
   impl_->exec(options.sync_every_commit ? "SET synchronous_commit = on"
                                         : "SET synchronous_commit = off");
-  check_or_create_schema(*impl_, options);
+  impl_->schema = migrate(*impl_, options);
 }
 
 PostgresStore::~PostgresStore() = default;
 
 std::string PostgresStore::location() const {
   return impl_->location;
+}
+
+SchemaInfo PostgresStore::schema() const {
+  return impl_->schema;
 }
 
 void PostgresStore::begin() {

@@ -5,9 +5,10 @@
 //
 // The database is named by a libpq connection URI, e.g.
 // postgresql://user@host/dbname or postgresql:///dbname?host=/run/postgresql.
-// An empty database gets the schema on first open (serialised by an
-// advisory lock, so replicas starting together create it once); a database
-// with a waymark schema of another version is refused with InputError.
+// Opening brings the schema to this build's version: an empty database gets
+// every migration step, an older store the steps it lacks, in one
+// transaction under an advisory lock, so replicas starting together migrate
+// once; a store newer than this build is refused with InputError.
 // libpq stays out of this header.
 #include <memory>
 #include <string>
@@ -29,6 +30,7 @@ class PostgresStore final : public map::MapStore {
   PostgresStore& operator=(const PostgresStore&) = delete;
 
   std::string location() const override;
+  map::SchemaInfo schema() const override;
   // The convenience overloads of MapStore (default tiling, no filter).
   using map::MapStore::create_map;
   using map::MapStore::list_keyframes;

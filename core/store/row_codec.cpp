@@ -158,12 +158,4 @@ void check_api_key(const map::ApiKeyRecord& key, const std::string& store) {
   }
 }
 
-std::string schema_upgrade_hint(std::int64_t version) {
-  if (version == 1) {
-    return " (version 1 was written by a build without tenants and API keys: export its maps"
-           " with that build, or start a new store)";
-  }
-  return "";
-}
-
 }  // namespace waymark::store

@@ -34,10 +34,6 @@ void check_origin(const geo::Geodetic& origin, const std::string& store);
 // An API key record's id (1-64 of [A-Za-z0-9_-]), salt and hash must be
 // non-empty and its role known.
 void check_api_key(const map::ApiKeyRecord& key, const std::string& store);
-// Appended to the "store schema version N" error: what to do with a store of
-// an older version.
-std::string schema_upgrade_hint(std::int64_t version);
-
 std::string gnss_blob(const std::vector<map::GnssFix>& fixes);
 std::vector<map::GnssFix> blob_gnss(std::string_view blob, const std::string& source);
 

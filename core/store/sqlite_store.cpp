@@ -5,9 +5,11 @@
 #include <cmath>
 #include <cstring>
 #include <filesystem>
+#include <iterator>
 #include <map>
 #include <set>
 #include <sstream>
+#include <vector>
 
 #include "common/bytes.hpp"
 #include "common/error.hpp"
@@ -23,46 +25,64 @@ namespace {
 // SQLite's application_id field: 'WMRK'.
 constexpr std::int32_t kApplicationId = 0x574D524B;
 
-constexpr const char* kSchema[] = {
-    "CREATE TABLE waymark_schema (version INTEGER NOT NULL, application TEXT NOT NULL)",
-    "CREATE TABLE tenants (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE)",
-    "CREATE TABLE maps (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE,"
-    " version INTEGER NOT NULL, origin_lat REAL, origin_lon REAL, origin_h REAL,"
-    " tile_edge REAL NOT NULL, tile_precision REAL NOT NULL, lod TEXT NOT NULL,"
-    " tenant_id INTEGER REFERENCES tenants(id))",
-    "CREATE TABLE api_keys (n INTEGER PRIMARY KEY, key_id TEXT NOT NULL UNIQUE,"
-    " tenant_id INTEGER NOT NULL REFERENCES tenants(id) ON DELETE CASCADE,"
-    " role INTEGER NOT NULL, salt BLOB NOT NULL, hash BLOB NOT NULL, created REAL NOT NULL,"
-    " revoked INTEGER NOT NULL DEFAULT 0)",
-    "CREATE TABLE sessions (id INTEGER PRIMARY KEY,"
-    " map_id INTEGER NOT NULL REFERENCES maps(id) ON DELETE CASCADE,"
-    " name TEXT NOT NULL, sensor TEXT NOT NULL)",
-    "CREATE INDEX sessions_by_map ON sessions(map_id)",
-    "CREATE TABLE keyframes (id INTEGER PRIMARY KEY,"
-    " session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,"
-    " map_id INTEGER NOT NULL, sequence INTEGER NOT NULL, timestamp REAL NOT NULL,"
-    " pose BLOB NOT NULL, points INTEGER NOT NULL, cloud BLOB NOT NULL,"
-    " descriptors BLOB NOT NULL, gnss BLOB NOT NULL, tiled INTEGER NOT NULL DEFAULT 0)",
-    "CREATE INDEX keyframes_by_map ON keyframes(map_id, timestamp)",
-    "CREATE INDEX keyframes_untiled ON keyframes(map_id) WHERE tiled = 0",
-    "CREATE TABLE scans (session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,"
-    " sequence INTEGER NOT NULL, timestamp REAL NOT NULL,"
-    " keyframe_id INTEGER NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
-    " pose BLOB NOT NULL, PRIMARY KEY (session_id, sequence)) WITHOUT ROWID",
-    "CREATE TABLE edges (id INTEGER PRIMARY KEY, map_id INTEGER NOT NULL,"
-    " from_kf INTEGER NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
-    " to_kf INTEGER NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
-    " kind INTEGER NOT NULL, transform BLOB NOT NULL, information BLOB NOT NULL)",
-    "CREATE INDEX edges_by_map ON edges(map_id)",
-    "CREATE TABLE tiles (map_id INTEGER NOT NULL REFERENCES maps(id) ON DELETE CASCADE,"
-    " tile_key INTEGER NOT NULL, version INTEGER NOT NULL, points INTEGER NOT NULL,"
-    " data BLOB NOT NULL, PRIMARY KEY (map_id, tile_key))",
-    "CREATE TABLE keyframe_cells ("
-    " keyframe_id INTEGER NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
-    " map_id INTEGER NOT NULL, cell INTEGER NOT NULL,"
-    " PRIMARY KEY (keyframe_id, cell)) WITHOUT ROWID",
-    "CREATE INDEX keyframe_cells_by_cell ON keyframe_cells(map_id, cell)",
+// The schema's history: each step takes a store from version N-1 to N (see
+// the PostgreSQL backend; the two keep the same steps). Steps are never
+// edited once released: a change is a new step.
+struct Migration {
+  std::int64_t version;
+  std::vector<const char*> statements;
 };
+
+const Migration kMigrations[] = {
+    {1,
+     {
+         "CREATE TABLE waymark_schema (version INTEGER NOT NULL, application TEXT NOT NULL)",
+         "CREATE TABLE maps (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE,"
+         " version INTEGER NOT NULL, origin_lat REAL, origin_lon REAL, origin_h REAL,"
+         " tile_edge REAL NOT NULL, tile_precision REAL NOT NULL, lod TEXT NOT NULL)",
+         "CREATE TABLE sessions (id INTEGER PRIMARY KEY,"
+         " map_id INTEGER NOT NULL REFERENCES maps(id) ON DELETE CASCADE,"
+         " name TEXT NOT NULL, sensor TEXT NOT NULL)",
+         "CREATE INDEX sessions_by_map ON sessions(map_id)",
+         "CREATE TABLE keyframes (id INTEGER PRIMARY KEY,"
+         " session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,"
+         " map_id INTEGER NOT NULL, sequence INTEGER NOT NULL, timestamp REAL NOT NULL,"
+         " pose BLOB NOT NULL, points INTEGER NOT NULL, cloud BLOB NOT NULL,"
+         " descriptors BLOB NOT NULL, gnss BLOB NOT NULL, tiled INTEGER NOT NULL DEFAULT 0)",
+         "CREATE INDEX keyframes_by_map ON keyframes(map_id, timestamp)",
+         "CREATE INDEX keyframes_untiled ON keyframes(map_id) WHERE tiled = 0",
+         "CREATE TABLE scans (session_id INTEGER NOT NULL REFERENCES sessions(id)"
+         " ON DELETE CASCADE, sequence INTEGER NOT NULL, timestamp REAL NOT NULL,"
+         " keyframe_id INTEGER NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+         " pose BLOB NOT NULL, PRIMARY KEY (session_id, sequence)) WITHOUT ROWID",
+         "CREATE TABLE edges (id INTEGER PRIMARY KEY, map_id INTEGER NOT NULL,"
+         " from_kf INTEGER NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+         " to_kf INTEGER NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+         " kind INTEGER NOT NULL, transform BLOB NOT NULL, information BLOB NOT NULL)",
+         "CREATE INDEX edges_by_map ON edges(map_id)",
+         "CREATE TABLE tiles (map_id INTEGER NOT NULL REFERENCES maps(id) ON DELETE CASCADE,"
+         " tile_key INTEGER NOT NULL, version INTEGER NOT NULL, points INTEGER NOT NULL,"
+         " data BLOB NOT NULL, PRIMARY KEY (map_id, tile_key))",
+         "CREATE TABLE keyframe_cells ("
+         " keyframe_id INTEGER NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+         " map_id INTEGER NOT NULL, cell INTEGER NOT NULL,"
+         " PRIMARY KEY (keyframe_id, cell)) WITHOUT ROWID",
+         "CREATE INDEX keyframe_cells_by_cell ON keyframe_cells(map_id, cell)",
+         "INSERT INTO waymark_schema (version, application) VALUES (1, 'waymark')",
+     }},
+    // Tenants and API keys; maps get an owning tenant (none for old maps).
+    {2,
+     {
+         "CREATE TABLE tenants (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE)",
+         "ALTER TABLE maps ADD COLUMN tenant_id INTEGER REFERENCES tenants(id)",
+         "CREATE TABLE api_keys (n INTEGER PRIMARY KEY, key_id TEXT NOT NULL UNIQUE,"
+         " tenant_id INTEGER NOT NULL REFERENCES tenants(id) ON DELETE CASCADE,"
+         " role INTEGER NOT NULL, salt BLOB NOT NULL, hash BLOB NOT NULL, created REAL NOT NULL,"
+         " revoked INTEGER NOT NULL DEFAULT 0)",
+     }},
+};
+static_assert(std::size(kMigrations) == kSqliteSchemaVersion,
+              "one migration step per schema version");
 
 // ---- the connection and its statements ------------------------------------
 
@@ -253,63 +273,68 @@ void require_map(Connection& impl, MapId map) {
   if (!s.step()) throw InputError(impl.path, "no map with id " + std::to_string(map));
 }
 
-// Opening: refuse anything but a waymark store of this schema version,
-// before changing a byte of the file.
-void check_or_create_schema(Connection& impl) {
-  std::int64_t application_id = 0;
-  {
-    sqlite3_stmt* raw = nullptr;
-    int rc = sqlite3_prepare_v2(impl.db, "PRAGMA application_id", -1, &raw, nullptr);
-    if (rc == SQLITE_OK) rc = sqlite3_step(raw);
-    if (rc == SQLITE_ROW) application_id = sqlite3_column_int64(raw, 0);
-    sqlite3_finalize(raw);
-    if ((rc & 0xFF) == SQLITE_NOTADB) {
-      throw InputError(impl.path, "not a waymark store: the file is not an SQLite database");
-    }
-    if (rc != SQLITE_ROW) impl.fail("cannot read the store header");
+std::int64_t application_id(Connection& impl) {
+  sqlite3_stmt* raw = nullptr;
+  int rc = sqlite3_prepare_v2(impl.db, "PRAGMA application_id", -1, &raw, nullptr);
+  if (rc == SQLITE_OK) rc = sqlite3_step(raw);
+  const std::int64_t id = rc == SQLITE_ROW ? sqlite3_column_int64(raw, 0) : 0;
+  sqlite3_finalize(raw);
+  if ((rc & 0xFF) == SQLITE_NOTADB) {
+    throw InputError(impl.path, "not a waymark store: the file is not an SQLite database");
   }
-  std::int64_t objects = 0;
-  {
-    Statement s(impl, "SELECT count(*) FROM sqlite_master");
-    if (s.step()) objects = s.integer(0);
-  }
-  if (objects == 0 && application_id == 0) {
-    WriteScope scope(impl);
-    // Counted again under the write lock: another process may have created
-    // the schema since.
-    std::int64_t now = -1;
-    {
-      Statement count(impl, "SELECT count(*) FROM sqlite_master");
-      if (count.step()) now = count.integer(0);
-    }  // finished before the schema changes under it
-    if (now == 0) {
-      for (const char* sql : kSchema) impl.exec(sql);
-      Statement s(impl, "INSERT INTO waymark_schema (version, application) VALUES (?, 'waymark')");
-      s.bind(1, std::int64_t{kSqliteSchemaVersion}).run();
-      impl.exec("PRAGMA application_id = " + std::to_string(kApplicationId));
-      application_id = kApplicationId;
-    }
-    scope.commit();
-    if (application_id == kApplicationId) return;
-    Statement again(impl, "PRAGMA application_id");
-    if (again.step()) application_id = again.integer(0);
-  }
-  if (application_id != kApplicationId) {
+  if (rc != SQLITE_ROW) impl.fail("cannot read the store header");
+  return id;
+}
+
+std::int64_t schema_objects(Connection& impl) {
+  Statement s(impl, "SELECT count(*) FROM sqlite_master");
+  return s.step() ? s.integer(0) : 0;
+}
+
+// The version the file holds: 0 for an empty file (no header, no tables).
+// Anything that is not a waymark store is refused before a byte changes.
+std::int64_t stored_version(Connection& impl) {
+  const std::int64_t id = application_id(impl);
+  if (id == 0 && schema_objects(impl) == 0) return 0;
+  if (id != kApplicationId) {
     throw InputError(impl.path, "not a waymark store: an SQLite database of another application");
   }
-  std::int64_t version = -1;
   try {
     Statement s(impl, "SELECT version FROM waymark_schema");
-    if (s.step()) version = s.integer(0);
+    if (s.step()) return s.integer(0);
   } catch (const InputError&) {
-    throw InputError(impl.path, "not a waymark store: no schema version table");
   }
-  if (version != kSqliteSchemaVersion) {
+  throw InputError(impl.path, "not a waymark store: no schema version table");
+}
+
+// Opening: bring the file to this build's schema version. The version is
+// read again inside the write transaction (BEGIN IMMEDIATE takes SQLite's
+// write lock), so of several processes opening one file together one runs
+// the steps and the others find them done.
+SchemaInfo migrate(Connection& impl) {
+  const std::int64_t seen = stored_version(impl);
+  if (seen == kSqliteSchemaVersion) return {kSqliteSchemaVersion, seen};
+  const auto refuse_newer = [&](std::int64_t version) {
     throw InputError(impl.path, "store schema version " + std::to_string(version) +
                                     ", this build reads version " +
                                     std::to_string(kSqliteSchemaVersion) +
-                                    schema_upgrade_hint(version));
+                                    ": the store is newer than this build; upgrade waymark");
+  };
+  if (seen > kSqliteSchemaVersion) refuse_newer(seen);
+  WriteScope scope(impl);
+  const std::int64_t found = stored_version(impl);
+  if (found > kSqliteSchemaVersion) refuse_newer(found);
+  for (const Migration& step : kMigrations) {
+    if (step.version <= found) continue;
+    for (const char* sql : step.statements) impl.exec(sql);
   }
+  {
+    Statement s(impl, "UPDATE waymark_schema SET version = ?");
+    s.bind(1, std::int64_t{kSqliteSchemaVersion}).run();
+  }  // finished before the commit
+  if (found == 0) impl.exec("PRAGMA application_id = " + std::to_string(kApplicationId));
+  scope.commit();
+  return {kSqliteSchemaVersion, found};
 }
 
 void configure(Connection& impl, const StoreOptions& options) {
@@ -328,7 +353,9 @@ void configure(Connection& impl, const StoreOptions& options) {
 
 // ---- SqliteStore ----------------------------------------------------------
 
-struct SqliteStore::Impl : Connection {};
+struct SqliteStore::Impl : Connection {
+  SchemaInfo schema;
+};
 
 SqliteStore::SqliteStore(const std::string& path, const StoreOptions& options)
     : impl_(std::make_unique<Impl>()) {
@@ -345,7 +372,7 @@ SqliteStore::SqliteStore(const std::string& path, const StoreOptions& options)
   // Another process may hold the write lock for a moment (WAL allows one
   // writer); wait for it rather than failing at once.
   sqlite3_busy_timeout(impl_->db, 10000);
-  check_or_create_schema(*impl_);
+  impl_->schema = migrate(*impl_);
   configure(*impl_, options);
 }
 
@@ -353,6 +380,10 @@ SqliteStore::~SqliteStore() = default;
 
 std::string SqliteStore::location() const {
   return impl_->path;
+}
+
+SchemaInfo SqliteStore::schema() const {
+  return impl_->schema;
 }
 
 void SqliteStore::begin() {

@@ -2,9 +2,10 @@
 // The embedded map store: one SQLite file in WAL mode, zero set-up.
 //
 // The file carries SQLite's application_id 'WMRK' and a waymark_schema table
-// with the schema version; opening a file of another version, an SQLite
-// database of another application or a file that is not a database at all
-// throws InputError naming the file. SQLite itself stays out of this header.
+// with the schema version. Opening an older store migrates it (one write
+// transaction, so processes opening it together migrate once); a newer
+// store, an SQLite database of another application or a file that is not a
+// database at all throws InputError naming the file. SQLite itself stays out of this header.
 #include <memory>
 #include <string>
 
@@ -24,6 +25,7 @@ class SqliteStore final : public map::MapStore {
   SqliteStore& operator=(const SqliteStore&) = delete;
 
   std::string location() const override;
+  map::SchemaInfo schema() const override;
   // The convenience overloads of MapStore (default tiling, no filter).
   using map::MapStore::create_map;
   using map::MapStore::list_keyframes;

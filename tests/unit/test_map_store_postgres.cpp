@@ -8,6 +8,7 @@
 #include <set>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "common/error.hpp"
 #include "map_fixtures.hpp"
@@ -105,6 +106,81 @@ TEST_F(PostgresStore, AnotherSchemaVersionIsRefusedByName) {
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("schema version 99"), std::string::npos) << e.what();
   }
+}
+
+// Replicas open their store at the same moment: each opener reads the
+// version, then takes the migration lock and reads it again, so exactly one
+// runs the steps and the rest find them done. Without the lock the others
+// fail on "relation already exists".
+std::vector<map::SchemaInfo> open_together(const std::string& uri, int openers) {
+  std::vector<map::SchemaInfo> seen(static_cast<std::size_t>(openers));
+  std::vector<std::string> errors(seen.size());
+  std::atomic<int> waiting{openers};
+  std::vector<std::thread> threads;
+  for (int i = 0; i < openers; ++i) {
+    threads.emplace_back([&, i] {
+      --waiting;
+      while (waiting.load() > 0) std::this_thread::yield();
+      try {
+        seen[static_cast<std::size_t>(i)] = store::PostgresStore(uri).schema();
+      } catch (const std::exception& e) {
+        errors[static_cast<std::size_t>(i)] = e.what();
+      }
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  for (const std::string& e : errors) EXPECT_EQ(e, "") << "an opener failed";
+  return seen;
+}
+
+// A version-1 store as builds before tenants wrote it: a store of this
+// build with what version 2 added taken away again.
+void downgrade_to_version_one(const std::string& uri) {
+  postgres_exec(uri, "DROP TABLE api_keys");
+  postgres_exec(uri, "ALTER TABLE maps DROP COLUMN tenant_id");
+  postgres_exec(uri, "DROP TABLE tenants");
+  postgres_exec(uri, "UPDATE waymark_schema SET version = 1");
+}
+
+TEST_F(PostgresStore, ReplicasStartingTogetherOnAnEmptyDatabaseCreateTheSchemaOnce) {
+  const std::vector<map::SchemaInfo> seen = open_together(uri(), 6);
+  int created = 0;
+  for (const map::SchemaInfo& s : seen) {
+    EXPECT_EQ(s.version, store::kPostgresSchemaVersion);
+    if (s.opened_at == 0) ++created;
+    else EXPECT_EQ(s.opened_at, store::kPostgresSchemaVersion);
+  }
+  EXPECT_EQ(created, 1);
+  store::PostgresStore after(uri());
+  EXPECT_EQ(after.schema().opened_at, store::kPostgresSchemaVersion);  // nothing left to do
+  EXPECT_TRUE(after.list_maps().empty());
+}
+
+TEST_F(PostgresStore, AVersionOneStoreIsMigratedOnceByReplicasStartingTogether) {
+  map::MapId map_id = 0;
+  {
+    store::PostgresStore made(uri());
+    map_id = made.create_map("old").id;
+    made.create_session(map_id, "drive", "spinning");
+  }
+  downgrade_to_version_one(uri());
+  const std::vector<map::SchemaInfo> seen = open_together(uri(), 4);
+  int migrated = 0;
+  for (const map::SchemaInfo& s : seen) {
+    EXPECT_EQ(s.version, 2);
+    if (s.opened_at == 1) ++migrated;
+    else EXPECT_EQ(s.opened_at, 2);
+  }
+  EXPECT_EQ(migrated, 1);
+  // The map and its session are kept; it has no tenant until granted one.
+  store::PostgresStore store(uri());
+  const map::MapInfo old = store.get_map(map_id);
+  EXPECT_EQ(old.name, "old");
+  EXPECT_FALSE(old.tenant.has_value());
+  EXPECT_EQ(store.list_sessions(map_id).size(), 1u);
+  const map::TenantInfo acme = store.create_tenant("acme");
+  store.set_map_tenant(map_id, acme.id);
+  EXPECT_EQ(store.get_map(map_id).tenant, acme.id);
 }
 
 TEST_F(PostgresStore, AnEmptyDatabaseIsNotCreatedWhenCreateIsOff) {

@@ -6,7 +6,11 @@
 
 #include <sqlite3.h>
 
+#include <atomic>
 #include <set>
+#include <string>
+#include <thread>
+#include <vector>
 
 #include "auth/api_key.hpp"
 #include "common/error.hpp"
@@ -138,23 +142,106 @@ TEST_P(MapStoreContract, ApiKeyRecordsRoundTripAndRevoke) {
   EXPECT_FALSE(auth::verify_secret(*revoked, auth::parse_api_key(a.key)->secret));
 }
 
-TEST(StoreFiles, AVersionOneStoreIsRefusedWithWhatToDo) {
+void run_sql(sqlite3* db, const char* sql) {
+  char* error = nullptr;
+  ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, &error), SQLITE_OK) << sql << ": " << error;
+}
+
+// A version-1 file as builds before tenants wrote it: a store of this build
+// with what version 2 added taken away again (SQLite rebuilds a table to
+// drop a referencing column).
+void downgrade_to_version_one(const std::string& path) {
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  run_sql(db, "PRAGMA foreign_keys = OFF");
+  run_sql(db, "DROP TABLE api_keys");
+  run_sql(db,
+          "CREATE TABLE maps_v1 (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE,"
+          " version INTEGER NOT NULL, origin_lat REAL, origin_lon REAL, origin_h REAL,"
+          " tile_edge REAL NOT NULL, tile_precision REAL NOT NULL, lod TEXT NOT NULL)");
+  run_sql(db,
+          "INSERT INTO maps_v1 SELECT id, name, version, origin_lat, origin_lon, origin_h,"
+          " tile_edge, tile_precision, lod FROM maps");
+  run_sql(db, "DROP TABLE maps");
+  run_sql(db, "ALTER TABLE maps_v1 RENAME TO maps");
+  run_sql(db, "DROP TABLE tenants");
+  run_sql(db, "UPDATE waymark_schema SET version = 1");
+  sqlite3_close(db);
+}
+
+TEST(StoreFiles, AVersionOneStoreIsMigratedKeepingItsMaps) {
   TempDir dir;
   const std::string path = dir.file("v1.db");
+  map::MapId map_id = 0;
+  {
+    store::SqliteStore made(path);
+    EXPECT_EQ(made.schema().version, store::kSqliteSchemaVersion);
+    EXPECT_EQ(made.schema().opened_at, 0);  // created now
+    map_id = made.create_map("old").id;
+    made.create_session(map_id, "drive", "spinning");
+  }
+  downgrade_to_version_one(path);
+  {
+    store::SqliteStore store(path);
+    EXPECT_EQ(store.schema().version, 2);
+    EXPECT_EQ(store.schema().opened_at, 1);
+    const map::MapInfo old = store.get_map(map_id);
+    EXPECT_EQ(old.name, "old");
+    EXPECT_FALSE(old.tenant.has_value());
+    EXPECT_EQ(store.list_sessions(map_id).size(), 1u);
+    const map::TenantInfo acme = store.create_tenant("acme");
+    store.set_map_tenant(map_id, acme.id);
+  }
+  store::SqliteStore again(path);
+  EXPECT_EQ(again.schema().opened_at, 2);  // nothing left to do
+  EXPECT_TRUE(again.get_map(map_id).tenant.has_value());
+}
+
+TEST(StoreFiles, ProcessesOpeningOneNewFileTogetherCreateTheSchemaOnce) {
+  TempDir dir;
+  const std::string path = dir.file("new.db");
+  constexpr int kOpeners = 4;
+  std::vector<map::SchemaInfo> seen(kOpeners);
+  std::vector<std::string> errors(kOpeners);
+  std::atomic<int> waiting{kOpeners};
+  std::vector<std::thread> threads;
+  for (int i = 0; i < kOpeners; ++i) {
+    threads.emplace_back([&, i] {
+      --waiting;
+      while (waiting.load() > 0) std::this_thread::yield();
+      try {
+        seen[static_cast<std::size_t>(i)] = store::SqliteStore(path).schema();
+      } catch (const std::exception& e) {
+        errors[static_cast<std::size_t>(i)] = e.what();
+      }
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  int created = 0;
+  for (int i = 0; i < kOpeners; ++i) {
+    EXPECT_EQ(errors[static_cast<std::size_t>(i)], "");
+    EXPECT_EQ(seen[static_cast<std::size_t>(i)].version, store::kSqliteSchemaVersion);
+    if (seen[static_cast<std::size_t>(i)].opened_at == 0) ++created;
+  }
+  EXPECT_EQ(created, 1);
+}
+
+TEST(StoreFiles, ANewerStoreIsRefusedWithWhatToDo) {
+  TempDir dir;
+  const std::string path = dir.file("v9.db");
   { store::SqliteStore store(path); }
   sqlite3* db = nullptr;
   ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
-  ASSERT_EQ(sqlite3_exec(db, "UPDATE waymark_schema SET version = 1", nullptr, nullptr, nullptr),
-            SQLITE_OK);
+  run_sql(db, "UPDATE waymark_schema SET version = 9");
   sqlite3_close(db);
   try {
     store::SqliteStore store(path);
-    FAIL() << "opened a version-1 store";
+    FAIL() << "opened a version-9 store";
   } catch (const InputError& e) {
     const std::string message = e.what();
-    EXPECT_NE(message.find("store schema version 1, this build reads version 2"), std::string::npos)
+    EXPECT_NE(message.find("store schema version 9, this build reads version 2"), std::string::npos)
         << message;
-    EXPECT_NE(message.find("without tenants and API keys"), std::string::npos) << message;
+    EXPECT_NE(message.find("upgrade waymark"), std::string::npos) << message;
   }
 }
 
