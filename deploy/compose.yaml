@@ -57,7 +57,7 @@ services:
       - >-
         umask 077; test -s /var/lib/waymark/admin-key.json ||
         waymark admin create-key --store postgresql://waymark@postgres:5432/waymark
-        --tenant fleet --role admin > /var/lib/waymark/admin-key.json
+        --tenant fleet --role admin --json > /var/lib/waymark/admin-key.json
     environment:
       PGPASSWORD: ${WAYMARK_DB_PASSWORD:?set WAYMARK_DB_PASSWORD}
     volumes:

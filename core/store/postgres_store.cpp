@@ -367,7 +367,8 @@ SchemaInfo migrate(Connection& c, const StoreOptions& options) {
   const std::int64_t seen = stored_version(c);
   if (seen == kPostgresSchemaVersion) return {kPostgresSchemaVersion, seen};
   if (seen > kPostgresSchemaVersion) refuse_newer(c, seen);
-  if (seen == 0 && !options.create) throw InputError(c.location, "no waymark store in this database");
+  if (seen == 0 && !options.create)
+    throw InputError(c.location, "no waymark store in this database");
   WriteScope scope(c);
   c.run("SELECT pg_advisory_xact_lock($1)", Params().add(kSchemaLockKey));
   const std::int64_t found = stored_version(c);

@@ -27,8 +27,7 @@ bool read_file(const std::string& path, std::string& text) {
   return true;
 }
 
-std::shared_ptr<grpc::Channel> open_channel(const HealthProbeOptions& options,
-                                            std::string& error) {
+std::shared_ptr<grpc::Channel> open_channel(const HealthProbeOptions& options, std::string& error) {
   grpc::ChannelArguments arguments;
   if (options.tls_ca.empty() && options.tls_cert.empty()) {
     return grpc::CreateCustomChannel(options.address, grpc::InsecureChannelCredentials(),

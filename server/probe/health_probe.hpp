@@ -7,11 +7,11 @@
 namespace waymark::server {
 
 struct HealthProbeOptions {
-  std::string address;          // host:port of the server
-  std::string service;          // empty: the server as a whole
-  std::string tls_ca;           // PEM; set when the server speaks TLS
+  std::string address;            // host:port of the server
+  std::string service;            // empty: the server as a whole
+  std::string tls_ca;             // PEM; set when the server speaks TLS
   std::string tls_cert, tls_key;  // PEM; a client certificate for mutual TLS
-  std::string tls_server_name;  // the name the certificate carries, when it is not the host
+  std::string tls_server_name;    // the name the certificate carries, when it is not the host
   double timeout_seconds = 3.0;
 };
 

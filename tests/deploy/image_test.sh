@@ -17,6 +17,9 @@ fi
 image="localhost/waymark:test"
 cli="$build_dir/client/waymark"
 podman_flags=(--runtime runc --ulimit nofile=1024:1024 --ulimit nproc=4096:4096)
+# One-off commands need no health check (podman schedules periodic checks
+# through systemd, which these machines lack: the server's is run by hand).
+once=(--rm --no-healthcheck "${podman_flags[@]}")
 work="$(mktemp -d)"
 container=""
 cleanup() {
@@ -39,18 +42,19 @@ WAYMARK_BUILD_DIR="$build_dir" bash "$source_dir/scripts/image.sh" "$image" >"$w
 echo "image: $(cat "$work/image.json") ($(($(date +%s) - started)) s)"
 
 # What the image promises, checked inside it.
-user="$(podman run --rm "${podman_flags[@]}" --entrypoint id "$image" -u)"
+user="$(podman run "${once[@]}" --entrypoint id "$image" -u)"
 [ "$user" != 0 ] || fail "the image runs as root"
-unresolved="$(podman run --rm "${podman_flags[@]}" --entrypoint ldd "$image" \
+unresolved="$(podman run "${once[@]}" --entrypoint ldd "$image" \
   /usr/local/bin/waymarkd /usr/local/bin/waymark | grep 'not found' || true)"
 [ -z "$unresolved" ] || fail "libraries missing in the image: $unresolved"
-dev="$(podman run --rm "${podman_flags[@]}" --entrypoint dpkg-query "$image" -W -f '${Package}\n' |
+dev="$(podman run "${once[@]}" --entrypoint dpkg-query "$image" -W -f '${Package}\n' |
   grep -- '-dev$' || true)"
 [ -z "$dev" ] || fail "development packages in the image: $dev"
 
 # The default command (port 50051 inside, SQLite in the data volume),
 # published on an ephemeral loopback port.
-container="$(podman run -d "${podman_flags[@]}" -p 127.0.0.1::50051 "$image")"
+container="$(podman run -d "${podman_flags[@]}" -p 127.0.0.1::50051 "$image" 2>"$work/run.err")" ||
+  fail "podman run failed: $(cat "$work/run.err")"
 port="$(podman port "$container" 50051/tcp | head -1 | sed 's/.*://')"
 [ -n "$port" ] || fail "no host port published"
 address="127.0.0.1:$port"
@@ -70,11 +74,11 @@ done
 podman healthcheck run "$container" >/dev/null || fail "the image's HEALTHCHECK does not pass"
 
 key="$(podman exec "$container" waymark admin create-key --store sqlite:/var/lib/waymark/waymark.db \
-  --tenant fleet --role ingest | json_field key)"
+  --tenant fleet --role ingest --json | json_field key)"
 "$cli" simulate --scene indoor --sensor os0 --trajectory loop --length-m 5 --seed 3 \
   --out "$work/drive" >/dev/null || fail "waymark simulate failed"
 streamed="$("$cli" stream --server "$address" --key "$key" --map depot --session first \
-  --max-scans 6 "$work/drive")" || fail "waymark stream failed"
+  --max-scans 6 --json "$work/drive")" || fail "waymark stream failed"
 acked="$(echo "$streamed" | json_field acked)"
 [ "$acked" = 6 ] || fail "6 scans sent, $acked acknowledged: $streamed"
 

@@ -147,8 +147,10 @@ TEST_F(PostgresStore, ReplicasStartingTogetherOnAnEmptyDatabaseCreateTheSchemaOn
   int created = 0;
   for (const map::SchemaInfo& s : seen) {
     EXPECT_EQ(s.version, store::kPostgresSchemaVersion);
-    if (s.opened_at == 0) ++created;
-    else EXPECT_EQ(s.opened_at, store::kPostgresSchemaVersion);
+    if (s.opened_at == 0)
+      ++created;
+    else
+      EXPECT_EQ(s.opened_at, store::kPostgresSchemaVersion);
   }
   EXPECT_EQ(created, 1);
   store::PostgresStore after(uri());
@@ -168,8 +170,10 @@ TEST_F(PostgresStore, AVersionOneStoreIsMigratedOnceByReplicasStartingTogether) 
   int migrated = 0;
   for (const map::SchemaInfo& s : seen) {
     EXPECT_EQ(s.version, 2);
-    if (s.opened_at == 1) ++migrated;
-    else EXPECT_EQ(s.opened_at, 2);
+    if (s.opened_at == 1)
+      ++migrated;
+    else
+      EXPECT_EQ(s.opened_at, 2);
   }
   EXPECT_EQ(migrated, 1);
   // The map and its session are kept; it has no tenant until granted one.
