@@ -137,9 +137,15 @@ for web in "$build_dir/web" "$root/web/dist"; do
   fi
 done
 cp "$root/deploy/Containerfile" "$context/Containerfile"
+previous="$(podman image inspect --format '{{.Id}}' "$image" 2>/dev/null || true)"
 podman build --quiet --format docker "${podman_run_flags[@]}" --build-arg "BASE=$base" \
   -t "$image" -f "$context/Containerfile" "$context" >/dev/null
 done_at=$(date +%s)
+# The image this one replaces under the tag, unless a container still uses it.
+current="$(podman image inspect --format '{{.Id}}' "$image")"
+if [ -n "$previous" ] && [ "$previous" != "$current" ]; then
+  podman rmi "$previous" >/dev/null 2>&1 || true
+fi
 
 size="$(podman image inspect --format '{{.Size}}' "$image")"
 say "$image: $size bytes; base $base_made in $((base_done - started)) s," \

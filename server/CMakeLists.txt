@@ -23,7 +23,7 @@ protobuf_generate(TARGET waymarkd_health_probe LANGUAGE grpc
                   PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>"
                   IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}/probe
                   PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR}/probe)
-target_include_directories(waymarkd_health_probe PUBLIC ${CMAKE_CURRENT_BINARY_DIR}/probe
+target_include_directories(waymarkd_health_probe SYSTEM PUBLIC ${CMAKE_CURRENT_BINARY_DIR}/probe
                            ${CMAKE_CURRENT_BINARY_DIR}/probe/probe)
 target_sources(waymarkd PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/probe/health_probe.cpp)
 target_link_libraries(waymarkd PRIVATE waymarkd_health_probe)

@@ -83,8 +83,8 @@ static_assert(std::size(kMigrations) == kPostgresSchemaVersion,
               "one migration step per schema version");
 
 // Serialises schema creation and migration between processes opening one
-// database (a transaction-scoped advisory lock: it ends with the transaction,
-// also when the process dies in the middle).
+// database (a session-level advisory lock, held around the migration
+// transaction; PostgreSQL drops it when the connection dies).
 constexpr std::int64_t kSchemaLockKey = 0x574D524B;  // 'WMRK'
 
 // PostgreSQL type OIDs of the binary parameters we send.
@@ -360,6 +360,26 @@ std::int64_t stored_version(Connection& c) {
                                    ": the store is newer than this build; upgrade waymark");
 }
 
+// Holds the migration lock for a scope, and gives it back on every way out.
+// It is taken before the migration transaction begins, not inside it: a
+// transaction begun earlier could still see the catalog as it was (a table
+// another replica created meanwhile would look missing).
+class MigrationLock {
+ public:
+  explicit MigrationLock(Connection& c) : c_(c) {
+    c_.run("SELECT pg_advisory_lock($1)", Params().add(kSchemaLockKey));
+  }
+  ~MigrationLock() {
+    const std::string unlock = "SELECT pg_advisory_unlock(" + std::to_string(kSchemaLockKey) + ")";
+    PQclear(PQexec(c_.db, unlock.c_str()));
+  }
+  MigrationLock(const MigrationLock&) = delete;
+  MigrationLock& operator=(const MigrationLock&) = delete;
+
+ private:
+  Connection& c_;
+};
+
 // Opening: bring the schema to this build's version. The version is read
 // again under the lock, so of several replicas starting together one runs
 // the steps and the others find them done.
@@ -369,8 +389,8 @@ SchemaInfo migrate(Connection& c, const StoreOptions& options) {
   if (seen > kPostgresSchemaVersion) refuse_newer(c, seen);
   if (seen == 0 && !options.create)
     throw InputError(c.location, "no waymark store in this database");
+  const MigrationLock lock(c);
   WriteScope scope(c);
-  c.run("SELECT pg_advisory_xact_lock($1)", Params().add(kSchemaLockKey));
   const std::int64_t found = stored_version(c);
   if (found > kPostgresSchemaVersion) refuse_newer(c, found);
   for (const Migration& step : kMigrations) {
