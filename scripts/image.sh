@@ -5,8 +5,9 @@
 #      mapped to its Debian package (dpkg -S); no -dev package gets in;
 #   2. a Debian 12 root: debootstrap --variant=minbase bookworm with those
 #      packages, from the mirror apt is set up with, imported with podman;
-#      the root is cached as a tarball under build/image/, keyed by the
-#      package list, so a second run skips it;
+#      the root is cached as a tarball under build/image/ and as the podman
+#      image waymark-base:<key>, keyed by the package list, so a second run
+#      (also from a fresh build directory on the same machine) skips it;
 #   3. podman build of deploy/Containerfile on that base, with the stripped
 #      binaries and the web assets (build/web or web/dist, when there).
 # Usage: scripts/image.sh [IMAGE]   (default waymark:dev)
@@ -113,12 +114,14 @@ fi
 key="$(printf '%s %s minbase\n' "$suite" "$packages" | sha256sum | cut -c1-12)"
 tarball="$work/base-$key.tar"
 base="localhost/waymark-base:$key"
+# The base is keyed by its package list: podman may hold it already (from
+# another build directory on this machine), else the cached tarball has it.
 base_made=cached
-if [ ! -f "$tarball" ]; then
-  make_base_tarball "$tarball" "$packages"
-  base_made=made
-fi
 if ! podman image exists "$base"; then
+  if [ ! -f "$tarball" ]; then
+    make_base_tarball "$tarball" "$packages"
+    base_made=made
+  fi
   podman import --quiet "$tarball" "$base" >/dev/null
 fi
 base_done=$(date +%s)
