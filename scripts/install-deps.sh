@@ -18,7 +18,12 @@ packages=(
   python3-grpcio python3-protobuf  # the Python client (client/python), its stubs made by grpc_python_plugin
   chromium  # headless browser for the web viewer tests (tests/web)
   postgresql  # a throwaway server for the PostgreSQL store tests (tests/tools/pg_temp.sh)
+  # deploy/: the container image test (scripts/image.sh) builds a Debian base offline
+  debootstrap podman runc
 )
+# The Kubernetes manifests are checked client-side with kubectl: Debian's
+# kubernetes-client, unless a kubectl is already installed (the two conflict).
+command -v kubectl >/dev/null 2>&1 || packages+=(kubernetes-client)
 
 missing=()
 for p in "${packages[@]}"; do

@@ -18,6 +18,8 @@
 
 #include "common/error.hpp"
 #include "http/http_server.hpp"
+#include "map/map_store.hpp"
+#include "probe/health_probe.hpp"
 #include "server.hpp"
 
 namespace {
@@ -27,7 +29,8 @@ constexpr const char* kUsage =
     "                [--tls-cert PEM --tls-key PEM [--tls-client-ca PEM]]\n"
     "                [--max-points N] [--max-message-mb N] [--max-sessions N]\n"
     "                [--drain-seconds S] [--transport-memory-mb N]\n"
-    "                [--web-root DIR] [--http-cors-origin ORIGIN] [--http-link-seconds S]\n";
+    "                [--web-root DIR] [--http-cors-origin ORIGIN] [--http-link-seconds S]\n"
+    "       waymarkd --health-check HOST:PORT [--service NAME] [--tls-ca PEM ...]\n";
 
 long number(const std::string& flag, const std::string& text, long min, long max) {
   char* end = nullptr;
@@ -50,10 +53,29 @@ std::string default_web_root() {
   return std::filesystem::is_regular_file(dist / "index.html") ? dist.string() : std::string();
 }
 
+// Opens the store once before serving: this applies any pending schema
+// migration (under the store's lock, so replicas starting together migrate
+// once) and says which version the store is at.
+void log_store_schema(const std::string& uri) {
+  const auto store = waymark::map::open_map_store(uri);
+  const waymark::map::SchemaInfo schema = store->schema();
+  std::cerr << "waymarkd: store " << store->location() << ": schema version " << schema.version;
+  if (schema.opened_at == 0) {
+    std::cerr << " (created)";
+  } else if (schema.opened_at != schema.version) {
+    std::cerr << " (migrated from version " << schema.opened_at << ")";
+  }
+  std::cerr << "\n";
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   using waymark::server::ServerOptions;
+  // A probe of a running server (container health checks), not a server.
+  if (argc > 1 && std::string(argv[1]) == "--health-check") {
+    return waymark::server::health_probe_main(argc, argv);
+  }
   ServerOptions options;
   waymark::server::http::HttpOptions http;
   bool web_root_given = false;
@@ -121,6 +143,7 @@ int main(int argc, char** argv) {
 
   waymark::server::WaymarkServer server(options);
   try {
+    log_store_schema(options.store_uri);
     server.start();
   } catch (const std::exception& e) {
     std::cerr << "waymarkd: " << e.what() << "\n";
