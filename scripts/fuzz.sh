@@ -1,33 +1,48 @@
 #!/usr/bin/env bash
 # Fuzzes every decoder of outside bytes with libFuzzer under ASan+UBSan for a
-# bounded time each (FUZZ_SECONDS, default 20). Crashes are kept in
-# build-fuzz/crashes/ and fail the run.
+# bounded time each (FUZZ_SECONDS, default 20) and prints the executions per
+# target. The targets are built in the one sanitizer build dir that
+# scripts/sanitize.sh also runs the tests of (build-asan, configured from
+# cmake/sanitize-build.cmake), so the two share their objects.
+# Crashes are kept in build-asan/crashes/ and fail the run; a crash input
+# belongs in tests/fuzz/regressions/NAME/ once fixed (every run replays it).
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
-build_dir="$root/build-fuzz"
+build_dir="${WAYMARK_SANITIZE_BUILD_DIR:-$root/build-asan}"
 seconds="${FUZZ_SECONDS:-20}"
-targets=(kitti nclt pcd ply las trajectory tile cloud_blob)
+jobs="${WAYMARK_JOBS:-2}"
 export CCACHE_BASEDIR="$root" CCACHE_NOHASHDIR=1
+start=$(date +%s)
 
-CC=clang CXX=clang++ cmake -S "$root" -B "$build_dir" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-  -DWAYMARK_FUZZ=ON -DWAYMARK_SANITIZE=address,undefined -DWAYMARK_BUILD_BENCH=OFF \
-  -DWAYMARK_BUILD_SERVER=OFF >/dev/null
-cmake --build "$build_dir" -j 2 --target fuzz_seeds fuzz_store_seeds "${targets[@]/#/fuzz_}"
+cmake -S "$root" -B "$build_dir" -G Ninja -C "$root/cmake/sanitize-build.cmake" >/dev/null
+mapfile -t targets < "$build_dir/tests/fuzz/targets.txt"
+cmake --build "$build_dir" -j "$jobs" --target fuzz_seeds fuzz_store_seeds fuzz_core_seeds \
+  fuzz_server_seeds "${targets[@]/#/fuzz_}"
+built=$(date +%s)
 
+seeds="$build_dir/seeds"
 corpus="$build_dir/corpus"
-"$build_dir/tests/fuzz/fuzz_seeds" "$build_dir/seeds"
-"$build_dir/tests/fuzz/fuzz_store_seeds" "$build_dir/seeds"
+for writer in fuzz_seeds fuzz_store_seeds fuzz_core_seeds fuzz_server_seeds; do
+  "$build_dir/tests/fuzz/$writer" "$seeds"
+done
 mkdir -p "$build_dir/crashes"
+total=0
 for t in "${targets[@]}"; do
-  mkdir -p "$corpus/$t" "$build_dir/seeds/$t"
-  echo "fuzz.sh: fuzzing $t for ${seconds}s" >&2
+  mkdir -p "$corpus/$t" "$seeds/$t"
+  dirs=("$corpus/$t" "$seeds/$t")
+  [ -d "$root/tests/fuzz/regressions/$t" ] && dirs+=("$root/tests/fuzz/regressions/$t")
+  log="$build_dir/fuzz-$t.log"
   "$build_dir/tests/fuzz/fuzz_$t" -max_total_time="$seconds" -max_len=65536 -rss_limit_mb=2048 \
-    -malloc_limit_mb=1024 -timeout=10 -print_final_stats=0 \
-    -artifact_prefix="$build_dir/crashes/$t-" "$corpus/$t" "$build_dir/seeds/$t" 2>"$build_dir/fuzz-$t.log" || {
+    -malloc_limit_mb=1024 -timeout=10 -print_final_stats=1 \
+    -artifact_prefix="$build_dir/crashes/$t-" "${dirs[@]}" 2>"$log" || {
     echo "fuzz.sh: $t FAILED; last lines of its log:" >&2
-    tail -n 30 "$build_dir/fuzz-$t.log" >&2
+    tail -n 30 "$log" >&2
     exit 1
   }
-  grep -E '^#[0-9]+.*(DONE|pulse)' "$build_dir/fuzz-$t.log" | tail -n 1 >&2 || true
+  runs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -n 1)
+  cov=$(grep -oE 'cov: [0-9]+' "$log" | tail -n 1 | cut -d' ' -f2)
+  echo "fuzz.sh: $t: ${runs:-?} executions in ${seconds}s, coverage ${cov:-?} edges, no failure" >&2
+  total=$((total + ${runs:-0}))
 done
-echo "fuzz.sh: ${#targets[@]} decoders fuzzed for ${seconds}s each, no failure" >&2
+echo "fuzz.sh: ${#targets[@]} decoders fuzzed for ${seconds}s each, $total executions, no failure" \
+  "(build $((built - start)) s, fuzzing $(($(date +%s) - built)) s)" >&2

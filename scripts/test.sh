@@ -1,12 +1,36 @@
 #!/usr/bin/env bash
 # Installs dependencies, builds, and runs the whole test suite: unit and
-# integration tests (CTest) and a bounded fuzzing pass over every decoder.
+# integration tests with the crash-recovery matrix (CTest, Release), the
+# decoder, store, mapping and server tests again under ASan+UBSan, and a
+# bounded fuzzing pass over every decoder in the same sanitizer build.
+# Prints each part's time and the reliability counts at the end.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 start=$(date +%s)
+part_start=$start
+times=()
+part_done() {
+  local now
+  now=$(date +%s)
+  times+=("$1 $((now - part_start)) s")
+  part_start=$now
+}
+
 bash "$root/scripts/install-deps.sh"
+part_done install
 bash "$root/scripts/build.sh"
-cd "${WAYMARK_BUILD_DIR:-$root/build}"
-ctest --output-on-failure -j 2 --timeout 600
+part_done build
+build_dir="${WAYMARK_BUILD_DIR:-$root/build}"
+export WAYMARK_RELIABILITY_SUMMARY="$build_dir/reliability-summary.txt"
+rm -f "$WAYMARK_RELIABILITY_SUMMARY"
+(cd "$build_dir" && ctest --output-on-failure -j 2 --timeout 600)
+part_done ctest
+bash "$root/scripts/sanitize.sh"
+part_done sanitizers
 bash "$root/scripts/fuzz.sh"
-echo "test.sh: finished in $(( $(date +%s) - start )) s" >&2
+part_done fuzz
+
+echo "test.sh: reliability counts:" >&2
+cat "$WAYMARK_RELIABILITY_SUMMARY" >&2 2>/dev/null || echo "  (no summary written)" >&2
+printf 'test.sh: %s\n' "${times[@]}" >&2
+echo "test.sh: finished in $(($(date +%s) - start)) s" >&2

@@ -4,11 +4,26 @@
 
 namespace waymark::server {
 
+namespace {
+
+std::string message_of(const std::exception_ptr& failure) {
+  try {
+    std::rethrow_exception(failure);
+  } catch (const std::exception& e) {
+    return e.what();
+  } catch (...) {
+    return "unknown error";
+  }
+}
+
+}  // namespace
+
 SessionPipeline::SessionPipeline(mapping::Session& session, std::size_t capacity,
-                                 OnResult on_result)
+                                 OnResult on_result, OnFailure on_failure)
     : session_(session),
       capacity_(capacity == 0 ? 1 : capacity),
       on_result_(std::move(on_result)),
+      on_failure_(std::move(on_failure)),
       worker_([this] { run(); }) {}
 
 SessionPipeline::~SessionPipeline() {
@@ -69,11 +84,21 @@ void SessionPipeline::run() {
       const mapping::ScanResult result = session_.add_scan(item.cloud, item.extras);
       on_result_(result, item);
     } catch (...) {
-      const std::lock_guard lock(mutex_);
-      failure_ = std::current_exception();
-      busy_ = false;
-      queue_.clear();
+      const std::exception_ptr failure = std::current_exception();
+      {
+        const std::lock_guard lock(mutex_);
+        failure_ = failure;
+        busy_ = false;
+        queue_.clear();
+      }
       changed_.notify_all();
+      if (on_failure_) {
+        try {
+          on_failure_(message_of(failure), item);
+        } catch (...) {
+          // the failure itself is kept; finish() rethrows it
+        }
+      }
       return;
     }
     {

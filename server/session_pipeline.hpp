@@ -26,8 +26,14 @@ class SessionPipeline {
   // Called on the worker thread after each scan, in order. An exception
   // from it stops the worker (finish() rethrows it).
   using OnResult = std::function<void(const mapping::ScanResult&, const ScanItem&)>;
+  // Called on the worker thread when a scan fails and the worker stops, with
+  // the failure's message. A streaming client waits for that scan's ack and
+  // must hear of it: otherwise it waits for the ack while the RPC waits for
+  // the client's next message, and neither ever comes.
+  using OnFailure = std::function<void(const std::string& error, const ScanItem&)>;
 
-  SessionPipeline(mapping::Session& session, std::size_t capacity, OnResult on_result);
+  SessionPipeline(mapping::Session& session, std::size_t capacity, OnResult on_result,
+                  OnFailure on_failure = {});
   ~SessionPipeline();
   SessionPipeline(const SessionPipeline&) = delete;
   SessionPipeline& operator=(const SessionPipeline&) = delete;
@@ -47,6 +53,7 @@ class SessionPipeline {
   mapping::Session& session_;
   std::size_t capacity_;
   OnResult on_result_;
+  OnFailure on_failure_;
   mutable std::mutex mutex_;
   std::condition_variable changed_;
   std::deque<ScanItem> queue_;

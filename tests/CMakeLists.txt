@@ -64,4 +64,6 @@ if(WAYMARK_BUILD_SERVER)
                              ${CMAKE_CURRENT_BINARY_DIR}/health/server)
   target_link_libraries(waymark_server_tests PRIVATE waymark_test_health)
   gtest_discover_tests(waymark_server_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+  # The crash-recovery matrix (tests/reliability).
+  add_subdirectory(reliability)
 endif()

@@ -40,27 +40,23 @@ bool declared_deskewed(const fs::path& root) {
   return it != doc.end() && it->is_boolean() && it->get<bool>();
 }
 
-// Per-point times (float32 seconds since the sweep start, one per point).
-// Returns false, with the reason, when the file is missing or does not hold
-// exactly one time per point.
+// Per-point times from a times/NAME.bin. Returns false, with the reason,
+// when the file is missing or its times cannot be used for this scan.
 bool attach_point_times(const fs::path& path, PointCloud& scan, std::string& reason) {
   std::error_code ec;
   if (!fs::exists(path, ec)) {
     reason = path.string() + ": no per-point times for this scan";
     return false;
   }
-  const std::string bytes = read_file_bytes(path.string());
-  if (bytes.size() != scan.size() * sizeof(float)) {
-    reason = path.string() + ": " + std::to_string(bytes.size() / sizeof(float)) +
-             " per-point times for " + std::to_string(scan.size()) + " points";
+  std::vector<double> times;
+  try {
+    times = decode_point_times(read_file_bytes(path.string()), scan.size(), path.string());
+  } catch (const InputError& e) {
+    reason = e.what();
     return false;
   }
   scan.enable(kTime);
-  for (std::size_t i = 0; i < scan.size(); ++i) {
-    float t = 0.0f;
-    std::memcpy(&t, bytes.data() + i * sizeof(float), sizeof(float));
-    scan.time[i] = static_cast<double>(t);
-  }
+  scan.time = std::move(times);
   return true;
 }
 
@@ -70,6 +66,25 @@ void drop_point_times(PointCloud& scan) {
 }
 
 }  // namespace
+
+std::vector<double> decode_point_times(std::string_view bytes, std::size_t points,
+                                       const std::string& source) {
+  if (bytes.size() != points * sizeof(float)) {
+    throw InputError(source, std::to_string(bytes.size() / sizeof(float)) +
+                                 " per-point times for " + std::to_string(points) + " points");
+  }
+  std::vector<double> times(points);
+  for (std::size_t i = 0; i < points; ++i) {
+    float t = 0.0f;
+    std::memcpy(&t, bytes.data() + i * sizeof(float), sizeof(float));
+    // A NaN time would become a NaN point once the scan is deskewed.
+    if (!std::isfinite(t)) {
+      throw InputError(source, "per-point time " + std::to_string(i) + " is NaN or infinite");
+    }
+    times[i] = static_cast<double>(t);
+  }
+  return times;
+}
 
 std::vector<double> parse_sweep_times(std::string_view text, const std::string& source) {
   std::vector<double> times;

@@ -62,6 +62,12 @@ class ScanSequence {
 // finite number.
 std::vector<double> parse_sweep_times(std::string_view text, const std::string& source);
 
+// A times/NAME.bin: one float32 per point, seconds since the sweep start.
+// Throws InputError naming `source` unless it holds exactly `points` finite
+// times.
+std::vector<double> decode_point_times(std::string_view bytes, std::size_t points,
+                                       const std::string& source);
+
 // "scan2" < "scan10": runs of digits compare as numbers.
 bool natural_less(const std::string& a, const std::string& b);
 

@@ -1,7 +1,9 @@
 #include "store/sqlite_store.hpp"
 
 #include <sqlite3.h>
+#include <unistd.h>
 
+#include <cerrno>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -253,6 +255,28 @@ void require_map(Connection& impl, MapId map) {
   if (!s.step()) throw InputError(impl.path, "no map with id " + std::to_string(map));
 }
 
+// Why SQLite cannot open a store it must write, when the reason is that the
+// file, or the folder that holds its -wal and -shm files, is read-only
+// (SQLite itself says only "unable to open database file"). "" otherwise.
+std::string read_only_reason(const std::string& path) {
+  if (access(path.c_str(), F_OK) == 0 && access(path.c_str(), W_OK) != 0) {
+    return std::string("the store file is read-only (") + std::strerror(errno) + ")";
+  }
+  std::filesystem::path folder = std::filesystem::path(path).parent_path();
+  if (folder.empty()) folder = ".";
+  if (access(folder.c_str(), W_OK) != 0) {
+    return std::string("the store's folder is read-only (") + std::strerror(errno) +
+           "): SQLite writes its -wal and -shm files beside the store";
+  }
+  return "";
+}
+
+[[noreturn]] void fail_opening(const Connection& impl, const std::string& what) {
+  const std::string read_only = read_only_reason(impl.path);
+  if (!read_only.empty()) throw InputError(impl.path, what + ": " + read_only);
+  impl.fail(what);
+}
+
 // Opening: refuse anything but a waymark store of this schema version,
 // before changing a byte of the file.
 void check_or_create_schema(Connection& impl) {
@@ -266,7 +290,7 @@ void check_or_create_schema(Connection& impl) {
     if ((rc & 0xFF) == SQLITE_NOTADB) {
       throw InputError(impl.path, "not a waymark store: the file is not an SQLite database");
     }
-    if (rc != SQLITE_ROW) impl.fail("cannot read the store header");
+    if (rc != SQLITE_ROW) fail_opening(impl, "cannot read the store header");
   }
   std::int64_t objects = 0;
   {
@@ -339,7 +363,7 @@ SqliteStore::SqliteStore(const std::string& path, const StoreOptions& options)
   }
   const int flags = SQLITE_OPEN_READWRITE | (options.create ? SQLITE_OPEN_CREATE : 0);
   if (sqlite3_open_v2(path.c_str(), &impl_->db, flags, nullptr) != SQLITE_OK) {
-    impl_->fail("cannot open store");
+    fail_opening(*impl_, "cannot open store");
   }
   sqlite3_extended_result_codes(impl_->db, 1);
   // Another process may hold the write lock for a moment (WAL allows one

@@ -189,6 +189,19 @@ void StreamScansHandler::handle(const Principal& who, Stream& stream) {
                                to_proto(result.pose_map, k->mutable_pose());
                                if (!stream.Write(event)) client_gone = true;
                              }
+                           },
+                           [&](const std::string& error, const ScanItem& item) {
+                             // The scan's ack, so a client waiting for it
+                             // hears why; the call then ends with the error.
+                             pb::StreamScansResponse reply;
+                             pb::ScanAck* ack = reply.mutable_ack();
+                             ack->set_sequence(
+                                 item.extras.sequence.value_or(opened.session->next_sequence()));
+                             ack->set_durable(false);
+                             ack->set_error(error +
+                                            " (the session stops here: resume it after its last"
+                                            " durable sequence)");
+                             if (!stream.Write(reply)) client_gone = true;
                            });
   std::vector<map::GnssFix> pending_gnss;
   std::uint64_t index = 0;

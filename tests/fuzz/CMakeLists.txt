@@ -1,7 +1,16 @@
 # Fuzz targets for every decoder of outside bytes.
 #   WAYMARK_FUZZ=ON (clang): real libFuzzer binaries, run by scripts/fuzz.sh.
 #   otherwise: the same targets linked with mutate_main.cpp, run by CTest.
-set(WAYMARK_FUZZ_TARGETS kitti nclt pcd ply las trajectory tile cloud_blob)
+#
+# Each target names the library it fuzzes and the program writing its seeds
+# (the seed corpus comes from our own encoders). Inputs that once failed live
+# in regressions/NAME/ and are replayed by every run of the target.
+set(WAYMARK_FUZZ_CLOUD_TARGETS kitti nclt pcd ply las trajectory)
+# Cloud-library decoders whose seeds need more than the cloud library.
+set(WAYMARK_FUZZ_CLOUD_TARGETS_CORE_SEEDED las_vlrs point_times)
+set(WAYMARK_FUZZ_STORE_TARGETS tile cloud_blob)
+set(WAYMARK_FUZZ_CORE_TARGETS row_codec tile_key geodetic)
+set(WAYMARK_FUZZ_SERVER_TARGETS scan_message draco_scan cloud_request)
 
 add_executable(fuzz_seeds seeds.cpp)
 target_link_libraries(fuzz_seeds PRIVATE waymark_cloud)
@@ -11,12 +20,32 @@ target_link_libraries(fuzz_seeds PRIVATE waymark_cloud)
 add_executable(fuzz_store_seeds store_seeds.cpp)
 target_link_libraries(fuzz_store_seeds PRIVATE waymark_store_codecs)
 
-foreach(name IN LISTS WAYMARK_FUZZ_TARGETS)
-  set(seeds fuzz_seeds)
-  set(library waymark_cloud)
-  if(name STREQUAL "tile" OR name STREQUAL "cloud_blob")
-    set(seeds fuzz_store_seeds)
-    set(library waymark_store_codecs)
+# Store rows, tile keys, geodetic strings, LAS CRS records, per-point times.
+add_executable(fuzz_core_seeds core_seeds.cpp)
+target_link_libraries(fuzz_core_seeds PRIVATE waymark_core)
+
+set(WAYMARK_FUZZ_ALL_TARGETS ${WAYMARK_FUZZ_CLOUD_TARGETS} ${WAYMARK_FUZZ_CLOUD_TARGETS_CORE_SEEDED}
+                             ${WAYMARK_FUZZ_STORE_TARGETS}
+                             ${WAYMARK_FUZZ_CORE_TARGETS})
+if(WAYMARK_BUILD_SERVER)
+  # What waymarkd unpacks from clients; needs the server library.
+  add_executable(fuzz_server_seeds server_seeds.cpp)
+  target_link_libraries(fuzz_server_seeds PRIVATE waymark_server)
+  list(APPEND WAYMARK_FUZZ_ALL_TARGETS ${WAYMARK_FUZZ_SERVER_TARGETS})
+endif()
+
+# The target list, for scripts/fuzz.sh (one name a line).
+string(REPLACE ";" "\n" fuzz_target_lines "${WAYMARK_FUZZ_ALL_TARGETS}")
+file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/targets.txt "${fuzz_target_lines}\n")
+
+# Mutants per CTest run; the targets that decode Draco streams are ~100x
+# slower per input, so they get fewer (libFuzzer goes deeper in fuzz.sh).
+set(WAYMARK_FUZZ_SLOW_TARGETS draco_scan scan_message)
+
+function(waymark_fuzz_target name library seeds)
+  set(iterations 20000)
+  if(name IN_LIST WAYMARK_FUZZ_SLOW_TARGETS)
+    set(iterations 4000)
   endif()
   if(WAYMARK_FUZZ)
     add_executable(fuzz_${name} fuzz_${name}.cpp)
@@ -27,8 +56,28 @@ foreach(name IN LISTS WAYMARK_FUZZ_TARGETS)
     add_test(NAME fuzz.${name}
              COMMAND ${CMAKE_COMMAND} -DSEEDS=$<TARGET_FILE:${seeds}> -DTARGET=$<TARGET_FILE:fuzz_${name}>
                      -DCORPUS=${CMAKE_CURRENT_BINARY_DIR}/seeds -DNAME=${name}
+                     -DREGRESSIONS=${CMAKE_CURRENT_SOURCE_DIR}/regressions/${name}
+                     -DITERATIONS=${iterations}
                      -P ${CMAKE_CURRENT_SOURCE_DIR}/run_mutation.cmake)
-    set_tests_properties(fuzz.${name} PROPERTIES TIMEOUT 300)
+    set_tests_properties(fuzz.${name} PROPERTIES TIMEOUT 300 LABELS fuzz)
   endif()
   target_link_libraries(fuzz_${name} PRIVATE ${library})
+endfunction()
+
+foreach(name IN LISTS WAYMARK_FUZZ_CLOUD_TARGETS)
+  waymark_fuzz_target(${name} waymark_cloud fuzz_seeds)
 endforeach()
+foreach(name IN LISTS WAYMARK_FUZZ_CLOUD_TARGETS_CORE_SEEDED)
+  waymark_fuzz_target(${name} waymark_cloud fuzz_core_seeds)
+endforeach()
+foreach(name IN LISTS WAYMARK_FUZZ_STORE_TARGETS)
+  waymark_fuzz_target(${name} waymark_store_codecs fuzz_store_seeds)
+endforeach()
+foreach(name IN LISTS WAYMARK_FUZZ_CORE_TARGETS)
+  waymark_fuzz_target(${name} waymark_core fuzz_core_seeds)
+endforeach()
+if(WAYMARK_BUILD_SERVER)
+  foreach(name IN LISTS WAYMARK_FUZZ_SERVER_TARGETS)
+    waymark_fuzz_target(${name} waymark_server fuzz_server_seeds)
+  endforeach()
+endif()

@@ -2,13 +2,22 @@
 // seed file, then N mutants of the seeds (bit flips, byte changes, numbers
 // written into text headers, truncations, splices, repeated blocks) to the
 // target. The same --seed gives the same inputs, so a failure reproduces.
+//
+// Like libFuzzer's -malloc_limit_mb (scripts/fuzz.sh passes 1024), one
+// allocation larger than the cap is a failure: a decoder that trusts a size
+// field must not get away with it because the machine happens to have the
+// memory. WAYMARK_FUZZ_MALLOC_LIMIT_MB changes the cap.
 #include <algorithm>
 #include <cctype>
+#include <cstddef>
+#include <cstdio>
+#include <cstdlib>
 #include <cstdint>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <new>
 #include <random>
 #include <sstream>
 #include <string>
@@ -17,6 +26,32 @@
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size);
 
 namespace {
+
+std::size_t allocation_cap_bytes() {
+  static const std::size_t cap = [] {
+    const char* text = std::getenv("WAYMARK_FUZZ_MALLOC_LIMIT_MB");
+    const unsigned long long mb = text != nullptr ? std::strtoull(text, nullptr, 10) : 1024;
+    return static_cast<std::size_t>(mb == 0 ? 1024 : mb) << 20;
+  }();
+  return cap;
+}
+
+// Every operator new of the target passes here. std::fprintf, not iostream:
+// the report must not allocate.
+void* checked_allocation(std::size_t size, std::size_t alignment) {
+  if (size > allocation_cap_bytes()) {
+    std::fprintf(stderr,
+                 "fuzz: a single allocation of %zu bytes exceeds the cap of %zu MB "
+                 "(like libFuzzer's -malloc_limit_mb)\n",
+                 size, allocation_cap_bytes() >> 20);
+    std::abort();
+  }
+  void* p = alignment <= alignof(std::max_align_t)
+                ? std::malloc(size == 0 ? 1 : size)
+                : std::aligned_alloc(alignment, (size + alignment - 1) / alignment * alignment);
+  if (p == nullptr) throw std::bad_alloc();
+  return p;
+}
 
 std::vector<std::string> load_seeds(const std::filesystem::path& dir) {
   std::vector<std::string> seeds;
@@ -80,6 +115,33 @@ std::string mutate(std::string s, const std::vector<std::string>& seeds, std::mt
 }
 
 }  // namespace
+
+void* operator new(std::size_t size) { return checked_allocation(size, 0); }
+void* operator new[](std::size_t size) { return checked_allocation(size, 0); }
+void* operator new(std::size_t size, std::align_val_t a) {
+  return checked_allocation(size, static_cast<std::size_t>(a));
+}
+void* operator new[](std::size_t size, std::align_val_t a) {
+  return checked_allocation(size, static_cast<std::size_t>(a));
+}
+void* operator new(std::size_t size, const std::nothrow_t&) noexcept {
+  try {
+    return checked_allocation(size, 0);
+  } catch (const std::bad_alloc&) {
+    return nullptr;
+  }
+}
+void* operator new[](std::size_t size, const std::nothrow_t& tag) noexcept {
+  return operator new(size, tag);
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
+void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
 
 int main(int argc, char** argv) {
   if (argc < 2) {

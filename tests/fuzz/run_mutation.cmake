@@ -1,9 +1,19 @@
-# Writes the seed corpus, then runs one mutation-driver target over it.
+# Writes the seed corpus, replays the inputs that once failed (REGRESSIONS,
+# when the folder exists), then runs one mutation-driver target over the seeds.
 execute_process(COMMAND ${SEEDS} ${CORPUS} RESULT_VARIABLE seed_rc)
 if(NOT seed_rc EQUAL 0)
-  message(FATAL_ERROR "fuzz_seeds failed: ${seed_rc}")
+  message(FATAL_ERROR "seed writer failed: ${seed_rc}")
 endif()
-execute_process(COMMAND ${TARGET} ${CORPUS}/${NAME} 20000 1 RESULT_VARIABLE rc)
+if(REGRESSIONS AND IS_DIRECTORY ${REGRESSIONS})
+  execute_process(COMMAND ${TARGET} ${REGRESSIONS} 0 1 RESULT_VARIABLE regression_rc)
+  if(NOT regression_rc EQUAL 0)
+    message(FATAL_ERROR "fuzz target ${NAME} fails on a regression input in ${REGRESSIONS}: ${regression_rc}")
+  endif()
+endif()
+if(NOT ITERATIONS)
+  set(ITERATIONS 20000)
+endif()
+execute_process(COMMAND ${TARGET} ${CORPUS}/${NAME} ${ITERATIONS} 1 RESULT_VARIABLE rc)
 if(NOT rc EQUAL 0)
   message(FATAL_ERROR "fuzz target ${NAME} failed: ${rc}")
 endif()

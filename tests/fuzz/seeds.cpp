@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "cloud/formats.hpp"
+#include "cloud/las.hpp"
 
 namespace {
 
@@ -71,6 +72,15 @@ int main(int argc, char** argv) {
   }
   seed(root / "las", "small.las", [&](std::ostream& o) { io::encode_las(o, small, {}); });
   seed(root / "las", "plain.las", [&](std::ostream& o) { io::encode_las(o, plain, {}); });
+  // A CRS record (OGC WKT VLR), so the VLR area is fuzzed through whole files too.
+  seed(root / "las", "wkt.las", [&](std::ostream& o) {
+    io::LasWriterOptions options;
+    options.crs_wkt = "PROJCS[\"WGS 84 / UTM zone 32N\",UNIT[\"metre\",1]]";
+    io::LasWriter writer;
+    writer.open(o, options);
+    writer.write(small);
+    writer.finish();
+  });
   seed(root / "kitti", "small.bin", [&](std::ostream& o) { io::encode_kitti_bin(o, small); });
   std::string nclt;
   for (int i = 0; i < 16; ++i) nclt += std::string("\x10\x4e\x20\x4e\x30\x4e\x05\x01", 8);

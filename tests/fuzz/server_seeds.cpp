@@ -1,0 +1,111 @@
+// Writes the seed corpora of what waymarkd unpacks from clients: Scan
+// messages with packed arrays, a Draco stream, a prior and GNSS fixes
+// (scan_message); raw Draco streams (draco_scan); Register/AlignAerial cloud
+// files in each format (cloud_request). Made with the server's and the
+// codecs' own encoders.
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <random>
+#include <sstream>
+#include <string>
+
+#include "cloud/formats.hpp"
+#include "convert.hpp"
+#include "tiles/tile_codec.hpp"
+
+namespace {
+
+namespace fs = std::filesystem;
+namespace server = waymark::server;
+
+void write(const fs::path& dir, const std::string& name, const std::string& bytes) {
+  fs::create_directories(dir);
+  std::ofstream(dir / name, std::ios::binary) << bytes;
+}
+
+waymark::PointCloud sample_scan(int n, std::uint32_t fields) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> pos(-20.0f, 20.0f);
+  waymark::PointCloud c;
+  for (int i = 0; i < n; ++i) c.xyz.emplace_back(pos(rng), pos(rng), pos(rng) / 10);
+  c.resize(c.xyz.size());
+  c.enable(fields);
+  for (int i = 0; i < n; ++i) {
+    if (c.has_intensity()) c.intensity[static_cast<std::size_t>(i)] = static_cast<float>(i % 50);
+    if (c.has_ring()) c.ring[static_cast<std::size_t>(i)] = static_cast<std::uint16_t>(i % 32);
+    if (c.has_time()) c.time[static_cast<std::size_t>(i)] = i * 1e-4;
+  }
+  return c;
+}
+
+std::string draco_stream(const waymark::PointCloud& cloud) {
+  waymark::tiles::TilePoints tile;
+  tile.cloud = cloud;
+  return waymark::tiles::encode_tile(tile);
+}
+
+void scan_seeds(const fs::path& dir) {
+  const waymark::PointCloud full =
+      sample_scan(24, waymark::kIntensity | waymark::kRing | waymark::kTime);
+  server::pb::Scan packed;
+  packed.set_sequence(3);
+  packed.set_timestamp_s(1700000000.25);
+  server::encode_points(full, packed.mutable_cloud());
+  write(dir, "packed.pb", packed.SerializeAsString());
+
+  server::pb::Scan with_prior = packed;
+  server::to_proto(Eigen::Isometry3d::Identity(), with_prior.mutable_prior());
+  with_prior.set_prior_sigma_m(0.5);
+  with_prior.set_prior_sigma_deg(2.0);
+  waymark::map::GnssFix fix;
+  fix.time = 1700000000.2;
+  fix.position = {48.1, 11.6, 520.0};
+  server::to_proto(fix, with_prior.add_gnss());
+  write(dir, "prior_gnss.pb", with_prior.SerializeAsString());
+
+  server::pb::Scan draco;
+  draco.set_sequence(0);
+  draco.mutable_cloud()->set_draco(draco_stream(sample_scan(16, 0)));
+  write(dir, "draco.pb", draco.SerializeAsString());
+}
+
+void draco_seeds(const fs::path& dir) {
+  write(dir, "counted.drc", std::string(1, '\x10') + draco_stream(sample_scan(16, 0)));
+  write(dir, "uncounted.drc", std::string(1, '\0') + draco_stream(sample_scan(40, 0)));
+}
+
+void cloud_request_seeds(const fs::path& dir) {
+  namespace io = waymark::io;
+  const waymark::PointCloud cloud = sample_scan(20, waymark::kIntensity);
+  const auto file = [](const std::string& format, const auto& encode) {
+    server::pb::CloudFile f;
+    std::ostringstream out;
+    encode(out);
+    f.set_data(out.str());
+    f.set_format(format);
+    return f;
+  };
+  server::pb::AlignAerialRequest request;
+  *request.mutable_uav() = file("pcd", [&](std::ostream& o) { io::encode_pcd(o, cloud, "binary"); });
+  *request.mutable_lidar() = file("las", [&](std::ostream& o) { io::encode_las(o, cloud, {}); });
+  write(dir, "pcd_las.pb", request.SerializeAsString());
+  *request.mutable_uav() =
+      file("ply", [&](std::ostream& o) { io::encode_ply(o, cloud, "binary_little_endian"); });
+  *request.mutable_lidar() = file("bin", [&](std::ostream& o) { io::encode_kitti_bin(o, cloud); });
+  write(dir, "ply_bin.pb", request.SerializeAsString());
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc != 2) {
+    std::cerr << "usage: fuzz_server_seeds OUT_DIR\n";
+    return 2;
+  }
+  const fs::path root = argv[1];
+  scan_seeds(root / "scan_message");
+  draco_seeds(root / "draco_scan");
+  cloud_request_seeds(root / "cloud_request");
+  return 0;
+}
