@@ -70,6 +70,15 @@ void WaymarkServer::start() {
     return stages;
   };
   builder_ = std::make_unique<mapping::MapBuilder>(stores, builder_options);
+  // After a crash, keyframes may be committed but not yet tiled: starting
+  // those maps' workers (work_stats creates them) tiles them in the
+  // background, instead of waiting for the next session of the map.
+  {
+    const std::unique_ptr<map::MapStore> store = stores();
+    for (const map::MapInfo& m : store->list_maps()) {
+      if (!store->untiled_keyframes(m.id).empty()) builder_->work_stats(m.id);
+    }
+  }
   context_ = std::make_unique<ServiceContext>(*builder_, stores, options_.limits);
   service_ = std::make_unique<MapService>(*context_);
 

@@ -17,6 +17,9 @@ MapWorker::MapWorker(std::unique_ptr<map::MapStore> store, map::MapId map,
       tile_options_(tile_options),
       events_(events) {
   for (const auto& stage : stages_) stats_.counts_loops |= stage->counts_loops();
+  // Keyframes an earlier run committed but never tiled (it was killed before
+  // its re-tiling) are due like new ones: the next flush or idle tiles them.
+  untiled_ = store_->untiled_keyframes(map_).size();
   if (mode_ == WorkMode::kBackground) thread_ = std::thread([this] { run(); });
 }
 

@@ -368,11 +368,20 @@ Recovery check_recovery(const Waymarkd& server, const Keys& keys, const std::str
                              "), the store's last scan is " + std::to_string(last_stored) +
                              ", the client's last durable ack " + std::to_string(ledger.last()));
     }
-    const pb::ExportChunk done = client_for(server, keys.acme_read)
-                                     .export_map("site", "las", "map", [](const pb::ExportChunk&) {});
+    // The restarted server tiles what the killed one left untiled, in the
+    // background: the export must hold the durable keyframes' points soon.
+    const auto give_up = Clock::now() + std::chrono::seconds(30);
+    pb::ExportChunk done;
+    for (;;) {
+      done = client_for(server, keys.acme_read)
+                 .export_map("site", "las", "map", [](const pb::ExportChunk&) {});
+      if (ledger.durable.empty() || done.points() > 0 || Clock::now() > give_up) break;
+      sleep_ms(250);
+    }
     if (!done.done()) out.problems.push_back("the export did not finish");
     if (!ledger.durable.empty() && done.points() == 0)
-      out.problems.push_back("the export holds no points though scans are durable");
+      out.problems.push_back("the export holds no points 30 s after the restart though " +
+                             std::to_string(ledger.durable.size()) + " scans are durable");
   } catch (const client::ClientError& e) {
     out.problems.push_back(std::string("after the restart: ") + e.what());
   }
