@@ -170,6 +170,16 @@ void StreamScansHandler::handle(const Principal& who, Stream& stream) {
   if (!stream.Write(started)) return;
 
   bool client_gone = false;
+  // A failed scan still gets its ack, carrying the error: the client waits
+  // for it, and the call then ends with the failure.
+  const auto answer_failed_scan = [&](const std::string& error, const ScanItem& item) {
+    pb::StreamScansResponse reply;
+    pb::ScanAck* ack = reply.mutable_ack();
+    ack->set_sequence(item.extras.sequence.value_or(opened.session->next_sequence()));
+    ack->set_durable(false);
+    ack->set_error(error + " (the session stops here: resume it after its last durable sequence)");
+    if (!stream.Write(reply)) client_gone = true;
+  };
   SessionPipeline pipeline(*opened.session, context_.limits().session_queue,
                            [&](const mapping::ScanResult& result, const ScanItem&) {
                              pb::StreamScansResponse reply;
@@ -190,19 +200,7 @@ void StreamScansHandler::handle(const Principal& who, Stream& stream) {
                                if (!stream.Write(event)) client_gone = true;
                              }
                            },
-                           [&](const std::string& error, const ScanItem& item) {
-                             // The scan's ack, so a client waiting for it
-                             // hears why; the call then ends with the error.
-                             pb::StreamScansResponse reply;
-                             pb::ScanAck* ack = reply.mutable_ack();
-                             ack->set_sequence(
-                                 item.extras.sequence.value_or(opened.session->next_sequence()));
-                             ack->set_durable(false);
-                             ack->set_error(error +
-                                            " (the session stops here: resume it after its last"
-                                            " durable sequence)");
-                             if (!stream.Write(reply)) client_gone = true;
-                           });
+                           answer_failed_scan);
   std::vector<map::GnssFix> pending_gnss;
   std::uint64_t index = 0;
   bool drained = false;

@@ -45,7 +45,8 @@ void row_codec_seeds(const fs::path& dir) {
 
 void tile_key_seeds(const fs::path& dir) {
   namespace tiles = waymark::tiles;
-  const tiles::TileKey keys[] = {{{0, 0, 0}, 0}, {{-17, 4, 1}, 2}, {{tiles::kMaxCellIndex, tiles::kMinCellIndex, 3}, 7}};
+  const tiles::TileKey keys[] = {
+      {{0, 0, 0}, 0}, {{-17, 4, 1}, 2}, {{tiles::kMaxCellIndex, tiles::kMinCellIndex, 3}, 7}};
   int n = 0;
   for (const tiles::TileKey& key : keys) {
     write(dir, "name" + std::to_string(n) + ".txt", tiles::tile_key_name(key));
@@ -72,8 +73,10 @@ std::string u16(std::uint16_t v) {
 // one ascii parameter, in fuzz_las_vlrs' layout (two lengths, then payloads).
 std::string geokey_seed() {
   std::string directory = u16(1) + u16(1) + u16(0) + u16(5);
-  const std::uint16_t keys[5][4] = {{1024, 0, 1, 1},       {3072, 0, 1, 32633},
-                                    {3076, 0, 1, 9001},    {2057, 34736, 1, 0},
+  const std::uint16_t keys[5][4] = {{1024, 0, 1, 1},
+                                    {3072, 0, 1, 32633},
+                                    {3076, 0, 1, 9001},
+                                    {2057, 34736, 1, 0},
                                     {1026, 34737, 10, 0}};
   for (const auto& key : keys)
     for (const std::uint16_t word : key) directory += u16(word);

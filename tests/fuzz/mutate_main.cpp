@@ -10,9 +10,9 @@
 #include <algorithm>
 #include <cctype>
 #include <cstddef>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
-#include <cstdint>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -71,7 +71,8 @@ std::vector<std::string> load_seeds(const std::filesystem::path& dir) {
 
 std::string mutate(std::string s, const std::vector<std::string>& seeds, std::mt19937_64& rng) {
   const auto pick = [&](std::size_t n) { return n == 0 ? 0 : static_cast<std::size_t>(rng() % n); };
-  static const char* const kNumbers[] = {"0", "-1", "4294967295", "99999999999", "1e308", "nan", "7"};
+  static const char* const kNumbers[] = {"0",     "-1",  "4294967295", "99999999999",
+                                         "1e308", "nan", "7"};
   const int rounds = 1 + static_cast<int>(rng() % 4);
   for (int r = 0; r < rounds; ++r) {
     switch (rng() % 7) {
@@ -116,8 +117,12 @@ std::string mutate(std::string s, const std::vector<std::string>& seeds, std::mt
 
 }  // namespace
 
-void* operator new(std::size_t size) { return checked_allocation(size, 0); }
-void* operator new[](std::size_t size) { return checked_allocation(size, 0); }
+void* operator new(std::size_t size) {
+  return checked_allocation(size, 0);
+}
+void* operator new[](std::size_t size) {
+  return checked_allocation(size, 0);
+}
 void* operator new(std::size_t size, std::align_val_t a) {
   return checked_allocation(size, static_cast<std::size_t>(a));
 }
@@ -134,14 +139,30 @@ void* operator new(std::size_t size, const std::nothrow_t&) noexcept {
 void* operator new[](std::size_t size, const std::nothrow_t& tag) noexcept {
   return operator new(size, tag);
 }
-void operator delete(void* p) noexcept { std::free(p); }
-void operator delete[](void* p) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
-void operator delete(void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::align_val_t) noexcept { std::free(p); }
-void operator delete(void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
-void operator delete[](void* p, std::size_t, std::align_val_t) noexcept { std::free(p); }
+void operator delete(void* p) noexcept {
+  std::free(p);
+}
+void operator delete[](void* p) noexcept {
+  std::free(p);
+}
+void operator delete(void* p, std::size_t) noexcept {
+  std::free(p);
+}
+void operator delete[](void* p, std::size_t) noexcept {
+  std::free(p);
+}
+void operator delete(void* p, std::align_val_t) noexcept {
+  std::free(p);
+}
+void operator delete[](void* p, std::align_val_t) noexcept {
+  std::free(p);
+}
+void operator delete(void* p, std::size_t, std::align_val_t) noexcept {
+  std::free(p);
+}
+void operator delete[](void* p, std::size_t, std::align_val_t) noexcept {
+  std::free(p);
+}
 
 int main(int argc, char** argv) {
   if (argc < 2) {

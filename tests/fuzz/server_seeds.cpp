@@ -87,7 +87,8 @@ void cloud_request_seeds(const fs::path& dir) {
     return f;
   };
   server::pb::AlignAerialRequest request;
-  *request.mutable_uav() = file("pcd", [&](std::ostream& o) { io::encode_pcd(o, cloud, "binary"); });
+  *request.mutable_uav() =
+      file("pcd", [&](std::ostream& o) { io::encode_pcd(o, cloud, "binary"); });
   *request.mutable_lidar() = file("las", [&](std::ostream& o) { io::encode_las(o, cloud, {}); });
   write(dir, "pcd_las.pb", request.SerializeAsString());
   *request.mutable_uav() =

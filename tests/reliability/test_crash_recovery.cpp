@@ -18,9 +18,9 @@
 #include <atomic>
 #include <cctype>
 #include <cerrno>
-#include <cstring>
 #include <chrono>
 #include <cstdlib>
+#include <cstring>
 #include <fstream>
 #include <set>
 #include <sstream>
@@ -158,20 +158,20 @@ struct KillPoint {
   int delay_ms;  // then this long before SIGKILL (map work, startup: from the start)
   std::string name() const {
     static const char* const kNames[] = {"stream", "upload", "map-work", "export", "startup"};
-    return std::string(kNames[static_cast<int>(phase)]) + " after " + std::to_string(after) +
-           " +" + std::to_string(delay_ms) + " ms";
+    return std::string(kNames[static_cast<int>(phase)]) + " after " + std::to_string(after) + " +" +
+           std::to_string(delay_ms) + " ms";
   }
 };
 
 const std::vector<KillPoint>& kill_points() {
   static const std::vector<KillPoint> points = {
-      {Phase::kStream, 1, 0},    {Phase::kUpload, 1, 0},    {Phase::kMapWork, 0, 0},
-      {Phase::kExport, 0, 0},    {Phase::kStream, 2, 0},    {Phase::kUpload, 2, 0},
-      {Phase::kMapWork, 0, 20},  {Phase::kExport, 1, 0},    {Phase::kStream, 3, 0},
-      {Phase::kUpload, 3, 0},    {Phase::kMapWork, 0, 60},  {Phase::kExport, 2, 0},
-      {Phase::kStartup, 0, 0},   {Phase::kStream, 1, 30},   {Phase::kUpload, 1, 40},
-      {Phase::kMapWork, 0, 150}, {Phase::kExport, 3, 0},    {Phase::kStream, 2, 80},
-      {Phase::kUpload, 2, 120},  {Phase::kMapWork, 0, 400}, {Phase::kStartup, 0, 30},
+      {Phase::kStream, 1, 0},    {Phase::kUpload, 1, 0},     {Phase::kMapWork, 0, 0},
+      {Phase::kExport, 0, 0},    {Phase::kStream, 2, 0},     {Phase::kUpload, 2, 0},
+      {Phase::kMapWork, 0, 20},  {Phase::kExport, 1, 0},     {Phase::kStream, 3, 0},
+      {Phase::kUpload, 3, 0},    {Phase::kMapWork, 0, 60},   {Phase::kExport, 2, 0},
+      {Phase::kStartup, 0, 0},   {Phase::kStream, 1, 30},    {Phase::kUpload, 1, 40},
+      {Phase::kMapWork, 0, 150}, {Phase::kExport, 3, 0},     {Phase::kStream, 2, 80},
+      {Phase::kUpload, 2, 120},  {Phase::kMapWork, 0, 400},  {Phase::kStartup, 0, 30},
       {Phase::kStream, 4, 0},    {Phase::kMapWork, 0, 1000}, {Phase::kExport, 5, 0},
   };
   return points;
@@ -255,8 +255,9 @@ void upload_then_kill(Waymarkd& server, const std::string& key, const std::strin
     try {
       const std::int64_t next = ingest.session_info("site", "run").next_sequence();
       const auto count = static_cast<std::size_t>(std::min<std::int64_t>(next + 4, frames));
-      const client::UploadOutcome outcome = ingest.upload(
-          "site", "run", {}, count, [&](std::size_t i) { return scan(static_cast<std::int64_t>(i)); });
+      const client::UploadOutcome outcome =
+          ingest.upload("site", "run", {}, count,
+                        [&](std::size_t i) { return scan(static_cast<std::int64_t>(i)); });
       replied_durable = outcome.reply.session().last_durable_sequence();
     } catch (const client::ClientError&) {
     }
@@ -354,7 +355,8 @@ Recovery check_recovery(const Waymarkd& server, const Keys& keys, const std::str
   }
   for (std::size_t i = 0; i < stored.size(); ++i) {
     if (stored[i] != static_cast<std::int64_t>(i)) {
-      out.problems.push_back("the stored sequences have a hole before " + std::to_string(stored[i]));
+      out.problems.push_back("the stored sequences have a hole before " +
+                             std::to_string(stored[i]));
       break;
     }
   }
@@ -485,8 +487,7 @@ bool mentions(const std::string& text, std::initializer_list<const char*> words)
 // Streams scans one by one from where the session resumes until the server
 // refuses one (an ack with an error, or the stream failing) or `limit` were
 // sent. The refusal's text, empty when none came.
-std::string stream_until_refused(const Waymarkd& server, const std::string& key,
-                                 std::int64_t limit,
+std::string stream_until_refused(const Waymarkd& server, const std::string& key, std::int64_t limit,
                                  const std::function<PointCloud(std::int64_t)>& scan,
                                  Ledger& ledger) {
   try {
@@ -550,9 +551,10 @@ TEST_F(CrashRecovery, DiskFullIsAPreciseErrorAndLosesNoDurableScan) {
   ASSERT_TRUE(roomy.serving()) << read_text(log_file());
   EXPECT_EQ(missing_durable(store_uri, ledger), std::vector<std::string>{});
   const std::size_t durable_before = ledger.durable.size();
-  EXPECT_EQ(stream_until_refused(roomy, keys.acme_ingest,
-                                 std::min<std::int64_t>(ledger.last() + 3, kFrames), scan_of, ledger),
-            "");
+  EXPECT_EQ(
+      stream_until_refused(roomy, keys.acme_ingest,
+                           std::min<std::int64_t>(ledger.last() + 3, kFrames), scan_of, ledger),
+      "");
   EXPECT_GT(ledger.durable.size(), durable_before) << "the session did not go on with room again";
   EXPECT_EQ(roomy.stop(20.0), 0);
   append_summary("crash-recovery: disk full after " + std::to_string(durable_before) +
@@ -561,7 +563,8 @@ TEST_F(CrashRecovery, DiskFullIsAPreciseErrorAndLosesNoDurableScan) {
 
 TEST_F(CrashRecovery, ReadOnlyStoreIsAPreciseErrorAndAcknowledgesNothing) {
   Tmpfs disk(dir_.path() / "ro", 64u << 20);
-  if (!disk.mounted()) GTEST_SKIP() << "cannot mount a tmpfs to make read-only (" << disk.error() << ")";
+  if (!disk.mounted())
+    GTEST_SKIP() << "cannot mount a tmpfs to make read-only (" << disk.error() << ")";
   const std::string path = (dir_.path() / "ro" / "store.db").string();
   const std::string store_uri = "sqlite:" + path;
   const Keys keys = make_keys(store_uri);
@@ -588,7 +591,8 @@ TEST_F(CrashRecovery, ReadOnlyStoreIsAPreciseErrorAndAcknowledgesNothing) {
     } else {
       refusal = read_text(log);
       while (!refusal.empty() && refusal.back() == '\n') refusal.pop_back();
-      EXPECT_NE(refusal.find(path), std::string::npos) << "the error must name the store: " << refusal;
+      EXPECT_NE(refusal.find(path), std::string::npos)
+          << "the error must name the store: " << refusal;
     }
   }
   EXPECT_TRUE(mentions(refusal, {"read-only", "readonly", "read only"}))
