@@ -30,7 +30,10 @@ part_done sanitizers
 bash "$root/scripts/fuzz.sh"
 part_done fuzz
 
-echo "test.sh: reliability counts:" >&2
-cat "$WAYMARK_RELIABILITY_SUMMARY" >&2 2>/dev/null || echo "  (no summary written)" >&2
+sanitize_summary="${WAYMARK_SANITIZE_BUILD_DIR:-$root/build-asan}/reliability-summary.txt"
+for summary in "$WAYMARK_RELIABILITY_SUMMARY" "$sanitize_summary"; do
+  echo "test.sh: reliability counts ($(basename "$(dirname "$summary")")):" >&2
+  sed 's/^/  /' "$summary" >&2 2>/dev/null || echo "  (no summary written)" >&2
+done
 printf 'test.sh: %s\n' "${times[@]}" >&2
 echo "test.sh: finished in $(($(date +%s) - start)) s" >&2

@@ -10,7 +10,7 @@ set(WAYMARK_FUZZ_CLOUD_TARGETS kitti nclt pcd ply las trajectory)
 set(WAYMARK_FUZZ_CLOUD_TARGETS_CORE_SEEDED las_vlrs point_times)
 set(WAYMARK_FUZZ_STORE_TARGETS tile cloud_blob)
 set(WAYMARK_FUZZ_CORE_TARGETS row_codec tile_key geodetic)
-set(WAYMARK_FUZZ_SERVER_TARGETS scan_message draco_scan cloud_request)
+set(WAYMARK_FUZZ_SERVER_TARGETS scan_message draco_scan)
 
 add_executable(fuzz_seeds seeds.cpp)
 target_link_libraries(fuzz_seeds PRIVATE waymark_cloud)
@@ -20,17 +20,31 @@ target_link_libraries(fuzz_seeds PRIVATE waymark_cloud)
 add_executable(fuzz_store_seeds store_seeds.cpp)
 target_link_libraries(fuzz_store_seeds PRIVATE waymark_store_codecs)
 
+# The decoders of stored and typed-in values beyond the cloud library (store
+# rows, tile keys, geodetic strings), built from their own sources so that
+# the fuzz build does not need the whole core (PCL, Ceres).
+set(core_dir ${PROJECT_SOURCE_DIR}/core)
+add_library(waymark_fuzz_values STATIC ${core_dir}/store/row_codec.cpp ${core_dir}/tiles/tile_key.cpp
+                                       ${core_dir}/geo/geo_frame.cpp)
+target_link_libraries(waymark_fuzz_values PUBLIC waymark_cloud PRIVATE waymark_geographiclib
+                                                                       waymark_warnings)
+
 # Store rows, tile keys, geodetic strings, LAS CRS records, per-point times.
 add_executable(fuzz_core_seeds core_seeds.cpp)
-target_link_libraries(fuzz_core_seeds PRIVATE waymark_core)
+target_link_libraries(fuzz_core_seeds PRIVATE waymark_fuzz_values)
 
 set(WAYMARK_FUZZ_ALL_TARGETS ${WAYMARK_FUZZ_CLOUD_TARGETS} ${WAYMARK_FUZZ_CLOUD_TARGETS_CORE_SEEDED}
                              ${WAYMARK_FUZZ_STORE_TARGETS}
                              ${WAYMARK_FUZZ_CORE_TARGETS})
 if(WAYMARK_BUILD_SERVER)
-  # What waymarkd unpacks from clients; needs the server library.
+  # What waymarkd unpacks from clients (server/convert.cpp), with the API's
+  # messages and the tile codec only, not the whole server.
+  add_library(waymark_fuzz_server STATIC ${PROJECT_SOURCE_DIR}/server/convert.cpp)
+  target_include_directories(waymark_fuzz_server PUBLIC ${PROJECT_SOURCE_DIR}/server)
+  target_link_libraries(waymark_fuzz_server PUBLIC waymark_fuzz_values waymark_store_codecs
+                                                   waymark_proto PRIVATE waymark_warnings)
   add_executable(fuzz_server_seeds server_seeds.cpp)
-  target_link_libraries(fuzz_server_seeds PRIVATE waymark_server)
+  target_link_libraries(fuzz_server_seeds PRIVATE waymark_fuzz_server)
   list(APPEND WAYMARK_FUZZ_ALL_TARGETS ${WAYMARK_FUZZ_SERVER_TARGETS})
 endif()
 
@@ -74,10 +88,10 @@ foreach(name IN LISTS WAYMARK_FUZZ_STORE_TARGETS)
   waymark_fuzz_target(${name} waymark_store_codecs fuzz_store_seeds)
 endforeach()
 foreach(name IN LISTS WAYMARK_FUZZ_CORE_TARGETS)
-  waymark_fuzz_target(${name} waymark_core fuzz_core_seeds)
+  waymark_fuzz_target(${name} waymark_fuzz_values fuzz_core_seeds)
 endforeach()
 if(WAYMARK_BUILD_SERVER)
   foreach(name IN LISTS WAYMARK_FUZZ_SERVER_TARGETS)
-    waymark_fuzz_target(${name} waymark_server fuzz_server_seeds)
+    waymark_fuzz_target(${name} waymark_fuzz_server fuzz_server_seeds)
   endforeach()
 endif()

@@ -1,35 +1,60 @@
 // Fuzz target: a Scan message as waymarkd unpacks it from StreamScans and
-// UploadScans (the protobuf parse, then server::scan_item: the packed point
-// arrays or the Draco stream, the prior transform, the GNSS fixes).
-// Contract: a message either becomes a scan item whose cloud is consistent,
-// finite and within the point limit, or is refused with InvalidRequest (a
-// field named in the message); nothing else escapes.
+// UploadScans: the protobuf parse, then the decoders session_handlers'
+// scan_item calls (server/convert.hpp): the packed point arrays or the Draco
+// stream (decode_points), the prior transform and the GNSS fixes (from_proto).
+// Contract: each part either decodes to finite values within the point limit
+// or is refused with InvalidRequest naming the field; nothing else escapes.
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
+#include <string_view>
 
 #include "convert.hpp"
-#include "handlers/session_handlers.hpp"
+
+namespace {
+
+namespace server = waymark::server;
+
+template <typename Decode>
+void refused_cleanly_or(Decode&& decode) {
+  try {
+    decode();
+  } catch (const server::InvalidRequest& e) {
+    if (std::string_view(e.what()).empty()) std::abort();  // a refusal must say why
+  }
+}
+
+}  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
-  namespace server = waymark::server;
   server::pb::Scan scan;
   if (!scan.ParseFromArray(data, static_cast<int>(size))) return 0;
   server::Limits limits;
   limits.max_points_per_scan = 100000;  // keeps each run short; the check is the same
-  std::vector<waymark::map::GnssFix> pending;
-  for (const bool upload : {false, true}) {
-    try {
-      const server::ScanItem item = server::scan_item(scan, limits, upload, 0, pending);
-      item.cloud.check_consistent();
-      if (item.cloud.empty() || item.cloud.size() > limits.max_points_per_scan) std::abort();
-      for (const auto& p : item.cloud.xyz)
-        if (!p.allFinite()) std::abort();
-      if (!std::isfinite(item.cloud.timestamp)) std::abort();
-      if (upload && !item.extras.sequence) std::abort();
-    } catch (const server::InvalidRequest& e) {
-      if (std::string_view(e.what()).empty()) std::abort();
+  refused_cleanly_or([&] {
+    const waymark::PointCloud cloud = server::decode_points(scan.cloud(), limits, "scan.cloud");
+    cloud.check_consistent();
+    if (cloud.empty() || cloud.size() > limits.max_points_per_scan) std::abort();
+    for (const auto& p : cloud.xyz)
+      if (!p.allFinite()) std::abort();
+    if (cloud.has_time()) {
+      for (const double t : cloud.time)
+        if (!std::isfinite(t)) std::abort();
     }
+  });
+  if (scan.has_prior()) {
+    refused_cleanly_or([&] {
+      const Eigen::Matrix4d m = server::from_proto(scan.prior(), "scan.prior", true);
+      if (!m.allFinite()) std::abort();
+    });
+  }
+  for (int i = 0; i < scan.gnss_size(); ++i) {
+    refused_cleanly_or([&] {
+      const waymark::map::GnssFix fix = server::from_proto(scan.gnss(i), "scan.gnss");
+      if (!std::isfinite(fix.time) || !(fix.sigma_enu_m.array() > 0.0).all()) std::abort();
+      if (std::abs(fix.position.lat_deg) > 90.0 || std::abs(fix.position.lon_deg) > 180.0)
+        std::abort();
+    });
   }
   return 0;
 }

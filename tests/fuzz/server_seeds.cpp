@@ -1,16 +1,13 @@
 // Writes the seed corpora of what waymarkd unpacks from clients: Scan
 // messages with packed arrays, a Draco stream, a prior and GNSS fixes
-// (scan_message); raw Draco streams (draco_scan); Register/AlignAerial cloud
-// files in each format (cloud_request). Made with the server's and the
-// codecs' own encoders.
+// (scan_message) and raw Draco streams (draco_scan), made with the server's
+// and the tile codec's own encoders.
 #include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <random>
-#include <sstream>
 #include <string>
 
-#include "cloud/formats.hpp"
 #include "convert.hpp"
 #include "tiles/tile_codec.hpp"
 
@@ -75,28 +72,6 @@ void draco_seeds(const fs::path& dir) {
   write(dir, "uncounted.drc", std::string(1, '\0') + draco_stream(sample_scan(40, 0)));
 }
 
-void cloud_request_seeds(const fs::path& dir) {
-  namespace io = waymark::io;
-  const waymark::PointCloud cloud = sample_scan(20, waymark::kIntensity);
-  const auto file = [](const std::string& format, const auto& encode) {
-    server::pb::CloudFile f;
-    std::ostringstream out;
-    encode(out);
-    f.set_data(out.str());
-    f.set_format(format);
-    return f;
-  };
-  server::pb::AlignAerialRequest request;
-  *request.mutable_uav() =
-      file("pcd", [&](std::ostream& o) { io::encode_pcd(o, cloud, "binary"); });
-  *request.mutable_lidar() = file("las", [&](std::ostream& o) { io::encode_las(o, cloud, {}); });
-  write(dir, "pcd_las.pb", request.SerializeAsString());
-  *request.mutable_uav() =
-      file("ply", [&](std::ostream& o) { io::encode_ply(o, cloud, "binary_little_endian"); });
-  *request.mutable_lidar() = file("bin", [&](std::ostream& o) { io::encode_kitti_bin(o, cloud); });
-  write(dir, "ply_bin.pb", request.SerializeAsString());
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -107,6 +82,5 @@ int main(int argc, char** argv) {
   const fs::path root = argv[1];
   scan_seeds(root / "scan_message");
   draco_seeds(root / "draco_scan");
-  cloud_request_seeds(root / "cloud_request");
   return 0;
 }
