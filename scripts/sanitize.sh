@@ -30,9 +30,10 @@ cmake --build "$build_dir" -j "$jobs" --target waymark waymarkd waymark_tests \
 built=$(date +%s)
 
 cd "$build_dir"
-# halt_on_error: the first report fails the test; detect_leaks: a leak is a
-# finding too. UBSan prints the stack of what it reports.
-export ASAN_OPTIONS="halt_on_error=1:detect_leaks=1:abort_on_error=1:detect_stack_use_after_return=0"
+# halt_on_error: the first report fails the test. Leak checking is off by
+# default (WAYMARK_DETECT_LEAKS=1 turns it on): gRPC and protobuf keep global
+# state to the end of the process. UBSan prints the stack of what it reports.
+export ASAN_OPTIONS="halt_on_error=1:abort_on_error=1:detect_leaks=${WAYMARK_DETECT_LEAKS:-0}"
 export UBSAN_OPTIONS="halt_on_error=1:print_stacktrace=1"
 export WAYMARK_RELIABILITY_SUMMARY="$build_dir/reliability-summary.txt"
 rm -f "$WAYMARK_RELIABILITY_SUMMARY"

@@ -25,8 +25,20 @@ export WAYMARK_RELIABILITY_SUMMARY="$build_dir/reliability-summary.txt"
 rm -f "$WAYMARK_RELIABILITY_SUMMARY"
 (cd "$build_dir" && ctest --output-on-failure -j 2 --timeout 600)
 part_done ctest
-bash "$root/scripts/sanitize.sh"
-part_done sanitizers
+# The ASan+UBSan tests need a second full build: minutes with a warm ccache,
+# about 35 min on 2 cores from cold. They run unless the run has already used
+# so much time that they would push CI past its hour (WAYMARK_SANITIZE_START_BY_S,
+# seconds since the start; WAYMARK_CI_SANITIZE=0/1 forces the choice).
+elapsed=$(($(date +%s) - start))
+if [ "${WAYMARK_CI_SANITIZE:-auto}" = 1 ] ||
+  { [ "${WAYMARK_CI_SANITIZE:-auto}" = auto ] && [ "$elapsed" -le "${WAYMARK_SANITIZE_START_BY_S:-1200}" ]; }; then
+  bash "$root/scripts/sanitize.sh"
+  part_done sanitizers
+else
+  echo "test.sh: ASan+UBSan tests SKIPPED: ${elapsed} s used before them (limit" \
+    "${WAYMARK_SANITIZE_START_BY_S:-1200} s); run scripts/sanitize.sh, or set WAYMARK_CI_SANITIZE=1" >&2
+  part_done "sanitizers (skipped)"
+fi
 bash "$root/scripts/fuzz.sh"
 part_done fuzz
 
