@@ -1,12 +1,51 @@
 #!/usr/bin/env bash
 # Installs dependencies, builds, and runs the whole test suite: unit and
-# integration tests (CTest) and a bounded fuzzing pass over every decoder.
+# integration tests with the crash-recovery matrix (CTest, Release), the
+# decoder, store, mapping and server tests again under ASan+UBSan, and a
+# bounded fuzzing pass over every decoder in the same sanitizer build.
+# Prints each part's time and the reliability counts at the end.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 start=$(date +%s)
+part_start=$start
+times=()
+part_done() {
+  local now
+  now=$(date +%s)
+  times+=("$1 $((now - part_start)) s")
+  part_start=$now
+}
+
 bash "$root/scripts/install-deps.sh"
+part_done install
 bash "$root/scripts/build.sh"
-cd "${WAYMARK_BUILD_DIR:-$root/build}"
-ctest --output-on-failure -j 2 --timeout 600
+part_done build
+build_dir="${WAYMARK_BUILD_DIR:-$root/build}"
+export WAYMARK_RELIABILITY_SUMMARY="$build_dir/reliability-summary.txt"
+rm -f "$WAYMARK_RELIABILITY_SUMMARY"
+(cd "$build_dir" && ctest --output-on-failure -j 2 --timeout 600)
+part_done ctest
+# The ASan+UBSan tests need a second full build: minutes with a warm ccache,
+# about 35 min on 2 cores from cold. They run unless the run has already used
+# so much time that they would push CI past its hour (WAYMARK_SANITIZE_START_BY_S,
+# seconds since the start; WAYMARK_CI_SANITIZE=0/1 forces the choice).
+elapsed=$(($(date +%s) - start))
+if [ "${WAYMARK_CI_SANITIZE:-auto}" = 1 ] ||
+  { [ "${WAYMARK_CI_SANITIZE:-auto}" = auto ] && [ "$elapsed" -le "${WAYMARK_SANITIZE_START_BY_S:-1200}" ]; }; then
+  bash "$root/scripts/sanitize.sh"
+  part_done sanitizers
+else
+  echo "test.sh: ASan+UBSan tests SKIPPED: ${elapsed} s used before them (limit" \
+    "${WAYMARK_SANITIZE_START_BY_S:-1200} s); run scripts/sanitize.sh, or set WAYMARK_CI_SANITIZE=1" >&2
+  part_done "sanitizers (skipped)"
+fi
 bash "$root/scripts/fuzz.sh"
-echo "test.sh: finished in $(( $(date +%s) - start )) s" >&2
+part_done fuzz
+
+sanitize_summary="${WAYMARK_SANITIZE_BUILD_DIR:-$root/build-asan}/reliability-summary.txt"
+for summary in "$WAYMARK_RELIABILITY_SUMMARY" "$sanitize_summary"; do
+  echo "test.sh: reliability counts ($(basename "$(dirname "$summary")")):" >&2
+  sed 's/^/  /' "$summary" >&2 2>/dev/null || echo "  (no summary written)" >&2
+done
+printf 'test.sh: %s\n' "${times[@]}" >&2
+echo "test.sh: finished in $(($(date +%s) - start)) s" >&2
