@@ -12,9 +12,10 @@ find_package(draco REQUIRED)
 find_package(OpenSSL REQUIRED)  # libssl-dev: API key hashing
 
 # PCL: only the components we use, and never VTK (it drags in a GUI stack).
+# segmentation: the RANSAC ground-plane peer of bench_segment.
 set(CMAKE_DISABLE_FIND_PACKAGE_VTK ON)
 find_package(PCL 1.12 REQUIRED COMPONENTS common kdtree search features registration filters io
-             sample_consensus)
+             sample_consensus segmentation)
 
 # GeographicLib ships only a Find module on Debian.
 list(APPEND CMAKE_MODULE_PATH /usr/share/cmake/geographiclib)

@@ -23,6 +23,7 @@ int run_odometry(const Args& args);
 int run_eval(const Args& args);
 int run_simulate(const Args& args);
 int run_features(const Args& args);
+int run_segment(const Args& args);
 int run_register(const Args& args);
 int run_compare(const Args& args);
 int run_admin(const Args& args);

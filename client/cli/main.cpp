@@ -23,6 +23,8 @@ const std::vector<Command>& commands() {
       {"eval", "KITTI t_rel/r_rel, ATE and RPE of a trajectory against ground truth", &run_eval},
       {"simulate", "simulate LiDAR scans with ground truth (KITTI layout)", &run_simulate},
       {"features", "LinK3D keypoints of a scan: keypoints, edge points, time", &run_features},
+      {"segment", "label a scan: ground/water, wall, overhead, vegetation, noise; counts, time",
+       &run_segment},
       {"register", "register SOURCE onto TARGET (link3d|bev|icp|gicp|fpfh|auto): T_target_source",
        &run_register},
       {"compare",

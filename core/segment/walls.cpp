@@ -1,0 +1,340 @@
+// Stage 2 of the segmenter: walls. Vertical stacks per column give every
+// pixel the height its structure spans; per scan line, the runs of tall
+// stacks are fitted with lines by least median of squares (robust to half
+// the run being something else: a tree in front, a recess, a corner), and
+// the line inliers are buffered up and down their column.
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+
+#include "segment/segment_detail.hpp"
+
+namespace waymark::segment::detail {
+
+namespace {
+// Empty pixels a stack or a buffer reaches across: window glass loses half
+// its returns, and whole rows of a window can come back empty.
+constexpr int kStackRowGap = 10;
+}  // namespace
+
+// A stack: consecutive non-ground pixels of a column (a few empty rows
+// skipped) whose horizontal ranges stay within stack_max_rho of each other.
+// It is tall when its top is wall_min_height above the surface or it runs
+// out of the image at the top with some height already (the sensor sees no
+// higher: a facade above a narrow upward field of view).
+void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const SurfaceGrid& grid,
+                    ScanImage& image) {
+  const auto min_height = static_cast<float>(profile.wall_min_height_m);
+  const auto clearance = static_cast<float>(profile.clearance_m);
+  const float kerb = static_cast<float>(profile.max_step_m) + tol.link_noise;
+  std::vector<std::size_t> stack;
+  stack.reserve(static_cast<std::size_t>(image.rows));
+  int top_row = 0;
+  bool on_ground = false;  // the stack started right above a ground pixel
+  constexpr std::size_t kNone = static_cast<std::size_t>(-1);
+  std::size_t below = kNone;  // the filled pixel under the stack's first one
+  const auto close_stack = [&](bool ground_above) {
+    // A low step between ground below and ground above is a kerb's face.
+    if (on_ground && ground_above && !stack.empty() &&
+        image.z[stack.back()] - image.z[stack.front()] <= kerb) {
+      for (const std::size_t p : stack) image.flags[p] |= kGroundPixel;
+      stack.clear();
+      return;
+    }
+    if (stack.size() >= 2) {
+      std::size_t top = stack[0];
+      std::size_t bottom = stack[0];
+      for (const std::size_t p : stack) {
+        if (image.z[p] > image.z[top]) top = p;
+        if (image.z[p] < image.z[bottom]) bottom = p;
+      }
+      const auto height_of = [&](std::size_t p) { return image.height_above(p, grid); };
+      const bool leaves_view = top_row >= image.rows - 2 && image.z[top] - image.z[bottom] >= 0.5f;
+      // A face hanging above the clearance with open view below it (a
+      // bridge deck's edge) is an overhead obstacle, not a wall; one whose
+      // foot is hidden behind something nearer (a facade behind a quay's
+      // edge) still stands on the ground.
+      const bool hidden_foot = below != kNone && image.range[below] < image.range[bottom] - 0.5f;
+      const bool grounded = height_of(bottom) < clearance || hidden_foot;
+      if (grounded && (height_of(top) >= min_height || leaves_view)) {
+        for (const std::size_t p : stack) image.flags[p] |= kTallStack;
+      }
+    }
+    stack.clear();
+  };
+  for (int col = 0; col < image.cols; ++col) {
+    int last_row = -100;
+    bool last_ground = false;
+    for (int row = 0; row < image.rows; ++row) {
+      const std::size_t p = image.at(row, col);
+      if (!image.filled(p)) continue;
+      if (image.flags[p] & kGroundPixel) {
+        close_stack(row - last_row <= 2);
+        last_ground = true;
+        last_row = row;
+        continue;
+      }
+      if (!stack.empty() && (row - last_row > kStackRowGap ||
+                             std::fabs(image.rho[p] - image.rho[stack.back()]) > tol.stack_max_rho)) {
+        close_stack(false);
+      }
+      if (stack.empty()) {
+        on_ground = last_ground && row - last_row <= 2;
+        below = last_row >= 0 ? image.at(last_row, col) : kNone;
+      }
+      stack.push_back(p);
+      last_ground = false;
+      last_row = row;
+      top_row = row;
+    }
+    close_stack(false);
+  }
+}
+
+namespace {
+
+struct Line2 {
+  float px = 0.0f, py = 0.0f;  // a point on the line
+  float nx = 0.0f, ny = 0.0f;  // unit normal
+  float distance(float x, float y) const { return std::fabs((x - px) * nx + (y - py) * ny); }
+};
+
+// Small deterministic generator for the sampled pairs (same scan, same labels).
+struct SplitMix {
+  std::uint64_t state;
+  std::uint64_t next() {
+    std::uint64_t z = (state += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+  }
+  std::size_t below(std::size_t n) { return static_cast<std::size_t>(next() % n); }
+};
+
+struct LineFit {
+  Line2 line;
+  float median_sq = std::numeric_limits<float>::infinity();
+};
+
+// Least median of squares: the line through a sampled pair whose median
+// squared distance over the run (a subsample of at most ~48 points) is least.
+LineFit lmeds_line(const std::vector<Eigen::Vector2f>& pts, SplitMix& rng,
+                   std::vector<float>& residual) {
+  LineFit best;
+  const std::size_t n = pts.size();
+  const std::size_t stride = std::max<std::size_t>(1, n / 48);
+  constexpr int kTrials = 20;  // P(no all-inlier pair) = (1 - 0.5^2)^20 < 0.4% at half outliers
+  for (int t = 0; t < kTrials; ++t) {
+    const std::size_t i = rng.below(n);
+    const std::size_t j = rng.below(n);
+    const Eigen::Vector2f d = pts[j] - pts[i];
+    const float length = d.norm();
+    if (length < 0.2f) continue;
+    Line2 line{pts[i].x(), pts[i].y(), -d.y() / length, d.x() / length};
+    residual.clear();
+    for (std::size_t k = 0; k < n; k += stride) {
+      const float r = line.distance(pts[k].x(), pts[k].y());
+      residual.push_back(r * r);
+    }
+    auto middle = residual.begin() + static_cast<std::ptrdiff_t>(residual.size() / 2);
+    std::nth_element(residual.begin(), middle, residual.end());
+    if (*middle < best.median_sq) {
+      best.median_sq = *middle;
+      best.line = line;
+    }
+  }
+  return best;
+}
+
+struct RowRun {
+  std::vector<std::size_t> pixel;
+  std::vector<Eigen::Vector2f> xy;
+};
+
+struct WallContext {
+  const SegmentProfile& profile;
+  const Tolerances& tol;
+  ScanImage& image;
+  std::vector<Line2>& lines;
+  std::vector<std::int32_t>& line_of;  // per pixel
+  SplitMix rng;
+  std::vector<float> residual;
+  std::vector<std::uint8_t> inlier;
+  RowRun run;
+};
+
+// Extracts up to three lines from one run; the outliers of one line are the
+// next one's run (a corner, a recess seen edge on).
+void fit_run(WallContext& ctx, RowRun& run) {
+  const auto min_length = static_cast<float>(ctx.profile.wall_min_length_m);
+  const auto buffer = static_cast<float>(ctx.profile.wall_buffer_m);
+  for (int attempt = 0; attempt < 3 && run.pixel.size() >= 6; ++attempt) {
+    if ((run.xy.front() - run.xy.back()).norm() < min_length && attempt == 0) return;
+    const LineFit fit = lmeds_line(run.xy, ctx.rng, ctx.residual);
+    if (!std::isfinite(fit.median_sq)) return;
+    const auto n = static_cast<float>(run.pixel.size());
+    const float sigma = 1.4826f * (1.0f + 5.0f / std::max(n - 2.0f, 1.0f)) * std::sqrt(fit.median_sq);
+    if (sigma > ctx.tol.line_sigma) return;  // a scatter (foliage), not a surface
+    const float inlier_limit = std::clamp(2.5f * sigma, ctx.tol.link_noise, buffer);
+    // The inliers' extent along the line must be a wall's, not a post's.
+    const Eigen::Vector2f along(fit.line.ny, -fit.line.nx);
+    float lo = std::numeric_limits<float>::max(), hi = std::numeric_limits<float>::lowest();
+    std::size_t count = 0;
+    ctx.inlier.assign(run.pixel.size(), 0);
+    for (std::size_t k = 0; k < run.pixel.size(); ++k) {
+      if (fit.line.distance(run.xy[k].x(), run.xy[k].y()) > inlier_limit) continue;
+      ctx.inlier[k] = 1;
+      ++count;
+      const float s = along.dot(run.xy[k]);
+      lo = std::min(lo, s);
+      hi = std::max(hi, s);
+    }
+    if (count < 6 || hi - lo < min_length) return;
+    const auto id = static_cast<std::int32_t>(ctx.lines.size());
+    ctx.lines.push_back(fit.line);
+    std::size_t kept = 0;  // the outliers move to the front: the next attempt's run
+    for (std::size_t k = 0; k < run.pixel.size(); ++k) {
+      const std::size_t p = run.pixel[k];
+      const float s = along.dot(run.xy[k]);
+      const bool within = s >= lo - buffer && s <= hi + buffer &&
+                          fit.line.distance(run.xy[k].x(), run.xy[k].y()) <= buffer;
+      if (ctx.inlier[k]) {
+        ctx.image.flags[p] |= kWallSeed | kWallPixel;
+        ctx.line_of[p] = id;
+      } else if (within) {
+        ctx.image.flags[p] |= kWallPixel;
+        ctx.line_of[p] = id;
+      } else {
+        run.pixel[kept] = p;
+        run.xy[kept] = run.xy[k];
+        ++kept;
+      }
+    }
+    run.pixel.resize(kept);
+    run.xy.resize(kept);
+  }
+}
+
+// Splits a scan line's tall-stack pixels into runs of neighbouring returns.
+void scan_row(WallContext& ctx, int row) {
+  ScanImage& image = ctx.image;
+  RowRun& run = ctx.run;
+  run.pixel.clear();
+  run.xy.clear();
+  int last_col = -100;
+  const auto flush = [&] {
+    if (run.pixel.size() >= 6) fit_run(ctx, run);
+    run.pixel.clear();
+    run.xy.clear();
+  };
+  for (int col = 0; col < image.cols; ++col) {
+    const std::size_t p = image.at(row, col);
+    if (!image.filled(p) || (image.flags[p] & (kGroundPixel | kRough)) ||
+        !(image.flags[p] & kTallStack))
+      continue;
+    const Eigen::Vector3f& q = image.q[static_cast<std::size_t>(image.winner[p])];
+    const Eigen::Vector2f xy(q.x(), q.y());
+    // Neighbouring returns on one surface are a few column angles apart even
+    // at grazing incidence.
+    const float gap = 0.25f + 8.0f * image.rho[p] * image.column_angle;
+    if (!run.pixel.empty() && (col - last_col > 8 || (xy - run.xy.back()).norm() > gap)) flush();
+    run.pixel.push_back(p);
+    run.xy.push_back(xy);
+    last_col = col;
+  }
+  flush();
+}
+
+// A pixel near a wall line in its column (a few rows up or down) joins the
+// wall when it lies within the buffer of that line: window recesses, sills
+// and upper floors whose own scan line found no line.
+void buffer_columns(const SegmentProfile& profile, ScanImage& image,
+                    const std::vector<Line2>& lines, const std::vector<std::int32_t>& line_of) {
+  constexpr int kReach = kStackRowGap;
+  const auto buffer = static_cast<float>(profile.wall_buffer_m);
+  for (int col = 0; col < image.cols; ++col) {
+    for (int row = 0; row < image.rows; ++row) {
+      const std::size_t p = image.at(row, col);
+      if (!image.filled(p) || (image.flags[p] & (kGroundPixel | kWallPixel))) continue;
+      const Eigen::Vector3f& q = image.q[static_cast<std::size_t>(image.winner[p])];
+      for (int d = 1; d <= kReach; ++d) {
+        bool joined = false;
+        for (const int r : {row - d, row + d}) {
+          if (r < 0 || r >= image.rows) continue;
+          const std::size_t o = image.at(r, col);
+          if (!(image.flags[o] & kWallSeed)) continue;
+          const Line2& line = lines[static_cast<std::size_t>(line_of[o])];
+          if (line.distance(q.x(), q.y()) <= buffer &&
+              std::fabs(image.rho[o] - image.rho[p]) <= 2.0f * buffer) {
+            joined = true;
+            break;
+          }
+        }
+        if (joined) {
+          image.flags[p] |= kWallPixel;
+          break;
+        }
+      }
+    }
+  }
+}
+
+}  // namespace
+
+void mark_walls(const SegmentProfile& profile, const Tolerances& tol, ScanImage& image) {
+  static thread_local std::vector<Line2> lines;
+  static thread_local std::vector<std::int32_t> line_of;
+  lines.clear();
+  line_of.assign(image.winner.size(), -1);
+  WallContext ctx{profile, tol, image, lines, line_of, SplitMix{0x5E6D}, {}, {}, {}};
+  for (int row = 0; row < image.rows; ++row) scan_row(ctx, row);
+  buffer_columns(profile, image, lines, line_of);
+}
+
+// ------------------------------------------------------------ texture
+
+void mark_texture(const SegmentProfile& profile, const Tolerances& tol, ScanImage& image) {
+  const auto sigma = static_cast<float>(profile.range_sigma_m);
+  const int rows = image.rows;
+  const int cols = image.cols;
+  const auto range_at = [&](int row, int col) {
+    col = (col + cols) % cols;
+    const std::size_t p = image.at(row, col);
+    return image.filled(p) ? image.range[p] : -1.0f;
+  };
+  // Second differences of range along the row and the column: near zero on
+  // any smooth surface, large where returns scatter through foliage.
+  for (int row = 0; row < rows; ++row) {
+    for (int col = 0; col < cols; ++col) {
+      const std::size_t p = image.at(row, col);
+      if (!image.filled(p) || (image.flags[p] & kGroundPixel)) continue;
+      const float r = image.range[p];
+      const float limit = 4.0f * sigma + 0.01f * r;
+      const float jump = tol.link_noise + 0.1f * r;
+      int rough = 0;
+      int close = 0;
+      const float left = range_at(row, col - 1), right = range_at(row, col + 1);
+      if (left > 0 && right > 0 && std::fabs(left + right - 2.0f * r) > limit) ++rough;
+      if (row > 0 && row + 1 < rows) {
+        const float below = range_at(row - 1, col), above = range_at(row + 1, col);
+        if (below > 0 && above > 0 && std::fabs(below + above - 2.0f * r) > limit) ++rough;
+      }
+      if (rough == 2) image.flags[p] |= kRough;
+      for (int dr = -1; dr <= 1 && close == 0; ++dr) {
+        if (row + dr < 0 || row + dr >= rows) continue;
+        for (int dc = -2; dc <= 2; ++dc) {
+          if (dr == 0 && dc == 0) continue;
+          const float o = range_at(row + dr, col + dc);
+          if (o > 0 && std::fabs(o - r) <= jump) {
+            ++close;
+            break;
+          }
+        }
+      }
+      if (close == 0) image.flags[p] |= kIsolated;
+    }
+  }
+}
+
+}  // namespace waymark::segment::detail
