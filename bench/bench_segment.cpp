@@ -4,7 +4,8 @@
 //
 //   bench_segment [--scenes river,urban] [--sensor hdl64] [--tune-seeds 1,2]
 //                 [--eval-seeds 3,4,5,6] [--frames 8] [--frame-step 12]
-//                 [--length-m 400] [--peer-threshold-m 0.2]
+//                 [--first-frame 0] [--length-m 400] [--peer-threshold-m 0.2]
+//                 [--repeat 3] [--error-png PREFIX]
 //
 // The thresholds were tuned on the tune seeds only; the eval seeds are what
 // the figures are (both are reported, so the gap shows).
@@ -71,6 +72,7 @@ struct Options {
   std::vector<std::uint64_t> eval_seeds{3, 4, 5, 6};
   int frames = 8;
   int frame_step = 12;
+  int first_frame = 0;
   double length_m = 400.0;
   double peer_threshold_m = 0.2;
   int repeat = 3;  // each scan is segmented this often; its time is the least (load on the machine)
@@ -106,6 +108,8 @@ Options parse(int argc, char** argv) {
       o.eval_seeds = seeds_of(value);
     } else if (key == "--frames") {
       o.frames = std::stoi(value);
+    } else if (key == "--first-frame") {
+      o.first_frame = std::stoi(value);
     } else if (key == "--frame-step") {
       o.frame_step = std::stoi(value);
     } else if (key == "--length-m") {
@@ -367,7 +371,7 @@ Json run_set(const std::string& scene, const std::vector<std::uint64_t>& seeds, 
     config.threads = 1;
     sim::Simulation s(config);
     for (int k = 0; k < o.frames; ++k) {
-      const auto frame = static_cast<std::size_t>(k * o.frame_step);
+      const auto frame = static_cast<std::size_t>(o.first_frame + k * o.frame_step);
       if (frame >= s.frame_count()) break;
       const bool picture = tuning && !o.error_png.empty() && r.frames == 0;
       run_frame(s, kind, frame, segmenter, o, picture ? o.error_png + scene + ".png" : "", r);
@@ -422,6 +426,7 @@ int main(int argc, char** argv) {
   settings["length_m"] = o.length_m;
   settings["frames_per_seed"] = o.frames;
   settings["frame_step"] = o.frame_step;
+  settings["first_frame"] = o.first_frame;
   settings["peer"] = "pcl::SACSegmentation perpendicular plane (z, 10 deg), RANSAC, 200 iterations";
   settings["peer_threshold_m"] = o.peer_threshold_m;
   settings["timing"] = "thread CPU time, one thread, per scan: the least of `repeat` runs";

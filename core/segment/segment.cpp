@@ -261,6 +261,14 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
   lap("texture");
   mark_walls(profile_, tol, image);
   lap("walls");
+  if (const char* dbg = std::getenv("SEG_DEBUG_COL")) {  // DEBUG-REMOVE
+    const int col = std::atoi(dbg);
+    for (int row = 0; row < image.rows; ++row) {
+      const std::size_t p = image.at(row, col);
+      if (!image.filled(p)) continue;
+      std::fprintf(stderr, "row %2d rho %7.3f z %7.3f flags %02x h %6.3f\n", row, (double)image.rho[p], (double)image.z[p], image.flags[p], (double)image.height_above(p, w.grid));
+    }
+  }
 
   // The water level: the median height of the surface near the sensor's own level.
   float water_level = -static_cast<float>(profile_.sensor_height_m);
@@ -300,10 +308,17 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
     return Label::kObject;
   };
   w.wall_rho.assign(static_cast<std::size_t>(image.cols), std::numeric_limits<float>::infinity());
+  // Walls are found per scan line and not in every column: a column takes
+  // the nearest wall of its neighbours too.
+  constexpr int kWallColumnReach = 4;
   for (std::size_t p = 0; p < image.winner.size(); ++p) {
     if (!(image.flags[p] & kWallSeed)) continue;
-    float& nearest = w.wall_rho[p % static_cast<std::size_t>(image.cols)];
-    nearest = std::min(nearest, image.rho[p] + static_cast<float>(profile_.wall_buffer_m));
+    const float rho = image.rho[p] + static_cast<float>(profile_.wall_buffer_m);
+    const int col = image.col_of(p);
+    for (int d = -kWallColumnReach; d <= kWallColumnReach; ++d) {
+      float& nearest = w.wall_rho[static_cast<std::size_t>((col + d + image.cols) % image.cols)];
+      nearest = std::min(nearest, rho);
+    }
   }
   for (std::size_t i = 0; i < scan.size(); ++i) {
     const std::int32_t p = image.pixel_of[i];

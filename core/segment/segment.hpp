@@ -71,9 +71,9 @@ struct SegmentProfile {
   double max_terrain_slope = 0.15;  // rise over run the surface may have
   double max_step_m = 0.3;          // surface steps crossed (kerbs; quays for a boat)
   double step_flat_run_m = 1.0;     // flat run that must follow a step
-  double wall_min_height_m = 1.9;   // a wall's vertical stack reaches higher (vehicles do not)
+  double wall_min_height_m = 1.7;   // a wall's vertical stack reaches higher (vehicles do not)
   double wall_min_length_m = 1.5;   // and its line longer (poles and trunks are not)
-  double wall_buffer_m = 0.45;      // facade relief kept in the wall (recesses, sills)
+  double wall_buffer_m = 0.6;      // facade relief kept in the wall (recesses, sills)
   double min_range_m = 0.8;         // nearer returns are the platform itself
   double noise_depth_m = 0.6;       // further below the surface is a low noise point
 };

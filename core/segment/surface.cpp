@@ -221,12 +221,35 @@ void fit_surface(const SegmentProfile& profile, const ScanImage& image, SurfaceG
                  std::vector<float>& scratch_a, std::vector<float>& scratch_b) {
   static thread_local std::vector<CellPoints> cells(SurfaceGrid::kSectors * SurfaceGrid::kBands);
   for (CellPoints& c : cells) c.clear();
+  // Every ground pixel counts towards its cell, but a cell keeps at most
+  // about kCellSample of them, evenly spread (the near cells hold
+  // thousands; a plane needs a few hundred).
+  constexpr std::size_t kCellSample = 300;
+  static thread_local std::vector<std::uint32_t> seen(SurfaceGrid::kSectors * SurfaceGrid::kBands);
+  std::fill(seen.begin(), seen.end(), 0u);
   for (std::size_t p = 0; p < image.winner.size(); ++p) {
     if (!(image.flags[p] & kGroundPixel)) continue;
+    const std::size_t cell_index =
+        static_cast<std::size_t>(SurfaceGrid::sector_of(image.col_of(p), image.cols) *
+                                     SurfaceGrid::kBands +
+                                 SurfaceGrid::band_of(image.rho[p]));
+    ++seen[cell_index];
+  }
+  static thread_local std::vector<std::uint32_t> stride(seen.size());
+  static thread_local std::vector<std::uint32_t> counter(seen.size());
+  for (std::size_t c = 0; c < seen.size(); ++c) {
+    stride[c] = static_cast<std::uint32_t>(std::max<std::size_t>(1, seen[c] / kCellSample));
+    counter[c] = 0;
+  }
+  for (std::size_t p = 0; p < image.winner.size(); ++p) {
+    if (!(image.flags[p] & kGroundPixel)) continue;
+    const std::size_t cell_index =
+        static_cast<std::size_t>(SurfaceGrid::sector_of(image.col_of(p), image.cols) *
+                                     SurfaceGrid::kBands +
+                                 SurfaceGrid::band_of(image.rho[p]));
+    if (counter[cell_index]++ % stride[cell_index] != 0) continue;
     const Eigen::Vector3f& q = image.q[static_cast<std::size_t>(image.winner[p])];
-    const int cell = SurfaceGrid::sector_of(image.col_of(p), image.cols) * SurfaceGrid::kBands +
-                     SurfaceGrid::band_of(image.rho[p]);
-    CellPoints& c = cells[static_cast<std::size_t>(cell)];
+    CellPoints& c = cells[cell_index];
     c.x.push_back(q.x());
     c.y.push_back(q.y());
     c.z.push_back(q.z());

@@ -32,8 +32,6 @@ void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const 
   stack.reserve(static_cast<std::size_t>(image.rows));
   int top_row = 0;
   bool on_ground = false;  // the stack started right above a ground pixel
-  constexpr std::size_t kNone = static_cast<std::size_t>(-1);
-  std::size_t below = kNone;  // the filled pixel under the stack's first one
   const auto close_stack = [&](bool ground_above) {
     // A low step between ground below and ground above is a kerb's face.
     if (on_ground && ground_above && !stack.empty() &&
@@ -51,12 +49,11 @@ void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const 
       }
       const auto height_of = [&](std::size_t p) { return image.height_above(p, grid); };
       const bool leaves_view = top_row >= image.rows - 2 && image.z[top] - image.z[bottom] >= 0.5f;
-      // A face hanging above the clearance with open view below it (a
-      // bridge deck's edge) is an overhead obstacle, not a wall; one whose
-      // foot is hidden behind something nearer (a facade behind a quay's
-      // edge) still stands on the ground.
-      const bool hidden_foot = below != kNone && image.range[below] < image.range[bottom] - 0.5f;
-      const bool grounded = height_of(bottom) < clearance || hidden_foot;
+      // A face whose lowest return is above the clearance (a bridge deck's
+      // edge) hangs over the way: an overhead obstacle, not a wall. (A
+      // facade whose foot hides behind a quay's edge is not a wall either
+      // then, but it stands behind the revetment, out of the way.)
+      const bool grounded = height_of(bottom) < clearance;
       if (grounded && (height_of(top) >= min_height || leaves_view)) {
         for (const std::size_t p : stack) image.flags[p] |= kTallStack;
       }
@@ -79,10 +76,7 @@ void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const 
                              std::fabs(image.rho[p] - image.rho[stack.back()]) > tol.stack_max_rho)) {
         close_stack(false);
       }
-      if (stack.empty()) {
-        on_ground = last_ground && row - last_row <= 2;
-        below = last_row >= 0 ? image.at(last_row, col) : kNone;
-      }
+      if (stack.empty()) on_ground = last_ground && row - last_row <= 2;
       stack.push_back(p);
       last_ground = false;
       last_row = row;
@@ -119,8 +113,9 @@ struct LineFit {
 
 // Least median of squares: the line through a sampled pair whose median
 // squared distance over the run (a subsample of at most ~48 points) is least.
-LineFit lmeds_line(const std::vector<Eigen::Vector2f>& pts, SplitMix& rng,
+LineFit lmeds_line(const std::vector<Eigen::Vector2f>& pts, float good_enough, SplitMix& rng,
                    std::vector<float>& residual) {
+  const float good_enough_sq = good_enough * good_enough;
   LineFit best;
   const std::size_t n = pts.size();
   const std::size_t stride = std::max<std::size_t>(1, n / 48);
@@ -143,6 +138,9 @@ LineFit lmeds_line(const std::vector<Eigen::Vector2f>& pts, SplitMix& rng,
       best.median_sq = *middle;
       best.line = line;
     }
+    // Half the points already lie within the sensor's noise of this line:
+    // no other line can be much better.
+    if (t >= 3 && best.median_sq <= good_enough_sq) break;
   }
   return best;
 }
@@ -171,7 +169,7 @@ void fit_run(WallContext& ctx, RowRun& run) {
   const auto buffer = static_cast<float>(ctx.profile.wall_buffer_m);
   for (int attempt = 0; attempt < 3 && run.pixel.size() >= 6; ++attempt) {
     if ((run.xy.front() - run.xy.back()).norm() < min_length && attempt == 0) return;
-    const LineFit fit = lmeds_line(run.xy, ctx.rng, ctx.residual);
+    const LineFit fit = lmeds_line(run.xy, ctx.tol.link_noise / 3.0f, ctx.rng, ctx.residual);
     if (!std::isfinite(fit.median_sq)) return;
     const auto n = static_cast<float>(run.pixel.size());
     const float sigma = 1.4826f * (1.0f + 5.0f / std::max(n - 2.0f, 1.0f)) * std::sqrt(fit.median_sq);
@@ -254,6 +252,10 @@ void buffer_columns(const SegmentProfile& profile, ScanImage& image,
   constexpr int kReach = kStackRowGap;
   const auto buffer = static_cast<float>(profile.wall_buffer_m);
   for (int col = 0; col < image.cols; ++col) {
+    bool has_seed = false;
+    for (int row = 0; row < image.rows && !has_seed; ++row)
+      has_seed = (image.flags[image.at(row, col)] & kWallSeed) != 0;
+    if (!has_seed) continue;
     for (int row = 0; row < image.rows; ++row) {
       const std::size_t p = image.at(row, col);
       if (!image.filled(p) || (image.flags[p] & (kGroundPixel | kWallPixel))) continue;
