@@ -167,11 +167,13 @@ struct Tally {
     for (int t = 0; t < kEvalClasses; ++t) {
       Json row;
       for (int p = 0; p < kEvalClasses; ++p)
-        row[kEvalNames[static_cast<std::size_t>(p)]] = m[static_cast<std::size_t>(t)][static_cast<std::size_t>(p)];
+        row[kEvalNames[static_cast<std::size_t>(p)]] =
+            m[static_cast<std::size_t>(t)][static_cast<std::size_t>(p)];
       confusion[kEvalNames[static_cast<std::size_t>(t)]] = row;
     }
     j["confusion"] = confusion;
-    for (int c = 0; c < kEvalClasses; ++c) j[kEvalNames[static_cast<std::size_t>(c)]] = metrics({c});
+    for (int c = 0; c < kEvalClasses; ++c)
+      j[kEvalNames[static_cast<std::size_t>(c)]] = metrics({c});
     return j;
   }
 };
@@ -292,15 +294,21 @@ void write_error_png(const std::string& path, const PointCloud& cloud,
   constexpr double kHalf = 40.0;
   waymark::RgbImage image(kSize, kSize, 10, 10, 16);
   for (std::size_t i = 0; i < cloud.size(); ++i) {
-    const int col = static_cast<int>(std::floor((kHalf - static_cast<double>(cloud.xyz[i].y())) * kSize / (2 * kHalf)));
-    const int row = static_cast<int>(std::floor((kHalf - static_cast<double>(cloud.xyz[i].x())) * kSize / (2 * kHalf)));
+    const int col = static_cast<int>(
+        std::floor((kHalf - static_cast<double>(cloud.xyz[i].y())) * kSize / (2 * kHalf)));
+    const int row = static_cast<int>(
+        std::floor((kHalf - static_cast<double>(cloud.xyz[i].x())) * kSize / (2 * kHalf)));
     if (!image.contains(col, row) || truth[i] == kIgnored) continue;
     std::array<std::uint8_t, 3> c{90, 90, 90};
     if (truth[i] != predicted[i]) {
-      if (truth[i] == kWall) c = {255, 40, 40};
-      else if (truth[i] == kGround || truth[i] == kWater) c = {255, 230, 0};
-      else if (truth[i] == kOverhead) c = {255, 0, 255};
-      else c = {0, 220, 255};
+      if (truth[i] == kWall)
+        c = {255, 40, 40};
+      else if (truth[i] == kGround || truth[i] == kWater)
+        c = {255, 230, 0};
+      else if (truth[i] == kOverhead)
+        c = {255, 0, 255};
+      else
+        c = {0, 220, 255};
     }
     image.set(col, row, c[0], c[1], c[2]);
   }

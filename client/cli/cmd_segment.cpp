@@ -23,8 +23,7 @@ segment::SegmentProfile chosen_profile(const ArgParser& parser) {
   const std::string name = parser.get("profile").value_or("road");
   auto profile = segment::profile_by_name(name);
   if (!profile) {
-    throw UsageError("unknown --profile '" + name + "' (expected " + segment::profile_list() +
-                     ")");
+    throw UsageError("unknown --profile '" + name + "' (expected " + segment::profile_list() + ")");
   }
   if (const auto c = parser.get("clearance-m")) {
     const double clearance = parser.get_double("clearance-m", profile->clearance_m);

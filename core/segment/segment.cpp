@@ -4,8 +4,6 @@
 
 #include <algorithm>
 #include <chrono>
-#include <cstdio>
-#include <cstdlib>
 #include <cmath>
 #include <limits>
 
@@ -48,7 +46,9 @@ std::vector<SegmentProfile> built_in_profiles() {
 
 }  // namespace
 
-std::string_view label_name(Label label) { return kLabelNames.to_name(label, "unlabelled"); }
+std::string_view label_name(Label label) {
+  return kLabelNames.to_name(label, "unlabelled");
+}
 
 std::uint8_t las_classification(Label label, float height_above_surface_m) {
   switch (label) {
@@ -203,20 +203,11 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
     for (std::size_t i = 0; i < scan.size(); ++i) w.shifted[i] = scan.xyz[i] + origin;
     points = &w.shifted;
   }
-  const bool timing = std::getenv("SEG_TIMING") != nullptr;
-  auto t0 = std::chrono::steady_clock::now();
-  const auto lap = [&](const char* what) {
-    if (!timing) return;
-    const auto t = std::chrono::steady_clock::now();
-    std::fprintf(stderr, "%s %.2f\n", what, std::chrono::duration<double, std::milli>(t - t0).count());
-    t0 = t;
-  };
   features::ScanLineOptions line_options;
   line_options.min_range_m = static_cast<float>(profile_.min_range_m);
   const features::ScanLines lines =
       features::derive_scan_lines(*points, scan.has_ring() ? &scan.ring : nullptr, line_options);
   r.scan_lines = features::scan_line_source_name(lines.source);
-  lap("lines");
   if (lines.source == features::ScanLineSource::kNone || lines.occupied_rings < 4) {
     r.problem = lines.problem.empty() ? "fewer than 4 scan lines" : lines.problem;
     r.counts[static_cast<std::size_t>(Label::kUnlabelled)] = scan.size();
@@ -244,31 +235,16 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
     image.row_spacing[row] = w.ring_elevation[row + 1].first - w.ring_elevation[row].first;
   }
   if (image.rows > 1) image.row_spacing.back() = image.row_spacing[image.rows - 2];
-  lap("level");
   fill_image(lines, w.ring_elevation, profile_, image);
-  lap("fill");
   r.rows = image.rows;
   r.columns = image.cols;
 
   const Tolerances tol = tolerances_for(profile_);
   mark_ground(profile_, tol, image);
-  lap("ground");
   fit_surface(profile_, image, w.grid, w.scratch_a, w.scratch_b);
-  lap("surface");
   measure_stacks(profile_, tol, w.grid, image);
-  lap("stacks");
   mark_texture(profile_, tol, image);
-  lap("texture");
   mark_walls(profile_, tol, image);
-  lap("walls");
-  if (const char* dbg = std::getenv("SEG_DEBUG_COL")) {  // DEBUG-REMOVE
-    const int col = std::atoi(dbg);
-    for (int row = 0; row < image.rows; ++row) {
-      const std::size_t p = image.at(row, col);
-      if (!image.filled(p)) continue;
-      std::fprintf(stderr, "row %2d rho %7.3f z %7.3f flags %02x h %6.3f\n", row, (double)image.rho[p], (double)image.z[p], image.flags[p], (double)image.height_above(p, w.grid));
-    }
-  }
 
   // The water level: the median height of the surface near the sensor's own level.
   float water_level = -static_cast<float>(profile_.sensor_height_m);
@@ -326,7 +302,8 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
     const Eigen::Vector3f& q = image.q[i];
     const auto pixel = static_cast<std::size_t>(p);
     const float rho = std::sqrt(q.x() * q.x() + q.y() * q.y());
-    const float h = q.z() - w.grid.plane_at(image.col_of(pixel), image.cols, rho).height(q.x(), q.y());
+    const float h =
+        q.z() - w.grid.plane_at(image.col_of(pixel), image.cols, rho).height(q.x(), q.y());
     r.height_above_surface[i] = h;
     const std::int32_t winner = image.winner[pixel];
     Label label;
@@ -344,8 +321,8 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
     r.labels[i] = label;
   }
   for (const Label label : r.labels) ++r.counts[static_cast<std::size_t>(label)];
-  lap("labels");
-  r.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  r.ms =
+      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   return r;
 }
 

@@ -63,17 +63,17 @@ inline constexpr std::uint8_t kLasOverheadObstacle = 64;
 // What a platform and its sensor imply. Distances in metres.
 struct SegmentProfile {
   std::string name;
-  double sensor_height_m = 1.73;  // prior: sensor above the surface it moves on
-  double clearance_m = 4.5;       // overhead obstacle above this height over the surface
-  bool water_surface = false;     // the surface at the sensor's own level is water
-  double water_band_m = 0.4;      // water: within this of the water level
-  double range_sigma_m = 0.02;    // the sensor's range noise (1 sigma)
+  double sensor_height_m = 1.73;    // prior: sensor above the surface it moves on
+  double clearance_m = 4.5;         // overhead obstacle above this height over the surface
+  bool water_surface = false;       // the surface at the sensor's own level is water
+  double water_band_m = 0.4;        // water: within this of the water level
+  double range_sigma_m = 0.02;      // the sensor's range noise (1 sigma)
   double max_terrain_slope = 0.15;  // rise over run the surface may have
   double max_step_m = 0.3;          // surface steps crossed (kerbs; quays for a boat)
   double step_flat_run_m = 1.0;     // flat run that must follow a step
   double wall_min_height_m = 1.7;   // a wall's vertical stack reaches higher (vehicles do not)
   double wall_min_length_m = 1.5;   // and its line longer (poles and trunks are not)
-  double wall_buffer_m = 0.6;      // facade relief kept in the wall (recesses, sills)
+  double wall_buffer_m = 0.6;       // facade relief kept in the wall (recesses, sills)
   double min_range_m = 0.8;         // nearer returns are the platform itself
   double noise_depth_m = 0.6;       // further below the surface is a low noise point
 };
@@ -85,14 +85,14 @@ std::optional<SegmentProfile> profile_by_name(std::string_view name);
 std::string profile_list();
 
 struct SegmentResult {
-  std::vector<Label> labels;                 // one per point of the scan
-  std::vector<float> height_above_surface;   // metres, one per point (0 where unlabelled)
+  std::vector<Label> labels;                // one per point of the scan
+  std::vector<float> height_above_surface;  // metres, one per point (0 where unlabelled)
   std::array<std::size_t, kLabelCount> counts{};
-  int rows = 0;     // scan lines in the range image
-  int columns = 0;  // azimuth bins
-  std::string scan_lines;  // where the scan lines came from (ring field, point order...)
-  std::string problem;     // why nothing was labelled (not a spinning-sensor scan), else ""
-  double ms = 0.0;         // wall time of segment()
+  int rows = 0;                // scan lines in the range image
+  int columns = 0;             // azimuth bins
+  std::string scan_lines;      // where the scan lines came from (ring field, point order...)
+  std::string problem;         // why nothing was labelled (not a spinning-sensor scan), else ""
+  double ms = 0.0;             // wall time of segment()
   double water_level_m = 0.0;  // boat: the water level found, sensor frame (levelled)
 };
 

@@ -46,14 +46,14 @@ struct SurfaceGrid {
 struct ScanImage {
   int rows = 0;
   int cols = 0;
-  float column_angle = 0.0f;         // radians per column
-  std::vector<float> row_spacing;    // radians to the next row up (last: the one below)
-  std::vector<Eigen::Vector3f> q;    // levelled points, one per point of the scan
+  float column_angle = 0.0f;           // radians per column
+  std::vector<float> row_spacing;      // radians to the next row up (last: the one below)
+  std::vector<Eigen::Vector3f> q;      // levelled points, one per point of the scan
   std::vector<std::int32_t> pixel_of;  // per point: its pixel, or -1
   std::vector<std::int32_t> winner;    // per pixel: nearest point, or -1
-  std::vector<float> rho;    // per pixel: horizontal range of the winner
-  std::vector<float> z;      // per pixel: height of the winner
-  std::vector<float> range;  // per pixel: range of the winner
+  std::vector<float> rho;              // per pixel: horizontal range of the winner
+  std::vector<float> z;                // per pixel: height of the winner
+  std::vector<float> range;            // per pixel: range of the winner
   std::vector<std::uint8_t> flags;
 
   std::size_t at(int row, int col) const {
@@ -68,7 +68,7 @@ struct ScanImage {
 
 // Noise-derived tolerances, from the profile and the scan's geometry.
 struct Tolerances {
-  float link_noise = 0.0f;  // 3 sigma of a height difference between two returns
+  float link_noise = 0.0f;     // 3 sigma of a height difference between two returns
   float steep_max_rho = 0.0f;  // horizontal step still inside a vertical stack (strict)
   float stack_max_rho = 0.0f;  // ... tolerant, for the stack's extent (window recesses)
   float line_sigma = 0.0f;     // robust spread a wall line may have (foliage has more)

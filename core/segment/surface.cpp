@@ -20,7 +20,7 @@ struct ColumnPixels {
   std::vector<float> flat_run_ahead;      // horizontal length of the flat run starting here
 };
 
-constexpr int kMaxRowGap = 3;  // rows a link may skip (dropouts, glass, water)
+constexpr int kMaxRowGap = 3;          // rows a link may skip (dropouts, glass, water)
 constexpr float kMaxSlopeRun = 10.0f;  // metres of terrain slope trusted without a return
 
 void collect_column(const ScanImage& image, int col, ColumnPixels& column) {
@@ -199,7 +199,8 @@ SurfacePlane robust_plane(const CellPoints& cell, const SegmentProfile& profile,
     if (std::hypot(s.y(), s.z()) > 2.0 * profile.max_terrain_slope) break;
     plane.b = static_cast<float>(s.y());
     plane.c = static_cast<float>(s.z());
-    plane.a = static_cast<float>(s.x() - s.y() * static_cast<double>(cx) - s.z() * static_cast<double>(cy));
+    plane.a = static_cast<float>(s.x() - s.y() * static_cast<double>(cx) -
+                                 s.z() * static_cast<double>(cy));
   }
   return plane;
 }
@@ -229,10 +230,9 @@ void fit_surface(const SegmentProfile& profile, const ScanImage& image, SurfaceG
   std::fill(seen.begin(), seen.end(), 0u);
   for (std::size_t p = 0; p < image.winner.size(); ++p) {
     if (!(image.flags[p] & kGroundPixel)) continue;
-    const std::size_t cell_index =
-        static_cast<std::size_t>(SurfaceGrid::sector_of(image.col_of(p), image.cols) *
-                                     SurfaceGrid::kBands +
-                                 SurfaceGrid::band_of(image.rho[p]));
+    const std::size_t cell_index = static_cast<std::size_t>(
+        SurfaceGrid::sector_of(image.col_of(p), image.cols) * SurfaceGrid::kBands +
+        SurfaceGrid::band_of(image.rho[p]));
     ++seen[cell_index];
   }
   static thread_local std::vector<std::uint32_t> stride(seen.size());
@@ -243,10 +243,9 @@ void fit_surface(const SegmentProfile& profile, const ScanImage& image, SurfaceG
   }
   for (std::size_t p = 0; p < image.winner.size(); ++p) {
     if (!(image.flags[p] & kGroundPixel)) continue;
-    const std::size_t cell_index =
-        static_cast<std::size_t>(SurfaceGrid::sector_of(image.col_of(p), image.cols) *
-                                     SurfaceGrid::kBands +
-                                 SurfaceGrid::band_of(image.rho[p]));
+    const std::size_t cell_index = static_cast<std::size_t>(
+        SurfaceGrid::sector_of(image.col_of(p), image.cols) * SurfaceGrid::kBands +
+        SurfaceGrid::band_of(image.rho[p]));
     if (counter[cell_index]++ % stride[cell_index] != 0) continue;
     const Eigen::Vector3f& q = image.q[static_cast<std::size_t>(image.winner[p])];
     CellPoints& c = cells[cell_index];

@@ -72,8 +72,9 @@ void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const 
         last_row = row;
         continue;
       }
-      if (!stack.empty() && (row - last_row > kStackRowGap ||
-                             std::fabs(image.rho[p] - image.rho[stack.back()]) > tol.stack_max_rho)) {
+      if (!stack.empty() &&
+          (row - last_row > kStackRowGap ||
+           std::fabs(image.rho[p] - image.rho[stack.back()]) > tol.stack_max_rho)) {
         close_stack(false);
       }
       if (stack.empty()) on_ground = last_ground && row - last_row <= 2;
@@ -172,7 +173,8 @@ void fit_run(WallContext& ctx, RowRun& run) {
     const LineFit fit = lmeds_line(run.xy, ctx.tol.link_noise / 3.0f, ctx.rng, ctx.residual);
     if (!std::isfinite(fit.median_sq)) return;
     const auto n = static_cast<float>(run.pixel.size());
-    const float sigma = 1.4826f * (1.0f + 5.0f / std::max(n - 2.0f, 1.0f)) * std::sqrt(fit.median_sq);
+    const float sigma =
+        1.4826f * (1.0f + 5.0f / std::max(n - 2.0f, 1.0f)) * std::sqrt(fit.median_sq);
     if (sigma > ctx.tol.line_sigma) return;  // a scatter (foliage), not a surface
     const float inlier_limit = std::clamp(2.5f * sigma, ctx.tol.link_noise, buffer);
     // The inliers' extent along the line must be a wall's, not a post's.
