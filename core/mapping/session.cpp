@@ -53,6 +53,7 @@ Session::Session(std::unique_ptr<map::MapStore> store, const map::SessionInfo& i
       worker_(worker),
       events_(events),
       odometry_(std::make_unique<odometry::Odometry>(session_config(options))) {
+  if (options_.segment) segmenter_ = std::make_unique<segment::Segmenter>(*options_.segment);
   resume();
 }
 
@@ -162,7 +163,13 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
   keyframe.sequence = result.sequence;
   keyframe.timestamp = frame.timestamp;
   keyframe.pose = result.pose_map;
-  keyframe.cloud = keyframe_cloud(scan, options_.keyframe_voxel_m);
+  if (segmenter_) {
+    PointCloud labelled = scan;
+    segment::apply_las_labels(segmenter_->segment(scan), labelled);
+    keyframe.cloud = keyframe_cloud(labelled, options_.keyframe_voxel_m);
+  } else {
+    keyframe.cloud = keyframe_cloud(scan, options_.keyframe_voxel_m);
+  }
   keyframe.gnss = pending_gnss_;
   const map::KeyframeId id = store_->add_keyframe(keyframe);
   std::optional<map::Edge> edge;

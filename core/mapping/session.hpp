@@ -24,6 +24,7 @@
 #include "cloud/point_cloud.hpp"
 #include "map/map_store.hpp"
 #include "odometry/odometry.hpp"
+#include "segment/segment.hpp"
 
 namespace waymark::mapping {
 
@@ -39,6 +40,10 @@ struct SessionOptions {
   // Keyframe clouds keep one point per voxel of this size (m; 0: all): they
   // are the map's source of truth, at a density centimetre tiles can use.
   double keyframe_voxel_m = 0.05;
+  // When set, every keyframe's scan is segmented (core/segment) after
+  // odometry and its cloud carries the labels as LAS classification codes:
+  // tiles and exports take them from there.
+  std::optional<segment::SegmentProfile> segment;
 };
 
 struct ScanExtras {
@@ -97,6 +102,7 @@ class Session {
   MapWorker& worker_;
   const EventBus& events_;
   std::unique_ptr<odometry::Odometry> odometry_;
+  std::unique_ptr<segment::Segmenter> segmenter_;  // with SessionOptions::segment
 
   // The odometry's world in the map frame: identity for a new session; the
   // last keyframe's pose for a resumed one (odometry restarts on its cloud).

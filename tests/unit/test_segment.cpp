@@ -9,6 +9,7 @@
 #include <random>
 
 #include "cloud/io.hpp"
+#include "mapping/map_builder.hpp"
 #include "segment/segment.hpp"
 #include "test_support.hpp"
 
@@ -190,6 +191,45 @@ TEST(Segment, LasCodesSurviveALasFile) {
     overhead += back.label[i] == segment::kLasOverheadObstacle;
   }
   EXPECT_GT(overhead, 100u);
+}
+
+// ------------------------------------------------------------ mapping
+
+// Labels flow into the map: a session with a segmentation profile stores
+// its keyframes' clouds with LAS codes; one without stores none.
+TEST(Segment, SessionKeyframesCarryTheLabels) {
+  TempDir dir;
+  const SyntheticScan s = synthetic_scan(1.73, 12);
+  mapping::MapBuilder builder(mapping::store_factory(dir.file("map.db")));
+  const map::MapInfo m = builder.open_map("m");
+  mapping::SessionOptions labelled_options;
+  labelled_options.segment = test_profile();
+  for (const bool labelled : {true, false}) {
+    auto session = builder.open_session(m.id, labelled ? "labelled" : "plain",
+                                        labelled ? labelled_options : mapping::SessionOptions{});
+    const mapping::ScanResult r = session->add_scan(s.cloud);
+    ASSERT_TRUE(r.durable) << r.frame.error;
+    session->close();
+  }
+  auto store = mapping::store_factory(dir.file("map.db"))();
+  std::size_t checked = 0;
+  for (const map::KeyframeMeta& meta : store->list_keyframes(m.id)) {
+    const map::Keyframe k = store->get_keyframe(meta.id);
+    const bool labelled = store->get_session(k.session).name == "labelled";
+    ASSERT_EQ(k.cloud.has_label(), labelled);
+    if (!labelled) continue;
+    std::size_t ground = 0, wall = 0, overhead = 0;
+    for (const auto code : k.cloud.label) {
+      ground += code == 2;
+      wall += code == 6;
+      overhead += code == segment::kLasOverheadObstacle;
+    }
+    EXPECT_GT(ground, k.cloud.size() / 3);
+    EXPECT_GT(wall, k.cloud.size() / 20);
+    EXPECT_GT(overhead, 50u);
+    ++checked;
+  }
+  EXPECT_EQ(checked, 1u);
 }
 
 // ------------------------------------------------------------------ CLI
