@@ -26,6 +26,7 @@
 #include "mapping/map_builder.hpp"
 #include "odometry/odometry.hpp"
 #include "output.hpp"
+#include "segment/segment.hpp"
 
 namespace waymark::cli {
 
@@ -245,13 +246,16 @@ int run_build(const Args& args) {
   ArgParser parser(
       "map build",
       "INPUT... --store FILE --map NAME [--profile spinning|solid-state] [--keyframe-voxel M] "
-      "[--edge M] [--precision M] [--resolution M] [--json]");
+      "[--edge M] [--precision M] [--resolution M] [--segment road|boat|handheld] [--json]");
   parser.flag("json", "print one JSON object on stdout")
       .option("store", "the map store (a file, or sqlite:FILE); created when absent")
       .option("map", "name of the map; created when absent")
       .option("profile", "odometry profile: spinning or solid-state", "spinning")
       .option("keyframe-voxel", "keyframe clouds keep one point per voxel of this size (m; 0: all)",
               "0.05")
+      .option("segment",
+              "label every keyframe (core/segment, this profile): tiles and exports carry LAS "
+              "classification codes")
       .option("edge", "tile edge of a new map (m)", "32")
       .option("precision", "tile precision of a new map (m)", "0.01")
       .option("resolution",
@@ -291,6 +295,13 @@ int run_build(const Args& args) {
   mapping::SessionOptions options;
   options.profile = profile;
   options.keyframe_voxel_m = keyframe_voxel;
+  if (const auto segment_profile = parser.get("segment")) {
+    options.segment = segment::profile_by_name(*segment_profile);
+    if (!options.segment) {
+      throw UsageError("unknown --segment '" + *segment_profile + "' (expected " +
+                       segment::profile_list() + ")");
+    }
+  }
   const std::string loops = *parser.get("loops");
   if (loops != "on" && loops != "off") throw UsageError("--loops is on or off");
   mapping::MapBuilderOptions builder_options;
