@@ -39,9 +39,11 @@ RgbImage render_labels_top_view(const PointCloud& cloud, const SegmentResult& re
   std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
     return cloud.xyz[a].z() < cloud.xyz[b].z();
   });
-  const double z_lo = cloud.xyz[order[order.size() / 50]].z();
-  const double z_hi =
-      std::max<double>(cloud.xyz[order[order.size() - 1 - order.size() / 50]].z(), z_lo + 1.0);
+  // The 2nd and 98th percentile heights: a stray return does not flatten the shading.
+  const auto z_lo = static_cast<double>(cloud.xyz[order[order.size() / 50]].z());
+  const auto z_top =
+      static_cast<double>(cloud.xyz[order[order.size() - 1 - order.size() / 50]].z());
+  const double z_hi = std::max(z_top, z_lo + 1.0);
   const double scale = size_px / (2.0 * half_extent_m);
   for (const std::size_t i : order) {
     const Vec3d p = cloud.position(i) - cloud.origin;
