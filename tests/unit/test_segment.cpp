@@ -284,7 +284,7 @@ TEST(CliSegment, BadInputAndBadUsage) {
   std::ofstream(truncated, std::ios::binary) << std::string(10, 'x');
   expect_one_line(run_cli("segment '" + truncated + "'"), 1, truncated);
   expect_one_line(run_cli("segment --profile submarine '" + truncated + "'"), 2,
-                  "unknown --profile 'submarine'");
+                  "--profile expects one of road, boat, handheld, got 'submarine'");
   expect_one_line(run_cli("segment --clearance-m -1 '" + truncated + "'"), 2, "--clearance-m");
   expect_one_line(run_cli("segment '" + truncated + "' --out labels.txt"), 2, "--out");
   EXPECT_EQ(run_cli("segment").exit_code, 2);
