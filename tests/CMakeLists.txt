@@ -2,21 +2,26 @@
 # test registered with CTest. Tests that need ../shared/data skip when absent.
 include(GoogleTest)
 
+# The build's absolute paths (sources, CLI, server) reach the tests through
+# one small library (see test_support.hpp): on every test's command line they
+# would make each test object differ between clones and defeat ccache.
+add_library(waymark_test_support STATIC ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_support.cpp)
+target_include_directories(waymark_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(waymark_test_support PUBLIC GTest::gtest PRIVATE waymark_warnings)
+target_compile_definitions(waymark_test_support PRIVATE
+  WAYMARK_TEST_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  WAYMARK_TEST_CLI_PATH="$<TARGET_FILE:waymark>")
+if(WAYMARK_BUILD_SERVER)
+  target_compile_definitions(waymark_test_support PRIVATE
+    WAYMARK_TEST_WAYMARKD_PATH="$<TARGET_FILE:waymarkd>")
+endif()
+
 file(GLOB WAYMARK_UNIT_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/*.cpp)
+list(FILTER WAYMARK_UNIT_TESTS EXCLUDE REGEX "/test_support\\.cpp$")
 add_executable(waymark_tests ${WAYMARK_UNIT_TESTS})
 target_include_directories(waymark_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(waymark_tests PRIVATE waymark_core waymark_trials waymark_pcl waymark_warnings GTest::gtest GTest::gtest_main
+target_link_libraries(waymark_tests PRIVATE waymark_test_support waymark_core waymark_trials waymark_pcl waymark_warnings GTest::gtest GTest::gtest_main
                                             nlohmann_json::nlohmann_json)
-# The build's absolute paths reach the tests through test_support.cpp alone
-# (see test_support.hpp): on every target's command line they would make each
-# test object differ between clones and defeat ccache.
-set(test_paths WAYMARK_TEST_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-               WAYMARK_TEST_CLI_PATH="$<TARGET_FILE:waymark>")
-if(WAYMARK_BUILD_SERVER)
-  list(APPEND test_paths WAYMARK_TEST_WAYMARKD_PATH="$<TARGET_FILE:waymarkd>")
-endif()
-set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/unit/test_support.cpp PROPERTIES
-                            COMPILE_DEFINITIONS "${test_paths}")
 add_dependencies(waymark_tests waymark)
 if(WAYMARK_WITH_POSTGRES)
   target_link_libraries(waymark_tests PRIVATE PostgreSQL::PostgreSQL)
@@ -49,11 +54,10 @@ endif()
 # free port, in-process or as a child process, and the C++ client.
 if(WAYMARK_BUILD_SERVER)
   file(GLOB WAYMARK_SERVER_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/server/*.cpp)
-  add_executable(waymark_server_tests ${WAYMARK_SERVER_TESTS}
-                 ${CMAKE_CURRENT_SOURCE_DIR}/unit/test_support.cpp)
+  add_executable(waymark_server_tests ${WAYMARK_SERVER_TESTS})
   target_include_directories(waymark_server_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}
                              ${CMAKE_CURRENT_SOURCE_DIR}/server)
-  target_link_libraries(waymark_server_tests PRIVATE waymark_server waymark_client waymark_core waymark_trials
+  target_link_libraries(waymark_server_tests PRIVATE waymark_test_support waymark_server waymark_client waymark_core waymark_trials
                         waymark_warnings GTest::gtest GTest::gtest_main nlohmann_json::nlohmann_json)
   add_dependencies(waymark_server_tests waymark waymarkd)
   # The health-checking protocol's client stub, for the health test (its own

@@ -2,15 +2,11 @@
 # killed, filled and made read-only (test_crash_recovery.cpp). Bounded in time
 # and count; the counts go to reliability-summary.txt, which scripts/test.sh
 # prints.
-add_executable(waymark_reliability_tests test_crash_recovery.cpp ${PROJECT_SOURCE_DIR}/tests/unit/test_support.cpp)
+add_executable(waymark_reliability_tests test_crash_recovery.cpp)
 target_include_directories(waymark_reliability_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests
                            ${PROJECT_SOURCE_DIR}/tests/server)
-target_link_libraries(waymark_reliability_tests PRIVATE waymark_client waymark_core waymark_warnings
+target_link_libraries(waymark_reliability_tests PRIVATE waymark_test_support waymark_client waymark_core waymark_warnings
                       GTest::gtest GTest::gtest_main)
-target_compile_definitions(waymark_reliability_tests PRIVATE
-  WAYMARK_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-  WAYMARK_CLI_PATH="$<TARGET_FILE:waymark>"
-  WAYMARKD_PATH="$<TARGET_FILE:waymarkd>")
 add_dependencies(waymark_reliability_tests waymark waymarkd)
 set(WAYMARK_RELIABILITY_SUMMARY ${CMAKE_BINARY_DIR}/reliability-summary.txt)
 gtest_discover_tests(waymark_reliability_tests DISCOVERY_TIMEOUT 60
