@@ -25,6 +25,21 @@
 namespace waymark::server {
 namespace {
 
+// How far the resident set may grow while a 2 GiB message is refused. Under
+// AddressSanitizer freed memory waits in a quarantine (256 MiB by default)
+// before it is reused, so the same bound is that much looser there.
+#if defined(__SANITIZE_ADDRESS__)
+constexpr std::size_t kRssMargin = std::size_t{160 + 256} << 20;
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+constexpr std::size_t kRssMargin = std::size_t{160 + 256} << 20;
+#else
+constexpr std::size_t kRssMargin = std::size_t{160} << 20;
+#endif
+#else
+constexpr std::size_t kRssMargin = std::size_t{160} << 20;
+#endif
+
 using client::Client;
 using client::ClientError;
 using test::RawHttp2;
@@ -181,7 +196,7 @@ TEST_F(ServerWireTest, ServerWireTwoGigabyteDeclaredMessageIsRefusedWithoutBuffe
   EXPECT_TRUE(status == kResourceExhausted || wire.reset(call))
       << "grpc-status " << status << " " << wire.grpc_message_of(call);
   EXPECT_LT(sent, kMost) << "the server took 256 MiB of a message it must refuse";
-  EXPECT_LT(rss_peak, rss_before + (std::size_t{160} << 20))
+  EXPECT_LT(rss_peak, rss_before + kRssMargin)
       << "sent " << sent << " bytes; the resident set grew from " << rss_before << " to "
       << rss_peak;
   RecordProperty("sent_bytes", std::to_string(sent));
