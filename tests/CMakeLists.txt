@@ -60,21 +60,9 @@ if(WAYMARK_BUILD_SERVER)
   target_link_libraries(waymark_server_tests PRIVATE waymark_test_support waymark_server waymark_client waymark_core waymark_trials
                         waymark_warnings GTest::gtest GTest::gtest_main nlohmann_json::nlohmann_json)
   add_dependencies(waymark_server_tests waymark waymarkd)
-  # The health-checking protocol's client stub, for the health test (its own
-  # library: generated code is not held to our warnings).
-  add_library(waymark_test_health STATIC ${CMAKE_CURRENT_SOURCE_DIR}/server/health.proto)
-  target_link_libraries(waymark_test_health PUBLIC protobuf::libprotobuf gRPC::grpc++)
-  protobuf_generate(TARGET waymark_test_health LANGUAGE cpp
-                    IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}/server
-                    PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR}/health)
-  protobuf_generate(TARGET waymark_test_health LANGUAGE grpc
-                    GENERATE_EXTENSIONS .grpc.pb.h .grpc.pb.cc
-                    PLUGIN "protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>"
-                    IMPORT_DIRS ${CMAKE_CURRENT_SOURCE_DIR}/server
-                    PROTOC_OUT_DIR ${CMAKE_CURRENT_BINARY_DIR}/health)
-  target_include_directories(waymark_test_health PUBLIC ${CMAKE_CURRENT_BINARY_DIR}/health
-                             ${CMAKE_CURRENT_BINARY_DIR}/health/server)
-  target_link_libraries(waymark_server_tests PRIVATE waymark_test_health)
+  # The health-checking protocol's client stub: the one `waymarkd
+  # --health-check` uses (server/probe), not a second copy.
+  target_link_libraries(waymark_server_tests PRIVATE waymarkd_health_probe)
   gtest_discover_tests(waymark_server_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
   # The crash-recovery matrix (tests/reliability).
   add_subdirectory(reliability)
