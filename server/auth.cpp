@@ -1,6 +1,7 @@
 #include "auth.hpp"
 
 #include "auth/api_key.hpp"
+#include "mapping/aerial_map.hpp"
 #include "rpc_error.hpp"
 
 namespace waymark::server {
@@ -56,7 +57,8 @@ Principal Authenticator::authenticate(std::string_view authorization, map::KeyRo
 
 map::MapInfo resolve_map(map::MapStore& store, const Principal& who, const std::string& name) {
   if (name.empty()) throw RpcError(grpc::StatusCode::INVALID_ARGUMENT, "map is empty: name a map");
-  const auto found = store.find_map(name);
+  // A layer's own map (an aerial layer) is reached through its map only.
+  const auto found = mapping::is_layer_map_name(name) ? std::nullopt : store.find_map(name);
   const bool visible = found && (who.role == map::KeyRole::kAdmin ||
                                  (found->tenant && *found->tenant == who.tenant));
   if (!visible) {

@@ -21,7 +21,8 @@ MapService::MapService(ServiceContext& context)
       export_map_(context),
       list_tiles_(context),
       get_tile_(context),
-      watch_map_(context) {}
+      watch_map_(context),
+      align_aerial_to_map_(context) {}
 
 namespace {
 
@@ -116,6 +117,15 @@ grpc::Status MapService::WatchMap(grpc::ServerContext* c, const pb::WatchMapRequ
   return guarded("WatchMap", [&] {
     const Principal who = context_.auth().authenticate(*c, WatchMapHandler::kRole);
     watch_map_.handle(who, *q, *s, [c] { return c->IsCancelled(); });
+  });
+}
+
+grpc::Status MapService::AlignAerialToMap(grpc::ServerContext* c,
+                                          grpc::ServerReader<pb::AlignAerialToMapRequest>* s,
+                                          pb::AlignAerialToMapResponse* a) {
+  return guarded("AlignAerialToMap", [&] {
+    const Principal who = context_.auth().authenticate(*c, AlignAerialToMapHandler::kRole);
+    align_aerial_to_map_.handle(who, *s, a);
   });
 }
 

@@ -1,6 +1,7 @@
 #pragma once
 // The gRPC service: checks each call's key and role, then hands the call to
 // its handler (server/handlers/, one class per RPC).
+#include "handlers/aerial_handlers.hpp"
 #include "handlers/cloud_handlers.hpp"
 #include "handlers/map_handlers.hpp"
 #include "handlers/session_handlers.hpp"
@@ -45,6 +46,9 @@ class MapService final : public pb::MapService::Service {
   grpc::Status GetTile(grpc::ServerContext* c, const pb::GetTileRequest* q, pb::Tile* a) override;
   grpc::Status WatchMap(grpc::ServerContext* c, const pb::WatchMapRequest* q,
                         grpc::ServerWriter<pb::MapEvent>* s) override;
+  grpc::Status AlignAerialToMap(grpc::ServerContext* c,
+                                grpc::ServerReader<pb::AlignAerialToMapRequest>* s,
+                                pb::AlignAerialToMapResponse* a) override;
 
  private:
   ServiceContext& context_;
@@ -64,6 +68,7 @@ class MapService final : public pb::MapService::Service {
   ListTilesHandler list_tiles_;
   GetTileHandler get_tile_;
   WatchMapHandler watch_map_;
+  AlignAerialToMapHandler align_aerial_to_map_;
 };
 
 }  // namespace waymark::server

@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <chrono>
 #include <fstream>
+#include <iostream>
 #include <sstream>
 #include <stdexcept>
 
@@ -129,12 +130,18 @@ void WaymarkServer::shutdown() {
   shut_down_ = true;
   if (auto* health = server_->GetHealthCheckService()) health->SetServingStatus(false);
   context_->start_draining();
-  const auto deadline =
-      std::chrono::system_clock::now() +
-      std::chrono::milliseconds(static_cast<long>(options_.drain_seconds * 1000.0));
-  server_->Shutdown(deadline);
-  // Every map's queued work (and the last re-tiling) before the store closes.
-  for (const map::MapInfo& m : builder_->list_maps()) builder_->flush(m.id);
+  const auto drain = std::chrono::milliseconds(static_cast<long>(options_.drain_seconds * 1000.0));
+  const auto work_deadline = std::chrono::steady_clock::now() + drain;
+  server_->Shutdown(std::chrono::system_clock::now() + drain);
+  // Every map's queued work (and the last re-tiling) before the store
+  // closes, within what is left of the same bound: what is not done by then
+  // stays in the store (committed keyframes, untiled) for the next start.
+  const std::vector<map::MapId> unfinished = builder_->flush_all_until(work_deadline);
+  if (!unfinished.empty()) {
+    std::cerr << "waymarkd: drain: map work of " << unfinished.size()
+              << " map(s) not finished within --drain-seconds; their untiled keyframes are"
+                 " tiled at the next start\n";
+  }
 }
 
 }  // namespace waymark::server

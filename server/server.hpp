@@ -27,7 +27,9 @@ struct ServerOptions {
   // CA too it demands and verifies client certificates (mutual TLS).
   std::string tls_cert, tls_key, tls_client_ca;
   Limits limits;
-  double drain_seconds = 10.0;  // how long in-flight calls get on shutdown
+  // The bound of the whole drain on shutdown: in-flight calls get up to this
+  // long, then the queued map work gets what is left of it.
+  double drain_seconds = 10.0;
   double retile_idle_seconds = 2.0;
   // Memory gRPC's transport may hold for messages still arriving (a
   // grpc::ResourceQuota); 0: 1 GiB, or 8 maximal messages when that is more.
@@ -51,7 +53,8 @@ class WaymarkServer {
   // Blocks until shutdown() has finished.
   void wait();
   // Drains: health turns NOT_SERVING, streams stop taking scans, in-flight
-  // calls get drain_seconds, then map-level work is flushed. Idempotent.
+  // calls get drain_seconds, then map-level work is flushed within what is
+  // left of it (the rest waits in the store for the next start). Idempotent.
   void shutdown();
 
  private:

@@ -198,12 +198,33 @@ ExportStats export_map(MapStore& store, MapId map_id, const ExportOptions& optio
     context.utm_north = u.north;
   }
   const auto writer = make_writer(context);
+  const bool with_layers = !options.filter.has_time_range() && options.filter.sessions.empty();
+  const bool single_file = options.format == ExportFormat::kLas ||
+                           options.format == ExportFormat::kPly ||
+                           options.format == ExportFormat::kPcd;
   if (options.filter.has_time_range()) {
     export_from_keyframes(store, map, options.filter, *writer);
   } else {
     export_stored_tiles(store, map, options.filter, *writer);
   }
-  return writer->finish();
+  if (with_layers && single_file) {
+    for (const auto& [layer, folder] : options.layers) {
+      export_stored_tiles(store, store.get_map(layer), options.filter, *writer);
+    }
+  }
+  ExportStats stats = writer->finish();
+  if (with_layers && !single_file) {
+    for (const auto& [layer, folder] : options.layers) {
+      ExportOptions own = options;
+      own.layers.clear();
+      own.out = (std::filesystem::path(options.out) / folder).string();
+      const ExportStats part = export_map(store, layer, own);
+      stats.points += part.points;
+      stats.bytes += part.bytes;
+      stats.tiles += part.tiles;
+    }
+  }
+  return stats;
 }
 
 namespace {

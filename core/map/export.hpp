@@ -17,6 +17,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "map/map_store.hpp"
@@ -57,6 +58,13 @@ struct ExportOptions {
   // (point format 0/2) for readers that stop before 1.4; it has no room for
   // session ids and keeps class labels 0-31 only.
   int las_version_minor = 4;
+  // Maps whose stored tiles join the export: layers of this map (an aerial
+  // layer), with its tiling and frame. A single-file format takes their
+  // points beside the map's; a directory format writes each layer as a
+  // complete export of its own in a subfolder named by the second member.
+  // Time and session filters select recordings, which layers are not: with
+  // either set, layers are left out.
+  std::vector<std::pair<MapId, std::string>> layers;
 };
 
 struct ExportStats {

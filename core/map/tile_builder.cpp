@@ -111,10 +111,30 @@ TileBuildStats TileBuilder::rebuild_all() {
   return build(true);
 }
 
+namespace {
+
+// A tile write the build decided on, made before its write transaction.
+struct PendingTile {
+  TileKey key;
+  std::string data;  // empty: remove the tile
+  std::uint64_t points = 0;
+};
+
+bool same_pose(const Eigen::Isometry3d& a, const Eigen::Isometry3d& b) {
+  return a.matrix() == b.matrix();
+}
+
+}  // namespace
+
 TileBuildStats TileBuilder::build(bool everything) {
   const auto start = std::chrono::steady_clock::now();
   TileBuildStats stats;
-  Transaction transaction(store_);
+  // Everything is read and encoded first, with no write transaction open:
+  // the store has one writer at a time, and every session's commit would
+  // wait for the encoding (seconds on a loaded machine). Only this map's
+  // worker moves or tiles its keyframes, so what it read stays true while it
+  // encodes; sessions may add keyframes meanwhile, which stay untiled for
+  // the next build. The writes then go in one short transaction.
   const MapInfo info = store_.get_map(map_);
   const TileGrid grid(info.tiling.tile_edge_m);
   KeyframeCache cache(store_, grid, options_.keyframe_cache);
@@ -133,10 +153,13 @@ TileBuildStats TileBuilder::build(bool everything) {
   std::set<CellKey> cells;
   std::map<CellKey, std::vector<KeyframeId>> arriving;  // dirty keyframes now in a cell
   std::map<KeyframeId, std::vector<CellKey>> footprints;
+  std::map<KeyframeId, Eigen::Isometry3d> placed_at;  // the pose each was tiled at
   for (KeyframeId id : dirty) {
+    if (stop_requested()) return stopped(stats);
     for (const CellKey& c : store_.keyframe_cells(id)) cells.insert(c);
     const PlacedKeyframe& placed = cache.get(id);
     footprints[id] = placed.cells;
+    placed_at[id] = placed.keyframe.pose;
     for (const CellKey& c : placed.cells) {
       cells.insert(c);
       arriving[c].push_back(id);
@@ -153,7 +176,9 @@ TileBuildStats TileBuilder::build(bool everything) {
   codec.method = options_.method;
   codec.order = options_.order;
   codec.speed = options_.speed;
+  std::vector<PendingTile> pending;
   for (const CellKey& cell : cells) {
+    if (stop_requested()) return stopped(stats);
     // Keyframes that stay where they were keep feeding the cell; dirty ones
     // feed it only if they are in it now.
     std::vector<KeyframeId> ids;
@@ -174,28 +199,60 @@ TileBuildStats TileBuilder::build(bool everything) {
       const TileKey key{cell, level};
       const TilePoints& part = parts[static_cast<std::size_t>(level)];
       if (part.size() == 0) {
-        if (existing.count(key)) {
-          store_.remove_tile(map_, key);
-          ++stats.tiles_removed;
-          stats.changes.push_back({key, 0, true});
-        }
+        if (existing.count(key)) pending.push_back({key, {}, 0});
         continue;
       }
-      const std::string data = tiles::encode_tile(part, codec);
-      const std::int64_t version = store_.put_tile(map_, key, data, part.size());
-      stats.changes.push_back({key, version, false});
-      ++stats.tiles_written;
-      stats.bytes += data.size();
-      stats.points += part.size();
+      pending.push_back({key, tiles::encode_tile(part, codec), part.size()});
     }
     stats.gathered_points += points.size();
     ++stats.cells_rebuilt;
   }
-  for (const auto& [id, footprint] : footprints) store_.set_keyframe_cells(id, footprint);
+  if (stop_requested()) return stopped(stats);
+
+  const auto write_start = std::chrono::steady_clock::now();
+  Transaction transaction(store_);
+  for (const PendingTile& tile : pending) {
+    if (tile.data.empty()) {
+      store_.remove_tile(map_, tile.key);
+      ++stats.tiles_removed;
+      stats.changes.push_back({tile.key, 0, true});
+      continue;
+    }
+    const std::int64_t version = store_.put_tile(map_, tile.key, tile.data, tile.points);
+    stats.changes.push_back({tile.key, version, false});
+    ++stats.tiles_written;
+    stats.bytes += tile.data.size();
+    stats.points += tile.points;
+  }
+  // A keyframe moved again since it was read (only possible if something
+  // besides this map's worker moves keyframes) stays untiled: its recorded
+  // cells are kept, so the next build covers where it was and where it is.
+  std::map<KeyframeId, Eigen::Isometry3d> now;
+  for (const KeyframeMeta& k : store_.list_keyframes(map_)) {
+    if (placed_at.count(k.id)) now[k.id] = k.pose;
+  }
+  for (const auto& [id, footprint] : footprints) {
+    const auto it = now.find(id);
+    if (it != now.end() && same_pose(it->second, placed_at[id]))
+      store_.set_keyframe_cells(id, footprint);
+  }
   transaction.commit();
-  stats.ms =
-      std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  const auto end = std::chrono::steady_clock::now();
+  stats.write_ms = std::chrono::duration<double, std::milli>(end - write_start).count();
+  stats.ms = std::chrono::duration<double, std::milli>(end - start).count();
   return stats;
+}
+
+bool TileBuilder::stop_requested() const {
+  return options_.stop != nullptr && options_.stop->load();
+}
+
+TileBuildStats TileBuilder::stopped(TileBuildStats& stats) {
+  // Nothing was written: the dirty keyframes stay untiled for the next build.
+  TileBuildStats out;
+  out.dirty_keyframes = stats.dirty_keyframes;
+  out.stopped = true;
+  return out;
 }
 
 }  // namespace waymark::map

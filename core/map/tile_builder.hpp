@@ -2,6 +2,7 @@
 // Map upkeep: builds a map's tiles from its keyframes, incrementally: only the cells
 // touched by new or moved keyframes (at their old or new pose) are rebuilt,
 // and every tile written gets a new version.
+#include <atomic>
 #include <cstddef>
 #include <list>
 #include <unordered_map>
@@ -56,6 +57,9 @@ struct TileBuilderOptions {
       tiles::TileOrder::kChain;  // kHilbert: about 4x faster to encode, a little larger
   int speed = 5;
   std::size_t keyframe_cache = 64;  // keyframe clouds held in memory while building
+  // When set and it turns true, a build stops between cells, writing
+  // nothing (the dirty keyframes stay untiled): a server's bounded drain.
+  const std::atomic<bool>* stop = nullptr;
 };
 
 // One tile written or removed by a build, with the version it now has
@@ -75,6 +79,8 @@ struct TileBuildStats {
   std::size_t points = 0;           // of those, points the rebuilt tiles keep
   std::size_t bytes = 0;            // encoded bytes written
   double ms = 0.0;
+  double write_ms = 0.0;  // of ms, the write transaction (the store's write lock held)
+  bool stopped = false;   // TileBuilderOptions::stop ended it; nothing was written
   std::vector<TileChange> changes;  // every tile written or removed, in key order
 };
 
@@ -82,13 +88,17 @@ class TileBuilder {
  public:
   TileBuilder(MapStore& store, MapId map, const TileBuilderOptions& options = {});
 
-  // Rebuilds the cells touched by untiled keyframes, in one transaction.
+  // Rebuilds the cells touched by untiled keyframes: read and encoded
+  // outside any transaction, written in one short one. One build of a map
+  // at a time (its MapWorker's), as only it moves and tiles keyframes.
   TileBuildStats update();
   // Rebuilds every cell of the map from all its keyframes.
   TileBuildStats rebuild_all();
 
  private:
   TileBuildStats build(bool everything);
+  bool stop_requested() const;
+  static TileBuildStats stopped(TileBuildStats& stats);
 
   MapStore& store_;
   MapId map_;

@@ -1,6 +1,8 @@
 #include "mapping/map_builder.hpp"
 
+#include <exception>
 #include <memory>
+#include <thread>
 #include <utility>
 
 #include "common/error.hpp"
@@ -130,6 +132,36 @@ std::vector<PlaceMatch> MapBuilder::query_place(map::MapId map, const PointCloud
 
 void MapBuilder::flush(map::MapId map) {
   worker(map).flush();
+}
+
+std::vector<map::MapId> MapBuilder::flush_all_until(
+    std::chrono::steady_clock::time_point deadline) {
+  std::vector<MapWorker*> workers;
+  {
+    const std::lock_guard lock(mutex_);
+    for (auto& [id, worker] : workers_) workers.push_back(worker.get());
+  }
+  // Each worker flushes on its own thread; asking them one after another
+  // would give the last map only what the others left of the time.
+  std::vector<std::thread> waits;
+  std::vector<char> finished(workers.size(), 0);
+  for (std::size_t i = 0; i < workers.size(); ++i) {
+    waits.emplace_back([&, i] {
+      try {
+        finished[i] = workers[i]->flush_until(deadline) ? 1 : 0;
+      } catch (...) {
+        // The work ended, with an error of the map's (a full disk, a bad
+        // keyframe) that the store keeps no worse: a shutdown goes on.
+        finished[i] = 1;
+      }
+    });
+  }
+  for (std::thread& t : waits) t.join();
+  std::vector<map::MapId> unfinished;
+  for (std::size_t i = 0; i < workers.size(); ++i) {
+    if (!finished[i]) unfinished.push_back(workers[i]->map());
+  }
+  return unfinished;
 }
 
 MapWorkStats MapBuilder::work_stats(map::MapId map) {

@@ -20,6 +20,7 @@
 // serialised by its MapWorker (inline: on the committing thread, taking
 // turns; background: on the worker's thread). Sessions must not outlive the
 // builder.
+#include <chrono>
 #include <functional>
 #include <map>
 #include <memory>
@@ -98,6 +99,10 @@ class MapBuilder {
 
   // Waits for the map's queued work and re-tiles what is dirty.
   void flush(map::MapId map);
+  // Flushes every map that has a worker, all at once, until `deadline`; the
+  // workers not done by then abandon what is left (MapWorker::abandon).
+  // Returns the maps that did not finish.
+  std::vector<map::MapId> flush_all_until(std::chrono::steady_clock::time_point deadline);
   MapWorkStats work_stats(map::MapId map);
 
   // Exports to options.out (a file or a directory), or into a sink.

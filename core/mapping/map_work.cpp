@@ -16,6 +16,7 @@ MapWorker::MapWorker(std::unique_ptr<map::MapStore> store, map::MapId map,
       tiling_(tiling),
       tile_options_(tile_options),
       events_(events) {
+  tile_options_.stop = &abandoned_;
   for (const auto& stage : stages_) stats_.counts_loops |= stage->counts_loops();
   // Keyframes an earlier run committed but never tiled (it was killed before
   // its re-tiling) are due like new ones: the next flush or idle tiles them.
@@ -43,6 +44,10 @@ void MapWorker::keyframe_committed(const KeyframeCommitted& keyframe) {
   }
   {
     const std::lock_guard lock(mutex_);
+    if (abandoned_) {
+      ++stats_.abandoned;  // durable; the next start tiles it
+      return;
+    }
     queue_.push_back(keyframe);
   }
   wake_.notify_one();
@@ -67,6 +72,34 @@ void MapWorker::flush() {
     const std::exception_ptr error = std::exchange(error_, nullptr);
     std::rethrow_exception(error);
   }
+}
+
+bool MapWorker::flush_until(std::chrono::steady_clock::time_point deadline) {
+  if (mode_ == WorkMode::kInline) {
+    flush();
+    return true;
+  }
+  {
+    std::unique_lock lock(mutex_);
+    const std::uint64_t ticket = ++flush_wanted_;
+    wake_.notify_all();
+    if (idle_.wait_until(lock, deadline, [&] { return flush_done_ >= ticket; })) {
+      if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
+      return true;
+    }
+  }
+  abandon();
+  return false;
+}
+
+void MapWorker::abandon() {
+  {
+    const std::lock_guard lock(mutex_);
+    abandoned_ = true;
+    stats_.abandoned += queue_.size();
+    queue_.clear();
+  }
+  wake_.notify_all();
 }
 
 MapWorkStats MapWorker::stats() const {
@@ -112,6 +145,7 @@ void MapWorker::process(const KeyframeCommitted& keyframe) {
 void MapWorker::retile() {
   map::TileBuilder builder(*store_, map_, tile_options_);
   map::TileBuildStats built = builder.update();
+  if (built.stopped) return;  // abandoned: the keyframes stay untiled in the store
   TilesChanged changed{map_, store_->get_map(map_).version, built.changes};
   {
     const std::lock_guard lock(mutex_);
@@ -156,7 +190,9 @@ void MapWorker::run() {
       continue;
     }
     const bool flushing = flush_wanted_ > flush_done_;
-    if (untiled_ > 0 && (flushing || (!stopping_ && Clock::now() - last_tiling >= idle))) {
+    const bool tiling_wanted =
+        flushing || (!stopping_ && Clock::now() - last_tiling >= idle);
+    if (untiled_ > 0 && !abandoned_ && tiling_wanted) {
       guarded([&] { retile(); });
       last_tiling = Clock::now();
     }

@@ -9,6 +9,8 @@
 // a time), either inline on the caller's thread (CLI, tests, benches: the
 // result is deterministic) or on a thread of its own (the server: sessions
 // do not wait for it). A worker has its own store connection.
+#include <atomic>
+#include <chrono>
 #include <condition_variable>
 #include <cstddef>
 #include <cstdint>
@@ -74,6 +76,7 @@ struct MapWorkStats {
   map::TileBuildStats last_tiling;  // of the latest re-tiling
   std::size_t tiles_written = 0;    // over all re-tilings
   bool counts_loops = false;        // a stage closes loops
+  std::size_t abandoned = 0;        // queued keyframes dropped by abandon()
 };
 
 class MapWorker {
@@ -93,6 +96,14 @@ class MapWorker {
   // Processes everything queued and re-tiles what is dirty; returns when done.
   // Rethrows the first error the background thread met since the last flush.
   void flush();
+  // As flush(), but gives up at `deadline`: then the worker abandons what is
+  // left (see abandon()) and this returns false. Inline mode flushes fully.
+  bool flush_until(std::chrono::steady_clock::time_point deadline);
+  // Stops the work for good: queued keyframes are dropped (they are durable;
+  // their loop search is not run) and a re-tiling in progress stops between
+  // cells writing nothing, so untiled keyframes stay untiled for the next
+  // start (a worker tiles what it finds untiled). For a bounded shutdown.
+  void abandon();
   MapWorkStats stats() const;
   // The latest pose map-level work gave a keyframe, if it moved it.
   std::optional<Eigen::Isometry3d> moved_pose(map::KeyframeId keyframe) const;
@@ -120,6 +131,7 @@ class MapWorker {
   std::uint64_t flush_wanted_ = 0;
   std::uint64_t flush_done_ = 0;
   bool stopping_ = false;
+  std::atomic<bool> abandoned_{false};  // also stops a re-tiling (TileBuilderOptions::stop)
   std::exception_ptr error_;
   MapWorkStats stats_;
   std::unordered_map<map::KeyframeId, Eigen::Isometry3d> moved_;

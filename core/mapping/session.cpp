@@ -149,6 +149,11 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
   const bool becomes_keyframe = usable && (frame.keyframe || !last_keyframe_);
   if (!becomes_keyframe && !last_keyframe_) return;  // nothing to hang the scan on yet
 
+  // The keyframe's cloud (segmentation, voxel thinning) is made before the
+  // write transaction: the store's writers take turns, and CPU work inside a
+  // turn would hold up every other session's commit.
+  std::optional<map::Keyframe> keyframe;
+  if (becomes_keyframe) keyframe = make_keyframe(scan, frame, result);
   map::Transaction transaction(*store_);
   if (!becomes_keyframe) {
     const Eigen::Isometry3d keyframe_T_scan = last_keyframe_odometry_.inverse() * frame.pose;
@@ -158,20 +163,7 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
     result.durable = true;
     return;
   }
-  map::Keyframe keyframe;
-  keyframe.session = info_.id;
-  keyframe.sequence = result.sequence;
-  keyframe.timestamp = frame.timestamp;
-  keyframe.pose = result.pose_map;
-  if (segmenter_) {
-    PointCloud labelled = scan;
-    segment::apply_las_labels(segmenter_->segment(scan), labelled);
-    keyframe.cloud = keyframe_cloud(labelled, options_.keyframe_voxel_m);
-  } else {
-    keyframe.cloud = keyframe_cloud(scan, options_.keyframe_voxel_m);
-  }
-  keyframe.gnss = pending_gnss_;
-  const map::KeyframeId id = store_->add_keyframe(keyframe);
+  const map::KeyframeId id = store_->add_keyframe(*keyframe);
   std::optional<map::Edge> edge;
   if (last_keyframe_) {
     edge.emplace();
@@ -195,6 +187,24 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
                                 frame.timestamp, result.pose_map, edge};
   events_.publish(event);
   worker_.keyframe_committed(event);
+}
+
+map::Keyframe Session::make_keyframe(const PointCloud& scan, const odometry::FrameResult& frame,
+                                     const ScanResult& result) {
+  map::Keyframe keyframe;
+  keyframe.session = info_.id;
+  keyframe.sequence = result.sequence;
+  keyframe.timestamp = frame.timestamp;
+  keyframe.pose = result.pose_map;
+  if (segmenter_) {
+    PointCloud labelled = scan;
+    segment::apply_las_labels(segmenter_->segment(scan), labelled);
+    keyframe.cloud = keyframe_cloud(labelled, options_.keyframe_voxel_m);
+  } else {
+    keyframe.cloud = keyframe_cloud(scan, options_.keyframe_voxel_m);
+  }
+  keyframe.gnss = pending_gnss_;
+  return keyframe;
 }
 
 void Session::close() {

@@ -95,6 +95,8 @@ class Session {
   void resume();
   void follow_moved_keyframe();
   void commit(const PointCloud& scan, const odometry::FrameResult& frame, ScanResult& result);
+  map::Keyframe make_keyframe(const PointCloud& scan, const odometry::FrameResult& frame,
+                              const ScanResult& result);
 
   std::unique_ptr<map::MapStore> store_;
   map::SessionInfo info_;

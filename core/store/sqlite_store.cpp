@@ -3,12 +3,18 @@
 #include <sqlite3.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cerrno>
+#include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <cstring>
+#include <deque>
 #include <filesystem>
 #include <iterator>
 #include <map>
+#include <memory>
+#include <mutex>
 #include <set>
 #include <sstream>
 #include <vector>
@@ -86,12 +92,85 @@ const Migration kMigrations[] = {
 static_assert(std::size(kMigrations) == kSqliteSchemaVersion,
               "one migration step per schema version");
 
+// ---- the write lock of one store file, shared by this process's connections
+
+// How long a writer of this process waits its turn before giving up. Turns
+// are served in arrival order, so the wait is the write transactions queued
+// ahead of it (milliseconds each), never a lottery lost again and again.
+constexpr std::chrono::seconds kWriterTurnTimeout{60};
+// How long SQLite waits for the write lock of ANOTHER process (the CLI's
+// admin commands beside a running server); it polls with sleeps, unfairly.
+constexpr int kOtherProcessBusyMs = 10000;
+
+// SQLite lets one connection write at a time and makes the others poll
+// (sleep, retry) until its busy timeout. Under load that polling starves: a
+// writer that sleeps 100 ms between tries loses to every writer that comes
+// along in between, and after the 10 s timeout fails with "database is
+// locked" although the lock was free most of that time. So the connections
+// of one process that write to one file take turns here first, in the order
+// they asked; SQLite's own lock is then taken uncontended within the
+// process, and its busy timeout only covers other processes.
+class WriterTurns {
+ public:
+  // False when the turn did not come within `timeout`.
+  bool acquire(std::chrono::steady_clock::duration timeout) {
+    std::unique_lock lock(mutex_);
+    const std::uint64_t ticket = next_ticket_++;
+    waiting_.push_back(ticket);
+    const bool mine = turn_.wait_for(lock, timeout, [&] { return !held_ && waiting_.front() == ticket; });
+    if (!mine) {
+      waiting_.erase(std::find(waiting_.begin(), waiting_.end(), ticket));
+      turn_.notify_all();  // the next in line may be free to go now
+      return false;
+    }
+    waiting_.pop_front();
+    held_ = true;
+    return true;
+  }
+
+  void release() {
+    {
+      const std::lock_guard lock(mutex_);
+      held_ = false;
+    }
+    turn_.notify_all();
+  }
+
+ private:
+  std::mutex mutex_;
+  std::condition_variable turn_;
+  std::deque<std::uint64_t> waiting_;  // tickets, oldest first
+  std::uint64_t next_ticket_ = 0;
+  bool held_ = false;
+};
+
+// One WriterTurns per store file of this process (by canonical path), alive
+// while a connection to that file is.
+std::shared_ptr<WriterTurns> writer_turns_for(const std::string& path) {
+  static std::mutex registry_mutex;
+  static std::map<std::string, std::weak_ptr<WriterTurns>> registry;
+  std::error_code ec;
+  std::string key = std::filesystem::weakly_canonical(path, ec).string();
+  if (ec || key.empty()) key = path;
+  const std::lock_guard lock(registry_mutex);
+  for (auto it = registry.begin(); it != registry.end();) {
+    it = it->second.expired() ? registry.erase(it) : std::next(it);
+  }
+  std::shared_ptr<WriterTurns> turns = registry[key].lock();
+  if (!turns) {
+    turns = std::make_shared<WriterTurns>();
+    registry[key] = turns;
+  }
+  return turns;
+}
+
 // ---- the connection and its statements ------------------------------------
 
 struct Connection {
   sqlite3* db = nullptr;
   std::string path;
   int depth = 0;  // transaction nesting
+  std::shared_ptr<WriterTurns> writers;  // this file's writers in this process
 
   ~Connection() {
     if (db != nullptr) sqlite3_close_v2(db);
@@ -111,7 +190,18 @@ struct Connection {
   }
 
   void begin() {
-    exec(depth == 0 ? std::string("BEGIN IMMEDIATE") : "SAVEPOINT wm" + std::to_string(depth));
+    if (depth > 0) {
+      exec("SAVEPOINT wm" + std::to_string(depth));
+      ++depth;
+      return;
+    }
+    take_writer_turn();
+    try {
+      exec("BEGIN IMMEDIATE");
+    } catch (...) {
+      writers->release();
+      throw;
+    }
     ++depth;
   }
 
@@ -122,6 +212,7 @@ struct Connection {
       exec("RELEASE wm" + std::to_string(depth));
       return;
     }
+    const TurnRelease release{*writers};
     try {
       exec("COMMIT");
     } catch (...) {
@@ -137,9 +228,27 @@ struct Connection {
       const std::string name = "wm" + std::to_string(depth);
       exec("ROLLBACK TO " + name);
       exec("RELEASE " + name);
-    } else if (!sqlite3_get_autocommit(db)) {
-      exec("ROLLBACK");  // SQLite may already have rolled back after an I/O error
+    } else {
+      const TurnRelease release{*writers};
+      if (!sqlite3_get_autocommit(db)) {
+        exec("ROLLBACK");  // SQLite may already have rolled back after an I/O error
+      }
     }
+  }
+
+ private:
+  // Gives the turn back however the outermost transaction ends.
+  struct TurnRelease {
+    WriterTurns& turns;
+    ~TurnRelease() { turns.release(); }
+  };
+
+  void take_writer_turn() {
+    if (writers->acquire(kWriterTurnTimeout)) return;
+    throw InputError(path, "database is locked: no turn to write within " +
+                               std::to_string(kWriterTurnTimeout.count()) +
+                               " s (this process's writers of the store are queued behind a"
+                               " long write transaction)");
   }
 };
 
@@ -393,9 +502,10 @@ SqliteStore::SqliteStore(const std::string& path, const StoreOptions& options)
     fail_opening(*impl_, "cannot open store");
   }
   sqlite3_extended_result_codes(impl_->db, 1);
+  impl_->writers = writer_turns_for(path);
   // Another process may hold the write lock for a moment (WAL allows one
   // writer); wait for it rather than failing at once.
-  sqlite3_busy_timeout(impl_->db, 10000);
+  sqlite3_busy_timeout(impl_->db, kOtherProcessBusyMs);
   impl_->schema = migrate(*impl_);
   configure(*impl_, options);
 }

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "mapping/aerial_map.hpp"
 #include "rpc_error.hpp"
 
 namespace waymark::server {
@@ -50,6 +51,7 @@ void ListMapsHandler::handle(const Principal& who, const pb::ListMapsRequest&,
                              pb::ListMapsResponse* reply) {
   auto store = context_.stores().lease();
   for (const map::MapInfo& m : store->list_maps()) {
+    if (mapping::is_layer_map_name(m.name)) continue;  // shown with its map
     const bool visible = who.role == map::KeyRole::kAdmin || (m.tenant && *m.tenant == who.tenant);
     if (visible) context_.describe(*store, m, reply->add_maps());
   }
@@ -66,7 +68,10 @@ void DeleteMapHandler::handle(const Principal& who, const pb::DeleteMapRequest& 
   }
   // Queued map-level work must not write into a deleted map.
   context_.builder().flush(found.id);
+  map::Transaction tx(*store);
+  mapping::delete_aerial_layer(*store, found);
   store->delete_map(found.id);
+  tx.commit();
 }
 
 }  // namespace waymark::server

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <numbers>
 
+#include "mapping/aerial_map.hpp"
 #include "common/error.hpp"
 #include "rpc_error.hpp"
 
@@ -182,6 +183,21 @@ void ListSessionsHandler::handle(const Principal& who, const pb::ListSessionsReq
     filter.session = s.id;
     out->set_keyframes(store->list_keyframes(found.id, filter).size());
     out->set_resumed(true);
+  }
+  // The aerial layer's session (its own kind, kept in the layer's own map).
+  if (const auto layer = mapping::find_aerial_layer(*store, found)) {
+    for (const map::SessionInfo& s : store->list_sessions(layer->id)) {
+      pb::SessionInfo* out = reply->add_sessions();
+      out->set_map(found.name);
+      out->set_session(s.name);
+      out->set_session_id(s.id);
+      out->set_profile(s.sensor);
+      out->set_last_durable_sequence(-1);
+      out->set_next_sequence(0);
+      map::KeyframeFilter filter;
+      filter.session = s.id;
+      out->set_keyframes(store->list_keyframes(layer->id, filter).size());
+    }
   }
 }
 

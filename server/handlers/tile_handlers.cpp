@@ -7,16 +7,38 @@
 
 #include "common/error.hpp"
 #include "map/export.hpp"
+#include "mapping/aerial_map.hpp"
 #include "rpc_error.hpp"
 
 namespace waymark::server {
+
+namespace {
+
+// The map whose tiles a request means: the map itself, or its aerial layer.
+map::MapInfo tile_source(map::MapStore& store, const map::MapInfo& found, const std::string& layer) {
+  if (layer.empty()) return found;
+  if (layer != "aerial") {
+    throw InvalidRequest("layer '" + layer + "' is unknown: use \"\" (the map) or \"aerial\"");
+  }
+  const auto aerial = mapping::find_aerial_layer(store, found);
+  if (!aerial) {
+    throw RpcError(grpc::StatusCode::NOT_FOUND,
+                   "map '" + found.name +
+                       "' has no aerial layer (AlignAerialToMap with keep_layer keeps one)");
+  }
+  return *aerial;
+}
+
+}  // namespace
 
 void ListTilesHandler::handle(const Principal& who, const pb::ListTilesRequest& request,
                               pb::ListTilesResponse* reply) {
   if (request.since_version() < 0) throw InvalidRequest("since_version must be >= 0");
   auto store = context_.stores().lease();
-  const map::MapInfo found = resolve_map(*store, who, request.map());
+  const map::MapInfo found =
+      tile_source(*store, resolve_map(*store, who, request.map()), request.layer());
   reply->set_map_version(found.version);
+  if (!request.layer().empty()) reply->set_layer_id(found.id);
   for (const map::TileMeta& t : store->list_tiles(found.id)) {
     if (t.version > request.since_version()) to_proto(t, reply->add_tiles());
   }
@@ -27,7 +49,8 @@ void GetTileHandler::handle(const Principal& who, const pb::GetTileRequest& requ
   if (!request.has_key()) throw InvalidRequest("key is missing: name the tile (x, y, z, level)");
   const tiles::TileKey key = from_proto(request.key(), "key");
   auto store = context_.stores().lease();
-  const map::MapInfo found = resolve_map(*store, who, request.map());
+  const map::MapInfo found =
+      tile_source(*store, resolve_map(*store, who, request.map()), request.layer());
   std::optional<map::TileRecord> tile = store->get_tile(found.id, key);
   if (!tile) {
     throw RpcError(grpc::StatusCode::NOT_FOUND,
@@ -118,6 +141,10 @@ void ExportMapHandler::handle(const Principal& who, const pb::ExportMapRequest& 
                    "map '" + found.name +
                        "' has no geodetic origin yet, so no UTM frame; export"
                        " with frame map, or give it an origin (GNSS, or SessionStart.origin)");
+  }
+  if (!request.exclude_aerial()) {
+    if (const auto layer = mapping::find_aerial_layer(*store, found))
+      options.layers.emplace_back(layer->id, "aerial");
   }
   // On a leased connection rather than the builder's own, so that a slow
   // reader holds up nobody else.

@@ -1,3 +1,4 @@
+#include "mapping/aerial_map.hpp"
 #include "http/map_routes.hpp"
 
 #include <algorithm>
@@ -232,6 +233,7 @@ void MapRoutes::list_maps(const httplib::Request& q, httplib::Response& a) {
   auto store = context_.stores().lease();
   json maps = json::array();
   for (const map::MapInfo& m : store->list_maps()) {
+    if (mapping::is_layer_map_name(m.name)) continue;  // an aerial layer, shown with its map
     const bool visible = who.role == map::KeyRole::kAdmin || (m.tenant && *m.tenant == who.tenant);
     if (visible) maps.push_back(map_summary(*store, m));
   }

@@ -5,15 +5,20 @@
 // and bad files get INVALID_ARGUMENT naming the field.
 #include <gtest/gtest.h>
 
+#include <cstring>
 #include <fstream>
+#include <functional>
+#include <limits>
 #include <memory>
 #include <sstream>
 #include <string>
 
 #include "cloud/io.hpp"
+#include "map/tile_builder.hpp"
 #include "server.hpp"
 #include "server_test_support.hpp"
 #include "test_support.hpp"
+#include "tiles/tile_codec.hpp"
 #include "trials/aerial_trials.hpp"
 #include "waymark_client.hpp"
 
@@ -76,6 +81,271 @@ TEST(ServerAerialTest, ServerAlignsAUavCloudOntoALidarCloud) {
   EXPECT_EQ(bad.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_NE(bad.error_message().find("uav"), std::string::npos) << bad.error_message();
   server.shutdown();
+}
+
+// ---- AlignAerialToMap: the UAV cloud in chunks, the map from the store ----
+
+// A real server on 127.0.0.1 over a fresh SQLite store with the acme/zeta keys.
+struct AerialServer {
+  test::TempDir dir;
+  std::string store_uri = "sqlite:" + dir.file("store.db");
+  test::Keys keys = test::make_keys(store_uri);
+  std::unique_ptr<WaymarkServer> server;
+
+  AerialServer() {
+    ServerOptions options;
+    options.grpc_address = "127.0.0.1:0";
+    options.store_uri = store_uri;
+    server = std::make_unique<WaymarkServer>(options);
+    server->start();
+  }
+  ~AerialServer() { server->shutdown(); }
+
+  client::Client client(const std::string& key) const {
+    client::ClientOptions c;
+    c.address = "127.0.0.1:" + std::to_string(server->port());
+    c.key = key;
+    return client::Client(c);
+  }
+};
+
+// The simulated drive's street map as a map of the store: its points cut
+// into keyframes at the simulator's true poses (the map frame is the
+// simulator's world), tiled as the server tiles maps.
+void store_street_map(const std::string& store_uri, const std::string& name,
+                      const PointCloud& street) {
+  auto store = map::open_map_store(store_uri);
+  const map::MapInfo info = *store->find_map(name);
+  const map::SessionId session = store->create_session(info.id, "drive", "spinning").id;
+  constexpr std::size_t kPerKeyframe = 50'000;
+  for (std::size_t start = 0, sequence = 0; start < street.size(); start += kPerKeyframe) {
+    const std::size_t end = std::min(street.size(), start + kPerKeyframe);
+    map::Keyframe k;
+    k.session = session;
+    k.sequence = static_cast<std::int64_t>(sequence++);
+    const Vec3d anchor = street.position(start);
+    k.pose = Eigen::Translation3d(anchor) * Eigen::Isometry3d::Identity();
+    for (std::size_t i = start; i < end; ++i)
+      k.cloud.xyz.push_back((street.position(i) - anchor).cast<float>());
+    store->add_keyframe(k);
+  }
+  map::TileBuilder(*store, info.id).update();
+}
+
+// One request per chunk of `chunk_points`; `edit` may spoil a chunk.
+using ChunkEdit = std::function<void(std::uint32_t, pb::AlignAerialToMapRequest&)>;
+
+grpc::Status align_to_map(client::Client& c, const std::string& map, const PointCloud& uav,
+                          bool keep, std::size_t chunk_points, pb::AlignAerialToMapResponse* reply,
+                          const ChunkEdit& edit = {}, bool mark_last = true) {
+  Vec3d centre = Vec3d::Zero();
+  for (std::size_t i = 0; i < uav.size(); ++i) centre += uav.position(i);
+  if (!uav.empty()) centre /= static_cast<double>(uav.size());
+  auto context = c.context(false);
+  auto writer = c.stub().AlignAerialToMap(context.get(), reply);
+  std::uint32_t index = 0;
+  std::size_t start = 0;
+  do {
+    const std::size_t end = std::min(uav.size(), start + chunk_points);
+    pb::AlignAerialToMapRequest chunk;
+    if (index == 0) {
+      chunk.set_map(map);
+      chunk.set_keep_layer(keep);
+      chunk.set_offset_x(centre.x());
+      chunk.set_offset_y(centre.y());
+      chunk.set_offset_z(centre.z());
+    }
+    chunk.set_chunk_index(index);
+    chunk.set_point_count(static_cast<std::uint32_t>(end - start));
+    std::string xyz((end - start) * 12, '\0');
+    for (std::size_t i = start; i < end; ++i) {
+      const Eigen::Vector3f p = (uav.position(i) - centre).cast<float>();
+      std::memcpy(xyz.data() + (i - start) * 12, p.data(), 12);
+    }
+    chunk.set_xyz(xyz);
+    chunk.set_last(mark_last && end == uav.size());
+    if (edit) edit(index, chunk);
+    if (!writer->Write(chunk)) break;  // the server already answered
+    ++index;
+    start = end;
+  } while (start < uav.size());
+  writer->WritesDone();
+  return writer->Finish();
+}
+
+Eigen::Matrix4d matrix_of(const pb::Transform& t) {
+  Eigen::Matrix4d m;
+  for (int k = 0; k < 16; ++k) m(k / 4, k % 4) = t.m(k);
+  return m;
+}
+
+TEST(ServerAerialTest, ServerAlignsAStreamedUavCloudToTheMapsOwnTilesAndKeepsTheLayer) {
+  AerialServer s;
+  client::Client ingest = s.client(s.keys.acme_ingest);
+  ingest.open_map("street");
+  // Seed 3: the simulated trial tests/unit/test_aerial_open_ground.cpp aligns.
+  const aerial::Trial trial = aerial::simulated_street_trial(3);
+  store_street_map(s.store_uri, "street", trial.target);
+  const pb::ListTilesResponse map_tiles = ingest.list_tiles("street");
+  ASSERT_GT(map_tiles.tiles_size(), 0);
+
+  pb::AlignAerialToMapResponse reply;
+  const grpc::Status status =
+      align_to_map(ingest, "street", trial.source, /*keep=*/true, 10'000, &reply);
+  ASSERT_TRUE(status.ok()) << status.error_message();
+  ASSERT_TRUE(reply.converged()) << reply.reason();
+  EXPECT_EQ(reply.uav_points(), trial.source.size());
+  EXPECT_GT(reply.map_points(), 100'000u);
+  const aerial::TrialErrors e = aerial::trial_errors(trial, matrix_of(reply.transform()));
+  std::cout << "AlignAerialToMap seed 3: ds " << e.scale << ", rotation " << e.rotation_deg
+            << " deg, translation " << e.translation_m << " m (method " << reply.method()
+            << ", " << reply.map_points() << " map points from " << reply.map_levels()
+            << " tile levels, " << reply.ms() << " ms)\n";
+  // The simulated trials' spread in docs/aerial.md (30 seeds against the
+  // unthinned street cloud): ds max 0.0057, rotation max 0.11 deg,
+  // translation max 0.14 m.
+  EXPECT_LT(e.scale, 0.006);
+  EXPECT_LT(e.rotation_deg, 0.15);
+  EXPECT_LT(e.translation_m, 0.15);
+
+  // The layer: its own tiles and versions, every UAV point in them once, at
+  // the aligned positions.
+  ASSERT_TRUE(reply.layer_kept());
+  EXPECT_EQ(reply.layer_points(), trial.source.size());
+  pb::ListTilesRequest list;
+  list.set_map("street");
+  list.set_layer("aerial");
+  pb::ListTilesResponse layer_tiles;
+  {
+    auto context = ingest.context();
+    ASSERT_TRUE(ingest.stub().ListTiles(context.get(), list, &layer_tiles).ok());
+  }
+  ASSERT_GT(layer_tiles.tiles_size(), 0);
+  EXPECT_EQ(layer_tiles.layer_id(), reply.layer_id());
+  EXPECT_EQ(layer_tiles.map_version(), reply.layer_version());
+  std::uint64_t layer_points = 0;
+  Vec3d layer_sum = Vec3d::Zero();
+  for (const pb::TileInfo& t : layer_tiles.tiles()) {
+    layer_points += t.points();
+    pb::GetTileRequest get;
+    get.set_map("street");
+    get.set_layer("aerial");
+    *get.mutable_key() = t.key();
+    pb::Tile tile;
+    auto context = ingest.context();
+    ASSERT_TRUE(ingest.stub().GetTile(context.get(), get, &tile).ok());
+    EXPECT_EQ(tile.info().version(), t.version());
+    const tiles::TilePoints points = tiles::decode_tile(tile.draco(), "layer tile");
+    for (std::size_t i = 0; i < points.size(); ++i) layer_sum += points.cloud.position(i);
+  }
+  EXPECT_EQ(layer_points, trial.source.size());
+  Vec3d truth_sum = Vec3d::Zero();
+  for (std::size_t i = 0; i < trial.source.size(); ++i)
+    truth_sum += (trial.truth * trial.source.position(i).homogeneous()).head<3>();
+  const double n = static_cast<double>(trial.source.size());
+  EXPECT_LT((layer_sum / n - truth_sum / n).norm(), 0.15);
+  // The map's own tiles did not change.
+  EXPECT_EQ(ingest.list_tiles("street").tiles_size(), map_tiles.tiles_size());
+
+  // Listed with the map, not as a map of its own; its session has its own kind.
+  for (const pb::MapInfo& m : ingest.list_maps()) EXPECT_EQ(m.name(), "street");
+  pb::ListSessionsRequest sessions_request;
+  sessions_request.set_map("street");
+  pb::ListSessionsResponse sessions;
+  {
+    auto context = ingest.context();
+    ASSERT_TRUE(ingest.stub().ListSessions(context.get(), sessions_request, &sessions).ok());
+  }
+  bool aerial_session = false;
+  for (const pb::SessionInfo& session : sessions.sessions())
+    aerial_session |= session.profile() == "aerial";
+  EXPECT_TRUE(aerial_session);
+
+  // Exported with the map unless excluded.
+  const auto exported_points = [&](bool exclude) {
+    pb::ExportMapRequest request;
+    request.set_map("street");
+    request.set_format("las");
+    request.set_all_levels(true);
+    request.set_exclude_aerial(exclude);
+    auto context = ingest.context(false);
+    auto reader = ingest.stub().ExportMap(context.get(), request);
+    pb::ExportChunk chunk;
+    std::uint64_t points = 0;
+    while (reader->Read(&chunk)) {
+      if (chunk.done()) points = chunk.points();
+    }
+    EXPECT_TRUE(reader->Finish().ok());
+    return points;
+  };
+  std::uint64_t map_points = 0;
+  for (const pb::TileInfo& t : map_tiles.tiles()) map_points += t.points();
+  EXPECT_EQ(exported_points(true), map_points);
+  EXPECT_EQ(exported_points(false), map_points + trial.source.size());
+}
+
+TEST(ServerAerialTest, ServerRefusesBadAerialStreams) {
+  AerialServer s;
+  client::Client ingest = s.client(s.keys.acme_ingest);
+  ingest.open_map("empty");
+  PointCloud uav;
+  for (int i = 0; i < 3000; ++i)
+    uav.xyz.emplace_back(static_cast<float>(i % 50), static_cast<float>(i / 50), 1.0f);
+  pb::AlignAerialToMapResponse reply;
+  const auto expect = [&](const grpc::Status& status, grpc::StatusCode code, const char* words) {
+    EXPECT_EQ(status.error_code(), code) << status.error_message();
+    EXPECT_NE(status.error_message().find(words), std::string::npos) << status.error_message();
+  };
+  // Chunks out of order.
+  expect(align_to_map(ingest, "empty", uav, false, 1000, &reply,
+                      [](std::uint32_t i, pb::AlignAerialToMapRequest& c) {
+                        if (i == 1) c.set_chunk_index(2);
+                      }),
+         grpc::StatusCode::INVALID_ARGUMENT, "chunk 2 arrives where chunk 1 is due");
+  // A NaN coordinate.
+  expect(align_to_map(ingest, "empty", uav, false, 1000, &reply,
+                      [](std::uint32_t i, pb::AlignAerialToMapRequest& c) {
+                        if (i != 2) return;
+                        std::string xyz = c.xyz();
+                        const float nan = std::numeric_limits<float>::quiet_NaN();
+                        std::memcpy(xyz.data() + 7 * 12 + 4, &nan, 4);
+                        c.set_xyz(xyz);
+                      }),
+         grpc::StatusCode::INVALID_ARGUMENT, "chunk 2: point 7 has a NaN");
+  // A chunk whose bytes do not match its count.
+  expect(align_to_map(ingest, "empty", uav, false, 1000, &reply,
+                      [](std::uint32_t, pb::AlignAerialToMapRequest& c) { c.set_point_count(5); }),
+         grpc::StatusCode::INVALID_ARGUMENT, "point_count needs 60");
+  // The stream ends without a chunk marked last.
+  expect(align_to_map(ingest, "empty", uav, false, 1000, &reply, {}, /*mark_last=*/false),
+         grpc::StatusCode::INVALID_ARGUMENT, "without a chunk marked last");
+  // A map with no tiles to align against.
+  expect(align_to_map(ingest, "empty", uav, false, 1000, &reply),
+         grpc::StatusCode::FAILED_PRECONDITION, "has no tiles yet");
+  // Unknown map, another tenant's map, a read key that asks to keep the layer.
+  expect(align_to_map(ingest, "nowhere", uav, false, 1000, &reply), grpc::StatusCode::NOT_FOUND,
+         "no map named 'nowhere'");
+  client::Client other = s.client(s.keys.zeta_ingest);
+  expect(align_to_map(other, "empty", uav, false, 1000, &reply), grpc::StatusCode::NOT_FOUND,
+         "no map named 'empty'");
+  client::Client reader = s.client(s.keys.acme_read);
+  expect(align_to_map(reader, "empty", uav, true, 1000, &reply),
+         grpc::StatusCode::PERMISSION_DENIED, "role ingest");
+  // No layer yet; a layer's own map is not reachable by its name.
+  pb::ListTilesRequest list;
+  list.set_map("empty");
+  list.set_layer("aerial");
+  pb::ListTilesResponse tiles;
+  auto context = ingest.context();
+  expect(ingest.stub().ListTiles(context.get(), list, &tiles), grpc::StatusCode::NOT_FOUND,
+         "has no aerial layer");
+  auto context2 = ingest.context();
+  list.set_map("empty~aerial");
+  list.clear_layer();
+  expect(ingest.stub().ListTiles(context2.get(), list, &tiles), grpc::StatusCode::NOT_FOUND,
+         "no map named");
+  // The server still serves.
+  EXPECT_EQ(ingest.list_maps().size(), 1u);
 }
 
 }  // namespace

@@ -1,0 +1,182 @@
+// The SQLite store's writers of one process take turns in arrival order
+// (no "database is locked" however long a write waits its turn), re-tiling
+// holds the write lock only while it writes, and a map worker's flush can
+// be bounded: what it does not finish stays untiled in the store for the
+// next worker.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <chrono>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include "map/tile_builder.hpp"
+#include "mapping/map_work.hpp"
+#include "store/sqlite_store.hpp"
+#include "test_support.hpp"
+
+namespace waymark {
+namespace {
+
+using namespace std::chrono_literals;
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point t) {
+  return std::chrono::duration<double>(Clock::now() - t).count();
+}
+
+// A small keyframe cloud: a 20 x 20 grid of points, 0.5 m apart.
+map::Keyframe grid_keyframe(map::SessionId session, std::int64_t sequence) {
+  map::Keyframe k;
+  k.session = session;
+  k.sequence = sequence;
+  k.timestamp = static_cast<double>(sequence);
+  k.pose = Eigen::Translation3d(3.0 * static_cast<double>(sequence), 0.0, 0.0) *
+           Eigen::Isometry3d::Identity();
+  for (int i = 0; i < 400; ++i)
+    k.cloud.xyz.emplace_back(0.5f * static_cast<float>(i % 20), 0.5f * static_cast<float>(i / 20),
+                             0.1f * static_cast<float>(i % 7));
+  return k;
+}
+
+TEST(StoreWriters, SqliteWritersOfOneProcessWaitTheirTurnPastTheBusyTimeoutInOrder) {
+  test::TempDir dir;
+  const std::string path = dir.file("store.db");
+  store::SqliteStore holder(path);
+  const map::MapInfo site = holder.create_map("site");
+  // One connection holds the write lock past SQLite's 10 s busy timeout,
+  // which used to fail every other writer with "database is locked".
+  holder.begin();
+  holder.create_session(site.id, "held", "spinning");
+  std::mutex order_mutex;
+  std::vector<std::string> order;
+  std::vector<std::string> errors;
+  const auto writer = [&](const std::string& name) {
+    try {
+      store::SqliteStore mine(path);
+      mine.create_session(site.id, name, "spinning");
+      const std::lock_guard lock(order_mutex);
+      order.push_back(name);
+    } catch (const std::exception& e) {
+      const std::lock_guard lock(order_mutex);
+      errors.push_back(name + ": " + e.what());
+    }
+  };
+  const auto start = Clock::now();
+  std::thread first(writer, "first");
+  std::this_thread::sleep_for(300ms);
+  std::thread second(writer, "second");
+  std::this_thread::sleep_for(10.5s);
+  holder.commit();
+  first.join();
+  second.join();
+  EXPECT_TRUE(errors.empty()) << errors.front();
+  ASSERT_EQ(order.size(), 2u);
+  EXPECT_EQ(order[0], "first");  // in the order they asked
+  EXPECT_EQ(order[1], "second");
+  EXPECT_GT(seconds_since(start), 10.5);
+  EXPECT_EQ(holder.list_sessions(site.id).size(), 3u);
+}
+
+TEST(StoreWriters, RetilingHoldsTheWriteLockOnlyToWrite) {
+  test::TempDir dir;
+  const std::string path = dir.file("store.db");
+  store::SqliteStore store(path);
+  const map::MapInfo site = store.create_map("site");
+  const map::SessionId session = store.create_session(site.id, "s", "spinning").id;
+  for (int i = 0; i < 40; ++i) store.add_keyframe(grid_keyframe(session, i));
+  // Another connection writes all through the build; its writes must never
+  // wait for the encoding.
+  std::atomic<bool> building{true};
+  double worst_write_s = 0.0;
+  std::size_t writes = 0;
+  std::thread other([&] {
+    store::SqliteStore mine(path);
+    while (building) {
+      const auto t = Clock::now();
+      mine.create_session(site.id, "w" + std::to_string(writes++), "spinning");
+      worst_write_s = std::max(worst_write_s, seconds_since(t));
+    }
+  });
+  map::TileBuilderOptions slow;
+  slow.speed = 0;  // Draco's slowest (best) encoding: the build's time is encoding
+  const map::TileBuildStats built = map::TileBuilder(store, site.id, slow).update();
+  building = false;
+  other.join();
+  EXPECT_GT(built.tiles_written, 0u);
+  EXPECT_LT(built.write_ms, 0.5 * built.ms) << "most of the build is reading and encoding";
+  EXPECT_GT(writes, 1u);
+  // A write waited at most for the build's write transaction (and the disk).
+  EXPECT_LT(worst_write_s, built.write_ms / 1000.0 + 1.0)
+      << "build " << built.ms << " ms, of which writing " << built.write_ms << " ms";
+  EXPECT_TRUE(store.untiled_keyframes(site.id).empty());
+}
+
+TEST(StoreWriters, AStoppedTilingWritesNothingAndLeavesTheKeyframesUntiled) {
+  test::TempDir dir;
+  store::SqliteStore store(dir.file("store.db"));
+  const map::MapInfo site = store.create_map("site");
+  const map::SessionId session = store.create_session(site.id, "s", "spinning").id;
+  for (int i = 0; i < 5; ++i) store.add_keyframe(grid_keyframe(session, i));
+  const std::atomic<bool> stop{true};
+  map::TileBuilderOptions options;
+  options.stop = &stop;
+  const map::TileBuildStats built = map::TileBuilder(store, site.id, options).update();
+  EXPECT_TRUE(built.stopped);
+  EXPECT_EQ(built.tiles_written, 0u);
+  EXPECT_TRUE(store.list_tiles(site.id).empty());
+  EXPECT_EQ(store.untiled_keyframes(site.id).size(), 5u);
+}
+
+// A stage as slow as loop closure on a loaded machine.
+class SlowStage final : public mapping::KeyframeStage {
+ public:
+  mapping::StageResult on_keyframe(map::MapStore&, const mapping::KeyframeCommitted&) override {
+    std::this_thread::sleep_for(100ms);
+    return {};
+  }
+};
+
+TEST(MapWorkDrain, ABoundedFlushAbandonsTheRestAndTheNextWorkerTilesIt) {
+  test::TempDir dir;
+  const std::string path = dir.file("store.db");
+  store::SqliteStore store(path);
+  const map::MapInfo site = store.create_map("site");
+  const map::SessionId session = store.create_session(site.id, "s", "spinning").id;
+  std::vector<mapping::KeyframeCommitted> committed;
+  for (int i = 0; i < 40; ++i) {
+    const map::KeyframeId id = store.add_keyframe(grid_keyframe(session, i));
+    committed.push_back({site.id, session, id, i, static_cast<double>(i),
+                         Eigen::Isometry3d::Identity(), std::nullopt});
+  }
+  mapping::EventBus events;
+  mapping::TilingPolicy policy;
+  policy.idle_seconds = 1000.0;  // only the flush tiles
+  std::vector<std::unique_ptr<mapping::KeyframeStage>> stages;
+  stages.push_back(std::make_unique<SlowStage>());
+  auto worker = std::make_unique<mapping::MapWorker>(std::make_unique<store::SqliteStore>(path),
+                                                     site.id, std::move(stages),
+                                                     mapping::WorkMode::kBackground, policy,
+                                                     map::TileBuilderOptions{}, events);
+  for (const auto& k : committed) worker->keyframe_committed(k);
+  const auto start = Clock::now();
+  EXPECT_FALSE(worker->flush_until(start + 500ms));  // 40 x 100 ms of work queued
+  EXPECT_LT(seconds_since(start), 0.5 + 0.5) << "the flush overran its bound";
+  EXPECT_GT(worker->stats().abandoned, 20u);
+  // The worker then goes at once: at most one stage call was still running.
+  const auto stopping = Clock::now();
+  worker.reset();
+  EXPECT_LT(seconds_since(stopping), 0.5);
+  EXPECT_EQ(store.untiled_keyframes(site.id).size(), 40u) << "nothing was tiled by the drain";
+  // The next start: a worker counts the untiled keyframes and tiles them.
+  mapping::MapWorker next(std::make_unique<store::SqliteStore>(path), site.id, {},
+                          mapping::WorkMode::kBackground, policy, map::TileBuilderOptions{},
+                          events);
+  EXPECT_TRUE(next.flush_until(Clock::now() + 60s));
+  EXPECT_TRUE(store.untiled_keyframes(site.id).empty());
+  EXPECT_FALSE(store.list_tiles(site.id).empty());
+}
+
+}  // namespace
+}  // namespace waymark
