@@ -91,7 +91,7 @@ grpc::Status MapService::StreamScans(
     grpc::ServerReaderWriter<pb::StreamScansResponse, pb::StreamScansRequest>* s) {
   return guarded("StreamScans", [&] {
     const Principal who = context_.auth().authenticate(*c, StreamScansHandler::kRole);
-    stream_scans_.handle(who, *s);
+    stream_scans_.handle(who, *s, [c] { return c->IsCancelled(); });
   });
 }
 

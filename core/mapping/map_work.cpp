@@ -92,6 +92,22 @@ bool MapWorker::flush_until(std::chrono::steady_clock::time_point deadline) {
   return false;
 }
 
+bool MapWorker::flush_unless(const std::function<bool()>& give_up) {
+  if (mode_ == WorkMode::kInline) {
+    flush();
+    return true;
+  }
+  std::unique_lock lock(mutex_);
+  const std::uint64_t ticket = ++flush_wanted_;
+  wake_.notify_all();
+  while (flush_done_ < ticket) {
+    if (give_up()) return false;
+    idle_.wait_for(lock, std::chrono::milliseconds(200));
+  }
+  if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
+  return true;
+}
+
 void MapWorker::abandon() {
   {
     const std::lock_guard lock(mutex_);

@@ -16,6 +16,7 @@
 #include <cstdint>
 #include <deque>
 #include <exception>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -99,6 +100,9 @@ class MapWorker {
   // As flush(), but gives up at `deadline`: then the worker abandons what is
   // left (see abandon()) and this returns false. Inline mode flushes fully.
   bool flush_until(std::chrono::steady_clock::time_point deadline);
+  // As flush(), but stops waiting once `give_up` returns true (checked every
+  // 200 ms; the work goes on): false then.
+  bool flush_unless(const std::function<bool()>& give_up);
   // Stops the work for good: queued keyframes are dropped (they are durable;
   // their loop search is not run) and a re-tiling in progress stops between
   // cells writing nothing, so untiled keyframes stay untiled for the next

@@ -211,4 +211,8 @@ void Session::close() {
   worker_.flush();
 }
 
+bool Session::close_unless(const std::function<bool()>& give_up) {
+  return worker_.flush_unless(give_up);
+}
+
 }  // namespace waymark::mapping

@@ -16,6 +16,7 @@
 // run on different threads (each has its own store connection).
 #include <Eigen/Geometry>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -86,6 +87,10 @@ class Session {
   ScanResult add_scan(const PointCloud& scan, const ScanExtras& extras = {});
   // Waits for the map-level work the session caused (re-tiling included).
   void close();
+  // As close(), but stops waiting (the work goes on) once `give_up` says so,
+  // checked every 200 ms: a server that drains, a client that went away.
+  // False when it gave up.
+  bool close_unless(const std::function<bool()>& give_up);
 
  private:
   friend class MapBuilder;

@@ -9,6 +9,19 @@
 
 namespace waymark::server {
 
+namespace {
+
+// The server drained while a call waited for its map's work: the scans are
+// durable, the work goes on at the next start.
+RpcError shutting_down() {
+  return RpcError(grpc::StatusCode::UNAVAILABLE,
+                  "the server is shutting down; the session's acknowledged scans are durable and"
+                  " its map work resumes when the server starts again");
+}
+
+}  // namespace
+
+
 OpenedSession open_session(ServiceContext& context, const Principal& who,
                            const pb::SessionStart& start) {
   check_name(start.session(), "start.session");
@@ -161,7 +174,8 @@ void CloseSessionHandler::handle(const Principal& who, const pb::CloseSessionReq
   start.set_session(request.session());
   start.set_profile(profile);
   OpenedSession opened = open_session(context_, who, start);
-  opened.session->close();  // waits for the map-level work it caused
+  // Waits for the map-level work it caused, unless the server drains.
+  if (!opened.session->close_unless([&] { return context_.draining(); })) throw shutting_down();
   describe_session(opened.map, *opened.session, opened.last_durable, true, reply);
 }
 
@@ -201,7 +215,8 @@ void ListSessionsHandler::handle(const Principal& who, const pb::ListSessionsReq
   }
 }
 
-void StreamScansHandler::handle(const Principal& who, Stream& stream) {
+void StreamScansHandler::handle(const Principal& who, Stream& stream,
+                                const std::function<bool()>& cancelled) {
   pb::StreamScansRequest request;
   if (!stream.Read(&request)) return;  // the client left before starting
   if (!request.has_start()) {
@@ -272,7 +287,11 @@ void StreamScansHandler::handle(const Principal& who, Stream& stream) {
                    "the server is shutting down; every acknowledged durable scan is kept: resume"
                    " the session after its last durable sequence");
   }
-  opened.session->close();  // the stream's scans are mapped and tiled when it ends
+  // The stream's scans are mapped and tiled when it ends; a client that hung
+  // up is not waiting for that, and a drain has its own bound.
+  if (!opened.session->close_unless([&] { return context_.draining() || cancelled(); })) {
+    if (context_.draining()) throw shutting_down();
+  }
 }
 
 void UploadScansHandler::handle(const Principal& who, Stream& stream,
@@ -316,7 +335,7 @@ void UploadScansHandler::handle(const Principal& who, Stream& stream,
                        " (the last durable one); upload again from " +
                        std::to_string(last_durable + 1));
   }
-  opened.session->close();
+  if (!opened.session->close_unless([&] { return context_.draining(); })) throw shutting_down();
   describe_session(opened.map, *opened.session, last_durable, opened.resumed,
                    reply->mutable_session());
   reply->set_received(received);

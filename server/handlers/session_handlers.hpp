@@ -4,6 +4,7 @@
 // MapBuilder::open_session (created, or resumed after its last durable scan).
 #include <grpcpp/support/sync_stream.h>
 
+#include <functional>
 #include <memory>
 
 #include "auth.hpp"
@@ -70,7 +71,8 @@ class StreamScansHandler {
   static constexpr map::KeyRole kRole = map::KeyRole::kIngest;
   using Stream = grpc::ServerReaderWriterInterface<pb::StreamScansResponse, pb::StreamScansRequest>;
   explicit StreamScansHandler(ServiceContext& context) : context_(context) {}
-  void handle(const Principal& who, Stream& stream);
+  // `cancelled`: the client hung up (the call's context says so).
+  void handle(const Principal& who, Stream& stream, const std::function<bool()>& cancelled);
 
  private:
   ServiceContext& context_;
