@@ -32,12 +32,12 @@ grpc::Status guarded(const char* rpc, const std::function<void()>& body) {
         e.what());
   } catch (const InputError& e) {
     if (store_busy(e.what())) {
-      return grpc::Status(grpc::StatusCode::UNAVAILABLE,
-                          std::string(rpc) +
-                              ": the map store is busy (no turn to write within its timeout: "
-                              + e.what() +
-                              "); retry, and resume a stream or upload after its last durable"
-                              " sequence");
+      return grpc::Status(
+          grpc::StatusCode::UNAVAILABLE,
+          std::string(rpc) +
+              ": the map store is busy (no turn to write within its timeout: " + e.what() +
+              "); retry, and resume a stream or upload after its last durable"
+              " sequence");
     }
     return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, e.what());
   } catch (const std::bad_alloc&) {

@@ -35,8 +35,8 @@ std::map<std::pair<std::int64_t, std::int64_t>, Piece> cut_into_columns(
     auto [it, added] = pieces.try_emplace({cx, cy});
     Piece& piece = it->second;
     if (added) {
-      piece.corner = Eigen::Vector3d(static_cast<double>(cx) * edge_m,
-                                     static_cast<double>(cy) * edge_m, 0.0);
+      piece.corner =
+          Eigen::Vector3d(static_cast<double>(cx) * edge_m, static_cast<double>(cy) * edge_m, 0.0);
       piece.cloud.enable(fields);
     }
     piece.cloud.xyz.push_back((p - piece.corner).cast<float>());

@@ -60,7 +60,7 @@ AerialMapResult align_aerial_to_map(map::MapStore& store, const map::MapInfo& ma
                                     const PointCloud& uav, const AerialMapOptions& options = {});
 
 struct AerialLayerInfo {
-  map::MapInfo layer;     // the layer's own map (its id, version, tiling)
+  map::MapInfo layer;  // the layer's own map (its id, version, tiling)
   map::SessionId session = 0;
   std::size_t keyframes = 0;  // pieces the cloud was cut into
   std::size_t points = 0;

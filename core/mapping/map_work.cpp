@@ -206,8 +206,7 @@ void MapWorker::run() {
       continue;
     }
     const bool flushing = flush_wanted_ > flush_done_;
-    const bool tiling_wanted =
-        flushing || (!stopping_ && Clock::now() - last_tiling >= idle);
+    const bool tiling_wanted = flushing || (!stopping_ && Clock::now() - last_tiling >= idle);
     if (untiled_ > 0 && !abandoned_ && tiling_wanted) {
       guarded([&] { retile(); });
       last_tiling = Clock::now();

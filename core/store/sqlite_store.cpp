@@ -117,7 +117,8 @@ class WriterTurns {
     std::unique_lock lock(mutex_);
     const std::uint64_t ticket = next_ticket_++;
     waiting_.push_back(ticket);
-    const bool mine = turn_.wait_for(lock, timeout, [&] { return !held_ && waiting_.front() == ticket; });
+    const bool mine =
+        turn_.wait_for(lock, timeout, [&] { return !held_ && waiting_.front() == ticket; });
     if (!mine) {
       waiting_.erase(std::find(waiting_.begin(), waiting_.end(), ticket));
       turn_.notify_all();  // the next in line may be free to go now
@@ -169,7 +170,7 @@ std::shared_ptr<WriterTurns> writer_turns_for(const std::string& path) {
 struct Connection {
   sqlite3* db = nullptr;
   std::string path;
-  int depth = 0;  // transaction nesting
+  int depth = 0;                         // transaction nesting
   std::shared_ptr<WriterTurns> writers;  // this file's writers in this process
 
   ~Connection() {

@@ -115,7 +115,8 @@ void AlignAerialToMapHandler::handle(const Principal& who, Stream& stream,
   if (keep && who.role < map::KeyRole::kIngest) {
     throw RpcError(grpc::StatusCode::PERMISSION_DENIED,
                    "keep_layer writes the map's aerial layer: it needs a key with role ingest"
-                   " or higher; key " + who.key_id + " has role read");
+                   " or higher; key " +
+                       who.key_id + " has role read");
   }
   auto store = context_.stores().lease();
   const map::MapInfo found = resolve_map(*store, who, message.map());

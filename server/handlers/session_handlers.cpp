@@ -3,8 +3,8 @@
 #include <cmath>
 #include <numbers>
 
-#include "mapping/aerial_map.hpp"
 #include "common/error.hpp"
+#include "mapping/aerial_map.hpp"
 #include "rpc_error.hpp"
 
 namespace waymark::server {
@@ -20,7 +20,6 @@ RpcError shutting_down() {
 }
 
 }  // namespace
-
 
 OpenedSession open_session(ServiceContext& context, const Principal& who,
                            const pb::SessionStart& start) {

@@ -15,7 +15,8 @@ namespace waymark::server {
 namespace {
 
 // The map whose tiles a request means: the map itself, or its aerial layer.
-map::MapInfo tile_source(map::MapStore& store, const map::MapInfo& found, const std::string& layer) {
+map::MapInfo tile_source(map::MapStore& store, const map::MapInfo& found,
+                         const std::string& layer) {
   if (layer.empty()) return found;
   if (layer != "aerial") {
     throw InvalidRequest("layer '" + layer + "' is unknown: use \"\" (the map) or \"aerial\"");

@@ -198,9 +198,9 @@ TEST(ServerAerialTest, ServerAlignsAStreamedUavCloudToTheMapsOwnTilesAndKeepsThe
   EXPECT_GT(reply.map_points(), 100'000u);
   const aerial::TrialErrors e = aerial::trial_errors(trial, matrix_of(reply.transform()));
   std::cout << "AlignAerialToMap seed 3: ds " << e.scale << ", rotation " << e.rotation_deg
-            << " deg, translation " << e.translation_m << " m (method " << reply.method()
-            << ", " << reply.map_points() << " map points from " << reply.map_levels()
-            << " tile levels, " << reply.ms() << " ms)\n";
+            << " deg, translation " << e.translation_m << " m (method " << reply.method() << ", "
+            << reply.map_points() << " map points from " << reply.map_levels() << " tile levels, "
+            << reply.ms() << " ms)\n";
   // The simulated trials' spread in docs/aerial.md (30 seeds against the
   // unthinned street cloud): ds max 0.0057, rotation max 0.11 deg,
   // translation max 0.14 m.

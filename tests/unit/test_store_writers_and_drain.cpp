@@ -155,10 +155,9 @@ TEST(MapWorkDrain, ABoundedFlushAbandonsTheRestAndTheNextWorkerTilesIt) {
   policy.idle_seconds = 1000.0;  // only the flush tiles
   std::vector<std::unique_ptr<mapping::KeyframeStage>> stages;
   stages.push_back(std::make_unique<SlowStage>());
-  auto worker = std::make_unique<mapping::MapWorker>(std::make_unique<store::SqliteStore>(path),
-                                                     site.id, std::move(stages),
-                                                     mapping::WorkMode::kBackground, policy,
-                                                     map::TileBuilderOptions{}, events);
+  auto worker = std::make_unique<mapping::MapWorker>(
+      std::make_unique<store::SqliteStore>(path), site.id, std::move(stages),
+      mapping::WorkMode::kBackground, policy, map::TileBuilderOptions{}, events);
   for (const auto& k : committed) worker->keyframe_committed(k);
   const auto start = Clock::now();
   EXPECT_FALSE(worker->flush_until(start + 500ms));  // 40 x 100 ms of work queued
