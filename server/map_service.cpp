@@ -21,7 +21,8 @@ MapService::MapService(ServiceContext& context)
       export_map_(context),
       list_tiles_(context),
       get_tile_(context),
-      watch_map_(context) {}
+      watch_map_(context),
+      align_aerial_to_map_(context) {}
 
 namespace {
 
@@ -90,7 +91,7 @@ grpc::Status MapService::StreamScans(
     grpc::ServerReaderWriter<pb::StreamScansResponse, pb::StreamScansRequest>* s) {
   return guarded("StreamScans", [&] {
     const Principal who = context_.auth().authenticate(*c, StreamScansHandler::kRole);
-    stream_scans_.handle(who, *s);
+    stream_scans_.handle(who, *s, [c] { return c->IsCancelled(); });
   });
 }
 
@@ -116,6 +117,15 @@ grpc::Status MapService::WatchMap(grpc::ServerContext* c, const pb::WatchMapRequ
   return guarded("WatchMap", [&] {
     const Principal who = context_.auth().authenticate(*c, WatchMapHandler::kRole);
     watch_map_.handle(who, *q, *s, [c] { return c->IsCancelled(); });
+  });
+}
+
+grpc::Status MapService::AlignAerialToMap(grpc::ServerContext* c,
+                                          grpc::ServerReader<pb::AlignAerialToMapRequest>* s,
+                                          pb::AlignAerialToMapResponse* a) {
+  return guarded("AlignAerialToMap", [&] {
+    const Principal who = context_.auth().authenticate(*c, AlignAerialToMapHandler::kRole);
+    align_aerial_to_map_.handle(who, *s, a);
   });
 }
 

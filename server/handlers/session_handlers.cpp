@@ -4,9 +4,22 @@
 #include <numbers>
 
 #include "common/error.hpp"
+#include "mapping/aerial_map.hpp"
 #include "rpc_error.hpp"
 
 namespace waymark::server {
+
+namespace {
+
+// The server drained while a call waited for its map's work: the scans are
+// durable, the work goes on at the next start.
+RpcError shutting_down() {
+  return RpcError(grpc::StatusCode::UNAVAILABLE,
+                  "the server is shutting down; the session's acknowledged scans are durable and"
+                  " its map work resumes when the server starts again");
+}
+
+}  // namespace
 
 OpenedSession open_session(ServiceContext& context, const Principal& who,
                            const pb::SessionStart& start) {
@@ -160,7 +173,8 @@ void CloseSessionHandler::handle(const Principal& who, const pb::CloseSessionReq
   start.set_session(request.session());
   start.set_profile(profile);
   OpenedSession opened = open_session(context_, who, start);
-  opened.session->close();  // waits for the map-level work it caused
+  // Waits for the map-level work it caused, unless the server drains.
+  if (!opened.session->close_unless([&] { return context_.draining(); })) throw shutting_down();
   describe_session(opened.map, *opened.session, opened.last_durable, true, reply);
 }
 
@@ -183,9 +197,25 @@ void ListSessionsHandler::handle(const Principal& who, const pb::ListSessionsReq
     out->set_keyframes(store->list_keyframes(found.id, filter).size());
     out->set_resumed(true);
   }
+  // The aerial layer's session (its own kind, kept in the layer's own map).
+  if (const auto layer = mapping::find_aerial_layer(*store, found)) {
+    for (const map::SessionInfo& s : store->list_sessions(layer->id)) {
+      pb::SessionInfo* out = reply->add_sessions();
+      out->set_map(found.name);
+      out->set_session(s.name);
+      out->set_session_id(s.id);
+      out->set_profile(s.sensor);
+      out->set_last_durable_sequence(-1);
+      out->set_next_sequence(0);
+      map::KeyframeFilter filter;
+      filter.session = s.id;
+      out->set_keyframes(store->list_keyframes(layer->id, filter).size());
+    }
+  }
 }
 
-void StreamScansHandler::handle(const Principal& who, Stream& stream) {
+void StreamScansHandler::handle(const Principal& who, Stream& stream,
+                                const std::function<bool()>& cancelled) {
   pb::StreamScansRequest request;
   if (!stream.Read(&request)) return;  // the client left before starting
   if (!request.has_start()) {
@@ -256,7 +286,11 @@ void StreamScansHandler::handle(const Principal& who, Stream& stream) {
                    "the server is shutting down; every acknowledged durable scan is kept: resume"
                    " the session after its last durable sequence");
   }
-  opened.session->close();  // the stream's scans are mapped and tiled when it ends
+  // The stream's scans are mapped and tiled when it ends; a client that hung
+  // up is not waiting for that, and a drain has its own bound.
+  if (!opened.session->close_unless([&] { return context_.draining() || cancelled(); })) {
+    if (context_.draining()) throw shutting_down();
+  }
 }
 
 void UploadScansHandler::handle(const Principal& who, Stream& stream,
@@ -300,7 +334,7 @@ void UploadScansHandler::handle(const Principal& who, Stream& stream,
                        " (the last durable one); upload again from " +
                        std::to_string(last_durable + 1));
   }
-  opened.session->close();
+  if (!opened.session->close_unless([&] { return context_.draining(); })) throw shutting_down();
   describe_session(opened.map, *opened.session, last_durable, opened.resumed,
                    reply->mutable_session());
   reply->set_received(received);
