@@ -56,6 +56,7 @@ sim::SimConfig config_from(const ArgParser& parser) {
   c.preview_half_extent_m = parser.get_double("preview-extent", 0.0);
   c.threads = static_cast<int>(parser.get_int("threads", 2));
   c.uav_density_per_m2 = parser.get_double("uav-density", c.uav_density_per_m2);
+  c.imu_rate_hz = parser.get_double("imu", 0.0);
   if (c.out.empty() && !parser.has("dry-run"))
     throw UsageError("missing required option --out (or --dry-run)");
   if (parser.has("dry-run")) c.out.clear();
@@ -97,6 +98,8 @@ int run_simulate(const Args& args) {
               std::nullopt, 1, 100000)
       .integer("threads", "ray-casting threads", "2", 1, 256)
       .number("uav-density", "uav: points per square metre", "10", 0.01, 10000)
+      .number("imu", "also simulate an IMU (BMI055) at this rate: imu.txt, imu_calib.txt",
+              std::nullopt, 50, 2000)
       .flag("dry-run", "simulate without writing files (timing)")
       .flag("json", "print one JSON object on stdout");
   parser.parse(args);
@@ -118,6 +121,7 @@ int run_simulate(const Args& args) {
   j["trajectory"] = config.trajectory;
   j["seed"] = config.seed;
   j["travelled_m"] = s.travelled_m;
+  if (config.imu_rate_hz > 0) j["imu_samples"] = s.imu_samples;
   j["duration_s"] = s.duration_s;
   j["seconds"] = s.seconds;
   j["frames_per_second"] = s.frames_per_second;

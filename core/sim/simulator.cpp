@@ -1,5 +1,6 @@
 #include "sim/simulator.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -58,6 +59,9 @@ void check_config(const SimConfig& c) {
     throw InputError("--uav-density", "must be in (0, 1000] points per square metre");
   }
   geo::check_geodetic(c.origin, "--origin");
+  if (!std::isfinite(c.imu_rate_hz) || c.imu_rate_hz < 0 || c.imu_rate_hz > 2000) {
+    throw InputError("--imu", "must be an IMU rate in (0, 2000] Hz");
+  }
 }
 
 Json matrix_json(const Eigen::Matrix4d& m) {
@@ -133,6 +137,15 @@ Json describe(const Simulation& sim, std::size_t frames) {
   j["T_world_frame0"] = matrix_json(sim.world_from_frame0().matrix());
   j["label_format"] = "uint32: class | instance << 16";
   j["classes"] = classes_json();
+  if (c.imu_rate_hz > 0) {
+    const ImuTruth& truth = sim.imu_truth();
+    const auto vec = [](const Eigen::Vector3d& v) { return Json::array({v.x(), v.y(), v.z()}); };
+    j["imu"] = {{"rate_hz", c.imu_rate_hz},
+                {"part", "Bosch BMI055 (datasheet noise densities and ranges)"},
+                {"accel_bias_start", vec(truth.accel_bias_start)},
+                {"gyro_bias_start", vec(truth.gyro_bias_start)},
+                {"saturated_samples", truth.saturated}};
+  }
   return j;
 }
 
@@ -162,6 +175,19 @@ Simulation::Simulation(const SimConfig& config)
   if (!plan_.kitti_poses.empty()) request.route_terrain = raster_from_route(plan_);
   scene_ = make_scene(request);
   trajectory_ = build_trajectory(plan_, scene_->ground(), layout_, config_.seed);
+  if (config_.imu_rate_hz > 0) {
+    config_.imu_model.rate_hz = config_.imu_rate_hz;
+    imu_ = simulate_imu(trajectory_, config_.imu_model, config_.seed, &imu_truth_);
+  }
+}
+
+std::vector<io::ImuSample> Simulation::imu_between(double t0, double t1) const {
+  const double offset = config_.imu_model.time_offset_s;
+  const auto first = std::lower_bound(
+      imu_.begin(), imu_.end(), t0, [&](const io::ImuSample& s, double t) { return s.t - offset < t; });
+  const auto last = std::lower_bound(
+      first, imu_.end(), t1, [&](const io::ImuSample& s, double t) { return s.t - offset < t; });
+  return {first, last};
 }
 
 Simulation::~Simulation() = default;
@@ -200,6 +226,22 @@ PointCloud Simulation::uav(Similarity* uav_from_world) {
   *uav_from_world = random_similarity(config_.seed);
   return simulate_uav(*scene_, o, *uav_from_world, config_.threads);
 }
+
+namespace {
+
+// imu.txt (the samples up to the end of the last sweep written, on the IMU
+// clock, so the stamps line up with times.txt's frame-0 origin) and
+// imu_calib.txt.
+void write_imu(const fs::path& dir, const Simulation& sim, std::size_t frames) {
+  const double origin = sim.frame_time(0);
+  const double end = sim.frame_time(frames - 1) + sim.sensor().period_s();
+  std::vector<io::ImuSample> samples = sim.imu_between(origin, end + 1e-9);
+  for (io::ImuSample& s : samples) s.t -= origin;
+  write_text(dir / "imu.txt", io::format_imu_samples(samples));
+  write_text(dir / "imu_calib.txt", io::format_imu_calib(sim.imu_calib()));
+}
+
+}  // namespace
 
 SimSummary run_simulation(const SimConfig& config, std::ostream* log) {
   const auto started = std::chrono::steady_clock::now();
@@ -328,7 +370,9 @@ SimSummary run_simulation(const SimConfig& config, std::ostream* log) {
     write_text(dir / "times.txt", times_text);
     if (gnss_mode != GnssMode::kNone) write_text(dir / "gnss.csv", gnss_text);
     write_text(dir / "sim.json", describe(sim, frames).dump(2) + "\n");
+    if (config.imu_rate_hz > 0) write_imu(dir, sim, frames);
   }
+  summary.imu_samples = sim.imu().size();
   summary.seconds = elapsed();
   summary.frames_per_second = static_cast<double>(frames) / std::max(summary.seconds, 1e-9);
   return summary;

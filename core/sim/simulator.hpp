@@ -8,6 +8,7 @@
 // DIR/times/NNNNNN.bin     float32 per point: seconds since the sweep start
 // DIR/poses.txt            KITTI: T_frame0_frameN at each sweep start (sensor frame)
 // DIR/times.txt            sweep start times, seconds
+// DIR/imu.txt, DIR/imu_calib.txt  IMU samples and calibration (with --imu, cloud/imu_file.hpp)
 // DIR/gnss.csv             fixes (with --gnss), columns in docs/simulator.md
 // DIR/sim.json             what was simulated: scene, sensor, origin, T_world_frame0, classes
 // DIR/uav.ply, DIR/truth.json   for the uav sensor (cloud and its similarity)
@@ -16,6 +17,8 @@
 #include <string>
 
 #include "geo/geo_frame.hpp"
+#include "cloud/imu_file.hpp"
+#include "sim/imu.hpp"
 #include "sim/scanner.hpp"
 #include "sim/scenes.hpp"
 #include "sim/uav.hpp"
@@ -45,6 +48,10 @@ struct SimConfig {
   int threads = 2;
   double uav_density_per_m2 = 10.0;
   double uav_margin_m = 40.0;  // area beyond the route's bounds
+  // > 0: an IMU (sim/imu.hpp) at this rate; run_simulation writes imu.txt
+  // and imu_calib.txt. imu_model's rate is replaced by this one.
+  double imu_rate_hz = 0.0;
+  ImuModel imu_model;
 };
 
 class Simulation {
@@ -67,6 +74,14 @@ class Simulation {
 
   // Prepares the scene and simulates sweep i (spinning or solid-state sensors).
   Scan frame(std::size_t i);
+  // The IMU (config.imu_rate_hz > 0; empty otherwise): every sample, and
+  // those whose LiDAR-clock time (stamp - time offset) lies in [t0, t1),
+  // e.g. between the starts of sweeps i-1 and i.
+  const std::vector<io::ImuSample>& imu() const { return imu_; }
+  std::vector<io::ImuSample> imu_between(double t0, double t1) const;
+  io::ImuCalib imu_calib() const { return sim::imu_calib(config_.imu_model); }
+  const ImuTruth& imu_truth() const { return imu_truth_; }
+
   // The aerial cloud over the route's bounds (uav sensor), in the UAV frame.
   PointCloud uav(Similarity* uav_from_world);
 
@@ -77,6 +92,8 @@ class Simulation {
   RouteLayout layout_;
   std::unique_ptr<Scene> scene_;
   Trajectory trajectory_;
+  std::vector<io::ImuSample> imu_;
+  ImuTruth imu_truth_;
 };
 
 struct SimSummary {
@@ -87,6 +104,7 @@ struct SimSummary {
   double frames_per_second = 0.0;
   double travelled_m = 0.0;
   double duration_s = 0.0;
+  std::size_t imu_samples = 0;
   std::size_t gnss_fixes = 0, gnss_outages = 0, gnss_outliers = 0;
   std::string out;
 };
