@@ -15,6 +15,8 @@
 #include <optional>
 
 #include "args.hpp"
+#include "cloud/imu_file.hpp"
+#include "odometry/imu_odometry.hpp"
 #include "cloud/sequence.hpp"
 #include "commands.hpp"
 #include "common/error.hpp"
@@ -106,6 +108,8 @@ int run_odometry(const Args& args) {
           "the initial value",
           std::nullopt, 0, 10000)
       .number("prior-sigma-deg", "the prior's rotation uncertainty (degrees)", std::nullopt, 0, 180)
+      .option("imu", "IMU samples (imu.txt: t ax ay az gx gy gz) fused with the scans; "
+                     "imu_calib.txt is read from beside it")
       .choice("association", "nn (voxel-map nearest neighbour) or projective (range image)",
               std::nullopt, {"nn", "projective"})
       .choice("normals", "range-image (edge-aware) or knn (PCA over nearest neighbours)",
@@ -154,6 +158,17 @@ int run_odometry(const Args& args) {
     throw UsageError("--prior-sigma-m and --prior-sigma-deg go together, both > 0, with --prior");
   }
   const bool verbose = parser.has("verbose");
+  std::optional<odometry::LidarInertialOdometry> lio;
+  if (const auto imu_path = parser.get("imu")) {
+    if (priors) throw UsageError("--imu and --prior do not go together (each is the scan's prior)");
+    const std::string calib_path =
+        (std::filesystem::path(*imu_path).parent_path() / "imu_calib.txt").string();
+    lio.emplace(config, io::read_imu_calib(calib_path));
+    lio->add_samples(io::read_imu_file(*imu_path));
+  }
+  std::size_t imu_used = 0, imu_flagged = 0;
+  Json imu_flag_counts = Json::object();
+  Json imu_problems = Json::array();
 
   odometry::Odometry odometry(config);
   eval::Trajectory trajectory;
@@ -183,8 +198,27 @@ int run_odometry(const Args& args) {
       prior = odometry::PosePrior{priors->poses[i], prior_sigma_m,
                                   prior_sigma_deg * std::numbers::pi / 180.0};
     }
-    const odometry::FrameResult r =
-        prior ? odometry.register_scan(scan, *prior) : odometry.register_scan(scan);
+    odometry::LioFrameResult inertial;
+    if (lio) {
+      inertial = lio->register_scan(scan);
+      inertial.frame.ms.cpu_ms += inertial.imu_cpu_ms;
+      if (inertial.has(odometry::kImuUsed)) ++imu_used;
+      for (const auto& name : odometry::imu_flag_names(inertial.imu_flags)) {
+        imu_flag_counts[name] = imu_flag_counts.value(name, 0) + 1;
+      }
+      if (inertial.imu_flags & odometry::kImuBadData) {
+        ++imu_flagged;
+        if (imu_problems.size() < 20) {
+          imu_problems.push_back({{"frame", i},
+                                  {"problem", inertial.imu_problem},
+                                  {"flags", odometry::imu_flag_names(inertial.imu_flags)}});
+        }
+        if (verbose) std::cerr << "frame " << i << ": " << inertial.imu_problem << "; LiDAR alone\n";
+      }
+    }
+    const odometry::FrameResult r = lio      ? inertial.frame
+                                    : prior  ? odometry.register_scan(scan, *prior)
+                                             : odometry.register_scan(scan);
     if (!r.has(odometry::kFirstFrame) && !r.has(odometry::kRejected)) {
       wall_ms.push_back(r.ms.total_ms);
       cpu_ms.push_back(r.ms.cpu_ms);
@@ -236,6 +270,18 @@ int run_odometry(const Args& args) {
   j["keyframe_indices"] = keyframes;
   j["profile"] = parser.get("profile").value_or("spinning");
   j["out"] = out_path;
+  j["imu"] = lio.has_value();
+  if (lio) {
+    // Frames whose prior came from the IMU, frames whose IMU data was bad
+    // (they ran on the LiDAR alone), counts per IMU flag and the first problems.
+    j["imu_frames"] = imu_used;
+    j["imu_flagged_frames"] = imu_flagged;
+    j["imu_flags"] = imu_flag_counts;
+    j["imu_problems"] = imu_problems;
+    const odometry::ImuState& state = lio->filter().state();
+    j["imu_gyro_bias"] = {state.gyro_bias.x(), state.gyro_bias.y(), state.gyro_bias.z()};
+    j["imu_accel_bias"] = {state.accel_bias.x(), state.accel_bias.y(), state.accel_bias.z()};
+  }
   // The CLI contract: 1 when the work failed, and with no frame registered
   // it did (the poses are still written: every one is a prediction).
   const int status = registered > 0 ? 0 : 1;

@@ -332,6 +332,7 @@ void OdometryEngine::register_frame(Prepared& prepared, const Pose& initial,
   out.inlier_ratio = icp.inlier_ratio;
   out.rmse_m = icp.rmse_m;
   out.information = icp.information;
+  out.scan_information = icp.scan_information;
   if (!accepted(icp)) {
     out.flags |= kRegistrationFailed;
     out.pose = initial;

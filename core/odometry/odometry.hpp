@@ -91,6 +91,9 @@ struct FrameResult {
   double rmse_m = 0.0;
   double threshold_m = 0.0;  // correspondence distance used
   Vector6d information = Vector6d::Zero();
+  // With a fused prior (PosePrior with sigmas or a covariance): the scan's
+  // own information about the pose, IcpResult::scan_information.
+  Matrix6d scan_information = Matrix6d::Zero();
   // Self-assessment of the pose kept (frame_check.hpp): the share of the
   // registered points on a map surface within the session's noise, their
   // residual sigma, and the session's medians they were judged against.

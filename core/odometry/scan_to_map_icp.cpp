@@ -213,6 +213,12 @@ void prior_system(const PosePrior& prior, const Pose& pose, double residual_sigm
   offset.head<3>() = pose.translation() - prior.pose.translation();
   offset.tail<3>() = so3_log(pose.linear() * prior.pose.linear().transpose());
   const double variance = residual_sigma * residual_sigma;
+  if (prior.full_covariance) {
+    information = variance * prior.covariance.ldlt().solve(Matrix6d::Identity());
+    information = 0.5 * (information + information.transpose()).eval();
+    gradient = information * offset;
+    return;
+  }
   Vector6d diagonal;
   diagonal.head<3>().setConstant(variance /
                                  (prior.translation_sigma_m * prior.translation_sigma_m));
@@ -282,6 +288,7 @@ IcpResult align_point_to_plane(const std::vector<Eigen::Vector3f>& source,
       const double sigma = std::max(config.prior_residual_factor * robust_sigma(matches, scratch),
                                     config.prior_min_residual_sigma_m);
       prior_system(*prior, pose, sigma, prior_information, prior_gradient);
+      result.scan_information = system.hessian / (sigma * sigma);
     }
     const Step step = solve_constrained(
         system, config.degeneracy_threshold, fuse_prior ? &prior_information : nullptr,

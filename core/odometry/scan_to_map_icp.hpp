@@ -79,7 +79,14 @@ struct PosePrior {
   // GNSS/INS: the scan has nothing to say there). Off for the motion prior, which is weighed
   // everywhere.
   bool hold_weak_directions = false;
-  bool usable() const { return translation_sigma_m > 0.0 && rotation_sigma_rad > 0.0; }
+  // Set: `covariance` (translation then rotation, the step's coordinates
+  // above; positive definite) is the prior's belief instead of the two
+  // sigmas. The inertial odometry predicts a full one (imu_odometry.hpp).
+  bool full_covariance = false;
+  Matrix6d covariance = Matrix6d::Identity();
+  bool usable() const {
+    return full_covariance || (translation_sigma_m > 0.0 && rotation_sigma_rad > 0.0);
+  }
 };
 
 struct IcpResult {
@@ -93,6 +100,11 @@ struct IcpResult {
   bool degenerate = false;
   int weak_directions = 0;
   Vector6d information = Vector6d::Zero();  // observability per direction in [0, 1], ascending
+  // With a fused prior: the last step's Gauss-Newton Hessian of the scan
+  // alone over the residual variance the prior was weighed with, i.e. the
+  // scan's information about the pose in the prior's coordinates (zero
+  // without a prior). The inertial filter's update takes it.
+  Matrix6d scan_information = Matrix6d::Zero();
 };
 
 // How well these planes (world points with unit normals; zero normals are

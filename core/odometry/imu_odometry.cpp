@@ -1,0 +1,275 @@
+#include "odometry/imu_odometry.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <limits>
+#include <utility>
+
+namespace waymark::odometry {
+
+namespace {
+
+double cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) * 1e3 + static_cast<double>(ts.tv_nsec) * 1e-6;
+}
+
+std::string at_time(double t) {
+  char buffer[48];
+  std::snprintf(buffer, sizeof buffer, "t=%.6f s", t);
+  return buffer;
+}
+
+ImuNoise noise_from(const io::ImuCalib& calib, double inflation) {
+  ImuNoise n;
+  n.accel_noise_density = calib.accel_noise_density;
+  n.gyro_noise_density = calib.gyro_noise_density;
+  n.accel_random_walk = calib.accel_random_walk;
+  n.gyro_random_walk = calib.gyro_random_walk;
+  n.inflation = inflation;
+  return n;
+}
+
+bool saturated(const Eigen::Vector3d& v, double range) {
+  return range > 0.0 && v.cwiseAbs().maxCoeff() >= 0.999 * range;
+}
+
+}  // namespace
+
+std::vector<std::string> imu_flag_names(std::uint32_t flags) {
+  static const std::pair<ImuFlag, const char*> kNames[] = {
+      {kImuUsed, "imu_used"},           {kImuInitialising, "imu_initialising"},
+      {kImuMissing, "imu_missing"},     {kImuGap, "imu_gap"},
+      {kImuBadTimestamp, "imu_bad_timestamp"}, {kImuInvalid, "imu_invalid"},
+      {kImuSaturated, "imu_saturated"}, {kImuStill, "imu_still_start"},
+  };
+  std::vector<std::string> names;
+  for (const auto& [flag, name] : kNames) {
+    if (flags & flag) names.emplace_back(name);
+  }
+  return names;
+}
+
+LidarInertialOdometry::LidarInertialOdometry(const OdometryConfig& config,
+                                             const io::ImuCalib& calib,
+                                             const ImuOdometryConfig& imu_config)
+    : config_(config),
+      calib_(calib),
+      imu_config_(imu_config),
+      odometry_(config),
+      filter_(noise_from(calib, imu_config.noise_inflation), calib.lidar_from_imu) {}
+
+void LidarInertialOdometry::add_samples(const std::vector<io::ImuSample>& samples) {
+  for (io::ImuSample s : samples) {
+    s.t -= calib_.time_offset_s;  // onto the LiDAR clock
+    queue_.push_back(s);
+  }
+}
+
+std::vector<io::ImuSample> LidarInertialOdometry::take_samples(double until) {
+  std::vector<io::ImuSample> taken;
+  // In arrival order: a stamp gone back (or NaN) is taken with its
+  // neighbours and judged by check_samples, not reordered.
+  while (!queue_.empty() && !(queue_.front().t >= until)) {
+    taken.push_back(queue_.front());
+    queue_.pop_front();
+  }
+  return taken;
+}
+
+std::uint32_t LidarInertialOdometry::check_samples(const std::vector<io::ImuSample>& samples,
+                                                   double from, double until,
+                                                   std::string& problem) const {
+  std::uint32_t flags = 0;
+  const auto note = [&](ImuFlag flag, const std::string& what) {
+    if (problem.empty()) problem = what;
+    flags |= flag;
+  };
+  if (samples.empty()) {
+    note(kImuMissing, "no IMU sample between " + at_time(from) + " and " + at_time(until));
+    return flags;
+  }
+  const double gap = imu_config_.max_gap_s;
+  double previous = have_last_sample_ ? last_sample_.t : from;
+  for (const io::ImuSample& s : samples) {
+    if (!std::isfinite(s.t) || !s.accel.allFinite() || !s.gyro.allFinite()) {
+      note(kImuInvalid, "IMU sample at " + at_time(s.t) + " is not finite");
+      continue;
+    }
+    if (saturated(s.accel, calib_.accel_range_mps2) || saturated(s.gyro, calib_.gyro_range_radps)) {
+      note(kImuSaturated, "IMU sample at " + at_time(s.t) + " is at its range");
+    }
+    if (have_last_sample_ || &s != &samples.front()) {
+      if (!(s.t > previous)) {
+        note(kImuBadTimestamp, "IMU stamp " + at_time(s.t) + " does not advance past " +
+                                   at_time(previous));
+        continue;
+      }
+    }
+    if (s.t - previous > gap) {
+      note(kImuGap, "IMU gap of " + std::to_string(s.t - previous) + " s before " + at_time(s.t));
+    }
+    previous = s.t;
+  }
+  if (until - previous > gap) {
+    note(kImuGap, "IMU gap of " + std::to_string(until - previous) + " s before the scan at " +
+                      at_time(until));
+  }
+  return flags;
+}
+
+LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan) {
+  LioFrameResult out;
+  const double cpu_start = cpu_ms();
+  const double time = scan.timestamp;
+  std::vector<io::ImuSample> samples = take_samples(time);
+  out.imu_samples = samples.size();
+  const double from = have_scan_time_ ? last_scan_time_ : time;
+  std::uint32_t flags = 0;
+  if (have_scan_time_ && std::isfinite(time) && time > last_scan_time_) {
+    flags = check_samples(samples, from, time, out.imu_problem);
+  } else if (have_scan_time_) {
+    flags = kImuBadTimestamp;  // the scan's own time: the odometry flags it
+    out.imu_problem = "the scan's time does not advance";
+  }
+  const bool bad = (flags & kImuBadData) != 0;
+  double imu_cpu = cpu_ms() - cpu_start;
+
+  if (!filter_.started()) {
+    flags |= kImuInitialising;
+    out.frame = odometry_.register_scan(scan);
+    const double after = cpu_ms();
+    if (bad || out.frame.failed()) {
+      init_poses_.clear();  // the window must be contiguous and measured
+      init_samples_.clear();
+    } else {
+      if (!init_poses_.empty()) init_samples_.insert(init_samples_.end(), samples.begin(), samples.end());
+      init_poses_.push_back({time, out.frame.pose});
+      try_start(out.frame);
+    }
+    imu_cpu += cpu_ms() - after;
+  } else if (bad) {
+    out.frame = odometry_.register_scan(scan);
+    const double after = cpu_ms();
+    restart_after_lidar_frame(out.frame);
+    imu_cpu += cpu_ms() - after;
+  } else {
+    const double propagate_start = cpu_ms();
+    std::vector<io::ImuSample> span;
+    span.reserve(samples.size() + 1);
+    if (have_last_sample_) span.push_back(last_sample_);
+    span.insert(span.end(), samples.begin(), samples.end());
+    filter_.propagate(span, time);
+    PosePrior prior;
+    prior.pose = filter_.lidar_pose();
+    prior.full_covariance = true;
+    prior.covariance = filter_.lidar_covariance() / imu_config_.scan_information_scale;
+    imu_cpu += cpu_ms() - propagate_start;
+    out.frame = odometry_.register_scan(scan, prior);
+    const double update_start = cpu_ms();
+    flags |= kImuUsed;
+    if (!out.frame.failed()) {
+      if (out.frame.scan_information.isZero(0.0)) {
+        filter_.update_pose(out.frame.pose, 0.005, 0.002);
+      } else {
+        filter_.update(out.frame.pose,
+                       imu_config_.scan_information_scale * out.frame.scan_information);
+      }
+    }
+    imu_cpu += cpu_ms() - update_start;
+  }
+  if (started_still_) {
+    flags |= kImuStill;
+    started_still_ = false;
+  }
+
+  if (bad) {
+    have_last_sample_ = false;
+  } else if (!samples.empty()) {
+    last_sample_ = samples.back();
+    have_last_sample_ = true;
+  }
+  if (std::isfinite(time) && (!have_scan_time_ || time > last_scan_time_)) {
+    last_scan_time_ = time;
+    have_scan_time_ = true;
+  }
+  if (out.frame.registered()) {
+    recent_.push_back({time, out.frame.pose});
+    if (recent_.size() > 2) recent_.erase(recent_.begin());
+  }
+  out.imu_flags = flags;
+  out.imu_cpu_ms = imu_cpu;
+  return out;
+}
+
+void LidarInertialOdometry::restart_after_lidar_frame(const FrameResult& frame) {
+  if (!frame.registered() || recent_.empty()) return;  // the prediction stands; next frame resumes
+  const Timed& previous = recent_.back();
+  const double dt = frame.timestamp - previous.time;
+  Eigen::Vector3d velocity = filter_.state().velocity;
+  if (dt > 1e-3) velocity = (frame.pose.translation() - previous.pose.translation()) / dt;
+  filter_.reset_to(frame.pose, velocity, frame.timestamp);
+}
+
+void LidarInertialOdometry::try_start(const FrameResult& frame) {
+  if (init_poses_.size() < static_cast<std::size_t>(std::max(imu_config_.init_frames, 3))) return;
+  const std::size_t n = init_poses_.size();
+  std::vector<Pose> imu(n);
+  for (std::size_t i = 0; i < n; ++i) imu[i] = init_poses_[i].pose * calib_.lidar_from_imu;
+  Eigen::Vector3d sum_world_force = Eigen::Vector3d::Zero();
+  Eigen::Vector3d sum_gyro = Eigen::Vector3d::Zero(), sum_gyro_error = Eigen::Vector3d::Zero();
+  double max_rate = 0.0;
+  std::size_t count = 0, interval = 0;
+  for (const io::ImuSample& s : init_samples_) {
+    if (s.t < init_poses_.front().time || !(s.t < init_poses_.back().time)) continue;
+    while (interval + 2 < n && s.t >= init_poses_[interval + 1].time) ++interval;
+    const double t0 = init_poses_[interval].time, t1 = init_poses_[interval + 1].time;
+    const double u = (s.t - t0) / (t1 - t0);
+    const Eigen::Quaterniond q0(imu[interval].linear()), q1(imu[interval + 1].linear());
+    const Eigen::Matrix3d r = q0.slerp(u, q1).toRotationMatrix();
+    const Eigen::Vector3d lidar_rate =
+        so3_log(imu[interval].linear().transpose() * imu[interval + 1].linear()) / (t1 - t0);
+    sum_world_force += r * s.accel;
+    sum_gyro += s.gyro;
+    sum_gyro_error += s.gyro - lidar_rate;
+    max_rate = std::max(max_rate, s.gyro.norm());
+    ++count;
+  }
+  if (count < 10) return;  // too few samples over the window: wait for more frames
+  const auto velocity = [&](std::size_t i) {
+    return Eigen::Vector3d((imu[i + 1].translation() - imu[i].translation()) /
+                           (init_poses_[i + 1].time - init_poses_[i].time));
+  };
+  const double mid_start = 0.5 * (init_poses_[0].time + init_poses_[1].time);
+  const double mid_end = 0.5 * (init_poses_[n - 2].time + init_poses_[n - 1].time);
+  const Eigen::Vector3d v_start = velocity(0), v_end = velocity(n - 2);
+  const Eigen::Vector3d mean_accel = (v_end - v_start) / std::max(mid_end - mid_start, 1e-3);
+  const double c = static_cast<double>(count);
+  // f = R^T (a - g): g = a - mean(R f) over the window.
+  Eigen::Vector3d gravity = mean_accel - sum_world_force / c;
+  if (!(gravity.norm() > 1.0)) return;
+  gravity = gravity.normalized() * 9.80665;
+  const bool still = max_rate < imu_config_.still_gyro_radps &&
+                     (imu[n - 1].translation() - imu[0].translation()).norm() <
+                         imu_config_.still_motion_m;
+
+  ImuState state;
+  state.rotation = imu[n - 1].linear();
+  state.position = imu[n - 1].translation();
+  state.velocity = still ? Eigen::Vector3d::Zero()
+                         : Eigen::Vector3d(v_end + mean_accel * (init_poses_[n - 1].time - mid_end));
+  state.gyro_bias = still ? Eigen::Vector3d(sum_gyro / c) : Eigen::Vector3d(sum_gyro_error / c);
+  state.gravity = gravity;
+  state.time = init_poses_[n - 1].time;
+  filter_.start(state, 0.002, 0.002, still ? 0.01 : imu_config_.initial_velocity_sigma,
+                imu_config_.initial_gyro_bias_sigma, imu_config_.initial_accel_bias_sigma,
+                imu_config_.initial_gravity_sigma);
+  started_still_ = still;
+  (void)frame;
+  init_poses_.clear();
+  init_samples_.clear();
+}
+
+}  // namespace waymark::odometry
