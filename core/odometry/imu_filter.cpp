@@ -143,7 +143,9 @@ void ImuFilter::update(const Pose& registered, const Matrix6d& scan_information)
   const Eigen::Matrix<double, 6, kImuStates> j = lidar_jacobian();
   const Eigen::Matrix<double, kImuStates, 6> pj = covariance_ * j.transpose();
   const Matrix6d a = j * pj;
-  const ImuStateVector delta = pj * a.ldlt().solve(offset);
+  const Vector6d whitened = a.ldlt().solve(offset);
+  last_chi2_ = offset.dot(whitened);
+  const ImuStateVector delta = pj * whitened;
   const Matrix6d s = scan_information * a + Matrix6d::Identity();
   const Eigen::Matrix<double, 6, kImuStates> gain_rhs = s.partialPivLu().solve(scan_information * pj.transpose());
   covariance_ -= pj * gain_rhs;

@@ -86,6 +86,11 @@ class ImuFilter {
   // the velocity the LiDAR's over `dt`, their uncertainty grows.
   void reset_to(const Pose& registered, const Eigen::Vector3d& lidar_velocity, double time);
 
+  // How far the last update moved the predicted LiDAR pose, in the
+  // prediction's own sigmas (d^T A^-1 d, 6 degrees of freedom): a residual
+  // that grows when the model is wrong (a lever arm off, a clock offset).
+  double last_prediction_chi2() const { return last_chi2_; }
+
   const ImuState& state() const { return state_; }
   const ImuCovariance& covariance() const { return covariance_; }
 
@@ -101,6 +106,7 @@ class ImuFilter {
   ImuState state_;
   ImuCovariance covariance_ = ImuCovariance::Identity();
   bool started_ = false;
+  double last_chi2_ = 0.0;
 };
 
 }  // namespace waymark::odometry

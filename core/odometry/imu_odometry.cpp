@@ -177,6 +177,7 @@ LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan) {
         filter_.update(out.frame.pose,
                        imu_config_.scan_information_scale * out.frame.scan_information);
       }
+      out.prediction_chi2 = filter_.last_prediction_chi2();
     }
     imu_cpu += cpu_ms() - update_start;
   }
@@ -260,7 +261,9 @@ void LidarInertialOdometry::try_start(const FrameResult& frame) {
   state.position = imu[n - 1].translation();
   state.velocity = still ? Eigen::Vector3d::Zero()
                          : Eigen::Vector3d(v_end + mean_accel * (init_poses_[n - 1].time - mid_end));
-  state.gyro_bias = still ? Eigen::Vector3d(sum_gyro / c) : Eigen::Vector3d(sum_gyro_error / c);
+  state.gyro_bias = !imu_config_.estimate_start_gyro_bias ? Eigen::Vector3d::Zero()
+                    : still ? Eigen::Vector3d(sum_gyro / c)
+                            : Eigen::Vector3d(sum_gyro_error / c);
   state.gravity = gravity;
   state.time = init_poses_[n - 1].time;
   filter_.start(state, 0.002, 0.002, still ? 0.01 : imu_config_.initial_velocity_sigma,

@@ -50,7 +50,10 @@ constexpr std::uint32_t kImuBadData =
     kImuMissing | kImuGap | kImuBadTimestamp | kImuInvalid | kImuSaturated;
 
 struct ImuOdometryConfig {
-  int init_frames = 10;     // registered LiDAR-only frames before the filter starts
+  int init_frames = 10;
+  // The start window also gives the gyro bias (gyro against the LiDAR's
+  // rotation rate); off: the filter starts from zero and must find it.
+  bool estimate_start_gyro_bias = true;     // registered LiDAR-only frames before the filter starts
   double max_gap_s = 0.02;  // longer between samples (or to the scan): a gap
   // The scan's information is trusted at this share (and the prior handed
   // to ICP widened by its inverse, the same weighing): the point-to-plane
@@ -75,6 +78,8 @@ struct LioFrameResult {
   std::size_t imu_samples = 0;  // samples since the last scan
   std::string imu_problem;      // why the IMU was not used (bad data); empty otherwise
   double imu_cpu_ms = 0.0;      // checks, propagation and update (thread CPU)
+  // With the IMU used: ImuFilter::last_prediction_chi2 of this frame's update.
+  double prediction_chi2 = 0.0;
   bool has(ImuFlag f) const { return (imu_flags & f) != 0; }
 };
 

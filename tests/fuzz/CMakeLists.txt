@@ -5,7 +5,7 @@
 # Each target names the library it fuzzes and the program writing its seeds
 # (the seed corpus comes from our own encoders). Inputs that once failed live
 # in regressions/NAME/ and are replayed by every run of the target.
-set(WAYMARK_FUZZ_CLOUD_TARGETS kitti nclt pcd ply las trajectory)
+set(WAYMARK_FUZZ_CLOUD_TARGETS kitti nclt pcd ply las trajectory imu)
 # Cloud-library decoders whose seeds need more than the cloud library.
 set(WAYMARK_FUZZ_CLOUD_TARGETS_CORE_SEEDED las_vlrs point_times)
 set(WAYMARK_FUZZ_STORE_TARGETS tile cloud_blob)

@@ -94,6 +94,18 @@ int main(int argc, char** argv) {
         "# timestamp tx ty tz qx qy qz qw\n"
         "1305031102.175304 1.3405 0.6266 1.6575 0.6574 0.6126 -0.2949 -0.3248\n"
         "1305031102.211214 1.3303 0.6256 1.6464 0.6579 0.6161 -0.2932 -0.3189\n");
+  // IMU samples and calibration, as `waymark simulate --imu` writes them.
+  write(root / "imu", "imu.txt",
+        "# t ax ay az gx gy gz\n"
+        "0.003 -0.48 0.10 9.69 -0.037 -0.349 -0.101\n"
+        "0.008 1.50 -0.09 9.63 -0.031 -0.345 -0.099\n"
+        "0.013 nan 0 9.8 0 0 0\n");
+  write(root / "imu", "imu_calib.txt",
+        "T_lidar_imu 0.99998 -0.0050 -0.0030 0.012 0.0050 0.99998 -0.0040 -0.021 "
+        "0.0030 0.0040 0.99999 0.006\n"
+        "time_offset_s 0.003\nrate_hz 200\naccel_noise_density 0.00147\n"
+        "gyro_noise_density 0.000244\naccel_random_walk 0.0004\ngyro_random_walk 3e-05\n"
+        "accel_range_mps2 39.2\ngyro_range_radps 17.45\n");
   write(root / "trajectory", "calib.txt",
         "P0: 718.856 0 607.1928 0 0 718.856 185.2157 0 0 0 1 0\n"
         "Tr: 4.27e-04 -9.999e-01 -8.08e-03 -1.198e-02 -7.21e-03 8.08e-03 -9.999e-01 -5.40e-02 "
