@@ -74,19 +74,25 @@ std::vector<io::ImuSample> simulate_imu(const Trajectory& trajectory, const ImuM
 
   const double t_start = trajectory.start_time();
   // The trajectory holds still beyond its ends: the last sample is the one
-  // whose step still lies inside, and the first one's "before" is
+  // whose stencil still lies inside, and the first one's "before" is
   // extrapolated (no jolt from a standstill that never happened).
-  const auto count =
-      static_cast<std::size_t>(std::max(0.0, std::floor(trajectory.duration() * model.rate_hz)));
+  const auto count = static_cast<std::size_t>(
+      std::max(0.0, std::floor(trajectory.duration() * model.rate_hz) - 1.0));
   samples.reserve(count);
+  // Poses at t_k-1, t_k, t_k+1, t_k+2 (the one before the start extrapolated).
   Eigen::Isometry3d now = imu_pose(t_start);
+  Eigen::Isometry3d after = imu_pose(t_start + dt);
   Eigen::Isometry3d before = now;
-  before.translation() = 2.0 * now.translation() - imu_pose(t_start + dt).translation();
+  before.translation() = 2.0 * now.translation() - after.translation();
   for (std::size_t k = 0; k < count; ++k) {
     const double t = t_start + static_cast<double>(k) * dt;
-    const Eigen::Isometry3d after = imu_pose(t + dt);
+    const Eigen::Isometry3d later = imu_pose(t + 2.0 * dt);
+    // The mean acceleration over [t_k, t_k+1]: the change of the central
+    // velocities at its ends, so the integrated velocity is the truth's at
+    // every sample time.
     const Eigen::Vector3d acceleration =
-        (after.translation() - 2.0 * now.translation() + before.translation()) / (dt * dt);
+        (later.translation() - after.translation() - now.translation() + before.translation()) /
+        (2.0 * dt * dt);
     io::ImuSample s;
     s.t = t + model.time_offset_s;
     s.accel = now.linear().transpose() * (acceleration - gravity);
@@ -103,6 +109,7 @@ std::vector<io::ImuSample> simulate_imu(const Trajectory& trajectory, const ImuM
     samples.push_back(s);
     before = now;
     now = after;
+    after = later;
   }
   local.accel_bias_end = accel_bias;
   local.gyro_bias_end = gyro_bias;

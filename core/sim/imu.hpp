@@ -17,10 +17,11 @@
 // Truth: the IMU's pose is the LiDAR's trajectory pose times T_lidar_imu
 // (lever arm and a small misalignment), on the LiDAR's clock. Sample k is
 // the mean motion over [t_k, t_k+1): the gyro the rotation from pose k to
-// pose k+1 over the step, the accelerometer the central second difference of
-// the position at t_k minus gravity, in the IMU frame. Integrating the noise-
-// free samples (R += R Exp(w dt), p += v dt + a dt^2/2) gives the truth back
-// at every sample time, whatever the trajectory's own sampling.
+// pose k+1 over the step, the accelerometer the change of the central-
+// difference velocity over it minus gravity, in the IMU frame at t_k.
+// Integrating the noise-free samples (R = R Exp(w dt), v += a dt) gives the
+// truth's rotation and velocity back at every sample time, and its position
+// to second order, whatever the trajectory's own sampling.
 #include <cstdint>
 #include <vector>
 
