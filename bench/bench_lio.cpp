@@ -47,13 +47,20 @@ void apply_imu_set(Options& o, const std::string& text) {
   if (eq == std::string::npos) throw std::invalid_argument("--imu-set KEY=VALUE");
   const std::string key = text.substr(0, eq);
   const double v = std::stod(text.substr(eq + 1));
-  if (key == "scan_information_scale") o.imu.scan_information_scale = v;
-  else if (key == "noise_inflation") o.imu.noise_inflation = v;
-  else if (key == "init_frames") o.imu.init_frames = static_cast<int>(v);
-  else if (key == "max_gap_s") o.imu.max_gap_s = v;
-  else if (key == "initial_accel_bias_sigma") o.imu.initial_accel_bias_sigma = v;
-  else if (key == "initial_gyro_bias_sigma") o.imu.initial_gyro_bias_sigma = v;
-  else throw std::invalid_argument("unknown --imu-set key " + key);
+  if (key == "scan_information_scale")
+    o.imu.scan_information_scale = v;
+  else if (key == "noise_inflation")
+    o.imu.noise_inflation = v;
+  else if (key == "init_frames")
+    o.imu.init_frames = static_cast<int>(v);
+  else if (key == "max_gap_s")
+    o.imu.max_gap_s = v;
+  else if (key == "initial_accel_bias_sigma")
+    o.imu.initial_accel_bias_sigma = v;
+  else if (key == "initial_gyro_bias_sigma")
+    o.imu.initial_gyro_bias_sigma = v;
+  else
+    throw std::invalid_argument("unknown --imu-set key " + key);
   o.sets[key] = v;
 }
 
@@ -102,7 +109,9 @@ Json run_seed(const Options& o, std::uint64_t seed) {
     if (i == 0) first_inverse = scan.pose.inverse();
     scan.cloud.timestamp = scan.time;
     truth.push_back(first_inverse * scan.pose);
-    if (i > 0) inertial.add_samples(simulation.imu_between(simulation.frame_time(i - 1), simulation.frame_time(i)));
+    if (i > 0)
+      inertial.add_samples(
+          simulation.imu_between(simulation.frame_time(i - 1), simulation.frame_time(i)));
 
     double start = bench::thread_cpu_ms();
     const odometry::FrameResult a = lidar.register_scan(scan.cloud);
@@ -117,7 +126,8 @@ Json run_seed(const Options& o, std::uint64_t seed) {
     fused.failed += b.frame.failed() ? 1 : 0;
     fused.imu_used += b.has(odometry::kImuUsed) ? 1 : 0;
     fused.imu_flagged += (b.imu_flags & odometry::kImuBadData) ? 1 : 0;
-    if (i % 300 == 0) std::cerr << "bench_lio: seed " << seed << " frame " << i << "/" << frames << "\n";
+    if (i % 300 == 0)
+      std::cerr << "bench_lio: seed " << seed << " frame " << i << "/" << frames << "\n";
   }
   Json j;
   j["seed"] = seed;
@@ -129,8 +139,7 @@ Json run_seed(const Options& o, std::uint64_t seed) {
   with_imu["imu_flagged_frames"] = fused.imu_flagged;
   const auto& state = inertial.filter().state();
   const auto& imu_truth = simulation.imu_truth();
-  with_imu["gyro_bias_error_radps"] =
-      (state.gyro_bias - imu_truth.gyro_bias_end).norm();
+  with_imu["gyro_bias_error_radps"] = (state.gyro_bias - imu_truth.gyro_bias_end).norm();
   with_imu["accel_bias_error_mps2"] = (state.accel_bias - imu_truth.accel_bias_end).norm();
   j["lidar_inertial"] = with_imu;
   return j;
@@ -161,15 +170,24 @@ int main(int argc, char** argv) {
         if (i + 1 >= argc) throw std::invalid_argument(arg + " needs a value");
         return argv[++i];
       };
-      if (arg == "--scene") o.sim.scene = value();
-      else if (arg == "--sensor") o.sim.sensor = value();
-      else if (arg == "--trajectory") o.sim.trajectory = value();
-      else if (arg == "--length-m") o.sim.length_m = std::stod(value());
-      else if (arg == "--frames") o.sim.max_frames = std::stol(value());
-      else if (arg == "--seeds") o.seeds = parse_seeds(value());
-      else if (arg == "--imu-rate") o.sim.imu_rate_hz = std::stod(value());
-      else if (arg == "--profile") o.profile = value();
-      else if (arg == "--imu-set") apply_imu_set(o, value());
+      if (arg == "--scene")
+        o.sim.scene = value();
+      else if (arg == "--sensor")
+        o.sim.sensor = value();
+      else if (arg == "--trajectory")
+        o.sim.trajectory = value();
+      else if (arg == "--length-m")
+        o.sim.length_m = std::stod(value());
+      else if (arg == "--frames")
+        o.sim.max_frames = std::stol(value());
+      else if (arg == "--seeds")
+        o.seeds = parse_seeds(value());
+      else if (arg == "--imu-rate")
+        o.sim.imu_rate_hz = std::stod(value());
+      else if (arg == "--profile")
+        o.profile = value();
+      else if (arg == "--imu-set")
+        apply_imu_set(o, value());
       else if (arg == "--window") {
         const std::string w = value();
         const auto colon = w.find(':');
@@ -188,11 +206,16 @@ int main(int argc, char** argv) {
   Json j;
   j["bench"] = "lio";
   j["invocation"] = bench::invocation<Json>(argc, argv);
-  j["settings"] = {{"scene", o.sim.scene},       {"sensor", o.sim.sensor},
-                   {"trajectory", o.sim.trajectory}, {"length_m", o.sim.length_m},
-                   {"frames", o.sim.max_frames}, {"imu_rate_hz", o.sim.imu_rate_hz},
-                   {"imu_part", "BMI055 (sim/imu.hpp)"}, {"profile", o.profile},
-                   {"window", {o.window_first, o.window_last}}, {"imu_set", o.sets}};
+  j["settings"] = {{"scene", o.sim.scene},
+                   {"sensor", o.sim.sensor},
+                   {"trajectory", o.sim.trajectory},
+                   {"length_m", o.sim.length_m},
+                   {"frames", o.sim.max_frames},
+                   {"imu_rate_hz", o.sim.imu_rate_hz},
+                   {"imu_part", "BMI055 (sim/imu.hpp)"},
+                   {"profile", o.profile},
+                   {"window", {o.window_first, o.window_last}},
+                   {"imu_set", o.sets}};
   j["load_average_start"] = bench::load_average();
   Json runs = Json::array();
   for (const std::uint64_t seed : o.seeds) runs.push_back(run_seed(o, seed));

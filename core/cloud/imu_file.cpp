@@ -34,7 +34,9 @@ std::vector<std::string_view> tokens_of(std::string_view line) {
   if (const auto hash = line.find('#'); hash != std::string_view::npos) line = line.substr(0, hash);
   std::vector<std::string_view> tokens;
   std::size_t i = 0;
-  const auto space = [](char c) { return c == ' ' || c == '\t' || c == '\r' || c == '\v' || c == '\f'; };
+  const auto space = [](char c) {
+    return c == ' ' || c == '\t' || c == '\r' || c == '\v' || c == '\f';
+  };
   while (i < line.size()) {
     while (i < line.size() && space(line[i])) ++i;
     std::size_t end = i;
@@ -46,8 +48,9 @@ std::vector<std::string_view> tokens_of(std::string_view line) {
 }
 
 // Calls `visit(line number, tokens)` for every line holding tokens.
-void for_each_line(std::string_view text,
-                   const std::function<void(std::size_t, const std::vector<std::string_view>&)>& visit) {
+void for_each_line(
+    std::string_view text,
+    const std::function<void(std::size_t, const std::vector<std::string_view>&)>& visit) {
   std::size_t line_number = 0, start = 0;
   while (start <= text.size()) {
     ++line_number;
@@ -66,8 +69,8 @@ double number(std::string_view token, const std::string& source, std::size_t lin
   char* stop = nullptr;
   const double value = std::strtod(s.c_str(), &stop);
   if (s.empty() || stop != s.c_str() + s.size()) {
-    throw InputError(source, "line " + std::to_string(line) + ": " + quoted(token) + " is not " +
-                                 what);
+    throw InputError(source,
+                     "line " + std::to_string(line) + ": " + quoted(token) + " is not " + what);
   }
   return value;
 }
@@ -118,8 +121,9 @@ ImuCalib parse_imu_calib(std::string_view text, const std::string& source) {
     const std::string_view key = t[0];
     if (key == "T_lidar_imu") {
       if (t.size() != 13) {
-        throw InputError(source, line_problem(line, "T_lidar_imu needs 12 numbers (row-major 3x4), got " +
-                                                        std::to_string(t.size() - 1)));
+        throw InputError(source,
+                         line_problem(line, "T_lidar_imu needs 12 numbers (row-major 3x4), got " +
+                                                std::to_string(t.size() - 1)));
       }
       Eigen::Matrix<double, 3, 4> m;
       for (int k = 0; k < 12; ++k) {
@@ -136,7 +140,8 @@ ImuCalib parse_imu_calib(std::string_view text, const std::string& source) {
       calib.lidar_from_imu.linear() = q.toRotationMatrix();
       calib.lidar_from_imu.translation() = m.col(3);
       if (m.col(3).norm() > 10.0) {
-        throw InputError(source, line_problem(line, "T_lidar_imu puts the IMU more than 10 m away"));
+        throw InputError(source,
+                         line_problem(line, "T_lidar_imu puts the IMU more than 10 m away"));
       }
       have_pose = true;
       return;
@@ -151,8 +156,9 @@ ImuCalib parse_imu_calib(std::string_view text, const std::string& source) {
     const double v = number(t[1], source, line, "a number");
     if (!std::isfinite(v) || (it->second.positive && !(v > 0.0)) ||
         (!it->second.positive && key != "time_offset_s" && v < 0.0)) {
-      throw InputError(source, line_problem(line, std::string(key) + " must be " +
-                                                      (it->second.positive ? "positive" : "finite, >= 0")));
+      throw InputError(source,
+                       line_problem(line, std::string(key) + " must be " +
+                                              (it->second.positive ? "positive" : "finite, >= 0")));
     }
     if (key == "time_offset_s" && std::abs(v) > 1.0) {
       throw InputError(source, line_problem(line, "time_offset_s beyond one second"));
@@ -162,7 +168,8 @@ ImuCalib parse_imu_calib(std::string_view text, const std::string& source) {
     }
     *it->second.value = v;
   });
-  if (!have_pose) throw InputError(source, "no T_lidar_imu line (the IMU's pose in the LiDAR frame)");
+  if (!have_pose)
+    throw InputError(source, "no T_lidar_imu line (the IMU's pose in the LiDAR frame)");
   return calib;
 }
 

@@ -22,7 +22,7 @@
 namespace waymark::io {
 
 struct ImuSample {
-  double t = 0.0;                            // seconds, IMU clock
+  double t = 0.0;                                   // seconds, IMU clock
   Eigen::Vector3d accel = Eigen::Vector3d::Zero();  // specific force, m/s^2, IMU frame
   Eigen::Vector3d gyro = Eigen::Vector3d::Zero();   // rad/s, IMU frame
 };

@@ -147,7 +147,8 @@ void ImuFilter::update(const Pose& registered, const Matrix6d& scan_information)
   last_chi2_ = offset.dot(whitened);
   const ImuStateVector delta = pj * whitened;
   const Matrix6d s = scan_information * a + Matrix6d::Identity();
-  const Eigen::Matrix<double, 6, kImuStates> gain_rhs = s.partialPivLu().solve(scan_information * pj.transpose());
+  const Eigen::Matrix<double, 6, kImuStates> gain_rhs =
+      s.partialPivLu().solve(scan_information * pj.transpose());
   covariance_ -= pj * gain_rhs;
   covariance_ = 0.5 * (covariance_ + covariance_.transpose()).eval();
   inject(delta);

@@ -31,7 +31,8 @@
 
 namespace waymark::odometry {
 
-constexpr int kImuStates = 17;  // rotation 3, position 3, velocity 3, gyro bias 3, accel bias 3, gravity 2
+constexpr int kImuStates =
+    17;  // rotation 3, position 3, velocity 3, gyro bias 3, accel bias 3, gravity 2
 using ImuStateVector = Eigen::Matrix<double, kImuStates, 1>;
 using ImuCovariance = Eigen::Matrix<double, kImuStates, kImuStates>;
 

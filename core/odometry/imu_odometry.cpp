@@ -40,10 +40,14 @@ bool saturated(const Eigen::Vector3d& v, double range) {
 
 std::vector<std::string> imu_flag_names(std::uint32_t flags) {
   static const std::pair<ImuFlag, const char*> kNames[] = {
-      {kImuUsed, "imu_used"},           {kImuInitialising, "imu_initialising"},
-      {kImuMissing, "imu_missing"},     {kImuGap, "imu_gap"},
-      {kImuBadTimestamp, "imu_bad_timestamp"}, {kImuInvalid, "imu_invalid"},
-      {kImuSaturated, "imu_saturated"}, {kImuStill, "imu_still_start"},
+      {kImuUsed, "imu_used"},
+      {kImuInitialising, "imu_initialising"},
+      {kImuMissing, "imu_missing"},
+      {kImuGap, "imu_gap"},
+      {kImuBadTimestamp, "imu_bad_timestamp"},
+      {kImuInvalid, "imu_invalid"},
+      {kImuSaturated, "imu_saturated"},
+      {kImuStill, "imu_still_start"},
   };
   std::vector<std::string> names;
   for (const auto& [flag, name] : kNames) {
@@ -103,8 +107,8 @@ std::uint32_t LidarInertialOdometry::check_samples(const std::vector<io::ImuSamp
     }
     if (have_last_sample_ || &s != &samples.front()) {
       if (!(s.t > previous)) {
-        note(kImuBadTimestamp, "IMU stamp " + at_time(s.t) + " does not advance past " +
-                                   at_time(previous));
+        note(kImuBadTimestamp,
+             "IMU stamp " + at_time(s.t) + " does not advance past " + at_time(previous));
         continue;
       }
     }
@@ -145,7 +149,8 @@ LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan) {
       init_poses_.clear();  // the window must be contiguous and measured
       init_samples_.clear();
     } else {
-      if (!init_poses_.empty()) init_samples_.insert(init_samples_.end(), samples.begin(), samples.end());
+      if (!init_poses_.empty())
+        init_samples_.insert(init_samples_.end(), samples.begin(), samples.end());
       init_poses_.push_back({time, out.frame.pose});
       try_start(out.frame);
     }
@@ -252,18 +257,19 @@ void LidarInertialOdometry::try_start(const FrameResult& frame) {
   Eigen::Vector3d gravity = mean_accel - sum_world_force / c;
   if (!(gravity.norm() > 1.0)) return;
   gravity = gravity.normalized() * 9.80665;
-  const bool still = max_rate < imu_config_.still_gyro_radps &&
-                     (imu[n - 1].translation() - imu[0].translation()).norm() <
-                         imu_config_.still_motion_m;
+  const bool still =
+      max_rate < imu_config_.still_gyro_radps &&
+      (imu[n - 1].translation() - imu[0].translation()).norm() < imu_config_.still_motion_m;
 
   ImuState state;
   state.rotation = imu[n - 1].linear();
   state.position = imu[n - 1].translation();
-  state.velocity = still ? Eigen::Vector3d::Zero()
-                         : Eigen::Vector3d(v_end + mean_accel * (init_poses_[n - 1].time - mid_end));
+  state.velocity = still
+                       ? Eigen::Vector3d::Zero()
+                       : Eigen::Vector3d(v_end + mean_accel * (init_poses_[n - 1].time - mid_end));
   state.gyro_bias = !imu_config_.estimate_start_gyro_bias ? Eigen::Vector3d::Zero()
-                    : still ? Eigen::Vector3d(sum_gyro / c)
-                            : Eigen::Vector3d(sum_gyro_error / c);
+                    : still                               ? Eigen::Vector3d(sum_gyro / c)
+                                                          : Eigen::Vector3d(sum_gyro_error / c);
   state.gravity = gravity;
   state.time = init_poses_[n - 1].time;
   filter_.start(state, 0.002, 0.002, still ? 0.01 : imu_config_.initial_velocity_sigma,

@@ -53,8 +53,8 @@ struct ImuOdometryConfig {
   int init_frames = 10;
   // The start window also gives the gyro bias (gyro against the LiDAR's
   // rotation rate); off: the filter starts from zero and must find it.
-  bool estimate_start_gyro_bias = true;     // registered LiDAR-only frames before the filter starts
-  double max_gap_s = 0.02;  // longer between samples (or to the scan): a gap
+  bool estimate_start_gyro_bias = true;  // registered LiDAR-only frames before the filter starts
+  double max_gap_s = 0.02;               // longer between samples (or to the scan): a gap
   // The scan's information is trusted at this share (and the prior handed
   // to ICP widened by its inverse, the same weighing): the point-to-plane
   // Hessian counts every point as independent, which neighbouring points
@@ -117,7 +117,7 @@ class LidarInertialOdometry {
   ImuFilter filter_;
   std::deque<io::ImuSample> queue_;  // LiDAR clock
   bool have_last_sample_ = false;
-  io::ImuSample last_sample_;        // held until the next one
+  io::ImuSample last_sample_;  // held until the next one
   bool have_scan_time_ = false;
   double last_scan_time_ = 0.0;
   // Before the filter starts: the registered frames and the samples over them.

@@ -35,7 +35,7 @@ constexpr double kGravity = 9.80665;  // m/s^2, along -z of the world (ENU)
 struct ImuModel {
   double rate_hz = 200.0;
   // BMI055 datasheet.
-  double accel_noise_density = 150e-6 * kGravity;          // m/s^2/sqrt(Hz)
+  double accel_noise_density = 150e-6 * kGravity;                // m/s^2/sqrt(Hz)
   double gyro_noise_density = 0.014 * 3.14159265358979 / 180.0;  // rad/s/sqrt(Hz)
   double accel_range_mps2 = 4.0 * kGravity;
   double gyro_range_radps = 1000.0 * 3.14159265358979 / 180.0;
@@ -47,10 +47,10 @@ struct ImuModel {
   double gyro_bias_sigma = 0.0017;  // rad/s (0.1 deg/s)
   // The L515's IMU sits a few centimetres from the depth origin; the
   // misalignment is what a mechanical mount leaves (a few tenths of a degree).
-  Eigen::Vector3d lever_arm_m{0.012, -0.021, 0.006};  // IMU origin in the LiDAR frame
+  Eigen::Vector3d lever_arm_m{0.012, -0.021, 0.006};       // IMU origin in the LiDAR frame
   Eigen::Vector3d misalignment_rad{0.004, -0.003, 0.005};  // rotation vector LiDAR -> IMU
-  double time_offset_s = 0.003;  // IMU stamp = LiDAR clock + offset
-  bool noise = true;              // false: exact samples of the truth (tests)
+  double time_offset_s = 0.003;                            // IMU stamp = LiDAR clock + offset
+  bool noise = true;  // false: exact samples of the truth (tests)
 };
 
 struct ImuTruth {

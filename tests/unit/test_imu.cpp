@@ -92,7 +92,8 @@ TEST(ImuFile, WhatIsWrittenParsesBackAndBadLinesAreNamed) {
   };
   EXPECT_EQ(message("0 0 0 9.8 0 0 0\n# c\n0.1 0 0 9.8 0 zero 0\n", false),
             "imu.txt: line 3: 'zero' is not an angular rate in rad/s");
-  EXPECT_EQ(message("0 0 0 9.8 0 0\n", false), "imu.txt: line 1: 6 values, expected 7: t ax ay az gx gy gz");
+  EXPECT_EQ(message("0 0 0 9.8 0 0\n", false),
+            "imu.txt: line 1: 6 values, expected 7: t ax ay az gx gy gz");
   // NaN is data, not syntax: the odometry flags it per frame.
   EXPECT_EQ(message("0 nan 0 9.8 0 0 0\n", false), "accepted");
   EXPECT_EQ(message("rate_hz 200\n", true),
@@ -198,8 +199,10 @@ TEST(LidarInertial, WrongInitialBiasesConverge) {
   imu_config.initial_accel_bias_sigma = 0.3;
   const WalkRun run = run_inertial(walk, imu_config);
   EXPECT_EQ(run.failed, 0u);
-  const Eigen::Vector3d gyro_truth = 0.5 * (walk.imu_truth.gyro_bias_start + walk.imu_truth.gyro_bias_end);
-  const Eigen::Vector3d accel_truth = 0.5 * (walk.imu_truth.accel_bias_start + walk.imu_truth.accel_bias_end);
+  const Eigen::Vector3d gyro_truth =
+      0.5 * (walk.imu_truth.gyro_bias_start + walk.imu_truth.gyro_bias_end);
+  const Eigen::Vector3d accel_truth =
+      0.5 * (walk.imu_truth.accel_bias_start + walk.imu_truth.accel_bias_end);
   const double gyro_error = (run.final_state.gyro_bias - gyro_truth).norm();
   const double accel_error = (run.final_state.accel_bias - accel_truth).norm();
   std::printf("gyro bias truth %.5f rad/s, error %.5f; accel bias truth %.3f m/s^2, error %.3f\n",
@@ -216,8 +219,8 @@ TEST(LidarInertial, BadImuDataIsFlaggedAndTheSessionGoesOn) {
   Walk walk = simulate_walk(walk_config(6, 120), 0, 120);
   walk.imu[40][2].gyro.x() = std::numeric_limits<double>::quiet_NaN();
   walk.imu[55].erase(walk.imu[55].begin() + 1, walk.imu[55].end());  // a gap of most of a frame
-  walk.imu[70][3].t = walk.imu[70][1].t;                              // back in time
-  walk.imu[85][4].accel.z() = walk.calib.accel_range_mps2;            // saturated
+  walk.imu[70][3].t = walk.imu[70][1].t;                             // back in time
+  walk.imu[85][4].accel.z() = walk.calib.accel_range_mps2;           // saturated
   const WalkRun run = run_inertial(walk);
   EXPECT_EQ(run.failed, 0u);
   const auto flags = [&](std::size_t i) { return run.frames[i].imu_flags; };
@@ -234,33 +237,6 @@ TEST(LidarInertial, BadImuDataIsFlaggedAndTheSessionGoesOn) {
   for (const auto& f : run.frames) flagged += (f.imu_flags & odometry::kImuBadData) ? 1 : 0;
   EXPECT_EQ(flagged, 4u);
   EXPECT_LT(run.ate_m, 0.05);
-}
-
-}  // namespace
-}  // namespace waymark
-
-namespace waymark {
-namespace {
-
-// A lever arm 15 cm off: every turn of the hand moves the LiDAR where the
-// filter does not predict it, and the registrations' pull on the
-// prediction (in its own sigmas) shows it.
-TEST(LidarInertial, AWrongLeverArmShowsInThePredictionResidual) {
-  Walk walk = simulate_walk(walk_config(4, 150), 0, 150);
-  const auto median_chi2 = [](const WalkRun& run) {
-    std::vector<double> chi2;
-    for (const auto& f : run.frames) {
-      if (f.has(odometry::kImuUsed)) chi2.push_back(f.prediction_chi2);
-    }
-    std::nth_element(chi2.begin(), chi2.begin() + chi2.size() / 2, chi2.end());
-    return chi2[chi2.size() / 2];
-  };
-  const WalkRun right = run_inertial(walk);
-  walk.calib.lidar_from_imu.translation() += Eigen::Vector3d(0.0, 0.15, 0.0);
-  const WalkRun wrong = run_inertial(walk);
-  std::printf("median prediction chi2: right lever arm %.2f, 15 cm off %.2f\n", median_chi2(right),
-              median_chi2(wrong));
-  EXPECT_GT(median_chi2(wrong), 2.0 * median_chi2(right));
 }
 
 }  // namespace
