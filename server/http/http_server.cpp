@@ -32,7 +32,19 @@ std::pair<std::string, int> split_address(const std::string& address) {
   return {host, static_cast<int>(port)};
 }
 
+constexpr const char* kHealthRoute = "/api/v1/health";
+constexpr const char* kAnyApiRoute = R"(/api/.*)";
+constexpr const char* kWriteMethods[] = {"POST", "PUT", "PATCH", "DELETE"};
+
 }  // namespace
+
+std::vector<RouteSpec> api_routes(bool with_cors) {
+  std::vector<RouteSpec> routes = MapRoutes::specs();
+  routes.push_back({"GET", kHealthRoute});
+  for (const char* method : kWriteMethods) routes.push_back({method, kAnyApiRoute});
+  if (with_cors) routes.push_back({"OPTIONS", kAnyApiRoute});
+  return routes;
+}
 
 struct HttpServer::Impl {
   Impl(ServiceContext& context, HttpOptions opts)
@@ -43,7 +55,7 @@ struct HttpServer::Impl {
     server.set_default_headers(
         {{"X-Content-Type-Options", "nosniff"}, {"Referrer-Policy", "no-referrer"}});
     routes.install(server);
-    server.Get("/api/v1/health", [](const httplib::Request&, httplib::Response& a) {
+    server.Get(kHealthRoute, [](const httplib::Request&, httplib::Response& a) {
       send_json(a, {{"status", "serving"}});
     });
     // Writing maps stays with gRPC (streams, sessions, keys).
@@ -52,10 +64,10 @@ struct HttpServer::Impl {
       error_body(a, 405,
                  q.method + " is not served: the HTTP API reads maps (GET); write through gRPC");
     };
-    server.Post(R"(/api/.*)", read_only);
-    server.Put(R"(/api/.*)", read_only);
-    server.Patch(R"(/api/.*)", read_only);
-    server.Delete(R"(/api/.*)", read_only);
+    server.Post(kAnyApiRoute, read_only);
+    server.Put(kAnyApiRoute, read_only);
+    server.Patch(kAnyApiRoute, read_only);
+    server.Delete(kAnyApiRoute, read_only);
     if (!options.web_root.empty()) mount_viewer();
     if (!options.cors_origin.empty()) allow_cross_origin();
     // Unknown routes, wrong methods and bodies over the limit get a JSON
@@ -84,7 +96,7 @@ struct HttpServer::Impl {
   // option a browser's same-origin policy keeps other sites out.
   void allow_cross_origin() {
     const std::string origin = options.cors_origin;
-    server.Options(R"(/api/.*)", [origin](const httplib::Request& q, httplib::Response& a) {
+    server.Options(kAnyApiRoute, [origin](const httplib::Request& q, httplib::Response& a) {
       if (q.get_header_value("Origin") == origin || origin == "*") {
         a.set_header("Access-Control-Allow-Methods", "GET, OPTIONS");
         a.set_header("Access-Control-Allow-Headers", "Authorization, If-None-Match, Range");

@@ -7,6 +7,7 @@
 #include <cstddef>
 #include <memory>
 #include <string>
+#include <vector>
 
 namespace waymark::server {
 
@@ -21,6 +22,17 @@ struct HttpOptions {
   int link_seconds = 600;   // lifetime of a signed download link
   std::size_t max_body_bytes = std::size_t{64} * 1024;  // the API takes small JSON bodies only
 };
+
+// A route as installed: its method and its path pattern (a regex).
+struct RouteSpec {
+  std::string method;
+  std::string pattern;
+};
+
+// Every route HttpServer installs under /api, from the tables it installs
+// them from (the OPTIONS route only with a CORS origin). Tests enumerate it
+// so that a new route without a test case fails.
+std::vector<RouteSpec> api_routes(bool with_cors);
 
 class HttpServer {
  public:

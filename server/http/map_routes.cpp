@@ -6,6 +6,7 @@
 #include <fstream>
 #include <map>
 #include <set>
+#include <stdexcept>
 
 #include "common/error.hpp"
 #include "http/http_support.hpp"
@@ -207,24 +208,38 @@ ScratchDir::~ScratchDir() {
 MapRoutes::MapRoutes(ServiceContext& context, HttpOptions options)
     : context_(context), options_(std::move(options)) {}
 
-void MapRoutes::install(httplib::Server& server) {
-  const auto route =
-      [this](void (MapRoutes::*method)(const httplib::Request&, httplib::Response&)) {
-        return [this, method](const httplib::Request& q, httplib::Response& a) {
-          guarded(q, a, [&] { (this->*method)(q, a); });
-        };
-      };
+const std::vector<MapRoutes::Route>& MapRoutes::table() {
   const std::string m = kMapPath;
-  server.Get("/api/v1/maps", route(&MapRoutes::list_maps));
-  server.Get(m, route(&MapRoutes::get_map));
-  server.Get(m + "/trajectories", route(&MapRoutes::trajectories));
-  server.Get(m + "/tiles", route(&MapRoutes::list_tiles));
-  server.Get(m + R"(/tiles/(L\d+_-?\d+_-?\d+_-?\d+)\.drc)", route(&MapRoutes::get_tile));
-  server.Get(m + R"(/tileset\.json)", route(&MapRoutes::live_tileset));
-  server.Get(m + R"(/3dtiles/(tileset\.json|tiles/L\d+_-?\d+_-?\d+_-?\d+\.pnts))",
-             route(&MapRoutes::standard_tileset));
-  server.Get(m + "/export", route(&MapRoutes::export_map));
-  server.Get(m + "/export-link", route(&MapRoutes::export_link));
+  static const std::vector<Route> routes = {
+      {{"GET", "/api/v1/maps"}, &MapRoutes::list_maps},
+      {{"GET", m}, &MapRoutes::get_map},
+      {{"GET", m + "/trajectories"}, &MapRoutes::trajectories},
+      {{"GET", m + "/tiles"}, &MapRoutes::list_tiles},
+      {{"GET", m + R"(/tiles/(L\d+_-?\d+_-?\d+_-?\d+)\.drc)"}, &MapRoutes::get_tile},
+      {{"GET", m + R"(/tileset\.json)"}, &MapRoutes::live_tileset},
+      {{"GET", m + R"(/3dtiles/(tileset\.json|tiles/L\d+_-?\d+_-?\d+_-?\d+\.pnts))"},
+       &MapRoutes::standard_tileset},
+      {{"GET", m + "/export"}, &MapRoutes::export_map},
+      {{"GET", m + "/export-link"}, &MapRoutes::export_link},
+  };
+  return routes;
+}
+
+std::vector<RouteSpec> MapRoutes::specs() {
+  std::vector<RouteSpec> out;
+  for (const Route& r : table()) out.push_back(r.spec);
+  return out;
+}
+
+void MapRoutes::install(httplib::Server& server) {
+  for (const Route& r : table()) {
+    // Maps are read over HTTP only (HttpServer answers the other methods).
+    if (r.spec.method != "GET") throw std::logic_error("map routes are GET routes");
+    server.Get(r.spec.pattern,
+               [this, handler = r.handler](const httplib::Request& q, httplib::Response& a) {
+                 guarded(q, a, [&] { (this->*handler)(q, a); });
+               });
+  }
 }
 
 void MapRoutes::list_maps(const httplib::Request& q, httplib::Response& a) {

@@ -9,6 +9,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <vector>
 
 #include "http/http_server.hpp"
 #include "http/signed_link.hpp"
@@ -33,6 +34,8 @@ class MapRoutes {
  public:
   MapRoutes(ServiceContext& context, HttpOptions options);
   void install(httplib::Server& server);
+  // The method and pattern of every route install() adds, from the same table.
+  static std::vector<RouteSpec> specs();
 
  private:
   void list_maps(const httplib::Request& q, httplib::Response& a);
@@ -48,6 +51,13 @@ class MapRoutes {
   // The standard 3D Tiles export of a map at its current version, made on
   // first request and kept until the map changes.
   std::shared_ptr<ScratchDir> tileset_export(map::MapStore& store, const map::MapInfo& map);
+
+  using Handler = void (MapRoutes::*)(const httplib::Request&, httplib::Response&);
+  struct Route {
+    RouteSpec spec;
+    Handler handler;
+  };
+  static const std::vector<Route>& table();
 
   ServiceContext& context_;
   HttpOptions options_;
