@@ -15,11 +15,12 @@ gtest_discover_tests(waymark_reliability_tests DISCOVERY_TIMEOUT 60
 
 # Security checks over the whole API (label security): tenant isolation on
 # every RPC and HTTP route, and no key or token in any log.
-add_executable(waymark_security_tests test_tenant_isolation.cpp)
+add_executable(waymark_security_tests test_tenant_isolation.cpp test_secrets_in_logs.cpp)
 target_include_directories(waymark_security_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests
                            ${PROJECT_SOURCE_DIR}/tests/server)
 target_link_libraries(waymark_security_tests PRIVATE waymark_test_support waymark_http waymark_client
-                      waymark_core waymark_warnings PkgConfig::HTTPLIB GTest::gtest GTest::gtest_main)
+                      waymark_core waymark_warnings PkgConfig::HTTPLIB nlohmann_json::nlohmann_json
+                      GTest::gtest GTest::gtest_main)
 add_dependencies(waymark_security_tests waymark waymarkd)
 gtest_discover_tests(waymark_security_tests DISCOVERY_TIMEOUT 60
                      PROPERTIES TIMEOUT 300 LABELS security)
