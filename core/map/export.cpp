@@ -12,6 +12,7 @@
 
 #include "common/enum_names.hpp"
 #include "common/error.hpp"
+#include "common/fault.hpp"
 #include "map/export_writers.hpp"
 #include "map/tile_builder.hpp"
 #include "tiles/cloud_tiling.hpp"
@@ -106,6 +107,7 @@ void export_stored_tiles(MapStore& store, const MapInfo& map, const ExportFilter
   const tiles::TileGrid grid(map.tiling.tile_edge_m);
   for (const TileMeta& meta : store.list_tiles(map.id)) {
     if (filter.max_level >= 0 && meta.key.level > filter.max_level) continue;
+    WAYMARK_FAULT_POINT("export.tile");
     const Bounds cell = grid.cell_bounds(meta.key.cell);
     if (filter.bbox && !intersects(cell, *filter.bbox)) continue;
     const bool whole = (!filter.bbox || contains(*filter.bbox, cell)) && filter.sessions.empty();
@@ -238,6 +240,7 @@ void stream_file(const fs::path& file, const std::string& name, ExportSink& sink
   while (in) {
     in.read(chunk.data(), static_cast<std::streamsize>(chunk.size()));
     const auto got = static_cast<std::size_t>(in.gcount());
+    WAYMARK_FAULT_POINT("export.chunk");
     if (got > 0) sink.write(std::string_view(chunk.data(), got));
   }
   sink.end_file();

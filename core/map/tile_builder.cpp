@@ -5,6 +5,7 @@
 #include <map>
 #include <set>
 
+#include "common/fault.hpp"
 #include "tiles/cloud_tiling.hpp"
 
 namespace waymark::map {
@@ -182,7 +183,9 @@ TileBuildStats TileBuilder::build(bool everything) {
         continue;
       }
       const std::string data = tiles::encode_tile(part, codec);
+      WAYMARK_FAULT_POINT("tile.before_write");
       const std::int64_t version = store_.put_tile(map_, key, data, part.size());
+      WAYMARK_FAULT_POINT("tile.after_write");
       stats.changes.push_back({key, version, false});
       ++stats.tiles_written;
       stats.bytes += data.size();
@@ -193,6 +196,7 @@ TileBuildStats TileBuilder::build(bool everything) {
   }
   for (const auto& [id, footprint] : footprints) store_.set_keyframe_cells(id, footprint);
   transaction.commit();
+  WAYMARK_FAULT_POINT("tiles.after_commit");
   stats.ms =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
   return stats;

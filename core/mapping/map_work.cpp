@@ -1,4 +1,5 @@
 #include "mapping/map_work.hpp"
+#include "common/fault.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -96,7 +97,9 @@ void MapWorker::process(const KeyframeCommitted& keyframe) {
     total.loops_withdrawn += r.loops_withdrawn;
   }
   if (!total.moved.empty()) {
+    WAYMARK_FAULT_POINT("graph.before_update");
     store_->update_poses(total.moved);
+    WAYMARK_FAULT_POINT("graph.after_update");
     events_.publish(PosesOptimised{map_, total.moved});
   }
   const std::lock_guard lock(mutex_);

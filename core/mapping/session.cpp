@@ -3,6 +3,7 @@
 #include <utility>
 
 #include "common/error.hpp"
+#include "common/fault.hpp"
 #include "mapping/events.hpp"
 #include "mapping/map_work.hpp"
 #include "odometry/voxel_hash.hpp"
@@ -154,7 +155,9 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
     const Eigen::Isometry3d keyframe_T_scan = last_keyframe_odometry_.inverse() * frame.pose;
     store_->put_scans(info_.id,
                       {{result.sequence, frame.timestamp, *last_keyframe_, keyframe_T_scan}});
+    WAYMARK_FAULT_POINT("scan.before_commit");
     transaction.commit();
+    WAYMARK_FAULT_POINT("scan.after_commit");
     result.durable = true;
     return;
   }
@@ -183,7 +186,9 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
   }
   store_->put_scans(info_.id,
                     {{result.sequence, frame.timestamp, id, Eigen::Isometry3d::Identity()}});
+  WAYMARK_FAULT_POINT("scan.before_commit");
   transaction.commit();
+  WAYMARK_FAULT_POINT("scan.after_commit");
 
   pending_gnss_.clear();
   last_keyframe_ = id;

@@ -15,6 +15,7 @@
 
 #include "common/bytes.hpp"
 #include "common/error.hpp"
+#include "common/fault.hpp"
 #include "map/cloud_blob.hpp"
 #include "store/row_codec.hpp"
 
@@ -686,6 +687,7 @@ void SqliteStore::update_poses(const std::vector<std::pair<KeyframeId, Eigen::Is
     maps.insert(keyframe_map(*impl_, id));
     Statement s(*impl_, "UPDATE keyframes SET pose = ?, tiled = 0 WHERE id = ?");
     s.bind_blob(1, pose_blob(pose)).bind(2, id).run();
+    WAYMARK_FAULT_POINT("graph.mid_update");  // some poses written, not committed
   }
   for (MapId map : maps) bump_version(*impl_, map);
   scope.commit();

@@ -9,9 +9,20 @@ target_link_libraries(waymark_reliability_tests PRIVATE waymark_test_support way
                       GTest::gtest GTest::gtest_main)
 add_dependencies(waymark_reliability_tests waymark waymarkd)
 set(WAYMARK_RELIABILITY_SUMMARY ${CMAKE_BINARY_DIR}/reliability-summary.txt)
-gtest_discover_tests(waymark_reliability_tests DISCOVERY_TIMEOUT 60
+gtest_discover_tests(waymark_reliability_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "-PostgresFaults*"
                      PROPERTIES TIMEOUT 600 LABELS reliability
                      ENVIRONMENT WAYMARK_RELIABILITY_SUMMARY=${WAYMARK_RELIABILITY_SUMMARY})
+# The same faults on PostgreSQL, on the suite's throwaway server (the
+# `postgres` fixture of tests/CMakeLists.txt).
+if(WAYMARK_WITH_POSTGRES)
+  target_sources(waymark_reliability_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/unit/postgres_server.cpp)
+  target_include_directories(waymark_reliability_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests/unit)
+  target_link_libraries(waymark_reliability_tests PRIVATE PostgreSQL::PostgreSQL)
+  target_compile_definitions(waymark_reliability_tests PRIVATE WAYMARK_TEST_WITH_POSTGRES)
+  gtest_discover_tests(waymark_reliability_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "PostgresFaults*"
+                       PROPERTIES TIMEOUT 600 LABELS reliability FIXTURES_REQUIRED postgres
+                       ENVIRONMENT "WAYMARK_RELIABILITY_SUMMARY=${WAYMARK_RELIABILITY_SUMMARY};WAYMARK_TEST_POSTGRES=${CMAKE_BINARY_DIR}/tests/postgres-server")
+endif()
 
 # Security checks over the whole API (label security): tenant isolation on
 # every RPC and HTTP route, and no key or token in any log.

@@ -10,6 +10,7 @@
 // The counts (kills survived, scans lost) go to stdout and to the file named
 // by WAYMARK_RELIABILITY_SUMMARY, which scripts/test.sh prints.
 #include <gtest/gtest.h>
+#include <pwd.h>
 #include <signal.h>
 #include <sys/mount.h>
 #include <sys/prctl.h>
@@ -28,6 +29,7 @@
 #include <thread>
 
 #include "map/map_store.hpp"
+#include "postgres_server.hpp"
 #include "server_test_support.hpp"
 #include "test_support.hpp"
 #include "waymark_client.hpp"
@@ -53,7 +55,9 @@ void append_summary(const std::string& line) {
 // its stderr goes to a file, for the errors the tests check.
 class Waymarkd {
  public:
-  Waymarkd(const std::string& store_uri, const std::string& stderr_path) {
+  // `fault`: a WAYMARK_FAULT value (common/fault.hpp) the child dies by.
+  Waymarkd(const std::string& store_uri, const std::string& stderr_path,
+           const std::string& fault = "") {
     int out[2];
     if (pipe(out) != 0) throw std::runtime_error("pipe failed");
     pid_ = fork();
@@ -65,6 +69,11 @@ class Waymarkd {
       if (err == nullptr) _exit(126);
       close(out[0]);
       close(out[1]);
+      if (fault.empty()) {
+        unsetenv("WAYMARK_FAULT");
+      } else {
+        setenv("WAYMARK_FAULT", fault.c_str(), 1);
+      }
       execl(WAYMARKD_PATH, WAYMARKD_PATH, "--grpc", "127.0.0.1:0", "--store", store_uri.c_str(),
             "--drain-seconds", "3", static_cast<char*>(nullptr));
       _exit(127);
@@ -453,9 +462,11 @@ TEST_F(CrashRecovery, SigkillAtEveryPointKeepsEveryDurableScanOnce) {
 // turns read-only. Needs the right to mount (root in CI); tests skip without.
 class Tmpfs {
  public:
-  Tmpfs(const std::filesystem::path& where, std::size_t bytes) : where_(where) {
+  // `extra`: more mount options, e.g. ",uid=N" for a tmpfs another user fills.
+  Tmpfs(const std::filesystem::path& where, std::size_t bytes, const std::string& extra = "")
+      : where_(where) {
     std::filesystem::create_directories(where);
-    const std::string options = "size=" + std::to_string(bytes) + ",mode=0700";
+    const std::string options = "size=" + std::to_string(bytes) + ",mode=0700" + extra;
     mounted_ = mount("tmpfs", where.c_str(), "tmpfs", 0, options.c_str()) == 0;
     if (!mounted_) error_ = std::strerror(errno);
   }
@@ -520,6 +531,92 @@ std::vector<std::string> missing_durable(const std::string& store_uri, const Led
   for (const std::int64_t s : ledger.durable)
     if (!unique.count(s)) missing.push_back("durable scan " + std::to_string(s));
   return missing;
+}
+
+// A kill at a named line instead of a moment: waymarkd runs with
+// WAYMARK_FAULT=point:pass (common/fault.hpp) and kills itself there.
+struct FaultPoint {
+  std::string fault;  // name:pass
+  Phase phase;        // the work that reaches it
+};
+
+const std::vector<FaultPoint>& fault_points() {
+  static const std::vector<FaultPoint> points = {
+      {"scan.before_commit:1", Phase::kStream},  {"scan.after_commit:1", Phase::kStream},
+      {"scan.before_commit:3", Phase::kStream},  {"scan.after_commit:3", Phase::kStream},
+      {"scan.after_commit:2", Phase::kUpload},   {"scan.before_commit:2", Phase::kUpload},
+      {"tile.before_write:1", Phase::kMapWork},  {"tile.after_write:2", Phase::kMapWork},
+      {"tiles.after_commit:1", Phase::kMapWork}, {"export.tile:2", Phase::kExport},
+      {"export.chunk:1", Phase::kExport},
+  };
+  return points;
+}
+
+std::size_t count_of(const std::string& text, const std::string& what) {
+  std::size_t n = 0;
+  for (auto at = text.find(what); at != std::string::npos; at = text.find(what, at + 1)) ++n;
+  return n;
+}
+
+TEST_F(CrashRecovery, FaultPointsKillAtNamedLinesAndLoseNoDurableScan) {
+  const std::string store_uri = "sqlite:" + dir_.file("store.db");
+  const Keys keys = make_keys(store_uri);
+  const auto scan_of = [this](std::int64_t s) { return scan(s); };
+  Ledger ledger;
+  {
+    Waymarkd first(store_uri, log_file());
+    ASSERT_TRUE(first.serving()) << read_text(log_file());
+    client_for(first, keys.acme_ingest).open_map(kMap);
+    // Scans and tiles for the export points to meet.
+    ASSERT_EQ(stream_until_refused(first, keys.acme_ingest, 4, scan_of, ledger), "");
+  }
+  // The server dies by itself; the phase's own kill comes "never".
+  constexpr int kNever = 1000000;
+  int reached = 0, survived = 0;
+  std::size_t lost = 0, duplicated = 0;
+  for (const FaultPoint& point : fault_points()) {
+    SCOPED_TRACE(point.fault);
+    auto server = std::make_unique<Waymarkd>(store_uri, log_file(), point.fault);
+    ASSERT_TRUE(server->serving()) << read_text(log_file());
+    const std::string line = "waymark fault: " + point.fault.substr(0, point.fault.find(':')) +
+                             " pass " + point.fault.substr(point.fault.find(':') + 1) + ": SIGKILL";
+    const std::size_t before = count_of(read_text(log_file()), line);
+    switch (point.phase) {
+      case Phase::kStream:
+        stream_until_refused(*server, keys.acme_ingest,
+                             std::min<std::int64_t>(ledger.last() + 5, kFrames), scan_of, ledger);
+        break;
+      case Phase::kUpload:
+        upload_then_kill(*server, keys.acme_ingest, store_uri, {point.phase, kNever, 0}, kFrames,
+                         scan_of, ledger);
+        break;
+      case Phase::kMapWork:
+        map_work_then_kill(*server, keys.acme_ingest, {point.phase, 0, 8000}, kFrames, scan_of,
+                           ledger);
+        break;
+      default:
+        export_then_kill(*server, keys.acme_read, {point.phase, kNever, 0});
+        break;
+    }
+    server.reset();
+    const bool hit = count_of(read_text(log_file()), line) == before + 1;
+    EXPECT_TRUE(hit) << "the work did not reach " << point.fault;
+    reached += hit ? 1 : 0;
+    server = std::make_unique<Waymarkd>(store_uri, log_file());
+    ASSERT_TRUE(server->serving()) << "the store did not reopen:\n" << read_text(log_file());
+    const Recovery after = check_recovery(*server, keys, store_uri, ledger);
+    for (const std::string& problem : after.problems) ADD_FAILURE() << problem;
+    lost += after.lost;
+    duplicated += after.duplicated;
+    if (after.problems.empty() && hit) ++survived;
+    EXPECT_EQ(server->stop(20.0), 0);
+  }
+  EXPECT_GT(ledger.durable.size(), 4u);
+  append_summary("fault points: " + std::to_string(survived) + " of " +
+                 std::to_string(fault_points().size()) + " named kills survived (" +
+                 std::to_string(reached) + " reached), " + std::to_string(ledger.durable.size()) +
+                 " durable scans, " + std::to_string(lost) + " lost, " +
+                 std::to_string(duplicated) + " stored twice");
 }
 
 TEST_F(CrashRecovery, DiskFullIsAPreciseErrorAndLosesNoDurableScan) {
@@ -605,6 +702,124 @@ TEST_F(CrashRecovery, ReadOnlyStoreIsAPreciseErrorAndAcknowledgesNothing) {
   append_summary("crash-recovery: read-only store refused (\"" + refusal.substr(0, 120) +
                  "\"), nothing acknowledged");
 }
+
+#ifdef WAYMARK_TEST_WITH_POSTGRES
+// The same promises on PostgreSQL (a throwaway server, tests/tools/pg_temp.sh).
+// Disk full: the store's database puts its tables in a tablespace on a small
+// tmpfs owned by the server's user, so the server's own WAL and catalogue stay
+// on a roomy disk, as they would in production with a data volume that fills.
+class PostgresFaults : public CrashRecovery {
+ protected:
+  void SetUp() override {
+    try {
+      server_uri_ = postgres_server_uri();
+    } catch (const std::exception& e) {
+      GTEST_SKIP() << "no PostgreSQL server: " << e.what();
+    }
+  }
+  std::string server_uri_;
+};
+
+// The uid and gid the PostgreSQL server runs as (it refuses root).
+std::string postgres_owner_options() {
+  if (getuid() != 0) return "";
+  const passwd* user = getpwnam("postgres");
+  if (user == nullptr) return "";
+  return ",uid=" + std::to_string(user->pw_uid) + ",gid=" + std::to_string(user->pw_gid);
+}
+
+TEST_F(PostgresFaults, PostgresDiskFullIsAPreciseErrorAndLosesNoDurableScan) {
+  // The server's user must reach the tablespace through the test's folder.
+  std::filesystem::permissions(dir_.path(), std::filesystem::perms::owner_all |
+                                                std::filesystem::perms::others_exec |
+                                                std::filesystem::perms::group_exec);
+  const std::filesystem::path where = dir_.path() / "tablespace";
+  Tmpfs disk(where, 3u << 20, postgres_owner_options());
+  if (!disk.mounted()) GTEST_SKIP() << "cannot mount a tmpfs to fill (" << disk.error() << ")";
+  const std::string name = "waymark_full_" + std::to_string(getpid());
+  const std::string store_uri = postgres_database(name);
+  postgres_exec(server_uri_, "CREATE TABLESPACE " + name + " LOCATION '" + where.string() + "'");
+  postgres_exec(server_uri_, "ALTER DATABASE " + name + " SET default_tablespace = " + name);
+  // The tablespace must be empty before it goes, and go before the tmpfs.
+  struct DropAfter {
+    std::string server, name;
+    ~DropAfter() {
+      try {
+        postgres_exec(server, "DROP DATABASE IF EXISTS " + name + " WITH (FORCE)");
+        postgres_exec(server, "DROP TABLESPACE IF EXISTS " + name);
+      } catch (const std::exception& e) {
+        ADD_FAILURE() << "clean-up: " << e.what();
+      }
+    }
+  } drop{server_uri_, name};
+  const Keys keys = make_keys(store_uri);
+  const auto scan_of = [this](std::int64_t s) { return scan(s); };
+  Ledger ledger;
+  std::string refusal;
+  {
+    Waymarkd server(store_uri, log_file());
+    ASSERT_TRUE(server.serving()) << read_text(log_file());
+    client_for(server, keys.acme_ingest).open_map(kMap);
+    refusal = stream_until_refused(server, keys.acme_ingest, kFrames, scan_of, ledger);
+    ASSERT_FALSE(refusal.empty()) << "3 MB held the whole drive: the tablespace never filled";
+    EXPECT_TRUE(mentions(refusal, {"no space", "disk full", "space left"}))
+        << "not a precise error: " << refusal;
+    EXPECT_NO_THROW(client_for(server, keys.acme_read).list_maps());
+  }  // SIGKILL on a full tablespace
+  EXPECT_EQ(missing_durable(store_uri, ledger), std::vector<std::string>{});
+  ASSERT_TRUE(disk.remount(false, 256u << 20));
+  Waymarkd roomy(store_uri, log_file());
+  ASSERT_TRUE(roomy.serving()) << read_text(log_file());
+  const std::size_t durable_before = ledger.durable.size();
+  EXPECT_EQ(
+      stream_until_refused(roomy, keys.acme_ingest,
+                           std::min<std::int64_t>(ledger.last() + 3, kFrames), scan_of, ledger),
+      "");
+  EXPECT_GT(ledger.durable.size(), durable_before) << "the session did not go on with room again";
+  EXPECT_EQ(missing_durable(store_uri, ledger), std::vector<std::string>{});
+  EXPECT_EQ(roomy.stop(20.0), 0);
+  append_summary("crash-recovery: PostgreSQL tablespace full after " +
+                 std::to_string(durable_before) + " durable scans (\"" + refusal.substr(0, 120) +
+                 "\"), 0 lost");
+}
+
+TEST_F(PostgresFaults, PostgresReadOnlyIsAPreciseErrorAndAcknowledgesNothing) {
+  const std::string name = "waymark_ro_" + std::to_string(getpid());
+  const std::string store_uri = postgres_database(name);
+  const Keys keys = make_keys(store_uri);
+  const auto scan_of = [this](std::int64_t s) { return scan(s); };
+  Ledger ledger;
+  {
+    Waymarkd server(store_uri, log_file());
+    ASSERT_TRUE(server.serving()) << read_text(log_file());
+    client_for(server, keys.acme_ingest).open_map(kMap);
+    ASSERT_EQ(stream_until_refused(server, keys.acme_ingest, 3, scan_of, ledger), "");
+    ASSERT_EQ(server.stop(20.0), 0);
+  }
+  const std::vector<std::int64_t> before = stored_sequences(store_uri, kMap, kSession);
+  ASSERT_FALSE(before.empty());
+  postgres_exec(server_uri_, "ALTER DATABASE " + name + " SET default_transaction_read_only = on");
+  std::string refusal;
+  Ledger read_only;
+  {
+    const std::string log = dir_.file("read-only.log");
+    Waymarkd server(store_uri, log);
+    if (server.serving()) {
+      refusal = stream_until_refused(server, keys.acme_ingest, 6, scan_of, read_only);
+      EXPECT_TRUE(read_only.durable.empty()) << "a scan acknowledged durable on a read-only store";
+    } else {
+      refusal = read_text(log);
+    }
+  }
+  postgres_exec(server_uri_, "ALTER DATABASE " + name + " RESET default_transaction_read_only");
+  EXPECT_TRUE(mentions(refusal, {"read-only", "read only"})) << "not a precise error: " << refusal;
+  EXPECT_EQ(stored_sequences(store_uri, kMap, kSession), before);
+  postgres_exec(server_uri_, "DROP DATABASE IF EXISTS " + name + " WITH (FORCE)");
+  append_summary("crash-recovery: read-only PostgreSQL refused (\"" + refusal.substr(0, 120) +
+                 "\"), nothing acknowledged");
+}
+
+#endif  // WAYMARK_TEST_WITH_POSTGRES
 
 }  // namespace
 }  // namespace waymark::test
