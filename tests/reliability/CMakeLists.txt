@@ -2,7 +2,7 @@
 # killed, filled and made read-only (test_crash_recovery.cpp). Bounded in time
 # and count; the counts go to reliability-summary.txt, which scripts/test.sh
 # prints.
-add_executable(waymark_reliability_tests test_crash_recovery.cpp)
+add_executable(waymark_reliability_tests test_crash_recovery.cpp test_load.cpp)
 target_include_directories(waymark_reliability_tests PRIVATE ${PROJECT_SOURCE_DIR}/tests
                            ${PROJECT_SOURCE_DIR}/tests/server)
 target_link_libraries(waymark_reliability_tests PRIVATE waymark_test_support waymark_client waymark_core waymark_warnings

@@ -546,7 +546,7 @@ const std::vector<FaultPoint>& fault_points() {
       {"scan.before_commit:3", Phase::kStream},  {"scan.after_commit:3", Phase::kStream},
       {"scan.after_commit:2", Phase::kUpload},   {"scan.before_commit:2", Phase::kUpload},
       {"tile.before_write:1", Phase::kMapWork},  {"tile.after_write:2", Phase::kMapWork},
-      {"tiles.after_commit:1", Phase::kMapWork}, {"export.tile:2", Phase::kExport},
+      {"tiles.after_commit:1", Phase::kStream}, {"export.tile:2", Phase::kExport},
       {"export.chunk:1", Phase::kExport},
   };
   return points;
