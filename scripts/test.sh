@@ -2,7 +2,8 @@
 # Installs dependencies, builds, and runs the whole test suite: unit and
 # integration tests with the crash-recovery matrix (CTest, Release), the
 # decoder, store, mapping and server tests again under ASan+UBSan, and a
-# bounded fuzzing pass over every decoder in the same sanitizer build.
+# bounded fuzzing pass over every decoder in the same sanitizer build, and the
+# server's concurrent tests under ThreadSanitizer.
 # Prints each part's time and the reliability counts at the end.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
@@ -41,6 +42,34 @@ else
 fi
 bash "$root/scripts/fuzz.sh"
 part_done fuzz
+# The ThreadSanitizer run of the server's concurrent tests needs a build of
+# its own: a few minutes with a warm ccache, far longer from cold. It starts
+# only while the run is under WAYMARK_TSAN_START_BY_S (seconds since the
+# start) and stops at WAYMARK_TSAN_END_BY_S, so that CI stays inside its hour;
+# both say so loudly (WAYMARK_CI_TSAN=0/1 forces the choice).
+elapsed=$(($(date +%s) - start))
+tsan_start_by=${WAYMARK_TSAN_START_BY_S:-2700}
+tsan_end_by=${WAYMARK_TSAN_END_BY_S:-3420}
+if [ "${WAYMARK_CI_TSAN:-auto}" = 1 ] ||
+  { [ "${WAYMARK_CI_TSAN:-auto}" = auto ] && [ "$elapsed" -le "$tsan_start_by" ]; }; then
+  budget=$((tsan_end_by - elapsed))
+  [ "${WAYMARK_CI_TSAN:-auto}" = 1 ] && budget=86400
+  tsan_rc=0
+  timeout --foreground "$budget" bash "$root/scripts/tsan.sh" || tsan_rc=$?
+  if [ "$tsan_rc" = 124 ]; then
+    echo "test.sh: ThreadSanitizer step STOPPED after ${budget} s (the run's hour): its build" \
+      "objects stay in the ccache for the next run; run scripts/tsan.sh to finish it" >&2
+    part_done "tsan (stopped at the time limit)"
+  elif [ "$tsan_rc" != 0 ]; then
+    exit "$tsan_rc"
+  else
+    part_done tsan
+  fi
+else
+  echo "test.sh: ThreadSanitizer tests SKIPPED: ${elapsed} s used before them (limit" \
+    "${tsan_start_by} s); run scripts/tsan.sh, or set WAYMARK_CI_TSAN=1" >&2
+  part_done "tsan (skipped)"
+fi
 
 sanitize_summary="${WAYMARK_SANITIZE_BUILD_DIR:-$root/build-asan}/reliability-summary.txt"
 for summary in "$WAYMARK_RELIABILITY_SUMMARY" "$sanitize_summary"; do
