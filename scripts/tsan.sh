@@ -18,15 +18,16 @@ start=$(date +%s)
 default_tests='^(ServerSessionPipeline|ServerTest|ServerProcessTest|ServerWireProcessTest|ServerExport)'
 tests="${WAYMARK_TSAN_TESTS:-$default_tests}"
 
+# halt_on_error: the first race fails its test. gRPC's and protobuf's own
+# objects are not instrumented (Debian's libraries); the suppressions name
+# the reports inside them, never one in our code. Set before the build: the
+# build lists each test binary's tests by running it.
+export TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:history_size=4:suppressions=$root/scripts/tsan.supp"
 cmake -S "$root" -B "$build_dir" -G Ninja -C "$root/cmake/tsan-build.cmake" >/dev/null
 cmake --build "$build_dir" -j "$jobs" --target waymark waymarkd waymark_server_tests
 built=$(date +%s)
 
 cd "$build_dir"
-# halt_on_error: the first race fails its test. gRPC's and protobuf's own
-# objects are not instrumented (Debian's libraries); the suppressions name
-# the races reported inside them, never one in our code.
-export TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:history_size=4:suppressions=$root/scripts/tsan.supp"
 ctest --output-on-failure -j "$jobs" --timeout 1200 -R "$tests"
 ran=$(date +%s)
 echo "tsan.sh: ThreadSanitizer tests passed (build $((built - start)) s, tests $((ran - built)) s)" >&2
