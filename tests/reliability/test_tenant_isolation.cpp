@@ -202,6 +202,21 @@ std::map<std::string, RpcCase> rpc_table() {
                             return unary_outcome(stub.AlignAerial(&ctx, q, &a), a);
                           },
                           expect(StatusCode::INVALID_ARGUMENT, StatusCode::INVALID_ARGUMENT)};
+  // keep_layer writes the map's aerial layer: a read-only key is refused
+  // that before the map is looked up.
+  t[s + "AlignAerialToMap"] = {[](auto& stub, auto& ctx, const OwnerData&) {
+                                 pb::AlignAerialToMapResponse a;
+                                 auto stream = stub.AlignAerialToMap(&ctx, &a);
+                                 pb::AlignAerialToMapRequest q;
+                                 q.set_map(kOwnerMap);
+                                 q.set_keep_layer(true);
+                                 q.set_last(true);
+                                 stream->Write(q);
+                                 stream->WritesDone();
+                                 const grpc::Status status = stream->Finish();
+                                 return unary_outcome(status, a);
+                               },
+                               expect(StatusCode::NOT_FOUND, StatusCode::PERMISSION_DENIED)};
   t[s + "QueryPlace"] = {[](auto& stub, auto& ctx, const OwnerData& owner) {
                            pb::QueryPlaceRequest q;
                            q.set_map(kOwnerMap);
@@ -455,7 +470,7 @@ TEST_F(TenantIsolation, EveryRpcOfTheProtoHasARow) {
   for (const auto& [name, row] : table) {
     EXPECT_TRUE(rpcs.count(name)) << name << " is in rpc_table() but not in the proto";
   }
-  EXPECT_GE(rpcs.size(), 16u);
+  EXPECT_GE(rpcs.size(), 17u);
 }
 
 TEST_F(TenantIsolation, EveryRpcGivesEachCallerItsStatusAndStrangersNoOwnerData) {
