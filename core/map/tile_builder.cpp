@@ -5,6 +5,7 @@
 #include <map>
 #include <set>
 
+#include "common/fault.hpp"
 #include "tiles/cloud_tiling.hpp"
 
 namespace waymark::map {
@@ -218,7 +219,9 @@ TileBuildStats TileBuilder::build(bool everything) {
       stats.changes.push_back({tile.key, 0, true});
       continue;
     }
+    WAYMARK_FAULT_POINT("tile.before_write");
     const std::int64_t version = store_.put_tile(map_, tile.key, tile.data, tile.points);
+    WAYMARK_FAULT_POINT("tile.after_write");
     stats.changes.push_back({tile.key, version, false});
     ++stats.tiles_written;
     stats.bytes += tile.data.size();
@@ -237,6 +240,7 @@ TileBuildStats TileBuilder::build(bool everything) {
       store_.set_keyframe_cells(id, footprint);
   }
   transaction.commit();
+  WAYMARK_FAULT_POINT("tiles.after_commit");
   const auto end = std::chrono::steady_clock::now();
   stats.write_ms = std::chrono::duration<double, std::milli>(end - write_start).count();
   stats.ms = std::chrono::duration<double, std::milli>(end - start).count();
