@@ -29,6 +29,7 @@ constexpr const char* kUsage =
     "                [--tls-cert PEM --tls-key PEM [--tls-client-ca PEM]]\n"
     "                [--max-points N] [--max-message-mb N] [--max-sessions N]\n"
     "                [--drain-seconds S] [--transport-memory-mb N]\n"
+    "                [--replica-name NAME] [--ownership-poll-s S] [--ownership-timeout-s S]\n"
     "                [--web-root DIR] [--http-cors-origin ORIGIN] [--http-link-seconds S]\n"
     "       waymarkd --health-check HOST:PORT [--service NAME] [--tls-ca PEM ...]\n";
 
@@ -37,6 +38,17 @@ long number(const std::string& flag, const std::string& text, long min, long max
   const long v = std::strtol(text.c_str(), &end, 10);
   if (end == text.c_str() || *end != '\0' || v < min || v > max) {
     std::cerr << "waymarkd: " << flag << " must be an integer in [" << min << ", " << max << "]\n";
+    std::exit(2);
+  }
+  return v;
+}
+
+double seconds_value(const std::string& flag, const std::string& text, double min, double max) {
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (end == text.c_str() || *end != '\0' || !(v >= min && v <= max)) {
+    std::cerr << "waymarkd: " << flag << " must be a number of seconds in [" << min << ", " << max
+              << "]\n";
     std::exit(2);
   }
   return v;
@@ -121,6 +133,12 @@ int main(int argc, char** argv) {
     } else if (flag == "--transport-memory-mb") {
       options.transport_memory_bytes = static_cast<std::size_t>(number(flag, value, 16, 1 << 20))
                                        << 20;
+    } else if (flag == "--replica-name") {
+      options.replica_name = value;
+    } else if (flag == "--ownership-poll-s") {
+      options.ownership_poll_seconds = seconds_value(flag, value, 0.05, 600.0);
+    } else if (flag == "--ownership-timeout-s") {
+      options.ownership_timeout_seconds = seconds_value(flag, value, 0.5, 3600.0);
     } else if (flag == "--drain-seconds") {
       options.drain_seconds = static_cast<double>(number(flag, value, 0, 3600));
     } else {
@@ -130,6 +148,11 @@ int main(int argc, char** argv) {
   }
   if (options.store_uri.empty()) {
     std::cerr << "waymarkd: --store is required\n" << kUsage;
+    return 2;
+  }
+  if (options.ownership_timeout_seconds <= 2.0 * options.ownership_poll_seconds) {
+    std::cerr << "waymarkd: --ownership-timeout-s must exceed twice --ownership-poll-s (the owner"
+                 " proves it is alive once a poll)\n";
     return 2;
   }
 

@@ -7,7 +7,11 @@
 #include <grpcpp/security/server_credentials.h>
 #include <grpcpp/server_builder.h>
 
+#include <unistd.h>
+
 #include <algorithm>
+#include <cstdio>
+#include <iostream>
 #include <chrono>
 #include <fstream>
 #include <sstream>
@@ -65,6 +69,33 @@ std::size_t transport_memory_bytes(const ServerOptions& options) {
   return std::max<std::size_t>(std::size_t{1} << 30, 8 * options.limits.max_message_bytes);
 }
 
+// A shared store (PostgreSQL) makes this process one replica of several:
+// map ownership, the others' events, one log line per takeover and loss
+// (with the wall clock, so that a takeover's delay can be read off).
+void wire_replicas(const ServerOptions& options, mapping::MapBuilderOptions& builder) {
+  const std::string uri = options.store_uri;
+  if (uri.rfind("postgresql://", 0) != 0 && uri.rfind("postgres://", 0) != 0) return;
+  mapping::SharedOwnership shared;
+  shared.replica = options.replica_name;
+  if (shared.replica.empty()) {
+    char host[256] = {};
+    gethostname(host, sizeof host - 1);
+    shared.replica = std::string(host) + "/" + std::to_string(getpid());
+  }
+  shared.poll_seconds = options.ownership_poll_seconds;
+  shared.timeout_seconds = options.ownership_timeout_seconds;
+  shared.log = [](const std::string& line) {
+    const double now = std::chrono::duration<double>(
+                           std::chrono::system_clock::now().time_since_epoch())
+                           .count();
+    char stamp[32];
+    std::snprintf(stamp, sizeof stamp, "%.3f", now);
+    std::cerr << "waymarkd: [" << stamp << "] " << line << std::endl;
+  };
+  builder.shared = std::move(shared);
+  builder.listener = [uri] { return map::open_store_listener(uri); };
+}
+
 }  // namespace
 
 WaymarkServer::WaymarkServer(const ServerOptions& options) : options_(options) {}
@@ -85,6 +116,7 @@ void WaymarkServer::start() {
     stages.push_back(std::make_unique<mapping::LoopClosureStage>(map));
     return stages;
   };
+  wire_replicas(options_, builder_options);
   builder_ = std::make_unique<mapping::MapBuilder>(stores, builder_options);
   // After a crash, keyframes may be committed but not yet tiled: starting
   // those maps' workers (work_stats creates them) tiles them in the

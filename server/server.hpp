@@ -32,6 +32,12 @@ struct ServerOptions {
   // Memory gRPC's transport may hold for messages still arriving (a
   // grpc::ResourceQuota); 0: 1 GiB, or 8 maximal messages when that is more.
   std::size_t transport_memory_bytes = 0;
+  // Replicas on one PostgreSQL store: this replica's name in the ownership
+  // rows (default host/pid), how often it tries to take maps nobody owns,
+  // and after how long idle the database cuts a (paused) owner's connection.
+  std::string replica_name;
+  double ownership_poll_seconds = 2.0;
+  double ownership_timeout_seconds = 10.0;
 };
 
 class WaymarkServer {

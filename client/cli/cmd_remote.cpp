@@ -8,6 +8,9 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
+#include <optional>
+#include <set>
 #include <mutex>
 #include <string>
 #include <thread>
@@ -29,7 +32,7 @@ using Clock = std::chrono::steady_clock;
 namespace pb = ::waymark::v1;
 
 void add_server_options(ArgParser& parser) {
-  parser.option("server", "waymarkd's address, host:port")
+  parser.option("server", "waymarkd's address, host:port (stream: replicas' addresses, comma-separated)")
       .option("key", "API key (default: the WAYMARK_KEY environment variable)")
       .option("tls-ca", "the server's CA certificate (PEM): speak TLS")
       .option("tls-cert", "client certificate (PEM), for mutual TLS")
@@ -74,8 +77,123 @@ PointCloud read_scan(const io::ScanSequence& sequence, std::size_t i) {
   return std::move(scan.cloud);
 }
 
+// The addresses of --server: one, or several separated by commas (replicas
+// of one service, tried in turn when one fails).
+std::vector<std::string> server_addresses(const ArgParser& parser) {
+  std::vector<std::string> out;
+  const std::string text = parser.require("server");
+  std::size_t from = 0;
+  while (from <= text.size()) {
+    const std::size_t comma = std::min(text.find(',', from), text.size());
+    if (comma > from) out.push_back(text.substr(from, comma - from));
+    from = comma + 1;
+  }
+  if (out.empty()) throw UsageError("--server names no address");
+  return out;
+}
+
+// Failures after which the stream goes on at another replica (or the same
+// one again): the server is gone or going, or has not yet seen the old call end.
+bool worth_failing_over(grpc::StatusCode code) {
+  switch (code) {
+    case grpc::StatusCode::UNAVAILABLE:
+    case grpc::StatusCode::DEADLINE_EXCEEDED:
+    case grpc::StatusCode::CANCELLED:
+    case grpc::StatusCode::ABORTED:
+    case grpc::StatusCode::UNKNOWN:
+    case grpc::StatusCode::INTERNAL:
+    case grpc::StatusCode::FAILED_PRECONDITION:  // the old call still holds the session
+      return true;
+    default:
+      return false;
+  }
+}
+
+// What the stream command has acknowledged so far, over all its attempts.
+struct StreamTally {
+  std::vector<double> latency_ms;
+  std::map<std::int64_t, Eigen::Isometry3d> poses;  // by sequence: a resent scan counts once
+  std::set<std::int64_t> durable;
+  double behind_max = 0.0;
+  std::size_t sent = 0;
+};
+
+// One StreamScans call from the session's next sequence to `end`; returns
+// when every scan is acknowledged, throws ClientError when the call fails.
+void stream_once(client::RemoteSession& session, const io::ScanSequence& sequence,
+                 std::size_t end, double rate, std::size_t schedule_first,
+                 Clock::time_point t0, StreamTally& tally) {
+  const std::size_t first = static_cast<std::size_t>(session.next_sequence());
+  const auto record = [&](const client::RemoteScanResult& r, double latency_ms) {
+    tally.latency_ms.push_back(latency_ms);
+    tally.poses[r.sequence] = r.pose_map;
+    if (r.durable || r.duplicate) tally.durable.insert(r.sequence);
+    if (!r.error.empty()) std::cerr << "scan " << r.sequence << ": " << r.error << "\n";
+  };
+  if (rate <= 0.0) {
+    // Lockstep: the next scan goes when the last one is acknowledged.
+    for (std::size_t i = first; i < end; ++i) {
+      const PointCloud scan = read_scan(sequence, i);
+      const Clock::time_point send = Clock::now();
+      const client::RemoteScanResult r = session.add_scan(scan);
+      ++tally.sent;
+      record(r, seconds(Clock::now() - send) * 1000.0);
+    }
+    session.close();
+    return;
+  }
+  // A sensor's schedule: scan k goes at t0 + k / rate (or as soon as flow
+  // control lets it); acknowledgements are read on this thread.
+  std::mutex mutex;
+  std::vector<Clock::time_point> sent_at(end - first), due_at(end - first);
+  std::exception_ptr send_failure;
+  std::thread sender([&] {
+    try {
+      for (std::size_t i = first; i < end; ++i) {
+        const PointCloud scan = read_scan(sequence, i);
+        const Clock::time_point due =
+            t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(
+                     static_cast<double>(i - schedule_first) / rate));
+        std::this_thread::sleep_until(due);
+        {
+          const std::lock_guard lock(mutex);
+          due_at[i - first] = due;
+          sent_at[i - first] = Clock::now();
+        }
+        session.send(scan);
+      }
+    } catch (...) {
+      send_failure = std::current_exception();
+    }
+  });
+  std::size_t k = 0;
+  while (k < end - first) {
+    std::optional<client::RemoteScanResult> r = session.next_ack();
+    if (!r) break;
+    const Clock::time_point ack = Clock::now();
+    double latency = 0.0;
+    {
+      const std::lock_guard lock(mutex);
+      latency = seconds(ack - sent_at[k]) * 1000.0;
+      tally.behind_max = std::max(tally.behind_max, seconds(ack - due_at[k]));
+    }
+    ++k;
+    record(*r, latency);
+  }
+  sender.join();
+  tally.sent += end - first;
+  if (send_failure) std::rethrow_exception(send_failure);
+  if (k < end - first) {
+    session.close();  // throws the call's status when it failed
+    throw client::ClientError(
+        grpc::Status(grpc::StatusCode::UNAVAILABLE, "the stream ended before every ack"));
+  }
+  session.close();
+}
+
 int run_stream(const Args& args) {
-  ArgParser parser("stream", "--server ADDR --map NAME INPUT [--profile P] [--rate HZ] [--json]");
+  ArgParser parser("stream",
+                   "--server ADDR[,ADDR...] --map NAME INPUT [--profile P] [--rate HZ] [--json]");
   add_server_options(parser);
   parser.option("map", "the map (created when new)")
       .option("session", "session name (default: the input folder's name)")
@@ -86,118 +204,95 @@ int run_stream(const Args& args) {
               " acknowledged)",
               std::nullopt, 0.01, 1000)
       .integer("max-scans", "send at most this many scans", std::nullopt, 1, 1000000000)
+      .number("failover-s",
+              "with several --server addresses: give up after this long without reaching one",
+              30.0, 0.1, 3600)
       .option("poses", "write the acknowledged poses (T_map_sensor) here, KITTI layout")
       .positionals(1, 1, "INPUT");
   parser.parse(args);
   if (parser.help_requested()) {
     std::cout << parser.usage()
               << "\nStreams a scan folder to the server; resumes a session after its last durable"
-                 " scan.\n";
+                 " scan. With several addresses (replicas of one service), a failed call goes on"
+                 " at the next one, from the session's last durable scan.\n";
     return 0;
   }
   const double rate = parser.get_double("rate", 0.0);
   if (rate < 0.0) throw UsageError("--rate must be positive");
+  const std::vector<std::string> addresses = server_addresses(parser);
+  const double failover_s = parser.get_double("failover-s", 30.0);
   const io::ScanSequence sequence(parser.positional()[0]);
   const std::string map_name = parser.require("map");
   const std::string session_name = parser.get("session").value_or(sequence.name());
-  client::Client client(client_options(parser));
-  client.open_map(map_name);
   client::RemoteSessionOptions session_options;
   session_options.profile = *parser.get("profile");
-  auto session = client.open_session(map_name, session_name, session_options);
-  const std::size_t first = static_cast<std::size_t>(session->next_sequence());
-  std::size_t end = sequence.size();
-  if (parser.has("max-scans")) {
-    end = std::min(end, first + static_cast<std::size_t>(parser.get_int("max-scans", 0)));
-  }
 
-  std::vector<double> latency_ms;
-  eval::Trajectory acked_poses;
-  double behind_max = 0.0;
-  std::size_t acked = 0, durable = 0, sent = 0;
+  StreamTally tally;
+  std::optional<std::size_t> first, end;
+  std::size_t failovers = 0, at = 0;
+  Json resumed = Json::array();
   const Clock::time_point t0 = Clock::now();
-  if (rate <= 0.0) {
-    // Lockstep: the next scan goes when the last one is acknowledged.
-    for (std::size_t i = first; i < end; ++i) {
-      const PointCloud scan = read_scan(sequence, i);
-      const Clock::time_point send = Clock::now();
-      const client::RemoteScanResult r = session->add_scan(scan);
-      const Clock::time_point ack = Clock::now();
-      ++sent;
-      ++acked;
-      durable += r.durable ? 1 : 0;
-      latency_ms.push_back(seconds(ack - send) * 1000.0);
-      acked_poses.poses.push_back(r.pose_map);
-      if (!r.error.empty()) std::cerr << "scan " << r.sequence << ": " << r.error << "\n";
-    }
-    session->close();
-  } else {
-    // A sensor's schedule: scan k goes at t0 + k / rate (or as soon as flow
-    // control lets it); acknowledgements are read on this thread.
-    std::mutex mutex;
-    std::vector<Clock::time_point> sent_at(end - first), due_at(end - first);
-    std::exception_ptr send_failure;
-    std::thread sender([&] {
-      try {
-        for (std::size_t i = first; i < end; ++i) {
-          const PointCloud scan = read_scan(sequence, i);
-          const Clock::time_point due =
-              t0 + std::chrono::duration_cast<Clock::duration>(
-                       std::chrono::duration<double>(static_cast<double>(i - first) / rate));
-          std::this_thread::sleep_until(due);
-          {
-            const std::lock_guard lock(mutex);
-            due_at[i - first] = due;
-            sent_at[i - first] = Clock::now();
-          }
-          session->send(scan);
+  Clock::time_point last_progress = t0;
+  std::size_t acked_before = 0;
+  for (;;) {
+    client::ClientOptions options = client_options(parser);
+    options.address = addresses[at];
+    try {
+      client::Client client(options);
+      client.open_map(map_name);
+      auto session = client.open_session(map_name, session_name, session_options);
+      if (!first) {
+        first = static_cast<std::size_t>(session->next_sequence());
+        end = sequence.size();
+        if (parser.has("max-scans")) {
+          end = std::min(*end, *first + static_cast<std::size_t>(parser.get_int("max-scans", 0)));
         }
-      } catch (...) {
-        send_failure = std::current_exception();
+      } else {
+        resumed.push_back({{"server", options.address}, {"from", session->next_sequence()}});
       }
-    });
-    std::size_t k = 0;
-    while (k < end - first) {
-      std::optional<client::RemoteScanResult> r = session->next_ack();
-      if (!r) break;
-      const Clock::time_point ack = Clock::now();
-      {
-        const std::lock_guard lock(mutex);
-        latency_ms.push_back(seconds(ack - sent_at[k]) * 1000.0);
-        behind_max = std::max(behind_max, seconds(ack - due_at[k]));
-      }
-      ++k;
-      ++acked;
-      durable += r->durable ? 1 : 0;
-      acked_poses.poses.push_back(r->pose_map);
-      if (!r->error.empty()) std::cerr << "scan " << r->sequence << ": " << r->error << "\n";
+      stream_once(*session, sequence, *end, rate, *first, t0, tally);
+      break;
+    } catch (const client::ClientError& e) {
+      if (addresses.size() < 2 || !worth_failing_over(e.code())) throw;
+      if (tally.poses.size() > acked_before) last_progress = Clock::now();  // it got somewhere
+      acked_before = tally.poses.size();
+      if (seconds(Clock::now() - last_progress) > failover_s) throw;
+      const std::size_t next = (at + 1) % addresses.size();
+      std::cerr << "stream: " << addresses[at] << ": " << e.what() << "; going on at "
+                << addresses[next] << "\n";
+      at = next;
+      ++failovers;
+      std::this_thread::sleep_for(std::chrono::milliseconds(failovers < 3 ? 50 : 500));
     }
-    sender.join();
-    sent = end - first;
-    if (send_failure) std::rethrow_exception(send_failure);
-    session->close();
   }
-  if (rate <= 0.0) behind_max = 0.0;
+  if (rate <= 0.0) tally.behind_max = 0.0;
   if (const auto poses = parser.get("poses")) {
+    eval::Trajectory acked_poses;
+    for (const auto& [seq, pose] : tally.poses) acked_poses.poses.push_back(pose);
     eval::write_trajectory(*poses, acked_poses, eval::PoseFormat::kKitti);
   }
   Json j;
   j["scans"] = sequence.size();
-  j["sent"] = sent;
-  j["acked"] = acked;
-  j["durable"] = durable;
-  j["resumed_from"] = first;
-  j["ms_per_scan_median"] = percentile(latency_ms, 0.5);
-  j["ms_per_scan_p99"] = percentile(latency_ms, 0.99);
-  j["behind_max_s"] = behind_max;
+  j["sent"] = tally.sent;
+  j["acked"] = tally.poses.size();
+  j["durable"] = tally.durable.size();
+  j["resumed_from"] = *first;
+  j["ms_per_scan_median"] = percentile(tally.latency_ms, 0.5);
+  j["ms_per_scan_p99"] = percentile(tally.latency_ms, 0.99);
+  j["behind_max_s"] = tally.behind_max;
   j["session"] = session_name;
   j["ms_total"] = seconds(Clock::now() - t0) * 1000.0;
+  if (addresses.size() > 1) {
+    j["failovers"] = failovers;
+    j["resumed"] = resumed;
+    j["server"] = addresses[at];
+  }
   if (parser.has("json")) {
     print_json(j);
   } else {
     std::printf("session %s: %zu scans acknowledged (%zu durable), %.1f ms median, %.1f ms p99\n",
-                session_name.c_str(), acked, durable, j["ms_per_scan_median"].get<double>(),
-                j["ms_per_scan_p99"].get<double>());
+                session_name.c_str(), tally.poses.size(), tally.durable.size(),
+                j["ms_per_scan_median"].get<double>(), j["ms_per_scan_p99"].get<double>());
   }
   return 0;
 }

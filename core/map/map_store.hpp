@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <memory>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <string_view>
 #include <utility>
@@ -19,6 +20,8 @@
 #include "map/map_types.hpp"
 
 namespace waymark::map {
+
+class MapOwnership;
 
 struct SchemaInfo {
   std::int64_t version = 0;
@@ -118,6 +121,63 @@ class MapStore {
   // Replaces the keyframe's cells and marks it tiled.
   virtual void set_keyframe_cells(KeyframeId keyframe,
                                   const std::vector<tiles::CellKey>& cells) = 0;
+
+  // ---- replicas sharing the store ----
+  // This connection's map ownership, for a backend several processes share
+  // (PostgreSQL); nullptr when one process has the store to itself (SQLite),
+  // where ownership is trivially local.
+  virtual MapOwnership* ownership() { return nullptr; }
+};
+
+// A map's map-level work (place recognition, pose graph, tiling) has one
+// owner at a time among the processes sharing a store (deploy/README.md).
+// Ownership is taken on one connection and fences it: once a connection owns
+// a map, every write transaction on it commits only if it still owns the map
+// when it commits, checked inside that transaction; otherwise the
+// transaction is rolled back and OwnershipLost thrown.
+class MapOwnership {
+ public:
+  virtual ~MapOwnership() = default;
+  // Takes the map when no other connection holds it (never waits). `owner`
+  // names this process in the store; a connection left idle for longer than
+  // `timeout_s` is cut by the database, which gives its maps up (a paused
+  // owner). True when this connection owns the map now.
+  virtual bool try_own(MapId map, const std::string& owner, double timeout_s) = 0;
+  // Whether this connection still owns the map (false, never a throw, when
+  // the connection is gone). Also keeps the connection from idling out.
+  virtual bool owns(MapId map) = 0;
+  // The ownership generation this connection holds (0: none); each takeover
+  // of a map gets a higher one.
+  virtual std::int64_t token(MapId map) = 0;
+  // Keyframes of the map whose map-level work no owner has committed, by id.
+  virtual std::vector<KeyframeId> unworked_keyframes(MapId map) = 0;
+  virtual bool worked(KeyframeId keyframe) = 0;
+  // Marks the keyframe's map-level work done, in the caller's transaction.
+  virtual void mark_worked(KeyframeId keyframe) = 0;
+  // Sends `payload` to the other processes' listeners when the current
+  // transaction commits (at once outside one).
+  virtual void notify(const std::string& payload) = 0;
+};
+
+// Ownership was lost: a fenced transaction was rolled back.
+class OwnershipLost : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// The other processes' notifications (MapOwnership::notify), for a backend
+// several processes share. The connection is re-made when it breaks; a
+// caller told `reconnected` may have missed notifications and reads the
+// store instead (the polling fallback).
+class StoreListener {
+ public:
+  virtual ~StoreListener() = default;
+  struct Batch {
+    std::vector<std::string> payloads;
+    bool reconnected = false;
+  };
+  // Waits up to `seconds` for notifications of other processes.
+  virtual Batch wait(double seconds) = 0;
 };
 
 // Groups calls into one transaction; rolls back unless committed. Works on
@@ -162,5 +222,9 @@ struct StoreOptions {
 // "postgresql://..." libpq URI (PostgreSQL, when built with it).
 // Throws InputError for an unknown scheme or a store that cannot be opened.
 std::unique_ptr<MapStore> open_map_store(const std::string& uri, const StoreOptions& options = {});
+
+// A listener for a store several processes share; nullptr for one that is
+// not shared (SQLite).
+std::unique_ptr<StoreListener> open_store_listener(const std::string& uri);
 
 }  // namespace waymark::map

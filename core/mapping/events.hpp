@@ -8,6 +8,7 @@
 #include <map>
 #include <mutex>
 #include <optional>
+#include <string>
 #include <utility>
 #include <variant>
 #include <vector>
@@ -62,5 +63,15 @@ class EventBus {
   Subscription next_ = 1;
   std::map<Subscription, Handler> handlers_;
 };
+
+// Events as text, for the replicas that share a store (MapOwnership::notify,
+// StoreListener): one event may take several payloads, each under
+// kMaxPayloadBytes (PostgreSQL's NOTIFY takes 8000). A keyframe's odometry
+// edge is not carried (the owner reads it from the store).
+inline constexpr std::size_t kMaxPayloadBytes = 7000;
+std::vector<std::string> encode_remote_event(const MapEvent& event);
+// nullopt for a payload that is not an event of this build (other versions
+// of the server may share the channel during a rolling update).
+std::optional<MapEvent> decode_remote_event(const std::string& payload);
 
 }  // namespace waymark::mapping

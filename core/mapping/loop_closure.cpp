@@ -80,8 +80,15 @@ void LoopClosureStage::load_map(map::MapStore& store, map::KeyframeId except) {
       loops.push_back(e);
     }
   }
+  // On a shared store, keyframes whose map-level work no owner has committed
+  // are left out: they come through on_keyframe (a map's new owner catches
+  // up on them), which queries them for loops.
+  std::set<map::KeyframeId> pending;
+  if (map::MapOwnership* ownership = store.ownership()) {
+    for (const map::KeyframeId id : ownership->unworked_keyframes(map_)) pending.insert(id);
+  }
   for (const map::KeyframeMeta& meta : store.list_keyframes(map_)) {
-    if (meta.id == except) continue;
+    if (meta.id == except || pending.count(meta.id) != 0) continue;
     const auto edge = odometry_into.find(meta.id);
     add_keyframe(store.get_keyframe(meta.id),
                  edge == odometry_into.end() ? std::nullopt : std::optional(edge->second));

@@ -1,5 +1,6 @@
 #include "mapping/map_builder.hpp"
 
+#include <chrono>
 #include <memory>
 #include <utility>
 
@@ -15,11 +16,69 @@ StoreFactory store_factory(const std::string& uri, const map::StoreOptions& opti
 }
 
 MapBuilder::MapBuilder(StoreFactory stores, MapBuilderOptions options)
-    : stores_(std::move(stores)), options_(std::move(options)), store_(stores_()) {}
+    : stores_(std::move(stores)), options_(std::move(options)), store_(stores_()) {
+  if (options_.shared && options_.mode == WorkMode::kBackground && store_->ownership() != nullptr)
+    follower_ = std::thread([this] { follow_replicas(); });
+}
 
 // Workers finish their queues before the builder's connection goes.
 MapBuilder::~MapBuilder() {
+  stopping_ = true;
+  if (follower_.joinable()) follower_.join();
   workers_.clear();
+}
+
+// The other replicas' events reach this replica's watchers and, for a map
+// this replica owns, its worker; a reconnected listener may have missed
+// some, so every map with work no one has done gets a worker here (which
+// takes the map when no one owns it, and catches up from the store).
+void MapBuilder::follow_replicas() {
+  using Clock = std::chrono::steady_clock;
+  const auto poll = std::chrono::duration_cast<Clock::duration>(
+      std::chrono::duration<double>(options_.shared->poll_seconds));
+  std::unique_ptr<map::StoreListener> listener;
+  auto next_scan = Clock::now();
+  while (!stopping_) {
+    try {
+      if (!listener && options_.listener) listener = options_.listener();
+      map::StoreListener::Batch batch;
+      if (listener) {
+        batch = listener->wait(0.2);
+      } else {
+        std::this_thread::sleep_for(std::chrono::milliseconds(200));
+      }
+      for (const std::string& payload : batch.payloads) {
+        const std::optional<MapEvent> event = decode_remote_event(payload);
+        if (!event) continue;
+        events_.publish(*event);
+        if (const auto* keyframe = std::get_if<KeyframeCommitted>(&*event))
+          worker(keyframe->map).keyframe_committed(*keyframe);
+      }
+      if (batch.reconnected || Clock::now() >= next_scan) {
+        adopt_orphans();
+        next_scan = Clock::now() + poll;
+      }
+    } catch (const std::exception& e) {
+      // The store is away (or the listener could not connect): try again.
+      if (options_.shared->log) options_.shared->log(std::string("replica events: ") + e.what());
+      listener.reset();
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
+  }
+}
+
+void MapBuilder::adopt_orphans() {
+  std::vector<map::MapId> due;
+  {
+    const std::lock_guard lock(mutex_);
+    map::MapOwnership* ownership = store_->ownership();
+    for (const map::MapInfo& m : store_->list_maps()) {
+      if (workers_.count(m.id) != 0) continue;
+      if (!ownership->unworked_keyframes(m.id).empty() || !store_->untiled_keyframes(m.id).empty())
+        due.push_back(m.id);
+    }
+  }
+  for (const map::MapId map : due) worker(map);
 }
 
 std::string MapBuilder::location() {
@@ -87,8 +146,16 @@ MapWorker& MapBuilder::worker(map::MapId map) {
   if (!slot) {
     std::vector<std::unique_ptr<KeyframeStage>> stages;
     if (options_.stages) stages = options_.stages(map);
+    std::optional<SharedOwnership> shared = options_.shared;
+    if (shared) {
+      shared->reconnect = stores_;
+      shared->stages = [this, map] {
+        return options_.stages ? options_.stages(map)
+                               : std::vector<std::unique_ptr<KeyframeStage>>{};
+      };
+    }
     slot = std::make_unique<MapWorker>(stores_(), map, std::move(stages), options_.mode,
-                                       options_.tiling, options_.tiles, events_);
+                                       options_.tiling, options_.tiles, events_, std::move(shared));
   }
   return *slot;
 }

@@ -20,12 +20,14 @@
 // serialised by its MapWorker (inline: on the committing thread, taking
 // turns; background: on the worker's thread). Sessions must not outlive the
 // builder.
+#include <atomic>
 #include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "map/export.hpp"
@@ -59,6 +61,13 @@ struct MapBuilderOptions {
   // The map-level stages of a map's worker, in order (place recognition,
   // loop verification, pose graph). None: keyframes are tiled, nothing more.
   std::function<std::vector<std::unique_ptr<KeyframeStage>>(map::MapId)> stages;
+  // Replicas sharing the store (background mode on a backend with
+  // MapOwnership): each map's worker competes for the map (SharedOwnership;
+  // its reconnect and stages are filled in here), the builder hears the
+  // other replicas' events through `listener` (publishing them on events())
+  // and, every poll, starts workers for maps with work no one has done.
+  std::optional<SharedOwnership> shared;
+  std::function<std::unique_ptr<map::StoreListener>()> listener;
 };
 
 class MapBuilder {
@@ -109,6 +118,8 @@ class MapBuilder {
 
  private:
   MapWorker& worker(map::MapId map);
+  void follow_replicas();
+  void adopt_orphans();
 
   StoreFactory stores_;
   MapBuilderOptions options_;
@@ -117,6 +128,8 @@ class MapBuilder {
   std::unique_ptr<map::MapStore> store_;
   std::map<map::MapId, std::unique_ptr<MapWorker>> workers_;
   std::map<map::MapId, std::unique_ptr<PlaceIndex>> places_;
+  std::atomic<bool> stopping_{false};
+  std::thread follower_;  // shared store: the other replicas' events, orphaned maps
 };
 
 }  // namespace waymark::mapping

@@ -5,10 +5,24 @@
 
 namespace waymark::mapping {
 
+namespace {
+
+std::string message_of(const std::exception_ptr& error) {
+  try {
+    std::rethrow_exception(error);
+  } catch (const std::exception& e) {
+    return e.what();
+  } catch (...) {
+    return "unknown error";
+  }
+}
+
+}  // namespace
+
 MapWorker::MapWorker(std::unique_ptr<map::MapStore> store, map::MapId map,
                      std::vector<std::unique_ptr<KeyframeStage>> stages, WorkMode mode,
                      const TilingPolicy& tiling, const map::TileBuilderOptions& tile_options,
-                     const EventBus& events)
+                     const EventBus& events, std::optional<SharedOwnership> shared)
     : store_(std::move(store)),
       map_(map),
       stages_(std::move(stages)),
@@ -17,6 +31,15 @@ MapWorker::MapWorker(std::unique_ptr<map::MapStore> store, map::MapId map,
       tile_options_(tile_options),
       events_(events) {
   for (const auto& stage : stages_) stats_.counts_loops |= stage->counts_loops();
+  // Only a background worker on a shared store competes for the map; the
+  // stages it was given are replaced by fresh ones when it takes the map.
+  if (shared && mode_ == WorkMode::kBackground && store_->ownership() != nullptr) {
+    shared_ = std::move(shared);
+    owner_ = false;
+    stats_.owner = false;
+    thread_ = std::thread([this] { run(); });
+    return;
+  }
   // Keyframes an earlier run committed but never tiled (it was killed before
   // its re-tiling) are due like new ones: the next flush or idle tiles them.
   untiled_ = store_->untiled_keyframes(map_).size();
@@ -41,8 +64,16 @@ void MapWorker::keyframe_committed(const KeyframeCommitted& keyframe) {
     if (retile_due_by_count()) retile();
     return;
   }
+  enqueue(keyframe);
+}
+
+void MapWorker::enqueue(const KeyframeCommitted& keyframe) {
   {
     const std::lock_guard lock(mutex_);
+    if (shared_) {
+      if (!owner_) return;  // the owner hears of it (notification, or its polling)
+      if (!queued_.insert(keyframe.keyframe).second) return;
+    }
     queue_.push_back(keyframe);
   }
   wake_.notify_one();
@@ -86,19 +117,40 @@ bool MapWorker::retile_due_by_count() const {
   return tiling_.every_keyframes > 0 && untiled_ >= tiling_.every_keyframes;
 }
 
-void MapWorker::process(const KeyframeCommitted& keyframe) {
+void MapWorker::process(const KeyframeCommitted& queued) {
+  map::MapOwnership* ownership = store_->ownership();
+  KeyframeCommitted keyframe = queued;
+  if (shared_) {
+    if (!owner_) return;
+    // Worked already: by an earlier owner, or queued twice (a notification
+    // and the catch-up).
+    if (ownership->worked(keyframe.keyframe)) return;
+    complete_edge(keyframe);
+  }
   StageResult total;
-  for (const auto& stage : stages_) {
-    StageResult r = stage->on_keyframe(*store_, keyframe);
-    total.moved.insert(total.moved.end(), r.moved.begin(), r.moved.end());
-    total.loops_accepted += r.loops_accepted;
-    total.loops_rejected += r.loops_rejected;
-    total.loops_withdrawn += r.loops_withdrawn;
+  {
+    // On a shared store the stages' writes, the moved poses and the mark
+    // that the keyframe is worked commit together, fenced by ownership.
+    std::optional<map::Transaction> transaction;
+    if (ownership != nullptr) transaction.emplace(*store_);
+    for (const auto& stage : stages_) {
+      StageResult r = stage->on_keyframe(*store_, keyframe);
+      total.moved.insert(total.moved.end(), r.moved.begin(), r.moved.end());
+      total.loops_accepted += r.loops_accepted;
+      total.loops_rejected += r.loops_rejected;
+      total.loops_withdrawn += r.loops_withdrawn;
+    }
+    if (!total.moved.empty()) store_->update_poses(total.moved);
+    if (ownership != nullptr) {
+      ownership->mark_worked(keyframe.keyframe);
+      if (!total.moved.empty()) {
+        for (const std::string& payload : encode_remote_event(PosesOptimised{map_, total.moved}))
+          ownership->notify(payload);
+      }
+      transaction->commit();
+    }
   }
-  if (!total.moved.empty()) {
-    store_->update_poses(total.moved);
-    events_.publish(PosesOptimised{map_, total.moved});
-  }
+  if (!total.moved.empty()) events_.publish(PosesOptimised{map_, total.moved});
   const std::lock_guard lock(mutex_);
   for (const auto& [id, pose] : total.moved) moved_[id] = pose;
   ++stats_.keyframes;
@@ -109,10 +161,89 @@ void MapWorker::process(const KeyframeCommitted& keyframe) {
   stats_.poses_moved += total.moved.size();
 }
 
+// A keyframe another replica committed arrives without its odometry edge.
+void MapWorker::complete_edge(KeyframeCommitted& keyframe) {
+  if (keyframe.odometry_edge) return;
+  for (const map::Edge& edge : store_->list_edges(map_)) {
+    if (edge.kind == map::EdgeKind::kOdometry && edge.to == keyframe.keyframe) {
+      keyframe.odometry_edge = edge;
+      return;
+    }
+  }
+}
+
+void MapWorker::poll_ownership() {
+  if (!owner_) {
+    map::MapOwnership* ownership = store_->ownership();
+    if (ownership->try_own(map_, shared_->replica, shared_->timeout_seconds)) take_over();
+    return;
+  }
+  if (!store_->ownership()->owns(map_)) {
+    lose_ownership("its store connection no longer holds the map's lock");
+    return;
+  }
+  catch_up();  // the polling fallback for notifications missed
+}
+
+void MapWorker::take_over() {
+  std::vector<std::unique_ptr<KeyframeStage>> fresh = shared_->stages();
+  const std::size_t untiled = store_->untiled_keyframes(map_).size();
+  const std::int64_t token = store_->ownership()->token(map_);
+  {
+    const std::lock_guard lock(mutex_);
+    stages_ = std::move(fresh);
+    untiled_ = untiled;
+    owner_ = true;
+    stats_.owner = true;
+    ++stats_.takeovers;
+  }
+  if (shared_->log) {
+    shared_->log("map " + std::to_string(map_) + ": owned by " + shared_->replica + " (token " +
+                 std::to_string(token) + ")");
+  }
+  catch_up();
+}
+
+void MapWorker::lose_ownership(const std::string& why) {
+  {
+    const std::lock_guard lock(mutex_);
+    owner_ = false;
+    stats_.owner = false;
+    queue_.clear();
+    queued_.clear();
+    stages_.clear();  // their state may hold work that was rolled back
+    moved_.clear();
+    untiled_ = 0;
+  }
+  if (shared_->log) shared_->log("map " + std::to_string(map_) + ": ownership lost: " + why);
+  // The old connection may be dead; the next try to take the map uses a
+  // new one (a failure to connect is met again at the next poll).
+  store_ = shared_->reconnect();
+}
+
+void MapWorker::catch_up() {
+  for (const map::KeyframeId id : store_->ownership()->unworked_keyframes(map_)) {
+    KeyframeCommitted keyframe;
+    keyframe.map = map_;
+    keyframe.keyframe = id;
+    enqueue(keyframe);
+  }
+}
+
 void MapWorker::retile() {
+  if (!owner_) return;
+  map::MapOwnership* ownership = store_->ownership();
+  std::optional<map::Transaction> transaction;
+  if (shared_) transaction.emplace(*store_);  // fenced, like the stages' writes
   map::TileBuilder builder(*store_, map_, tile_options_);
   map::TileBuildStats built = builder.update();
   TilesChanged changed{map_, store_->get_map(map_).version, built.changes};
+  if (transaction) {
+    if (!changed.tiles.empty()) {
+      for (const std::string& payload : encode_remote_event(changed)) ownership->notify(payload);
+    }
+    transaction->commit();
+  }
   {
     const std::lock_guard lock(mutex_);
     untiled_ = 0;
@@ -121,6 +252,22 @@ void MapWorker::retile() {
     stats_.last_tiling = std::move(built);
   }
   if (!changed.tiles.empty()) events_.publish(changed);
+}
+
+bool MapWorker::owns_quietly() {
+  try {
+    return store_->ownership()->owns(map_);
+  } catch (...) {
+    return false;
+  }
+}
+
+void MapWorker::lose_ownership_quietly(const std::string& why) {
+  try {
+    lose_ownership(why);
+  } catch (...) {
+    // no new connection now: the next poll tries again
+  }
 }
 
 void MapWorker::run() {
@@ -134,15 +281,34 @@ void MapWorker::run() {
     lock.unlock();
     try {
       work();
+    } catch (const map::OwnershipLost& lost) {
+      // Not the sessions' error: the map's new owner does the work.
+      lose_ownership_quietly(lost.what());
+      lock.lock();
+      return;
     } catch (...) {
+      // On a shared store a failure may be the connection's end, and with
+      // it the map's: the work then belongs to the next owner.
+      if (shared_ && !owns_quietly()) {
+        lose_ownership_quietly(message_of(std::current_exception()));
+        lock.lock();
+        return;
+      }
       lock.lock();
       if (!error_) error_ = std::current_exception();
       return;
     }
     lock.lock();
   };
+  const auto poll = std::chrono::duration<double>(shared_ ? shared_->poll_seconds : 0.0);
+  auto next_poll = Clock::now();
+  const auto wait = shared_ ? std::min(idle, poll) : idle;
   while (true) {
-    wake_.wait_for(lock, idle,
+    if (shared_ && !stopping_ && Clock::now() >= next_poll) {
+      guarded([&] { poll_ownership(); });
+      next_poll = Clock::now() + std::chrono::duration_cast<Clock::duration>(poll);
+    }
+    wake_.wait_for(lock, wait,
                    [&] { return stopping_ || !queue_.empty() || flush_wanted_ > flush_done_; });
     if (!queue_.empty()) {
       const KeyframeCommitted keyframe = queue_.front();

@@ -13,10 +13,14 @@
 #include <cstddef>
 #include <cstdint>
 #include <deque>
+#include <atomic>
 #include <exception>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <set>
+#include <string>
 #include <thread>
 #include <unordered_map>
 #include <utility>
@@ -65,6 +69,27 @@ struct TilingPolicy {
   double idle_seconds = 2.0;
 };
 
+// Replicas sharing one store (a backend with MapOwnership): a map's worker
+// does its map-level work only while it owns the map. A worker that does not
+// own it tries to take it every poll_seconds (a dead owner's map moves
+// within that plus the database's notice of the dead connection; a paused
+// owner's within timeout_seconds more); the owner checks as often that it
+// still does, catches up on keyframes no owner has worked (those committed
+// by other replicas, or while the map had no owner) and commits each
+// keyframe's results in one fenced transaction. A worker that loses the map
+// drops its queue and stages and starts over as a non-owner.
+struct SharedOwnership {
+  std::string replica;  // this process's name in the store's ownership rows
+  double poll_seconds = 2.0;
+  double timeout_seconds = 10.0;  // must exceed poll_seconds and any one statement's gap
+  // A new connection (after a lost one) and fresh stages (after a takeover:
+  // they load the map as stored).
+  std::function<std::unique_ptr<map::MapStore>()> reconnect;
+  std::function<std::vector<std::unique_ptr<KeyframeStage>>()> stages;
+  // Ownership taken and lost, one line each (the server logs them).
+  std::function<void(const std::string&)> log;
+};
+
 struct MapWorkStats {
   std::size_t keyframes = 0;
   std::size_t loops_accepted = 0;
@@ -74,6 +99,8 @@ struct MapWorkStats {
   map::TileBuildStats last_tiling;  // of the latest re-tiling
   std::size_t tiles_written = 0;    // over all re-tilings
   bool counts_loops = false;        // a stage closes loops
+  bool owner = true;                // shared store: this worker owns the map now
+  std::size_t takeovers = 0;        // shared store: times this worker took the map
 };
 
 class MapWorker {
@@ -81,7 +108,7 @@ class MapWorker {
   MapWorker(std::unique_ptr<map::MapStore> store, map::MapId map,
             std::vector<std::unique_ptr<KeyframeStage>> stages, WorkMode mode,
             const TilingPolicy& tiling, const map::TileBuilderOptions& tile_options,
-            const EventBus& events);
+            const EventBus& events, std::optional<SharedOwnership> shared = std::nullopt);
   ~MapWorker();  // finishes the queued work (not a last re-tiling)
   MapWorker(const MapWorker&) = delete;
   MapWorker& operator=(const MapWorker&) = delete;
@@ -89,6 +116,8 @@ class MapWorker {
   map::MapId map() const { return map_; }
 
   // Hands over a committed keyframe. Inline: processed before this returns.
+  // Shared store: a keyframe another replica committed comes here too (its
+  // odometry edge is read from the store); a non-owner drops it.
   void keyframe_committed(const KeyframeCommitted& keyframe);
   // Processes everything queued and re-tiles what is dirty; returns when done.
   // Rethrows the first error the background thread met since the last flush.
@@ -100,6 +129,15 @@ class MapWorker {
  private:
   void process(const KeyframeCommitted& keyframe);
   void retile();
+  bool shared() const { return shared_.has_value(); }
+  void poll_ownership();
+  void take_over();
+  void lose_ownership(const std::string& why);
+  void lose_ownership_quietly(const std::string& why);
+  bool owns_quietly();
+  void catch_up();
+  void complete_edge(KeyframeCommitted& keyframe);
+  void enqueue(const KeyframeCommitted& keyframe);
   bool retile_due_by_count() const;
   void run();
 
@@ -110,12 +148,15 @@ class MapWorker {
   TilingPolicy tiling_;
   map::TileBuilderOptions tile_options_;
   const EventBus& events_;
+  std::optional<SharedOwnership> shared_;
+  std::atomic<bool> owner_{true};  // always, unless shared_
 
   std::mutex inline_turn_;    // inline mode: one caller's work at a time
   mutable std::mutex mutex_;  // guards what follows
   std::condition_variable wake_;
   std::condition_variable idle_;
   std::deque<KeyframeCommitted> queue_;
+  std::set<map::KeyframeId> queued_;  // shared store: what queue_ holds, by id
   std::size_t untiled_ = 0;  // keyframes processed since the last re-tiling
   std::uint64_t flush_wanted_ = 0;
   std::uint64_t flush_done_ = 0;

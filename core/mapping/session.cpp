@@ -183,6 +183,13 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
   }
   store_->put_scans(info_.id,
                     {{result.sequence, frame.timestamp, id, Eigen::Isometry3d::Identity()}});
+  const KeyframeCommitted event{info_.map,       info_.id,        id,  result.sequence,
+                                frame.timestamp, result.pose_map, edge};
+  // Other replicas sharing the store hear of it when it commits (the map's
+  // owner may be one of them; their watchers too).
+  if (map::MapOwnership* shared = store_->ownership()) {
+    for (const std::string& payload : encode_remote_event(event)) shared->notify(payload);
+  }
   transaction.commit();
 
   pending_gnss_.clear();
@@ -191,8 +198,6 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
   ++keyframes_;
   result.durable = true;
   result.keyframe = id;
-  const KeyframeCommitted event{info_.map,       info_.id,        id,  result.sequence,
-                                frame.timestamp, result.pose_map, edge};
   events_.publish(event);
   worker_.keyframe_committed(event);
 }

@@ -26,4 +26,16 @@ std::unique_ptr<MapStore> open_map_store(const std::string& uri, const StoreOpti
   return std::make_unique<store::SqliteStore>(path, options);
 }
 
+std::unique_ptr<StoreListener> open_store_listener(const std::string& uri) {
+  const std::string_view text(uri);
+  if (text.rfind("postgresql://", 0) == 0 || text.rfind("postgres://", 0) == 0) {
+#ifdef WAYMARK_WITH_POSTGRES
+    return std::make_unique<store::PostgresListener>(uri);
+#else
+    throw InputError(uri, "the PostgreSQL store backend is not part of this build");
+#endif
+  }
+  return nullptr;
+}
+
 }  // namespace waymark::map

@@ -2,7 +2,15 @@
 
 #include <libpq-fe.h>
 
+#include <poll.h>
+#include <unistd.h>
+
 #include <bit>
+#include <chrono>
+#include <limits>
+#include <optional>
+#include <thread>
+#include <random>
 #include <cmath>
 #include <cstring>
 #include <iterator>
@@ -78,6 +86,19 @@ const Migration kMigrations[] = {
          " role BIGINT NOT NULL, salt BYTEA NOT NULL, hash BYTEA NOT NULL,"
          " created DOUBLE PRECISION NOT NULL, revoked BIGINT NOT NULL DEFAULT 0)",
      }},
+    // Map ownership between replicas: one row per takeover of a map (its
+    // token, the fencing generation), and which keyframes' map-level work is
+    // committed. Keyframes stored before this step count as worked.
+    {3,
+     {
+         "CREATE TABLE map_ownership (map_id BIGINT NOT NULL REFERENCES maps(id)"
+         " ON DELETE CASCADE, token BIGINT NOT NULL, owner TEXT NOT NULL,"
+         " taken_at DOUBLE PRECISION NOT NULL, writes BIGINT NOT NULL DEFAULT 0,"
+         " PRIMARY KEY (map_id, token))",
+         "ALTER TABLE keyframes ADD COLUMN worked BIGINT NOT NULL DEFAULT 1",
+         "ALTER TABLE keyframes ALTER COLUMN worked SET DEFAULT 0",
+         "CREATE INDEX keyframes_unworked ON keyframes(map_id) WHERE worked = 0",
+     }},
 };
 static_assert(std::size(kMigrations) == kPostgresSchemaVersion,
               "one migration step per schema version");
@@ -86,6 +107,25 @@ static_assert(std::size(kMigrations) == kPostgresSchemaVersion,
 // database (a session-level advisory lock, held around the migration
 // transaction; PostgreSQL drops it when the connection dies).
 constexpr std::int64_t kSchemaLockKey = 0x574D524B;  // 'WMRK'
+
+// Map ownership locks are the two-key advisory locks (this space, map id),
+// apart from the one-key schema lock. pg_locks shows them with classid =
+// the space, objid = the map, objsubid = 2.
+constexpr std::int64_t kOwnershipLockSpace = 0x574D4F57;  // 'WMOW'
+
+// The channel every replica listens on, and this process's name in the
+// payloads (so that a listener skips its own process's notifications).
+constexpr const char* kEventChannel = "waymark_map_events";
+
+const std::string& process_origin() {
+  static const std::string origin = [] {
+    char host[256] = {};
+    gethostname(host, sizeof host - 1);
+    std::random_device random;
+    return std::string(host) + "/" + std::to_string(getpid()) + "/" + std::to_string(random());
+  }();
+  return origin;
+}
 
 // PostgreSQL type OIDs of the binary parameters we send.
 constexpr Oid kInt8 = 20;
@@ -203,6 +243,10 @@ struct Connection {
   PGconn* db = nullptr;
   std::string location;  // the URI without its password
   int depth = 0;         // transaction nesting
+  // The map this connection owns (MapOwnership) and its token: every
+  // outermost commit then checks, in its transaction, that it still does.
+  std::optional<MapId> owned_map;
+  std::int64_t owned_token = 0;
 
   ~Connection() {
     if (db != nullptr) PQfinish(db);
@@ -247,10 +291,31 @@ struct Connection {
       return;
     }
     try {
+      if (owned_map) check_fence();
       exec("COMMIT");
     } catch (...) {
       rollback_quietly();
       throw;
+    }
+  }
+
+  // The fence: the ownership row of this connection's token is the newest
+  // for the map and this backend holds the map's lock, both seen inside the
+  // transaction about to commit. The lock cannot pass to another connection
+  // before this one ends, so a commit that follows the check in this
+  // transaction is the owner's.
+  void check_fence() {
+    Result r = run(
+        "UPDATE map_ownership SET writes = writes + 1 WHERE map_id = $1 AND token = $2"
+        " AND token = (SELECT max(token) FROM map_ownership WHERE map_id = $1)"
+        " AND EXISTS (SELECT 1 FROM pg_locks WHERE locktype = 'advisory' AND granted"
+        " AND pid = pg_backend_pid() AND classid = $3::oid AND objid = $1::oid"
+        " AND objsubid = 2)",
+        Params().add(*owned_map).add(owned_token).add(kOwnershipLockSpace));
+    if (r.changed() == 0) {
+      throw OwnershipLost(location + ": map " + std::to_string(*owned_map) +
+                          " is no longer owned by this connection (token " +
+                          std::to_string(owned_token) + "): its write was rolled back");
     }
   }
 
@@ -908,6 +973,150 @@ void PostgresStore::set_keyframe_cells(KeyframeId keyframe,
   }
   impl_->run("UPDATE keyframes SET tiled = 1 WHERE id = $1", Params().add(keyframe));
   scope.commit();
+}
+
+}  // namespace waymark::store
+
+namespace waymark::store {
+
+// ---- MapOwnership ---------------------------------------------------------
+
+namespace {
+
+std::int64_t lock_id(MapId map, const std::string& location) {
+  if (map <= 0 || map > std::numeric_limits<std::int32_t>::max()) {
+    throw InputError(location, "map id " + std::to_string(map) + " is outside the lock key range");
+  }
+  return map;
+}
+
+}  // namespace
+
+bool PostgresStore::try_own(MapId map, const std::string& owner, double timeout_s) {
+  const std::int64_t key = lock_id(map, impl_->location);
+  if (impl_->owned_map == map) return owns(map);
+  if (impl_->owned_map) {
+    throw std::logic_error("a store connection owns one map at most");
+  }
+  Result got = impl_->run("SELECT pg_try_advisory_lock($1::INT, $2::INT)::INT::BIGINT",
+                          Params().add(kOwnershipLockSpace).add(key));
+  if (got.integer(0, 0) == 0) return false;
+  // A paused or vanished owner must not keep the map: the database cuts
+  // this connection when it idles past the timeout (the owner's worker
+  // touches it more often), and the lock goes with it.
+  const std::string ms = std::to_string(static_cast<long>(timeout_s * 1000.0));
+  impl_->exec("SET idle_session_timeout = " + ms);
+  impl_->exec("SET idle_in_transaction_session_timeout = " + ms);
+  WriteScope scope(*impl_);
+  Result row = impl_->run(
+      "INSERT INTO map_ownership (map_id, token, owner, taken_at)"
+      " SELECT $1, COALESCE(max(token), 0) + 1, $2, EXTRACT(EPOCH FROM clock_timestamp())"
+      "::DOUBLE PRECISION FROM map_ownership WHERE map_id = $1 RETURNING token",
+      Params().add(map).add_text(owner));
+  const std::int64_t token = row.integer(0, 0);
+  scope.commit();
+  impl_->owned_map = map;
+  impl_->owned_token = token;
+  return true;
+}
+
+bool PostgresStore::owns(MapId map) {
+  if (impl_->owned_map != map) return false;
+  try {
+    Result r = impl_->run(
+        "SELECT count(*)::BIGINT FROM pg_locks WHERE locktype = 'advisory' AND granted"
+        " AND pid = pg_backend_pid() AND classid = $1::oid AND objid = $2::oid AND objsubid = 2"
+        " AND $3 = (SELECT max(token) FROM map_ownership WHERE map_id = $2)",
+        Params().add(kOwnershipLockSpace).add(map).add(impl_->owned_token));
+    if (r.integer(0, 0) > 0) return true;
+  } catch (const InputError&) {
+    // the connection is gone: so is the lock
+  }
+  impl_->owned_map.reset();
+  impl_->owned_token = 0;
+  return false;
+}
+
+std::int64_t PostgresStore::token(MapId map) {
+  return impl_->owned_map == map ? impl_->owned_token : 0;
+}
+
+std::vector<KeyframeId> PostgresStore::unworked_keyframes(MapId map) {
+  Result r = impl_->run("SELECT id FROM keyframes WHERE map_id = $1 AND worked = 0 ORDER BY id",
+                        Params().add(map));
+  std::vector<KeyframeId> ids;
+  ids.reserve(static_cast<std::size_t>(r.rows()));
+  for (int i = 0; i < r.rows(); ++i) ids.push_back(r.integer(i, 0));
+  return ids;
+}
+
+bool PostgresStore::worked(KeyframeId keyframe) {
+  Result r = impl_->run("SELECT worked FROM keyframes WHERE id = $1", Params().add(keyframe));
+  return r.rows() == 0 || r.integer(0, 0) != 0;  // a deleted keyframe has nothing left to do
+}
+
+void PostgresStore::mark_worked(KeyframeId keyframe) {
+  WriteScope scope(*impl_);
+  impl_->run("UPDATE keyframes SET worked = 1 WHERE id = $1", Params().add(keyframe));
+  scope.commit();
+}
+
+void PostgresStore::notify(const std::string& payload) {
+  impl_->run("SELECT pg_notify($1, $2)",
+             Params().add_text(kEventChannel).add_text(process_origin() + " " + payload));
+}
+
+// ---- PostgresListener -----------------------------------------------------
+
+struct PostgresListener::Impl : Connection {
+  std::string uri;
+
+  void connect() {
+    if (db != nullptr) PQfinish(db);
+    db = PQconnectdb(uri.c_str());
+    if (db == nullptr || PQstatus(db) != CONNECTION_OK) fail("cannot connect to the store");
+    PQsetNoticeProcessor(
+        db, [](void*, const char*) {}, nullptr);
+    exec(std::string("LISTEN ") + kEventChannel);
+  }
+};
+
+PostgresListener::PostgresListener(const std::string& uri) : impl_(std::make_unique<Impl>()) {
+  impl_->uri = uri;
+  impl_->location = redacted(uri);
+  impl_->connect();
+}
+
+PostgresListener::~PostgresListener() = default;
+
+map::StoreListener::Batch PostgresListener::wait(double seconds) {
+  Batch batch;
+  if (PQstatus(impl_->db) != CONNECTION_OK) {
+    try {
+      impl_->connect();
+      batch.reconnected = true;
+    } catch (const InputError&) {
+      // the database is away: the caller polls the store when it is back
+      std::this_thread::sleep_for(std::chrono::duration<double>(seconds));
+      return batch;
+    }
+  }
+  pollfd fd{PQsocket(impl_->db), POLLIN, 0};
+  const int ready = ::poll(&fd, 1, static_cast<int>(seconds * 1000.0));
+  if (ready > 0 && PQconsumeInput(impl_->db) == 0) return batch;  // reconnects on the next call
+  const std::string& self = process_origin();
+  while (PGnotify* n = PQnotifies(impl_->db)) {
+    const std::string_view text(n->extra);
+    if (text.size() > self.size() && text.substr(0, self.size()) == self &&
+        text[self.size()] == ' ') {
+      PQfreemem(n);
+      continue;  // this process's own
+    }
+    const std::size_t space = text.find(' ');
+    if (space != std::string_view::npos) batch.payloads.emplace_back(text.substr(space + 1));
+    PQfreemem(n);
+  }
+  return batch;
 }
 
 }  // namespace waymark::store

@@ -18,9 +18,12 @@
 namespace waymark::store {
 
 // The schema this build reads and writes.
-inline constexpr int kPostgresSchemaVersion = 2;
+inline constexpr int kPostgresSchemaVersion = 3;
 
-class PostgresStore final : public map::MapStore {
+// Also the connection's map ownership (map::MapOwnership): an advisory lock
+// on this connection, a token row per takeover, and the fence checked in
+// every outermost commit once the connection owns a map.
+class PostgresStore final : public map::MapStore, public map::MapOwnership {
  public:
   // Connects to `uri`; with options.create, creates the schema when the
   // database has none.
@@ -86,6 +89,30 @@ class PostgresStore final : public map::MapStore {
   std::vector<map::KeyframeId> cell_keyframes(map::MapId map, const tiles::CellKey& cell) override;
   void set_keyframe_cells(map::KeyframeId keyframe,
                           const std::vector<tiles::CellKey>& cells) override;
+
+  map::MapOwnership* ownership() override { return this; }
+  bool try_own(map::MapId map, const std::string& owner, double timeout_s) override;
+  bool owns(map::MapId map) override;
+  std::int64_t token(map::MapId map) override;
+  std::vector<map::KeyframeId> unworked_keyframes(map::MapId map) override;
+  bool worked(map::KeyframeId keyframe) override;
+  void mark_worked(map::KeyframeId keyframe) override;
+  void notify(const std::string& payload) override;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// The notifications of other processes on one PostgreSQL database (a
+// LISTEN connection of its own, re-made when it breaks).
+class PostgresListener final : public map::StoreListener {
+ public:
+  explicit PostgresListener(const std::string& uri);
+  ~PostgresListener() override;
+  PostgresListener(const PostgresListener&) = delete;
+  PostgresListener& operator=(const PostgresListener&) = delete;
+  Batch wait(double seconds) override;
 
  private:
   struct Impl;

@@ -136,6 +136,9 @@ std::vector<map::SchemaInfo> open_together(const std::string& uri, int openers) 
 // A version-1 store as builds before tenants wrote it: a store of this
 // build with what version 2 added taken away again.
 void downgrade_to_version_one(const std::string& uri) {
+  postgres_exec(uri, "DROP TABLE map_ownership");
+  postgres_exec(uri, "DROP INDEX keyframes_unworked");
+  postgres_exec(uri, "ALTER TABLE keyframes DROP COLUMN worked");
   postgres_exec(uri, "DROP TABLE api_keys");
   postgres_exec(uri, "ALTER TABLE maps DROP COLUMN tenant_id");
   postgres_exec(uri, "DROP TABLE tenants");
@@ -169,11 +172,11 @@ TEST_F(PostgresStore, AVersionOneStoreIsMigratedOnceByReplicasStartingTogether) 
   const std::vector<map::SchemaInfo> seen = open_together(uri(), 4);
   int migrated = 0;
   for (const map::SchemaInfo& s : seen) {
-    EXPECT_EQ(s.version, 2);
+    EXPECT_EQ(s.version, store::kPostgresSchemaVersion);
     if (s.opened_at == 1)
       ++migrated;
     else
-      EXPECT_EQ(s.opened_at, 2);
+      EXPECT_EQ(s.opened_at, store::kPostgresSchemaVersion);
   }
   EXPECT_EQ(migrated, 1);
   // The map and its session are kept; it has no tenant until granted one.
