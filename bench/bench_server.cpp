@@ -10,6 +10,12 @@
 //
 //   bench_server [--sessions N] [--seconds S] [--rate HZ] [--frames F]
 //                [--sensor hdl64|hdl32|...] [--waymarkd PATH] [--transport-memory-mb N]
+//                [--replicas R --store postgresql://...]
+//
+// With --replicas R (R > 1 needs a PostgreSQL --store, which must be an
+// empty database or one this bench used), R waymarkd replicas share the
+// store; session s streams to replica s mod R. Each replica's process CPU
+// time over the run is reported (user + system), and per acknowledged scan.
 //
 // Bounded: a session's sensor stops at S seconds (sweeps due later are not
 // sent), then the session waits for the acknowledgements of what it sent (at
@@ -26,6 +32,9 @@
 #include <cstdlib>
 #include <fstream>
 #include <iostream>
+#include <iterator>
+#include <memory>
+#include <sstream>
 #include <mutex>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -92,7 +101,7 @@ struct ServerChild {
   int port = 0;
 
   ServerChild(const std::string& waymarkd, const std::string& store, int sessions,
-              const std::string& transport_mb) {
+              const std::string& transport_mb, const std::string& replica_name) {
     int out[2];
     if (pipe(out) != 0) throw std::runtime_error("pipe failed");
     const std::string max_sessions = std::to_string(std::max(64, sessions));
@@ -114,6 +123,10 @@ struct ServerChild {
       if (!transport_mb.empty()) {
         argv.push_back("--transport-memory-mb");
         argv.push_back(transport_mb.c_str());
+      }
+      if (!replica_name.empty()) {
+        argv.push_back("--replica-name");
+        argv.push_back(replica_name.c_str());
       }
       argv.push_back(nullptr);
       execv(waymarkd.c_str(), const_cast<char* const*>(argv.data()));
@@ -149,6 +162,22 @@ struct ServerChild {
   }
 };
 
+// The process's CPU time so far (user + system), in seconds.
+double cpu_seconds(pid_t pid) {
+  std::ifstream stat("/proc/" + std::to_string(pid) + "/stat");
+  std::string text((std::istreambuf_iterator<char>(stat)), std::istreambuf_iterator<char>());
+  const std::size_t close = text.rfind(')');  // the command name may hold spaces
+  if (close == std::string::npos) return 0.0;
+  std::istringstream fields(text.substr(close + 2));
+  std::string field;
+  double utime = 0, stime = 0;
+  for (int i = 3; i <= 15 && fields >> field; ++i) {
+    if (i == 14) utime = std::atof(field.c_str());
+    if (i == 15) stime = std::atof(field.c_str());
+  }
+  return (utime + stime) / static_cast<double>(sysconf(_SC_CLK_TCK));
+}
+
 struct SessionStats {
   std::size_t due = 0, sent = 0, acked = 0, failed = 0, points = 0;
   double behind_max_s = 0.0;
@@ -165,6 +194,14 @@ int main(int argc, char** argv) {
   const long frames = std::clamp(static_cast<long>(number(argc, argv, "frames", 30)), 2L, 1000L);
   const std::string sensor = arg(argc, argv, "sensor", "hdl64");
   const std::string waymarkd = arg(argc, argv, "waymarkd", default_waymarkd());
+  const int replicas = std::clamp(static_cast<int>(number(argc, argv, "replicas", 1)), 1, 8);
+  const std::string store_arg = arg(argc, argv, "store", "");
+  const bool shared_store = store_arg.rfind("postgresql://", 0) == 0;
+  if (replicas > 1 && !shared_store) {
+    std::cerr << "bench_server: --replicas " << replicas
+              << " needs a PostgreSQL --store (postgresql://...)\n";
+    return 2;
+  }
   const double load_before = bench::load_average();
 
   char tmpl[] = "/tmp/bench-server-XXXXXX";
@@ -209,28 +246,41 @@ int main(int argc, char** argv) {
     session->close();
   }
 
-  const std::string store = "sqlite:" + dir + "/server.db";
+  const std::string store = shared_store ? store_arg : "sqlite:" + dir + "/server.db";
+  // A run's own names, so that a shared database used before holds no
+  // session of this one.
+  const std::string run_tag = std::to_string(getpid());
   std::string key;
   {
     auto s = map::open_map_store(store);
-    const auto tenant = s->create_tenant("bench");
+    const auto tenant = s->create_tenant("bench-" + run_tag);
     const auth::NewKey made = auth::make_api_key(tenant.id, map::KeyRole::kIngest);
     s->add_api_key(made.record);
     key = made.key;
   }
   const std::string transport_mb = arg(argc, argv, "transport-memory-mb", "");
-  ServerChild server(waymarkd, store, sessions, transport_mb);
-  client::ClientOptions client_options;
-  client_options.address = "127.0.0.1:" + std::to_string(server.port);
-  client_options.key = key;
-  client::Client(client_options).open_map("bench");
+  std::vector<std::unique_ptr<ServerChild>> servers;
+  std::vector<client::ClientOptions> replica_options;
+  for (int r = 0; r < replicas; ++r) {
+    servers.push_back(std::make_unique<ServerChild>(waymarkd, store, sessions, transport_mb,
+                                                    shared_store ? "r" + std::to_string(r) : ""));
+    client::ClientOptions options;
+    options.address = "127.0.0.1:" + std::to_string(servers.back()->port);
+    options.key = key;
+    replica_options.push_back(options);
+  }
+  const std::string map_name = "bench-" + run_tag;
+  client::Client(replica_options[0]).open_map(map_name);
+  std::vector<double> cpu_before;
+  for (const auto& server : servers) cpu_before.push_back(cpu_seconds(server->pid));
 
   // The server's resident set, sampled while the load runs.
   std::atomic<bool> running{true};
   std::atomic<double> rss_peak_sampled{0.0};
   std::thread sampler([&] {
     while (running) {
-      rss_peak_sampled = std::max(rss_peak_sampled.load(), status_mb(server.pid, "VmRSS:"));
+      for (const auto& server : servers)
+        rss_peak_sampled = std::max(rss_peak_sampled.load(), status_mb(server->pid, "VmRSS:"));
       std::this_thread::sleep_for(std::chrono::milliseconds(200));
     }
   });
@@ -248,8 +298,8 @@ int main(int argc, char** argv) {
       SessionStats& mine = stats[static_cast<std::size_t>(s)];
       mine.due = due_per_session;
       try {
-        client::Client c(client_options);
-        auto session = c.open_session("bench", "session-" + std::to_string(s));
+        client::Client c(replica_options[static_cast<std::size_t>(s % replicas)]);
+        auto session = c.open_session(map_name, "session-" + std::to_string(s));
         std::vector<Clock::time_point> due(due_per_session), at(due_per_session);
         std::atomic<std::size_t> sent{0};
         std::atomic<bool> sending{true};
@@ -322,8 +372,22 @@ int main(int argc, char** argv) {
   const double elapsed = std::chrono::duration<double>(last_ack - t0).count();
   running = false;
   sampler.join();
-  const double rss_hwm = status_mb(server.pid, "VmHWM:");
-  const double drain_s = server.stop();
+  double rss_hwm = 0.0, cpu_total = 0.0, drain_s = 0.0;
+  nlohmann::ordered_json per_replica = nlohmann::ordered_json::array();
+  for (std::size_t r = 0; r < servers.size(); ++r) {
+    const double cpu = cpu_seconds(servers[r]->pid) - cpu_before[r];
+    const double hwm = status_mb(servers[r]->pid, "VmHWM:");
+    rss_hwm = std::max(rss_hwm, hwm);
+    cpu_total += cpu;
+    std::size_t acked = 0;
+    for (std::size_t s = r; s < stats.size(); s += servers.size()) acked += stats[s].acked;
+    per_replica.push_back({{"sessions", (sessions + replicas - 1 - static_cast<int>(r)) / replicas},
+                           {"scans_acked", acked},
+                           {"cpu_s", cpu},
+                           {"peak_rss_mb", hwm}});
+  }
+  // Every replica drains (its map work flushed); the longest drain counts.
+  for (auto& server : servers) drain_s = std::max(drain_s, server->stop());
 
   nlohmann::ordered_json j;
   j["bench"] = "server";
@@ -336,7 +400,8 @@ int main(int argc, char** argv) {
                    {"scene", "urban"},
                    {"trajectory", "loop 200 m"},
                    {"seed", 5},
-                   {"store", "sqlite (WAL)"},
+                   {"store", shared_store ? "postgresql (given by --store)" : "sqlite (WAL)"},
+                   {"replicas", replicas},
                    {"transport_memory_mb", transport_mb.empty() ? "default (1024)" : transport_mb},
                    {"server", "waymarkd child process, 127.0.0.1"}};
   j["points_per_scan"] = points_per_scan;
@@ -376,6 +441,9 @@ int main(int argc, char** argv) {
   j["elapsed_s"] = elapsed;
   j["server_peak_rss_mb"] = std::max(rss_hwm, rss_peak_sampled.load());
   j["server_drain_s"] = drain_s;  // -1: killed after 60 s of draining
+  j["server_cpu_s"] = cpu_total;  // all replicas, user + system, sensor start to last ack
+  j["server_cpu_ms_per_scan"] = acked_total > 0 ? cpu_total * 1000.0 / static_cast<double>(acked_total) : 0.0;
+  j["per_replica"] = per_replica;
   j["per_session"] = per_session;
   j["peer"] = {{"name", "in-process MapBuilder (no network), one session"},
                {"ms_per_scan_p50", bench::percentile(peer_ms, 0.5)},

@@ -66,6 +66,8 @@ if(WAYMARK_BUILD_SERVER)
   gtest_discover_tests(waymark_server_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
   # The crash-recovery matrix (tests/reliability).
   add_subdirectory(reliability)
+  # Replicas on one PostgreSQL (tests/replicas).
+  add_subdirectory(replicas)
 endif()
 
 # The Python client (client/python) against a real waymarkd: the same scans as

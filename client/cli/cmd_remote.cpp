@@ -206,7 +206,7 @@ int run_stream(const Args& args) {
       .integer("max-scans", "send at most this many scans", std::nullopt, 1, 1000000000)
       .number("failover-s",
               "with several --server addresses: give up after this long without reaching one",
-              30.0, 0.1, 3600)
+              std::string("30"), 0.1, 3600)
       .option("poses", "write the acknowledged poses (T_map_sensor) here, KITTI layout")
       .positionals(1, 1, "INPUT");
   parser.parse(args);

@@ -96,7 +96,13 @@ std::size_t MapBuilder::keyframe_count(map::MapId map, map::SessionId session) {
 map::MapInfo MapBuilder::open_map(const std::string& name, const map::TilingConfig& tiling) {
   const std::lock_guard lock(mutex_);
   if (auto existing = store_->find_map(name)) return *existing;
-  return store_->create_map(name, tiling);
+  try {
+    return store_->create_map(name, tiling);
+  } catch (const InputError&) {
+    // Another replica sharing the store created it meanwhile.
+    if (auto made = store_->find_map(name)) return *made;
+    throw;
+  }
 }
 
 std::optional<map::MapInfo> MapBuilder::find_map(const std::string& name) {

@@ -7,6 +7,8 @@
 
 #include <bit>
 #include <chrono>
+#include <condition_variable>
+#include <mutex>
 #include <limits>
 #include <optional>
 #include <thread>
@@ -247,6 +249,10 @@ struct Connection {
   // outermost commit then checks, in its transaction, that it still does.
   std::optional<MapId> owned_map;
   std::int64_t owned_token = 0;
+  // Statements may come from two threads once the connection owns a map:
+  // its user's and the keep-alive (PostgresStore::Impl).
+  std::mutex use;
+  std::chrono::steady_clock::time_point last_use;
 
   ~Connection() {
     if (db != nullptr) PQfinish(db);
@@ -260,6 +266,8 @@ struct Connection {
   }
 
   Result run(const char* sql, const Params& params = {}) {
+    const std::lock_guard lock(use);
+    last_use = std::chrono::steady_clock::now();
     const std::vector<const char*> values = params.pointers();
     const std::vector<int> lengths = params.lengths();
     const std::vector<int> formats(static_cast<std::size_t>(params.size()), 1);
@@ -332,6 +340,7 @@ struct Connection {
   }
 
   void rollback_quietly() {
+    const std::lock_guard lock(use);
     if (PQtransactionStatus(db) != PQTRANS_IDLE) PQclear(PQexec(db, "ROLLBACK"));
   }
 };
@@ -474,6 +483,42 @@ SchemaInfo migrate(Connection& c, const StoreOptions& options) {
 
 struct PostgresStore::Impl : Connection {
   SchemaInfo schema;
+
+  // An owner's proof of life. The database cuts an owner's connection after
+  // it idles for the ownership timeout (and the map passes on); between two
+  // statements the owner may compute for longer than that (a loop's
+  // verification on a loaded machine), so a thread of its own sends a
+  // trivial statement whenever the connection has been quiet for a third of
+  // the timeout. A stopped process stops this thread too: then, and only
+  // then, the timeout ends the ownership.
+  std::thread keep_alive;
+  std::mutex keep_alive_mutex;
+  std::condition_variable keep_alive_stop;
+  bool stopping = false;
+
+  void start_keep_alive(double timeout_s) {
+    if (keep_alive.joinable()) return;
+    const auto period = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+        std::chrono::duration<double>(timeout_s / 3.0));
+    keep_alive = std::thread([this, period] {
+      std::unique_lock lock(keep_alive_mutex);
+      while (!keep_alive_stop.wait_for(lock, period / 2, [this] { return stopping; })) {
+        const std::lock_guard statement(use);
+        if (std::chrono::steady_clock::now() - last_use < period) continue;
+        PQclear(PQexec(db, "SELECT 1"));  // a failure shows on the owner's next statement
+        last_use = std::chrono::steady_clock::now();
+      }
+    });
+  }
+
+  ~Impl() {
+    {
+      const std::lock_guard lock(keep_alive_mutex);
+      stopping = true;
+    }
+    keep_alive_stop.notify_all();
+    if (keep_alive.joinable()) keep_alive.join();
+  }
 };
 
 PostgresStore::PostgresStore(const std::string& uri, const StoreOptions& options)
@@ -1017,6 +1062,7 @@ bool PostgresStore::try_own(MapId map, const std::string& owner, double timeout_
   scope.commit();
   impl_->owned_map = map;
   impl_->owned_token = token;
+  impl_->start_keep_alive(timeout_s);
   return true;
 }
 

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <chrono>
 #include <functional>
 #include <set>
 #include <string>
@@ -206,6 +207,84 @@ TEST(PostgresStoreUri, AnUnreachableServerIsAClearErrorWithoutThePassword) {
     EXPECT_NE(message.find("cannot connect"), std::string::npos) << message;
     EXPECT_EQ(message.find("s3cret"), std::string::npos) << message;
   }
+}
+
+// Map ownership (MapOwnership): one connection owns a map's work at a time;
+// its writes commit only while it does; the database ends a connection that
+// idles past its timeout (a paused owner), and the map passes on.
+TEST_F(PostgresStore, MapOwnershipIsExclusiveAndFencesTheOwnersWrites) {
+  store::PostgresStore first(uri());
+  store::PostgresStore second(uri());
+  const map::MapId map_id = first.create_map("owned").id;
+  const map::SessionId session = first.create_session(map_id, "drive", "spinning").id;
+  const map::KeyframeId k1 = first.add_keyframe(synthetic_keyframe(session, 0, pose_at(0, 0), 50, 1));
+  // New keyframes start unworked; marking one is a write like any other.
+  EXPECT_EQ(first.unworked_keyframes(map_id), std::vector<map::KeyframeId>{k1});
+
+  ASSERT_TRUE(first.try_own(map_id, "first", 30.0));
+  EXPECT_EQ(first.token(map_id), 1);
+  EXPECT_FALSE(second.try_own(map_id, "second", 30.0));  // held: never waits
+  EXPECT_TRUE(first.owns(map_id));
+  EXPECT_FALSE(second.owns(map_id));
+  first.mark_worked(k1);
+  EXPECT_TRUE(second.worked(k1));
+  EXPECT_TRUE(second.unworked_keyframes(map_id).empty());
+
+  // A newer ownership generation (as a takeover writes it) fences the old
+  // owner even while its connection and lock live on: its transaction is
+  // rolled back whole.
+  postgres_exec(uri(), "INSERT INTO map_ownership (map_id, token, owner, taken_at) VALUES (" +
+                           std::to_string(map_id) + ", 2, 'elsewhere', 0)");
+  const map::KeyframeId k2 = second.add_keyframe(synthetic_keyframe(session, 5, pose_at(1, 0), 50, 2));
+  {
+    map::Transaction transaction(first);
+    first.mark_worked(k2);
+    first.put_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}, "tile", 1);
+    EXPECT_THROW(transaction.commit(), map::OwnershipLost);
+  }
+  EXPECT_FALSE(second.worked(k2));
+  EXPECT_FALSE(second.get_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}).has_value());
+  EXPECT_THROW(first.put_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}, "tile", 1), map::OwnershipLost);
+  EXPECT_FALSE(first.owns(map_id));  // and it knows
+}
+
+TEST_F(PostgresStore, AnIdleOwnersConnectionIsCutAndTheMapPassesOn) {
+  store::PostgresStore setup(uri());
+  const map::MapId map_id = setup.create_map("owned").id;
+  store::PostgresStore paused(uri());
+  store::PostgresStore next(uri());
+  ASSERT_TRUE(paused.try_own(map_id, "paused", 0.5));
+  EXPECT_FALSE(next.try_own(map_id, "next", 30.0));
+  // The owner does nothing for longer than its timeout, as a stopped
+  // process would: the database ends its connection, and the lock with it.
+  std::this_thread::sleep_for(std::chrono::milliseconds(1200));
+  ASSERT_TRUE(next.try_own(map_id, "next", 30.0));
+  EXPECT_EQ(next.token(map_id), 2);
+  // The old owner, woken, cannot write: its connection is gone and a new
+  // one would meet the fence.
+  EXPECT_FALSE(paused.owns(map_id));
+  EXPECT_ANY_THROW(paused.put_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}, "tile", 1));
+  EXPECT_FALSE(setup.get_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}).has_value());
+  next.put_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}, "tile", 1);
+  EXPECT_TRUE(setup.get_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}).has_value());
+}
+
+TEST_F(PostgresStore, ListenersHearOtherProcessesNotificationsAfterCommit) {
+  store::PostgresStore writer(uri());
+  store::PostgresListener listener(uri());
+  // Notifications of this process are skipped (its own events are already
+  // on its bus): a listener in another process is what hears them. Here the
+  // other process is a plain libpq session.
+  postgres_exec(uri(), "SELECT pg_notify('waymark_map_events', 'elsewhere/1/2 wm1 t 1 7')");
+  const map::StoreListener::Batch heard = listener.wait(2.0);
+  ASSERT_EQ(heard.payloads.size(), 1u);
+  EXPECT_EQ(heard.payloads[0], "wm1 t 1 7");
+  {
+    map::Transaction transaction(writer);
+    writer.notify("wm1 t 1 8");
+    transaction.commit();
+  }
+  EXPECT_TRUE(listener.wait(0.3).payloads.empty());  // this process's own
 }
 
 }  // namespace
