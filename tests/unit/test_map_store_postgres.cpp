@@ -248,22 +248,29 @@ TEST_F(PostgresStore, MapOwnershipIsExclusiveAndFencesTheOwnersWrites) {
   EXPECT_FALSE(first.owns(map_id));  // and it knows
 }
 
-TEST_F(PostgresStore, AnIdleOwnersConnectionIsCutAndTheMapPassesOn) {
+TEST_F(PostgresStore, ABusyOwnerKeepsTheMapAndACutOwnerLosesIt) {
   store::PostgresStore setup(uri());
   const map::MapId map_id = setup.create_map("owned").id;
-  store::PostgresStore paused(uri());
+  store::PostgresStore owner(uri());
   store::PostgresStore next(uri());
-  ASSERT_TRUE(paused.try_own(map_id, "paused", 0.5));
-  EXPECT_FALSE(next.try_own(map_id, "next", 30.0));
-  // The owner does nothing for longer than its timeout, as a stopped
-  // process would: the database ends its connection, and the lock with it.
+  ASSERT_TRUE(owner.try_own(map_id, "owner", 0.5));
+  // Computing for longer than the timeout between two statements keeps the
+  // map: the owner's keep-alive speaks for it (only a stopped process,
+  // tested with real processes in tests/replicas, idles out).
   std::this_thread::sleep_for(std::chrono::milliseconds(1200));
+  EXPECT_FALSE(next.try_own(map_id, "next", 30.0));
+  EXPECT_TRUE(owner.owns(map_id));
+  // Its connection cut (as an operator's pg_terminate_backend or the idle
+  // timeout does), the lock goes and the next connection takes the map.
+  postgres_exec(uri(), "SELECT pg_terminate_backend(pid) FROM pg_locks WHERE locktype ="
+                       " 'advisory' AND objsubid = 2 AND objid = " + std::to_string(map_id));
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
   ASSERT_TRUE(next.try_own(map_id, "next", 30.0));
   EXPECT_EQ(next.token(map_id), 2);
-  // The old owner, woken, cannot write: its connection is gone and a new
-  // one would meet the fence.
-  EXPECT_FALSE(paused.owns(map_id));
-  EXPECT_ANY_THROW(paused.put_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}, "tile", 1));
+  // The old owner cannot write: its connection is gone (and a new one would
+  // meet the fence).
+  EXPECT_FALSE(owner.owns(map_id));
+  EXPECT_ANY_THROW(owner.put_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}, "tile", 1));
   EXPECT_FALSE(setup.get_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}).has_value());
   next.put_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}, "tile", 1);
   EXPECT_TRUE(setup.get_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}).has_value());
