@@ -335,31 +335,49 @@ TEST_F(Replicas, PausedOwnerLosesTheMapAndWritesNothingAfterItResumes) {
 TEST_F(Replicas, WatchMapOnOneReplicaSeesTheOthersSessions) {
   Replica a(uri_, "a", dir_.file("a.log"));
   Replica b(uri_, "b", dir_.file("b.log"));
-  // The map exists before the watch starts (a first short session on a).
+  // The map exists before the watch starts (a first short session on a,
+  // which takes the map).
   ASSERT_EQ(stream("zero", a.address(), "--max-scans 2").get().exit_code, 0);
-  const std::string watch_args = "watch --server " + b.address() + " --key " + keys_.acme_read +
-                                 " --map site --keyframes --events 8";
-  auto watched = std::async(std::launch::async, [&] { return run_cli(watch_args); });
-  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  // `waymark watch` on b until the map's work is done (then interrupted).
+  const std::string events = dir_.file("watch.jsonl");
+  const pid_t watcher = fork();
+  if (watcher == 0) {
+    const int out = open(events.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    dup2(out, STDOUT_FILENO);
+    execl(WAYMARK_CLI_PATH, WAYMARK_CLI_PATH, "watch", "--server", b.address().c_str(), "--key",
+          keys_.acme_read.c_str(), "--map", "site", "--keyframes", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(800));
   const CommandResult streamed = stream("one", a.address(), "--max-scans 30").get();
   ASSERT_EQ(streamed.exit_code, 0) << streamed.err;
+  ASSERT_TRUE(map_work_done(60));
+  std::this_thread::sleep_for(std::chrono::milliseconds(800));  // the last notifications
+  kill(watcher, SIGINT);
+  waitpid(watcher, nullptr, 0);
+
   const std::vector<std::string> sessions =
       query(uri_, "SELECT id FROM sessions WHERE name = 'one'");
   ASSERT_EQ(sessions.size(), 1u);
-  const CommandResult watch = watched.get();
-  ASSERT_EQ(watch.exit_code, 0) << watch.err;
-  int keyframes = 0, tile_events = 0;
-  std::istringstream lines(watch.out);
+  const long keyframes_stored =
+      count(uri_, "SELECT count(*) FROM keyframes WHERE session_id = " + sessions[0]);
+  int keyframes = 0, tile_events = 0, pose_events = 0;
+  std::istringstream lines(slurp(events));
   for (std::string line; std::getline(lines, line);) {
     const json event = json::parse(line);
-    if (event.contains("keyframe")) {
-      EXPECT_EQ(std::to_string(event["keyframe"]["session_id"].get<long>()), sessions[0]);
+    if (event.contains("keyframe") &&
+        std::to_string(event["keyframe"]["session_id"].get<long>()) == sessions[0]) {
       ++keyframes;
     }
     if (!event["changed_tiles"].empty()) ++tile_events;
+    if (!event["poses_updated"].empty()) ++pose_events;
   }
-  EXPECT_GE(keyframes, 3) << watch.out;
-  EXPECT_GE(keyframes + tile_events, 8) << watch.out;
+  // All of it happened on a (its session, and its map work: it owns the
+  // map); b's watcher saw every keyframe, and the poses and tiles.
+  EXPECT_EQ(keyframes, keyframes_stored) << slurp(events);
+  EXPECT_GE(pose_events, 1) << slurp(events);
+  EXPECT_GE(tile_events, 1) << slurp(events);
+  EXPECT_EQ(ownership_of(uri_, "site").back().owner, "a");
 }
 
 }  // namespace
