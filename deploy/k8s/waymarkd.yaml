@@ -35,13 +35,16 @@ spec:
       containers:
         - name: waymarkd
           image: localhost/waymark:dev
-          args:
-            - --grpc=0.0.0.0:50051
-            - --store=$(WAYMARK_STORE)
-            - --max-sessions=$(WAYMARK_MAX_SESSIONS)
-            - --drain-seconds=$(WAYMARK_DRAIN_SECONDS)
-            - --tls-cert=/etc/waymark/tls/tls.crt
-            - --tls-key=/etc/waymark/tls/tls.key
+          # waymarkd takes each flag and its value as two arguments.
+          args: [--grpc, "0.0.0.0:50051", --store, $(WAYMARK_STORE),
+                 --max-sessions, $(WAYMARK_MAX_SESSIONS), --drain-seconds, $(WAYMARK_DRAIN_SECONDS),
+                 --replica-name, $(POD_NAME),
+                 --ownership-poll-s, $(WAYMARK_OWNERSHIP_POLL_S),
+                 --ownership-timeout-s, $(WAYMARK_OWNERSHIP_TIMEOUT_S),
+                 --tls-cert, /etc/waymark/tls/tls.crt, --tls-key, /etc/waymark/tls/tls.key]
+          env:
+            - name: POD_NAME
+              valueFrom: {fieldRef: {fieldPath: metadata.name}}
           envFrom:
             - configMapRef: {name: waymark}
             - secretRef: {name: waymark-db}
@@ -66,8 +69,9 @@ spec:
             periodSeconds: 10
             timeoutSeconds: 4
             failureThreshold: 3
-          # From bench_server: two sessions at 10 Hz kept about two cores busy
-          # and peaked at 240 MB; a replica is sized for a few sessions.
+          # From bench_server (deploy/README.md, sizing): 46.6 ms of server CPU
+          # a 64-beam scan, so 2 CPUs carry 3-4 sessions at 10 Hz; 4 sessions
+          # peaked at 599 MB. WAYMARK_MAX_SESSIONS (ConfigMap) caps it at 4.
           resources:
             requests: {cpu: "2", memory: 1Gi}
             limits: {memory: 4Gi}

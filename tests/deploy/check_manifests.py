@@ -58,6 +58,23 @@ def probe_flags_accepted(waymarkd, command, where):
     check(code == 1, f"{where}: waymarkd refused the probe's flags (exit {code}): {command}")
 
 
+def server_args_accepted(waymarkd, args, values, where):
+    """Parses the server's arguments with the real waymarkd: with --help last,
+    it stops at that flag (exit 0) only when every flag before it parsed;
+    an unknown flag or a bad value is exit 2. $(VAR)s take their ConfigMap
+    values (a Secret's, unknown here, a placeholder)."""
+    expanded = []
+    for arg in args:
+        while "$(" in arg:
+            head, rest = arg.split("$(", 1)
+            var, tail = rest.split(")", 1)
+            arg = head + values.get(var, "placeholder") + tail
+        expanded.append(arg)
+    code = subprocess.run([waymarkd] + expanded + ["--help"], capture_output=True,
+                          check=False).returncode
+    check(code == 0, f"{where}: waymarkd refused its arguments (exit {code}): {expanded}")
+
+
 def check_kubernetes(directory, waymarkd):
     objects = kubectl_objects(directory)
     by_kind = {}
@@ -105,6 +122,13 @@ def check_kubernetes(directory, waymarkd):
             if w["kind"] == "Deployment":
                 check(w["spec"]["template"]["spec"].get("securityContext", {}).get("runAsNonRoot"),
                       f"{name}: does not demand a non-root user")
+                values = {}
+                for source in c.get("envFrom", []):
+                    if "configMapRef" in source:
+                        values.update(by_kind.get("ConfigMap", {})
+                                      .get(source["configMapRef"]["name"], {}).get("data", {}))
+                if c.get("args"):
+                    server_args_accepted(waymarkd, c["args"], values, f"{where} args")
                 for probe in ["readinessProbe", "livenessProbe"]:
                     command = c.get(probe, {}).get("exec", {}).get("command")
                     if check(command, f"{where}: no exec {probe}"):
