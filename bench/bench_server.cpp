@@ -34,9 +34,9 @@
 #include <iostream>
 #include <iterator>
 #include <memory>
-#include <sstream>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
@@ -442,7 +442,8 @@ int main(int argc, char** argv) {
   j["server_peak_rss_mb"] = std::max(rss_hwm, rss_peak_sampled.load());
   j["server_drain_s"] = drain_s;  // -1: killed after 60 s of draining
   j["server_cpu_s"] = cpu_total;  // all replicas, user + system, sensor start to last ack
-  j["server_cpu_ms_per_scan"] = acked_total > 0 ? cpu_total * 1000.0 / static_cast<double>(acked_total) : 0.0;
+  j["server_cpu_ms_per_scan"] =
+      acked_total > 0 ? cpu_total * 1000.0 / static_cast<double>(acked_total) : 0.0;
   j["per_replica"] = per_replica;
   j["per_session"] = per_session;
   j["peer"] = {{"name", "in-process MapBuilder (no network), one session"},

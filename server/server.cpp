@@ -10,10 +10,10 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <cstdio>
-#include <iostream>
 #include <chrono>
+#include <cstdio>
 #include <fstream>
+#include <iostream>
 #include <sstream>
 #include <stdexcept>
 
@@ -85,9 +85,8 @@ void wire_replicas(const ServerOptions& options, mapping::MapBuilderOptions& bui
   shared.poll_seconds = options.ownership_poll_seconds;
   shared.timeout_seconds = options.ownership_timeout_seconds;
   shared.log = [](const std::string& line) {
-    const double now = std::chrono::duration<double>(
-                           std::chrono::system_clock::now().time_since_epoch())
-                           .count();
+    const double now =
+        std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
     char stamp[32];
     std::snprintf(stamp, sizeof stamp, "%.3f", now);
     std::cerr << "waymarkd: [" << stamp << "] " << line << std::endl;

@@ -9,9 +9,9 @@
 #include <fstream>
 #include <iostream>
 #include <map>
+#include <mutex>
 #include <optional>
 #include <set>
-#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -32,7 +32,9 @@ using Clock = std::chrono::steady_clock;
 namespace pb = ::waymark::v1;
 
 void add_server_options(ArgParser& parser) {
-  parser.option("server", "waymarkd's address, host:port (stream: replicas' addresses, comma-separated)")
+  parser
+      .option("server",
+              "waymarkd's address, host:port (stream: replicas' addresses, comma-separated)")
       .option("key", "API key (default: the WAYMARK_KEY environment variable)")
       .option("tls-ca", "the server's CA certificate (PEM): speak TLS")
       .option("tls-cert", "client certificate (PEM), for mutual TLS")
@@ -120,9 +122,9 @@ struct StreamTally {
 
 // One StreamScans call from the session's next sequence to `end`; returns
 // when every scan is acknowledged, throws ClientError when the call fails.
-void stream_once(client::RemoteSession& session, const io::ScanSequence& sequence,
-                 std::size_t end, double rate, std::size_t schedule_first,
-                 Clock::time_point t0, StreamTally& tally) {
+void stream_once(client::RemoteSession& session, const io::ScanSequence& sequence, std::size_t end,
+                 double rate, std::size_t schedule_first, Clock::time_point t0,
+                 StreamTally& tally) {
   const std::size_t first = static_cast<std::size_t>(session.next_sequence());
   const auto record = [&](const client::RemoteScanResult& r, double latency_ms) {
     tally.latency_ms.push_back(latency_ms);
@@ -152,8 +154,8 @@ void stream_once(client::RemoteSession& session, const io::ScanSequence& sequenc
       for (std::size_t i = first; i < end; ++i) {
         const PointCloud scan = read_scan(sequence, i);
         const Clock::time_point due =
-            t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(
-                     static_cast<double>(i - schedule_first) / rate));
+            t0 + std::chrono::duration_cast<Clock::duration>(
+                     std::chrono::duration<double>(static_cast<double>(i - schedule_first) / rate));
         std::this_thread::sleep_until(due);
         {
           const std::lock_guard lock(mutex);

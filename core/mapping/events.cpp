@@ -42,8 +42,8 @@ std::string pose_text(const Eigen::Isometry3d& pose) {
   const Eigen::Vector3d t = pose.translation();
   const Eigen::Quaterniond q(pose.linear());
   char text[256];
-  std::snprintf(text, sizeof text, "%.17g %.17g %.17g %.17g %.17g %.17g %.17g", t.x(), t.y(),
-                t.z(), q.w(), q.x(), q.y(), q.z());
+  std::snprintf(text, sizeof text, "%.17g %.17g %.17g %.17g %.17g %.17g %.17g", t.x(), t.y(), t.z(),
+                q.w(), q.x(), q.y(), q.z());
   return text;
 }
 
@@ -85,7 +85,8 @@ std::vector<std::string> encode_remote_event(const MapEvent& event) {
   }
   if (const auto* p = std::get_if<PosesOptimised>(&event)) {
     std::vector<std::string> items;
-    for (const auto& [id, pose] : p->poses) items.push_back(std::to_string(id) + " " + pose_text(pose));
+    for (const auto& [id, pose] : p->poses)
+      items.push_back(std::to_string(id) + " " + pose_text(pose));
     return chunked("wm1 p " + std::to_string(p->map), items);
   }
   const auto& t = std::get<TilesChanged>(event);
@@ -104,7 +105,8 @@ std::optional<MapEvent> decode_remote_event(const std::string& payload) {
   try {
     if (kind == "k") {
       KeyframeCommitted k;
-      if (!(in >> k.map >> k.session >> k.keyframe >> k.sequence >> k.timestamp)) return std::nullopt;
+      if (!(in >> k.map >> k.session >> k.keyframe >> k.sequence >> k.timestamp))
+        return std::nullopt;
       if (!read_pose(in, k.pose)) return std::nullopt;
       return k;
     }

@@ -9,11 +9,11 @@
 // a time), either inline on the caller's thread (CLI, tests, benches: the
 // result is deterministic) or on a thread of its own (the server: sessions
 // do not wait for it). A worker has its own store connection.
+#include <atomic>
 #include <condition_variable>
 #include <cstddef>
 #include <cstdint>
 #include <deque>
-#include <atomic>
 #include <exception>
 #include <functional>
 #include <memory>
@@ -157,7 +157,7 @@ class MapWorker {
   std::condition_variable idle_;
   std::deque<KeyframeCommitted> queue_;
   std::set<map::KeyframeId> queued_;  // shared store: what queue_ holds, by id
-  std::size_t untiled_ = 0;  // keyframes processed since the last re-tiling
+  std::size_t untiled_ = 0;           // keyframes processed since the last re-tiling
   std::uint64_t flush_wanted_ = 0;
   std::uint64_t flush_done_ = 0;
   bool stopping_ = false;

@@ -7,17 +7,17 @@
 
 #include <bit>
 #include <chrono>
-#include <condition_variable>
-#include <mutex>
-#include <limits>
-#include <optional>
-#include <thread>
-#include <random>
 #include <cmath>
+#include <condition_variable>
 #include <cstring>
 #include <iterator>
+#include <limits>
+#include <mutex>
+#include <optional>
+#include <random>
 #include <set>
 #include <stdexcept>
+#include <thread>
 #include <vector>
 
 #include "common/error.hpp"
@@ -313,13 +313,13 @@ struct Connection {
   // before this one ends, so a commit that follows the check in this
   // transaction is the owner's.
   void check_fence() {
-    Result r = run(
-        "UPDATE map_ownership SET writes = writes + 1 WHERE map_id = $1 AND token = $2"
-        " AND token = (SELECT max(token) FROM map_ownership WHERE map_id = $1)"
-        " AND EXISTS (SELECT 1 FROM pg_locks WHERE locktype = 'advisory' AND granted"
-        " AND pid = pg_backend_pid() AND classid = $3::oid AND objid = $1::oid"
-        " AND objsubid = 2)",
-        Params().add(*owned_map).add(owned_token).add(kOwnershipLockSpace));
+    Result r =
+        run("UPDATE map_ownership SET writes = writes + 1 WHERE map_id = $1 AND token = $2"
+            " AND token = (SELECT max(token) FROM map_ownership WHERE map_id = $1)"
+            " AND EXISTS (SELECT 1 FROM pg_locks WHERE locktype = 'advisory' AND granted"
+            " AND pid = pg_backend_pid() AND classid = $3::oid AND objid = $1::oid"
+            " AND objsubid = 2)",
+            Params().add(*owned_map).add(owned_token).add(kOwnershipLockSpace));
     if (r.changed() == 0) {
       throw OwnershipLost(location + ": map " + std::to_string(*owned_map) +
                           " is no longer owned by this connection (token " +

@@ -40,8 +40,7 @@ constexpr double kPollSeconds = 0.5;
 constexpr double kTimeoutSeconds = 3.0;
 
 double wall_clock_s() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch())
-      .count();
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
 // The first column of a query's rows, as text.
@@ -100,9 +99,10 @@ struct Ownership {
 std::vector<Ownership> ownership_of(const std::string& uri, const std::string& map) {
   std::vector<Ownership> rows;
   for (const std::string& row :
-       query(uri, "SELECT owner || ' ' || token || ' ' || taken_at || ' ' || writes FROM"
-                  " map_ownership WHERE map_id = (SELECT id FROM maps WHERE name = '" +
-                      map + "') ORDER BY token")) {
+       query(uri,
+             "SELECT owner || ' ' || token || ' ' || taken_at || ' ' || writes FROM"
+             " map_ownership WHERE map_id = (SELECT id FROM maps WHERE name = '" +
+                 map + "') ORDER BY token")) {
     std::istringstream in(row);
     Ownership o;
     in >> o.owner >> o.token >> o.taken_at >> o.writes;
@@ -195,8 +195,10 @@ class Replicas : public ::testing::Test {
   }
 
   long scans_of(const std::string& session) const {
-    return count(uri_, "SELECT count(*) FROM scans WHERE session_id = (SELECT id FROM sessions"
-                       " WHERE name = '" + session + "')");
+    return count(uri_,
+                 "SELECT count(*) FROM scans WHERE session_id = (SELECT id FROM sessions"
+                 " WHERE name = '" +
+                     session + "')");
   }
 
   // Waits until every keyframe's map-level work is committed and tiled.
@@ -254,8 +256,8 @@ TEST_F(Replicas, OwnerKilledMidStreamMapMovesAndEveryAckedScanIsKeptOnce) {
   // distinct timestamps (a scan stored twice under two numbers would repeat
   // its time).
   for (const std::string session : {"one", "two"}) {
-    const std::string of = " FROM scans WHERE session_id = (SELECT id FROM sessions WHERE name = '" +
-                           session + "')";
+    const std::string of =
+        " FROM scans WHERE session_id = (SELECT id FROM sessions WHERE name = '" + session + "')";
     EXPECT_EQ(count(uri_, "SELECT count(*)" + of), n) << session;
     EXPECT_EQ(count(uri_, "SELECT count(DISTINCT sequence)" + of), n) << session;
     EXPECT_EQ(count(uri_, "SELECT max(sequence)" + of), n - 1) << session;
@@ -263,9 +265,10 @@ TEST_F(Replicas, OwnerKilledMidStreamMapMovesAndEveryAckedScanIsKeptOnce) {
   }
   ASSERT_TRUE(map_work_done(90)) << survivor.log();
   // The two drives cover the same streets: loops join them.
-  EXPECT_GE(count(uri_, "SELECT count(*) FROM edges e JOIN keyframes f ON f.id = e.from_kf JOIN"
-                        " keyframes t ON t.id = e.to_kf WHERE e.kind = 1 AND"
-                        " f.session_id <> t.session_id"),
+  EXPECT_GE(count(uri_,
+                  "SELECT count(*) FROM edges e JOIN keyframes f ON f.id = e.from_kf JOIN"
+                  " keyframes t ON t.id = e.to_kf WHERE e.kind = 1 AND"
+                  " f.session_id <> t.session_id"),
             1);
   EXPECT_GT(count(uri_, "SELECT count(*) FROM tiles"), 0);
   // The survivor's ownership rows are the only ones after the kill.
@@ -327,8 +330,9 @@ TEST_F(Replicas, PausedOwnerLosesTheMapAndWritesNothingAfterItResumes) {
   // Every scan of the paused replica's session is there once.
   const long n = static_cast<long>(drive_->sequence().size());
   EXPECT_EQ(scans_of("one"), n);
-  EXPECT_EQ(count(uri_, "SELECT count(DISTINCT timestamp) FROM scans WHERE session_id = (SELECT id"
-                        " FROM sessions WHERE name = 'one')"),
+  EXPECT_EQ(count(uri_,
+                  "SELECT count(DISTINCT timestamp) FROM scans WHERE session_id = (SELECT id"
+                  " FROM sessions WHERE name = 'one')"),
             n);
 }
 

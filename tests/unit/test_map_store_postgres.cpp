@@ -217,7 +217,8 @@ TEST_F(PostgresStore, MapOwnershipIsExclusiveAndFencesTheOwnersWrites) {
   store::PostgresStore second(uri());
   const map::MapId map_id = first.create_map("owned").id;
   const map::SessionId session = first.create_session(map_id, "drive", "spinning").id;
-  const map::KeyframeId k1 = first.add_keyframe(synthetic_keyframe(session, 0, pose_at(0, 0), 50, 1));
+  const map::KeyframeId k1 =
+      first.add_keyframe(synthetic_keyframe(session, 0, pose_at(0, 0), 50, 1));
   // New keyframes start unworked; marking one is a write like any other.
   EXPECT_EQ(first.unworked_keyframes(map_id), std::vector<map::KeyframeId>{k1});
 
@@ -235,7 +236,8 @@ TEST_F(PostgresStore, MapOwnershipIsExclusiveAndFencesTheOwnersWrites) {
   // rolled back whole.
   postgres_exec(uri(), "INSERT INTO map_ownership (map_id, token, owner, taken_at) VALUES (" +
                            std::to_string(map_id) + ", 2, 'elsewhere', 0)");
-  const map::KeyframeId k2 = second.add_keyframe(synthetic_keyframe(session, 5, pose_at(1, 0), 50, 2));
+  const map::KeyframeId k2 =
+      second.add_keyframe(synthetic_keyframe(session, 5, pose_at(1, 0), 50, 2));
   {
     map::Transaction transaction(first);
     first.mark_worked(k2);
@@ -262,8 +264,10 @@ TEST_F(PostgresStore, ABusyOwnerKeepsTheMapAndACutOwnerLosesIt) {
   EXPECT_TRUE(owner.owns(map_id));
   // Its connection cut (as an operator's pg_terminate_backend or the idle
   // timeout does), the lock goes and the next connection takes the map.
-  postgres_exec(uri(), "SELECT pg_terminate_backend(pid) FROM pg_locks WHERE locktype ="
-                       " 'advisory' AND objsubid = 2 AND objid = " + std::to_string(map_id));
+  postgres_exec(uri(),
+                "SELECT pg_terminate_backend(pid) FROM pg_locks WHERE locktype ="
+                " 'advisory' AND objsubid = 2 AND objid = " +
+                    std::to_string(map_id));
   std::this_thread::sleep_for(std::chrono::milliseconds(200));
   ASSERT_TRUE(next.try_own(map_id, "next", 30.0));
   EXPECT_EQ(next.token(map_id), 2);
