@@ -9,7 +9,7 @@ set(WAYMARK_FUZZ_CLOUD_TARGETS kitti nclt pcd ply las trajectory)
 # Cloud-library decoders whose seeds need more than the cloud library.
 set(WAYMARK_FUZZ_CLOUD_TARGETS_CORE_SEEDED las_vlrs point_times)
 set(WAYMARK_FUZZ_STORE_TARGETS tile cloud_blob)
-set(WAYMARK_FUZZ_CORE_TARGETS row_codec tile_key geodetic)
+set(WAYMARK_FUZZ_CORE_TARGETS row_codec tile_key geodetic remote_event)
 set(WAYMARK_FUZZ_SERVER_TARGETS scan_message draco_scan)
 
 add_executable(fuzz_seeds seeds.cpp)
@@ -24,8 +24,9 @@ target_link_libraries(fuzz_store_seeds PRIVATE waymark_store_codecs)
 # rows, tile keys, geodetic strings), built from their own sources so that
 # the fuzz build does not need the whole core (PCL, Ceres).
 set(core_dir ${PROJECT_SOURCE_DIR}/core)
+# (and the map events replicas send each other: core/mapping/events.cpp)
 add_library(waymark_fuzz_values STATIC ${core_dir}/store/row_codec.cpp ${core_dir}/tiles/tile_key.cpp
-                                       ${core_dir}/geo/geo_frame.cpp)
+                                       ${core_dir}/geo/geo_frame.cpp ${core_dir}/mapping/events.cpp)
 target_link_libraries(waymark_fuzz_values PUBLIC waymark_cloud PRIVATE waymark_geographiclib
                                                                        waymark_warnings)
 

@@ -10,6 +10,7 @@
 #include <string>
 
 #include "cloud/las.hpp"
+#include "mapping/events.hpp"
 #include "store/row_codec.hpp"
 #include "tiles/tile_key.hpp"
 
@@ -55,6 +56,22 @@ void tile_key_seeds(const fs::path& dir) {
     std::memcpy(bytes.data(), &packed, sizeof packed);
     write(dir, "packed" + std::to_string(n) + ".bin", bytes);
     ++n;
+  }
+}
+
+void remote_event_seeds(const fs::path& dir) {
+  namespace mapping = waymark::mapping;
+  Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
+  pose.translate(Eigen::Vector3d(12.5, -3.25, 0.5));
+  pose.rotate(Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()));
+  const mapping::MapEvent events[] = {
+      mapping::KeyframeCommitted{3, 7, 42, 18, 1234.5, pose, std::nullopt},
+      mapping::PosesOptimised{3, {{42, pose}, {43, Eigen::Isometry3d::Identity()}}},
+      mapping::TilesChanged{3, 99, {{{{0, 0, 0}, 0}, 5, false}, {{{-2, 1, 0}, 1}, 0, true}}}};
+  int n = 0;
+  for (const mapping::MapEvent& event : events) {
+    for (const std::string& payload : mapping::encode_remote_event(event))
+      write(dir, "event" + std::to_string(n++) + ".txt", payload);
   }
 }
 
@@ -126,6 +143,7 @@ int main(int argc, char** argv) {
   row_codec_seeds(root / "row_codec");
   tile_key_seeds(root / "tile_key");
   geodetic_seeds(root / "geodetic");
+  remote_event_seeds(root / "remote_event");
   las_vlr_seeds(root / "las_vlrs");
   point_time_seeds(root / "point_times");
   return 0;
