@@ -30,6 +30,7 @@ MapWorker::MapWorker(std::unique_ptr<map::MapStore> store, map::MapId map,
       tiling_(tiling),
       tile_options_(tile_options),
       events_(events) {
+  tile_options_.stop = &abandoned_;
   for (const auto& stage : stages_) stats_.counts_loops |= stage->counts_loops();
   // Only a background worker on a shared store competes for the map; the
   // stages it was given are replaced by fresh ones when it takes the map.
@@ -70,6 +71,10 @@ void MapWorker::keyframe_committed(const KeyframeCommitted& keyframe) {
 void MapWorker::enqueue(const KeyframeCommitted& keyframe) {
   {
     const std::lock_guard lock(mutex_);
+    if (abandoned_) {
+      ++stats_.abandoned;  // durable; the next start tiles it
+      return;
+    }
     if (shared_) {
       if (!owner_) return;  // the owner hears of it (notification, or its polling)
       if (!queued_.insert(keyframe.keyframe).second) return;
@@ -98,6 +103,50 @@ void MapWorker::flush() {
     const std::exception_ptr error = std::exchange(error_, nullptr);
     std::rethrow_exception(error);
   }
+}
+
+bool MapWorker::flush_until(std::chrono::steady_clock::time_point deadline) {
+  if (mode_ == WorkMode::kInline) {
+    flush();
+    return true;
+  }
+  {
+    std::unique_lock lock(mutex_);
+    const std::uint64_t ticket = ++flush_wanted_;
+    wake_.notify_all();
+    if (idle_.wait_until(lock, deadline, [&] { return flush_done_ >= ticket; })) {
+      if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
+      return true;
+    }
+  }
+  abandon();
+  return false;
+}
+
+bool MapWorker::flush_unless(const std::function<bool()>& give_up) {
+  if (mode_ == WorkMode::kInline) {
+    flush();
+    return true;
+  }
+  std::unique_lock lock(mutex_);
+  const std::uint64_t ticket = ++flush_wanted_;
+  wake_.notify_all();
+  while (flush_done_ < ticket) {
+    if (give_up()) return false;
+    idle_.wait_for(lock, std::chrono::milliseconds(200));
+  }
+  if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
+  return true;
+}
+
+void MapWorker::abandon() {
+  {
+    const std::lock_guard lock(mutex_);
+    abandoned_ = true;
+    stats_.abandoned += queue_.size();
+    queue_.clear();
+  }
+  wake_.notify_all();
 }
 
 MapWorkStats MapWorker::stats() const {
@@ -174,6 +223,7 @@ void MapWorker::complete_edge(KeyframeCommitted& keyframe) {
 
 void MapWorker::poll_ownership() {
   if (!owner_) {
+    if (abandoned_) return;  // a draining replica takes no map
     map::MapOwnership* ownership = store_->ownership();
     if (ownership->try_own(map_, shared_->replica, shared_->timeout_seconds)) take_over();
     return;
@@ -237,6 +287,7 @@ void MapWorker::retile() {
   if (shared_) transaction.emplace(*store_);  // fenced, like the stages' writes
   map::TileBuilder builder(*store_, map_, tile_options_);
   map::TileBuildStats built = builder.update();
+  if (built.stopped) return;  // abandoned: the keyframes stay untiled in the store
   TilesChanged changed{map_, store_->get_map(map_).version, built.changes};
   if (transaction) {
     if (!changed.tiles.empty()) {
@@ -322,7 +373,8 @@ void MapWorker::run() {
       continue;
     }
     const bool flushing = flush_wanted_ > flush_done_;
-    if (untiled_ > 0 && (flushing || (!stopping_ && Clock::now() - last_tiling >= idle))) {
+    const bool tiling_wanted = flushing || (!stopping_ && Clock::now() - last_tiling >= idle);
+    if (untiled_ > 0 && !abandoned_ && tiling_wanted) {
       guarded([&] { retile(); });
       last_tiling = Clock::now();
     }
