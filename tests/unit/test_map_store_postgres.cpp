@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <chrono>
 #include <functional>
 #include <set>
 #include <string>
@@ -136,6 +137,9 @@ std::vector<map::SchemaInfo> open_together(const std::string& uri, int openers) 
 // A version-1 store as builds before tenants wrote it: a store of this
 // build with what version 2 added taken away again.
 void downgrade_to_version_one(const std::string& uri) {
+  postgres_exec(uri, "DROP TABLE map_ownership");
+  postgres_exec(uri, "DROP INDEX keyframes_unworked");
+  postgres_exec(uri, "ALTER TABLE keyframes DROP COLUMN worked");
   postgres_exec(uri, "DROP TABLE api_keys");
   postgres_exec(uri, "ALTER TABLE maps DROP COLUMN tenant_id");
   postgres_exec(uri, "DROP TABLE tenants");
@@ -169,11 +173,11 @@ TEST_F(PostgresStore, AVersionOneStoreIsMigratedOnceByReplicasStartingTogether) 
   const std::vector<map::SchemaInfo> seen = open_together(uri(), 4);
   int migrated = 0;
   for (const map::SchemaInfo& s : seen) {
-    EXPECT_EQ(s.version, 2);
+    EXPECT_EQ(s.version, store::kPostgresSchemaVersion);
     if (s.opened_at == 1)
       ++migrated;
     else
-      EXPECT_EQ(s.opened_at, 2);
+      EXPECT_EQ(s.opened_at, store::kPostgresSchemaVersion);
   }
   EXPECT_EQ(migrated, 1);
   // The map and its session are kept; it has no tenant until granted one.
@@ -203,6 +207,95 @@ TEST(PostgresStoreUri, AnUnreachableServerIsAClearErrorWithoutThePassword) {
     EXPECT_NE(message.find("cannot connect"), std::string::npos) << message;
     EXPECT_EQ(message.find("s3cret"), std::string::npos) << message;
   }
+}
+
+// Map ownership (MapOwnership): one connection owns a map's work at a time;
+// its writes commit only while it does; the database ends a connection that
+// idles past its timeout (a paused owner), and the map passes on.
+TEST_F(PostgresStore, MapOwnershipIsExclusiveAndFencesTheOwnersWrites) {
+  store::PostgresStore first(uri());
+  store::PostgresStore second(uri());
+  const map::MapId map_id = first.create_map("owned").id;
+  const map::SessionId session = first.create_session(map_id, "drive", "spinning").id;
+  const map::KeyframeId k1 =
+      first.add_keyframe(synthetic_keyframe(session, 0, pose_at(0, 0), 50, 1));
+  // New keyframes start unworked; marking one is a write like any other.
+  EXPECT_EQ(first.unworked_keyframes(map_id), std::vector<map::KeyframeId>{k1});
+
+  ASSERT_TRUE(first.try_own(map_id, "first", 30.0));
+  EXPECT_EQ(first.token(map_id), 1);
+  EXPECT_FALSE(second.try_own(map_id, "second", 30.0));  // held: never waits
+  EXPECT_TRUE(first.owns(map_id));
+  EXPECT_FALSE(second.owns(map_id));
+  first.mark_worked(k1);
+  EXPECT_TRUE(second.worked(k1));
+  EXPECT_TRUE(second.unworked_keyframes(map_id).empty());
+
+  // A newer ownership generation (as a takeover writes it) fences the old
+  // owner even while its connection and lock live on: its transaction is
+  // rolled back whole.
+  postgres_exec(uri(), "INSERT INTO map_ownership (map_id, token, owner, taken_at) VALUES (" +
+                           std::to_string(map_id) + ", 2, 'elsewhere', 0)");
+  const map::KeyframeId k2 =
+      second.add_keyframe(synthetic_keyframe(session, 5, pose_at(1, 0), 50, 2));
+  {
+    map::Transaction transaction(first);
+    first.mark_worked(k2);
+    first.put_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}, "tile", 1);
+    EXPECT_THROW(transaction.commit(), map::OwnershipLost);
+  }
+  EXPECT_FALSE(second.worked(k2));
+  EXPECT_FALSE(second.get_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}).has_value());
+  EXPECT_THROW(first.put_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}, "tile", 1), map::OwnershipLost);
+  EXPECT_FALSE(first.owns(map_id));  // and it knows
+}
+
+TEST_F(PostgresStore, ABusyOwnerKeepsTheMapAndACutOwnerLosesIt) {
+  store::PostgresStore setup(uri());
+  const map::MapId map_id = setup.create_map("owned").id;
+  store::PostgresStore owner(uri());
+  store::PostgresStore next(uri());
+  ASSERT_TRUE(owner.try_own(map_id, "owner", 0.5));
+  // Computing for longer than the timeout between two statements keeps the
+  // map: the owner's keep-alive speaks for it (only a stopped process,
+  // tested with real processes in tests/replicas, idles out).
+  std::this_thread::sleep_for(std::chrono::milliseconds(1200));
+  EXPECT_FALSE(next.try_own(map_id, "next", 30.0));
+  EXPECT_TRUE(owner.owns(map_id));
+  // Its connection cut (as an operator's pg_terminate_backend or the idle
+  // timeout does), the lock goes and the next connection takes the map.
+  postgres_exec(uri(),
+                "SELECT pg_terminate_backend(pid) FROM pg_locks WHERE locktype ="
+                " 'advisory' AND objsubid = 2 AND objid = " +
+                    std::to_string(map_id));
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  ASSERT_TRUE(next.try_own(map_id, "next", 30.0));
+  EXPECT_EQ(next.token(map_id), 2);
+  // The old owner cannot write: its connection is gone (and a new one would
+  // meet the fence).
+  EXPECT_FALSE(owner.owns(map_id));
+  EXPECT_ANY_THROW(owner.put_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}, "tile", 1));
+  EXPECT_FALSE(setup.get_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}).has_value());
+  next.put_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}, "tile", 1);
+  EXPECT_TRUE(setup.get_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}).has_value());
+}
+
+TEST_F(PostgresStore, ListenersHearOtherProcessesNotificationsAfterCommit) {
+  store::PostgresStore writer(uri());
+  store::PostgresListener listener(uri());
+  // Notifications of this process are skipped (its own events are already
+  // on its bus): a listener in another process is what hears them. Here the
+  // other process is a plain libpq session.
+  postgres_exec(uri(), "SELECT pg_notify('waymark_map_events', 'elsewhere/1/2 wm1 t 1 7')");
+  const map::StoreListener::Batch heard = listener.wait(2.0);
+  ASSERT_EQ(heard.payloads.size(), 1u);
+  EXPECT_EQ(heard.payloads[0], "wm1 t 1 7");
+  {
+    map::Transaction transaction(writer);
+    writer.notify("wm1 t 1 8");
+    transaction.commit();
+  }
+  EXPECT_TRUE(listener.wait(0.3).payloads.empty());  // this process's own
 }
 
 }  // namespace
