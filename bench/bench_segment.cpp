@@ -5,7 +5,9 @@
 //   bench_segment [--scenes river,urban] [--sensor hdl64] [--tune-seeds 1,2]
 //                 [--eval-seeds 3,4,5,6] [--frames 8] [--frame-step 12]
 //                 [--first-frame 0] [--length-m 400] [--peer-threshold-m 0.2]
-//                 [--repeat 3] [--error-png PREFIX]
+//                 [--repeat 3] [--error-png PREFIX] [--pmf-cell-m 0.5]
+//                 [--pmf-max-window-m 16] [--pmf-slope 1] [--pmf-initial-distance-m 0.3]
+//                 [--pmf-max-distance-m 3] [--peers ransac,pmf] [--diagnose 1]
 //
 // The thresholds were tuned on the tune seeds only; the eval seeds are what
 // the figures are (both are reported, so the gap shows).
@@ -28,11 +30,16 @@
 // with --peer-threshold-m and 200 iterations; its inliers are ground (water
 // for the boat profile), other points higher above the plane than the
 // clearance overhead, the rest other. It has no wall or vegetation class.
+// Second peer, same scans: pcl::ProgressiveMorphologicalFilter (Zhang et al.
+// 2003) with --pmf-cell-m, --pmf-max-window-m, --pmf-slope,
+// --pmf-initial-distance-m and --pmf-max-distance-m; its ground points are
+// ground (water), the overhead test uses a least-squares plane through them.
 #include <pcl/ModelCoefficients.h>
 #include <pcl/point_cloud.h>
 #include <pcl/point_types.h>
 #include <pcl/sample_consensus/method_types.h>
 #include <pcl/sample_consensus/model_types.h>
+#include <pcl/segmentation/progressive_morphological_filter.h>
 #include <pcl/segmentation/sac_segmentation.h>
 
 #include <algorithm>
@@ -75,7 +82,16 @@ struct Options {
   int first_frame = 0;
   double length_m = 400.0;
   double peer_threshold_m = 0.2;
+  // The morphological peer; the settings of PCL's own example for a
+  // terrestrial cloud, a coarser cell than its 1 m default would not see kerbs.
+  double pmf_cell_m = 0.5;
+  double pmf_max_window_m = 16.0;
+  double pmf_slope = 1.0;
+  double pmf_initial_distance_m = 0.3;
+  double pmf_max_distance_m = 3.0;
   int repeat = 3;  // each scan is segmented this often; its time is the least (load on the machine)
+  std::vector<std::string> peers{"ransac", "pmf"};  // which peers run
+  bool diagnose = false;                            // --diagnose 1: errors by range band per class
   std::string error_png;  // prefix: a top view of each scene's first tuning scan, errors marked
 };
 
@@ -116,10 +132,24 @@ Options parse(int argc, char** argv) {
       o.length_m = std::stod(value);
     } else if (key == "--repeat") {
       o.repeat = std::max(1, std::stoi(value));
+    } else if (key == "--peers") {
+      o.peers = split(value);
+    } else if (key == "--diagnose") {
+      o.diagnose = value == "1";
     } else if (key == "--error-png") {
       o.error_png = value;
     } else if (key == "--peer-threshold-m") {
       o.peer_threshold_m = std::stod(value);
+    } else if (key == "--pmf-cell-m") {
+      o.pmf_cell_m = std::stod(value);
+    } else if (key == "--pmf-max-window-m") {
+      o.pmf_max_window_m = std::stod(value);
+    } else if (key == "--pmf-slope") {
+      o.pmf_slope = std::stod(value);
+    } else if (key == "--pmf-initial-distance-m") {
+      o.pmf_initial_distance_m = std::stod(value);
+    } else if (key == "--pmf-max-distance-m") {
+      o.pmf_max_distance_m = std::stod(value);
     } else {
       std::cerr << "bench_segment: unknown option " << key << "\n";
       std::exit(2);
@@ -285,6 +315,45 @@ std::vector<int> peer_labels(const PointCloud& cloud, const segment::SegmentProf
   return labels;
 }
 
+// The second peer: PCL's progressive morphological filter. Its ground is the
+// surface; overhead is measured from a least-squares plane through it.
+std::vector<int> pmf_labels(const PointCloud& cloud, const segment::SegmentProfile& profile,
+                            const Options& o) {
+  pcl::PointCloud<pcl::PointXYZ>::Ptr pc(new pcl::PointCloud<pcl::PointXYZ>);
+  pc->reserve(cloud.size());
+  for (const auto& p : cloud.xyz) pc->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
+  pcl::ProgressiveMorphologicalFilter<pcl::PointXYZ> pmf;
+  pmf.setInputCloud(pc);
+  pmf.setCellSize(static_cast<float>(o.pmf_cell_m));
+  pmf.setMaxWindowSize(static_cast<int>(std::lround(o.pmf_max_window_m / o.pmf_cell_m)));
+  pmf.setSlope(static_cast<float>(o.pmf_slope));
+  pmf.setInitialDistance(static_cast<float>(o.pmf_initial_distance_m));
+  pmf.setMaxDistance(static_cast<float>(o.pmf_max_distance_m));
+  std::vector<int> ground;
+  pmf.extract(ground);
+  std::vector<int> labels(cloud.size(), kOther);
+  // z = a + b x + c y through the ground points.
+  Eigen::Matrix3d normal = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d rhs = Eigen::Vector3d::Zero();
+  for (const int i : ground) {
+    const Eigen::Vector3d p = cloud.xyz[static_cast<std::size_t>(i)].cast<double>();
+    const Eigen::Vector3d j(1.0, p.x(), p.y());
+    normal += j * j.transpose();
+    rhs += j * p.z();
+  }
+  if (ground.size() >= 3) {
+    const Eigen::Vector3d s = normal.ldlt().solve(rhs);
+    for (std::size_t i = 0; i < cloud.size(); ++i) {
+      const Eigen::Vector3d p = cloud.xyz[i].cast<double>();
+      if (p.z() - (s.x() + s.y() * p.x() + s.z() * p.y()) >= profile.clearance_m)
+        labels[i] = kOverhead;
+    }
+  }
+  const int surface = profile.water_surface ? kWater : kGround;
+  for (const int i : ground) labels[static_cast<std::size_t>(i)] = surface;
+  return labels;
+}
+
 // Errors in colour over the correct points in grey: a missed wall red, a
 // missed surface yellow, a missed overhead obstacle magenta, other misses
 // cyan; 40 m either side of the sensor.
@@ -315,9 +384,75 @@ void write_error_png(const std::string& path, const PointCloud& cloud,
   waymark::write_png(path, image);
 }
 
+// Where the errors of one class lie: by horizontal range from the sensor,
+// truth points, hits, what the misses became, what the false positives
+// were, and the segmenter's height error (its surface against the truth).
+struct RangeDiagnosis {
+  static constexpr std::array<double, 6> kEdges{10, 20, 40, 60, 80, 100};
+  struct Band {
+    std::size_t truth = 0, hit = 0;
+    std::array<std::size_t, kEvalClasses> missed_as{}, false_from{};
+    double height_error_sum = 0.0;
+    std::size_t height_error_n = 0;
+    std::size_t missed_below_clearance =
+        0;  // misses the segmenter's height put under the clearance
+  };
+  std::array<Band, kEdges.size() + 1> bands{};
+  static std::size_t band_of(double rho) {
+    std::size_t b = 0;
+    while (b < kEdges.size() && rho >= kEdges[b]) ++b;
+    return b;
+  }
+  void add(int cls, int truth, int predicted, double rho, double height_error,
+           bool below_clearance) {
+    if (truth == kIgnored || (truth != cls && predicted != cls)) return;
+    Band& band = bands[band_of(rho)];
+    if (truth == cls) {
+      ++band.truth;
+      if (predicted == cls)
+        ++band.hit;
+      else
+        ++band.missed_as[static_cast<std::size_t>(predicted)];
+      if (predicted != cls && below_clearance) ++band.missed_below_clearance;
+      band.height_error_sum += height_error;
+      ++band.height_error_n;
+    } else {
+      ++band.false_from[static_cast<std::size_t>(truth)];
+    }
+  }
+  Json json() const {
+    Json out = Json::array();
+    for (std::size_t b = 0; b < bands.size(); ++b) {
+      const Band& band = bands[b];
+      Json j;
+      j["rho_from_m"] = b == 0 ? 0.0 : kEdges[b - 1];
+      j["truth"] = band.truth;
+      j["hit"] = band.hit;
+      Json missed, false_from;
+      for (int c = 0; c < kEvalClasses; ++c) {
+        if (band.missed_as[static_cast<std::size_t>(c)])
+          missed[kEvalNames[static_cast<std::size_t>(c)]] =
+              band.missed_as[static_cast<std::size_t>(c)];
+        if (band.false_from[static_cast<std::size_t>(c)])
+          false_from[kEvalNames[static_cast<std::size_t>(c)]] =
+              band.false_from[static_cast<std::size_t>(c)];
+      }
+      j["missed_as"] = missed;
+      j["missed_below_clearance"] = band.missed_below_clearance;
+      j["false_positives_from"] = false_from;
+      j["mean_height_error_m"] =
+          band.height_error_n ? band.height_error_sum / static_cast<double>(band.height_error_n)
+                              : 0.0;
+      out.push_back(j);
+    }
+    return out;
+  }
+};
+
 struct SetResult {
-  Tally ours, peer;
-  std::vector<double> ms, peer_ms;
+  RangeDiagnosis overhead_by_range, wall_by_range, surface_by_range;
+  Tally ours, peer, pmf;
+  std::vector<double> ms, peer_ms, pmf_ms;
   std::size_t frames = 0, points = 0;
   std::array<std::size_t, segment::kLabelCount> label_counts{};
 };
@@ -337,10 +472,19 @@ void run_frame(sim::Simulation& s, sim::SceneKind kind, std::size_t frame,
   }
   const segment::SegmentResult& result = segmenter.segment(cloud);
   const double cpu1 = thread_cpu_ms();
-  const std::vector<int> peer = peer_labels(cloud, segmenter.profile(), o.peer_threshold_m);
+  const auto runs = [&](const char* name) {
+    return std::find(o.peers.begin(), o.peers.end(), name) != o.peers.end();
+  };
+  const std::vector<int> peer = runs("ransac")
+                                    ? peer_labels(cloud, segmenter.profile(), o.peer_threshold_m)
+                                    : std::vector<int>(cloud.size(), kOther);
   const double cpu2 = thread_cpu_ms();
+  const std::vector<int> pmf = runs("pmf") ? pmf_labels(cloud, segmenter.profile(), o)
+                                           : std::vector<int>(cloud.size(), kOther);
+  const double cpu3 = thread_cpu_ms();
   out.ms.push_back(least);
   out.peer_ms.push_back(cpu2 - cpu1);
+  out.pmf_ms.push_back(cpu3 - cpu2);
   ++out.frames;
   out.points += cloud.size();
   const double clearance = segmenter.profile().clearance_m;
@@ -351,6 +495,18 @@ void run_frame(sim::Simulation& s, sim::SceneKind kind, std::size_t frame,
     predicted[i] = eval_of(result.labels[i]);
     out.ours.add(truth[i], predicted[i]);
     out.peer.add(truth[i], peer[i]);
+    out.pmf.add(truth[i], pmf[i]);
+    if (o.diagnose) {
+      const Eigen::Vector3f& p = cloud.xyz[i];
+      const double rho = std::hypot(static_cast<double>(p.x()), static_cast<double>(p.y()));
+      const double height_error = static_cast<double>(result.height_above_surface[i]) - heights[i];
+      const bool low = result.height_above_surface[i] < static_cast<float>(clearance);
+      out.overhead_by_range.add(kOverhead, truth[i], predicted[i], rho, height_error, low);
+      out.wall_by_range.add(kWall, truth[i], predicted[i], rho, height_error, low);
+      const auto surface = [](int c) { return c == kWater ? kGround : c; };
+      out.surface_by_range.add(kGround, surface(truth[i]), surface(predicted[i]), rho, height_error,
+                               low);
+    }
   }
   if (!error_png.empty()) write_error_png(error_png, cloud, truth, predicted);
   for (int l = 0; l < segment::kLabelCount; ++l) out.label_counts[l] += result.counts[l];
@@ -393,13 +549,22 @@ Json run_set(const std::string& scene, const std::vector<std::uint64_t>& seeds, 
   j["points_per_frame"] = r.frames ? r.points / r.frames : 0;
   j["ours"] = r.ours.json();
   j["peer"] = r.peer.json();
+  j["peer_pmf"] = r.pmf.json();
   j["ms_cpu"] = timing(r.ms);
   j["peer_ms_cpu"] = timing(r.peer_ms);
+  j["peer_pmf_ms_cpu"] = timing(r.pmf_ms);
   Json counts;
   for (int l = 0; l < segment::kLabelCount; ++l) {
     counts[std::string(segment::label_name(static_cast<segment::Label>(l)))] = r.label_counts[l];
   }
   j["label_counts"] = counts;
+  if (o.diagnose) {
+    Json d;
+    d["overhead"] = r.overhead_by_range.json();
+    d["wall"] = r.wall_by_range.json();
+    d["surface"] = r.surface_by_range.json();
+    j["by_range"] = d;
+  }
   return j;
 }
 
@@ -437,6 +602,15 @@ int main(int argc, char** argv) {
   settings["first_frame"] = o.first_frame;
   settings["peer"] = "pcl::SACSegmentation perpendicular plane (z, 10 deg), RANSAC, 200 iterations";
   settings["peer_threshold_m"] = o.peer_threshold_m;
+  Json peers = Json::array();
+  for (const auto& p : o.peers) peers.push_back(p);
+  settings["peers_run"] = peers;
+  settings["peer_pmf"] = "pcl::ProgressiveMorphologicalFilter, exponential windows";
+  settings["pmf_cell_m"] = o.pmf_cell_m;
+  settings["pmf_max_window_m"] = o.pmf_max_window_m;
+  settings["pmf_slope"] = o.pmf_slope;
+  settings["pmf_initial_distance_m"] = o.pmf_initial_distance_m;
+  settings["pmf_max_distance_m"] = o.pmf_max_distance_m;
   settings["timing"] = "thread CPU time, one thread, per scan: the least of `repeat` runs";
   settings["repeat"] = o.repeat;
   out["settings"] = settings;

@@ -75,7 +75,8 @@ PointCloud read_scan(const io::ScanSequence& sequence, std::size_t i) {
 }
 
 int run_stream(const Args& args) {
-  ArgParser parser("stream", "--server ADDR --map NAME INPUT [--profile P] [--rate HZ] [--json]");
+  ArgParser parser(
+      "stream", "--server ADDR --map NAME INPUT [--profile P] [--rate HZ] [--segment P] [--json]");
   add_server_options(parser);
   parser.option("map", "the map (created when new)")
       .option("session", "session name (default: the input folder's name)")
@@ -87,6 +88,10 @@ int run_stream(const Args& args) {
               std::nullopt, 0.01, 1000)
       .integer("max-scans", "send at most this many scans", std::nullopt, 1, 1000000000)
       .option("poses", "write the acknowledged poses (T_map_sensor) here, KITTI layout")
+      .choice("segment",
+              "the server labels every keyframe (this segmentation profile): tiles and exports"
+              " carry LAS classification codes",
+              std::nullopt, {"road", "boat", "handheld"})
       .positionals(1, 1, "INPUT");
   parser.parse(args);
   if (parser.help_requested()) {
@@ -104,6 +109,7 @@ int run_stream(const Args& args) {
   client.open_map(map_name);
   client::RemoteSessionOptions session_options;
   session_options.profile = *parser.get("profile");
+  session_options.segment = parser.get("segment").value_or("");
   auto session = client.open_session(map_name, session_name, session_options);
   const std::size_t first = static_cast<std::size_t>(session->next_sequence());
   std::size_t end = sequence.size();

@@ -265,6 +265,7 @@ pb::SessionStart start_of(const std::string& map, const std::string& session,
   start.set_session(session);
   start.set_profile(options.profile);
   start.set_device(options.device);
+  start.set_segment(options.segment);
   if (options.origin) {
     start.mutable_origin()->set_latitude_deg(options.origin->lat_deg);
     start.mutable_origin()->set_longitude_deg(options.origin->lon_deg);

@@ -55,6 +55,7 @@ struct RemoteSessionOptions {
   std::string profile = "spinning";
   std::string device;
   std::optional<geo::Geodetic> origin;
+  std::string segment;  // a segmentation profile for the keyframes ("road"...), or none
 };
 
 struct RemoteScanExtras {

@@ -105,7 +105,7 @@ struct Segmenter::Work {
   ScanImage image;
   SurfaceGrid grid;
   std::vector<float> scratch_a, scratch_b;
-  std::vector<float> wall_rho;  // per column: nearest wall line, plus the buffer
+  std::vector<float> wall_rho;  // per column: where the way ends (mark_way_ends)
 };
 
 Segmenter::Segmenter(SegmentProfile profile)
@@ -186,6 +186,34 @@ int column_count(const features::ScanLines& lines,
   return std::clamp((wanted + 31) / 32 * 32, 256, 4096);
 }
 
+// Per column, where the way ends: the nearest wall line (plus the buffer)
+// and, for a boat, the nearest return standing in its clearance envelope
+// above the water (a quay's edge, a railing, a revetment no line was found
+// on). Walls are found per scan line and not in every column: a column
+// takes the nearest end of its neighbours too.
+void mark_way_ends(const SegmentProfile& profile, const ScanImage& image, float water_level,
+                   float clearance, std::vector<float>& way_end) {
+  constexpr int kColumnReach = 4;
+  way_end.assign(static_cast<std::size_t>(image.cols), std::numeric_limits<float>::infinity());
+  const auto buffer = static_cast<float>(profile.wall_buffer_m);
+  const auto band = static_cast<float>(profile.water_band_m);
+  for (std::size_t p = 0; p < image.winner.size(); ++p) {
+    const std::uint8_t f = image.flags[p];
+    bool ends = (f & kWallSeed) != 0;
+    if (!ends && profile.water_surface && image.filled(p) && !(f & kIsolated)) {
+      const float above_water = image.z[p] - water_level;
+      ends = above_water > band && above_water < clearance;
+    }
+    if (!ends) continue;
+    const float rho = image.rho[p] + buffer;
+    const int col = image.col_of(p);
+    for (int d = -kColumnReach; d <= kColumnReach; ++d) {
+      float& nearest = way_end[static_cast<std::size_t>((col + d + image.cols) % image.cols)];
+      nearest = std::min(nearest, rho);
+    }
+  }
+}
+
 }  // namespace
 
 const SegmentResult& Segmenter::segment(const PointCloud& scan) {
@@ -242,10 +270,6 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
   const Tolerances tol = tolerances_for(profile_);
   mark_ground(profile_, tol, image);
   fit_surface(profile_, image, w.grid, w.scratch_a, w.scratch_b);
-  measure_stacks(profile_, tol, w.grid, image);
-  mark_texture(profile_, tol, image);
-  mark_walls(profile_, tol, image);
-
   // The water level: the median height of the surface near the sensor's own level.
   float water_level = -static_cast<float>(profile_.sensor_height_m);
   if (profile_.water_surface) {
@@ -261,6 +285,9 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
     }
   }
   r.water_level_m = water_level;
+  measure_stacks(profile_, tol, w.grid, water_level, image);
+  mark_texture(profile_, tol, image);
+  mark_walls(profile_, tol, image);
 
   const auto clearance = static_cast<float>(profile_.clearance_m);
   const auto noise_depth = static_cast<float>(profile_.noise_depth_m);
@@ -270,6 +297,11 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
     return profile_.water_surface && std::fabs(z - water_level) < water_band ? Label::kWater
                                                                              : Label::kGround;
   };
+  // A boat's clearance is its air draft: over the water level, not over
+  // the quay a tree stands on.
+  const auto clearance_height = [&](float h, float z) {
+    return profile_.water_surface ? z - water_level : h;
+  };
   const auto pixel_label = [&](std::size_t p, float h) {
     const std::uint8_t f = image.flags[p];
     if (f & kGroundPixel) return surface_label(image.z[p]);
@@ -278,24 +310,13 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
     if (f & kIsolated) return Label::kNoise;
     // Above the clearance and in front of the column's wall: over where
     // the platform can go (a tree behind a revetment is not in a boat's way).
-    if (h >= clearance && image.rho[p] <= w.wall_rho[p % static_cast<std::size_t>(image.cols)])
+    if (clearance_height(h, image.z[p]) >= clearance &&
+        image.rho[p] <= w.wall_rho[p % static_cast<std::size_t>(image.cols)])
       return Label::kOverhead;
     if (f & kRough) return Label::kVegetation;
     return Label::kObject;
   };
-  w.wall_rho.assign(static_cast<std::size_t>(image.cols), std::numeric_limits<float>::infinity());
-  // Walls are found per scan line and not in every column: a column takes
-  // the nearest wall of its neighbours too.
-  constexpr int kWallColumnReach = 4;
-  for (std::size_t p = 0; p < image.winner.size(); ++p) {
-    if (!(image.flags[p] & kWallSeed)) continue;
-    const float rho = image.rho[p] + static_cast<float>(profile_.wall_buffer_m);
-    const int col = image.col_of(p);
-    for (int d = -kWallColumnReach; d <= kWallColumnReach; ++d) {
-      float& nearest = w.wall_rho[static_cast<std::size_t>((col + d + image.cols) % image.cols)];
-      nearest = std::min(nearest, rho);
-    }
-  }
+  mark_way_ends(profile_, image, water_level, clearance, w.wall_rho);
   for (std::size_t i = 0; i < scan.size(); ++i) {
     const std::int32_t p = image.pixel_of[i];
     if (p < 0) continue;
@@ -316,7 +337,8 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
       label = Label::kNoise;
     } else {
       const bool in_front = rho <= w.wall_rho[pixel % static_cast<std::size_t>(image.cols)];
-      label = h >= clearance && in_front ? Label::kOverhead : Label::kObject;
+      label =
+          clearance_height(h, q.z()) >= clearance && in_front ? Label::kOverhead : Label::kObject;
     }
     r.labels[i] = label;
   }

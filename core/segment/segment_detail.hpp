@@ -80,8 +80,10 @@ void mark_ground(const SegmentProfile& profile, const Tolerances& tol, ScanImage
 void fit_surface(const SegmentProfile& profile, const ScanImage& image, SurfaceGrid& grid,
                  std::vector<float>& scratch_a, std::vector<float>& scratch_b);
 // Stage 2: vertical stacks, line extraction per scan line, buffering.
+// water_level: the boat's, sensor frame (a face hanging above the clearance
+// over it is a bridge's, not a wall); ignored without a water surface.
 void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const SurfaceGrid& grid,
-                    ScanImage& image);
+                    float water_level, ScanImage& image);
 void mark_walls(const SegmentProfile& profile, const Tolerances& tol, ScanImage& image);
 // Stage 4: roughness and isolated pixels.
 void mark_texture(const SegmentProfile& profile, const Tolerances& tol, ScanImage& image);

@@ -225,15 +225,22 @@ void fit_surface(const SegmentProfile& profile, const ScanImage& image, SurfaceG
   // Every ground pixel counts towards its cell, but a cell keeps at most
   // about kCellSample of them, evenly spread (the near cells hold
   // thousands; a plane needs a few hundred).
-  constexpr std::size_t kCellSample = 300;
+  constexpr std::size_t kCellSample = 160;
   static thread_local std::vector<std::uint32_t> seen(SurfaceGrid::kSectors * SurfaceGrid::kBands);
+  // The ground pixels and their cells, found once for both passes.
+  static thread_local std::vector<std::pair<std::uint32_t, std::uint16_t>> ground;
   std::fill(seen.begin(), seen.end(), 0u);
-  for (std::size_t p = 0; p < image.winner.size(); ++p) {
-    if (!(image.flags[p] & kGroundPixel)) continue;
-    const std::size_t cell_index = static_cast<std::size_t>(
-        SurfaceGrid::sector_of(image.col_of(p), image.cols) * SurfaceGrid::kBands +
-        SurfaceGrid::band_of(image.rho[p]));
-    ++seen[cell_index];
+  ground.clear();
+  for (int row = 0; row < image.rows; ++row) {
+    for (int col = 0; col < image.cols; ++col) {
+      const std::size_t p = image.at(row, col);
+      if (!(image.flags[p] & kGroundPixel)) continue;
+      const auto cell_index =
+          static_cast<std::uint16_t>(SurfaceGrid::sector_of(col, image.cols) * SurfaceGrid::kBands +
+                                     SurfaceGrid::band_of(image.rho[p]));
+      ++seen[cell_index];
+      ground.emplace_back(static_cast<std::uint32_t>(p), cell_index);
+    }
   }
   static thread_local std::vector<std::uint32_t> stride(seen.size());
   static thread_local std::vector<std::uint32_t> counter(seen.size());
@@ -241,11 +248,7 @@ void fit_surface(const SegmentProfile& profile, const ScanImage& image, SurfaceG
     stride[c] = static_cast<std::uint32_t>(std::max<std::size_t>(1, seen[c] / kCellSample));
     counter[c] = 0;
   }
-  for (std::size_t p = 0; p < image.winner.size(); ++p) {
-    if (!(image.flags[p] & kGroundPixel)) continue;
-    const std::size_t cell_index = static_cast<std::size_t>(
-        SurfaceGrid::sector_of(image.col_of(p), image.cols) * SurfaceGrid::kBands +
-        SurfaceGrid::band_of(image.rho[p]));
+  for (const auto& [p, cell_index] : ground) {
     if (counter[cell_index]++ % stride[cell_index] != 0) continue;
     const Eigen::Vector3f& q = image.q[static_cast<std::size_t>(image.winner[p])];
     CellPoints& c = cells[cell_index];

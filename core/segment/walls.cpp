@@ -24,7 +24,7 @@ constexpr int kStackRowGap = 10;
 // out of the image at the top with some height already (the sensor sees no
 // higher: a facade above a narrow upward field of view).
 void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const SurfaceGrid& grid,
-                    ScanImage& image) {
+                    float water_level, ScanImage& image) {
   const auto min_height = static_cast<float>(profile.wall_min_height_m);
   const auto clearance = static_cast<float>(profile.clearance_m);
   const float kerb = static_cast<float>(profile.max_step_m) + tol.link_noise;
@@ -53,7 +53,11 @@ void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const 
       // edge) hangs over the way: an overhead obstacle, not a wall. (A
       // facade whose foot hides behind a quay's edge is not a wall either
       // then, but it stands behind the revetment, out of the way.)
-      const bool grounded = height_of(bottom) < clearance;
+      // (A boat's clearance counts from the water: over a quay the bridge's
+      // deck is lower above the surface than over the channel.)
+      const float bottom_height =
+          profile.water_surface ? image.z[bottom] - water_level : height_of(bottom);
+      const bool grounded = bottom_height < clearance;
       if (grounded && (height_of(top) >= min_height || leaves_view)) {
         for (const std::size_t p : stack) image.flags[p] |= kTallStack;
       }
@@ -246,40 +250,58 @@ void scan_row(WallContext& ctx, int row) {
   flush();
 }
 
-// A pixel near a wall line in its column (a few rows up or down) joins the
-// wall when it lies within the buffer of that line: window recesses, sills
-// and upper floors whose own scan line found no line.
-void buffer_columns(const SegmentProfile& profile, ScanImage& image,
-                    const std::vector<Line2>& lines, const std::vector<std::int32_t>& line_of) {
-  constexpr int kReach = kStackRowGap;
+// A pixel near a wall line (a few rows up or down its column, or a few
+// columns along its scan line) joins the wall when it lies within the buffer
+// of that line: window recesses, sills and upper floors whose own scan line
+// found no line, and window columns rough from top to bottom (their column
+// has no seed, its neighbours do).
+void buffer_walls(const SegmentProfile& profile, ScanImage& image, const std::vector<Line2>& lines,
+                  const std::vector<std::int32_t>& line_of) {
+  constexpr int kRowReach = kStackRowGap;
+  constexpr int kColumnReach = 12;
   const auto buffer = static_cast<float>(profile.wall_buffer_m);
+  // Columns with a seed within kColumnReach of them (the others cannot join).
+  static thread_local std::vector<std::uint8_t> seeded, near_seed;
+  seeded.assign(static_cast<std::size_t>(image.cols), 0);
+  near_seed.assign(static_cast<std::size_t>(image.cols), 0);
+  for (std::size_t p = 0; p < image.flags.size(); ++p)
+    if (image.flags[p] & kWallSeed) seeded[static_cast<std::size_t>(image.col_of(p))] = 1;
   for (int col = 0; col < image.cols; ++col) {
-    bool has_seed = false;
-    for (int row = 0; row < image.rows && !has_seed; ++row)
-      has_seed = (image.flags[image.at(row, col)] & kWallSeed) != 0;
-    if (!has_seed) continue;
+    if (!seeded[static_cast<std::size_t>(col)]) continue;
+    for (int d = -kColumnReach; d <= kColumnReach; ++d)
+      near_seed[static_cast<std::size_t>((col + d + image.cols) % image.cols)] = 1;
+  }
+  const auto joins = [&](std::size_t p, const Eigen::Vector3f& q, std::size_t o) {
+    if (!(image.flags[o] & kWallSeed)) return false;
+    const Line2& line = lines[static_cast<std::size_t>(line_of[o])];
+    return line.distance(q.x(), q.y()) <= buffer &&
+           std::fabs(image.rho[o] - image.rho[p]) <= 2.0f * buffer;
+  };
+  for (int col = 0; col < image.cols; ++col) {
+    if (!near_seed[static_cast<std::size_t>(col)]) continue;
+    const bool own_seed = seeded[static_cast<std::size_t>(col)] != 0;
     for (int row = 0; row < image.rows; ++row) {
       const std::size_t p = image.at(row, col);
       if (!image.filled(p) || (image.flags[p] & (kGroundPixel | kWallPixel))) continue;
       const Eigen::Vector3f& q = image.q[static_cast<std::size_t>(image.winner[p])];
-      for (int d = 1; d <= kReach; ++d) {
-        bool joined = false;
+      bool joined = false;
+      for (int d = 1; d <= kRowReach && own_seed && !joined; ++d) {
         for (const int r : {row - d, row + d}) {
-          if (r < 0 || r >= image.rows) continue;
-          const std::size_t o = image.at(r, col);
-          if (!(image.flags[o] & kWallSeed)) continue;
-          const Line2& line = lines[static_cast<std::size_t>(line_of[o])];
-          if (line.distance(q.x(), q.y()) <= buffer &&
-              std::fabs(image.rho[o] - image.rho[p]) <= 2.0f * buffer) {
+          if (r >= 0 && r < image.rows && joins(p, q, image.at(r, col))) {
             joined = true;
             break;
           }
         }
-        if (joined) {
-          image.flags[p] |= kWallPixel;
-          break;
+      }
+      for (int d = 1; d <= kColumnReach && !joined; ++d) {
+        for (const int c : {col - d, col + d}) {
+          if (joins(p, q, image.at(row, (c + image.cols) % image.cols))) {
+            joined = true;
+            break;
+          }
         }
       }
+      if (joined) image.flags[p] |= kWallPixel;
     }
   }
 }
@@ -293,7 +315,7 @@ void mark_walls(const SegmentProfile& profile, const Tolerances& tol, ScanImage&
   line_of.assign(image.winner.size(), -1);
   WallContext ctx{profile, tol, image, lines, line_of, SplitMix{0x5E6D}, {}, {}, {}};
   for (int row = 0; row < image.rows; ++row) scan_row(ctx, row);
-  buffer_columns(profile, image, lines, line_of);
+  buffer_walls(profile, image, lines, line_of);
 }
 
 // ------------------------------------------------------------ texture

@@ -5,13 +5,31 @@
 
 #include "common/error.hpp"
 #include "rpc_error.hpp"
+#include "segment/segment.hpp"
 
 namespace waymark::server {
+
+namespace {
+
+// The session's segmentation profile, checked before anything is stored.
+std::optional<segment::SegmentProfile> checked_segment_profile(const std::string& name) {
+  if (name.empty()) return std::nullopt;
+  auto profile = segment::profile_by_name(name);
+  if (!profile) {
+    throw RpcError(grpc::StatusCode::INVALID_ARGUMENT,
+                   "start.segment '" + name + "' is unknown: use " + segment::profile_list() +
+                       " or leave it empty");
+  }
+  return profile;
+}
+
+}  // namespace
 
 OpenedSession open_session(ServiceContext& context, const Principal& who,
                            const pb::SessionStart& start) {
   check_name(start.session(), "start.session");
   const std::string profile = checked_profile(start.profile());
+  std::optional<segment::SegmentProfile> segment_profile = checked_segment_profile(start.segment());
   std::optional<geo::Geodetic> origin;
   if (start.has_origin()) origin = from_proto(start.origin(), "start.origin");
   map::MapInfo found;
@@ -44,6 +62,7 @@ OpenedSession open_session(ServiceContext& context, const Principal& who,
   SessionRegistry::Claim claim = context.sessions().claim(found.id, start.session());
   mapping::SessionOptions options;
   options.profile = profile;
+  options.segment = std::move(segment_profile);
   std::unique_ptr<mapping::Session> session;
   try {
     session = context.builder().open_session(found.id, start.session(), options);

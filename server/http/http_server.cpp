@@ -93,11 +93,13 @@ struct HttpServer::Impl {
       a.status = 204;
     });
     server.set_post_routing_handler([origin](const httplib::Request& q, httplib::Response& a) {
+      // Every answer varies with the origin once CORS is on: a cache must
+      // not hand the allowed origin's answer to another one.
+      a.set_header("Vary", "Origin");
       if (q.get_header_value("Origin") == origin || origin == "*") {
         a.set_header("Access-Control-Allow-Origin", origin);
         a.set_header("Access-Control-Expose-Headers",
                      "ETag, Content-Disposition, X-Waymark-Points");
-        a.set_header("Vary", "Origin");
       }
     });
   }

@@ -24,6 +24,7 @@
 #include "server_test_support.hpp"
 #include "sim/simulator.hpp"
 #include "test_support.hpp"
+#include "tiles/tile_codec.hpp"
 #include "waymark_client.hpp"
 
 namespace waymark::server {
@@ -289,6 +290,66 @@ TEST_F(ServerTest, ServerStreamsScansAcksEachDurablyAndServesTheTiles) {
   EXPECT_EQ(
       code_of([&] { reader.export_map("site", "xyz", "map", [](const pb::ExportChunk&) {}); }),
       grpc::StatusCode::INVALID_ARGUMENT);
+}
+
+// A session opened with a segmentation profile labels its keyframes: the
+// tiles carry LAS classification codes, ground (2) the most common on a road;
+// a session without one leaves the label field out. An unknown profile is
+// refused before anything is stored.
+TEST_F(ServerTest, ServerSegmentedSessionPutsLasCodesInTheTiles) {
+  Client ingest = client(keys_.acme_ingest);
+  const auto drive = [&](const std::string& map, const std::string& segment) {
+    ingest.open_map(map);
+    client::RemoteSessionOptions options;
+    options.segment = segment;
+    auto session = ingest.open_session(map, "drive", options);
+    for (std::size_t i = 0; i < 6; ++i) {
+      const client::RemoteScanResult r = session->add_scan(scans().read(i).cloud);
+      EXPECT_TRUE(r.error.empty()) << r.error;
+    }
+    session->close();
+  };
+  drive("labelled", "road");
+  drive("plain", "");
+  Client reader = client(keys_.acme_read);
+  const auto label_counts = [&](const std::string& map) {
+    std::map<int, std::size_t> counts;
+    const pb::ListTilesResponse tiles = reader.list_tiles(map);
+    EXPECT_FALSE(tiles.tiles().empty());
+    for (const auto& listed : tiles.tiles()) {
+      const pb::Tile tile = reader.get_tile(map, listed.key());
+      const tiles::TilePoints points = tiles::decode_tile(tile.draco(), map + " tile");
+      if (!points.cloud.has_label()) continue;
+      for (const auto label : points.cloud.label) ++counts[static_cast<int>(label)];
+    }
+    return counts;
+  };
+  const std::map<int, std::size_t> labelled = label_counts("labelled");
+  ASSERT_FALSE(labelled.empty()) << "the segmented session's tiles carry no labels";
+  std::size_t total = 0;
+  for (const auto& [code, n] : labelled) {
+    total += n;
+    EXPECT_TRUE(code == 0 || code == 1 || (code >= 2 && code <= 7) || code == 9 || code == 64)
+        << "code " << code << " is none of the segmenter's LAS codes";
+  }
+  const auto most =
+      std::max_element(labelled.begin(), labelled.end(),
+                       [](const auto& a, const auto& b) { return a.second < b.second; });
+  EXPECT_EQ(most->first, 2) << "ground is not the commonest label on a road";
+  EXPECT_GT(labelled.count(6) ? labelled.at(6) : 0u, total / 100) << "no walls in an urban street";
+  EXPECT_TRUE(label_counts("plain").empty());
+
+  ingest.open_map("refused");
+  client::RemoteSessionOptions unknown;
+  unknown.segment = "tractor";
+  try {
+    ingest.open_session("refused", "drive", unknown);
+    FAIL() << "an unknown segmentation profile was accepted";
+  } catch (const ClientError& e) {
+    EXPECT_EQ(e.code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_NE(std::string(e.what()).find("tractor"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(reader.find_map("refused")->sessions(), 0u);
 }
 
 TEST_F(ServerTest, ServerRefusesASecondStreamOnOneSession) {

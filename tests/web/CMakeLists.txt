@@ -24,3 +24,12 @@ add_test(NAME web.viewer
                  --las-check ${PROJECT_SOURCE_DIR}/tests/tools/las_check.py
                  --artifacts ${CMAKE_CURRENT_BINARY_DIR}/artifacts)
 set_tests_properties(web.viewer PROPERTIES TIMEOUT 420 SKIP_RETURN_CODE 77)
+
+# CORS with and without --http-cors-origin: two real waymarkd on 127.0.0.1,
+# plain fetch (no browser).
+add_test(NAME web.cors
+         COMMAND ${WAYMARK_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/cors.test.mjs
+                 --cli $<TARGET_FILE:waymark> --waymarkd $<TARGET_FILE:waymarkd>
+                 --dist ${WAYMARK_WEB_DIST} --modules ${WAYMARK_WEB_MODULES}
+                 --las-check ${PROJECT_SOURCE_DIR}/tests/tools/las_check.py)
+set_tests_properties(web.cors PROPERTIES TIMEOUT 120)

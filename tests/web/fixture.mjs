@@ -43,9 +43,10 @@ export class Fixture {
     return out;
   }
 
-  async start() {
+  // `extra`: more waymarkd options (e.g. --http-cors-origin).
+  async start(extra = []) {
     const daemon = spawn(this.args.waymarkd, ['--grpc', '127.0.0.1:0', '--http', '127.0.0.1:0',
-      '--web-root', this.args.dist, '--store', this.store, '--drain-seconds', '2'],
+      '--web-root', this.args.dist, '--store', this.store, '--drain-seconds', '2', ...extra],
     { stdio: ['ignore', 'pipe', 'pipe'] });
     this.daemon = daemon;
     this.log = [];
@@ -71,9 +72,9 @@ export class Fixture {
 
   // Streams a simulated drive into the map as a session (resolves with the
   // CLI's JSON once every scan is acknowledged).
-  stream(map, input, key) {
+  stream(map, input, key, extra = []) {
     return new Promise((resolve, reject) => {
-      const child = spawn(this.args.cli, ['stream', '--server', this.grpc, '--key', key, '--map', map, input, '--json'],
+      const child = spawn(this.args.cli, ['stream', '--server', this.grpc, '--key', key, '--map', map, input, '--json', ...extra],
         { stdio: ['ignore', 'pipe', 'pipe'] });
       let out = '';
       let err = '';

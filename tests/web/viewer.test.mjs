@@ -214,6 +214,7 @@ async function checkDrawn(page, details) {
   figures.map_pixels = foreground;
   assert.ok(foreground > 0.01 * clip.width * clip.height, `only ${foreground} map pixels in the screenshot`);
   await checkMeasure(page, png, clip);
+  await checkLasColours(page, clip);
   return state;
 }
 
@@ -232,6 +233,42 @@ async function checkMeasure(page, png, clip) {
   figures.measured_m = metres;
   figures.measured_px = near(a, b);
   assert.ok(metres > 0.5 && metres < 500, `measured ${metres} m between two map pixels ${near(a, b)} px apart`);
+}
+
+// Colour by segmentation: the first drive was streamed with --segment road,
+// so its tiles carry LAS codes. In that mode the map shows the legend's
+// ground and building colours (seen from above at an angle, a street shows
+// both: in the run that set these bounds, 13 % and about half of the lit pixels);
+// in height mode the legend is hidden and the ground colour is gone.
+async function checkLasColours(page, clip) {
+  const classes = await page.evaluate(() => window.waymark.lasClasses);
+  const colourOf = (code) => classes.find((c) => c.code === code).rgb;
+  const matching = (png, rgb) => png.width * png.height - countForeground(png, rgb, 6);
+  const shot = async () => {
+    await page.waitForTimeout(400);  // a few frames in the new mode
+    return decodePng(await page.screenshot({ clip }));
+  };
+  await page.selectOption('#colour-select', '5');
+  const legend = await page.$$eval('#las-legend li', (items) => items.map((li) => ({
+    code: Number(li.dataset.code), text: li.textContent, visible: li.offsetParent !== null })));
+  for (const code of [2, 6, 9, 64]) {
+    const item = legend.find((l) => l.code === code);
+    assert.ok(item && item.visible && item.text.startsWith(`${code} `), `legend entry for LAS ${code}: ${JSON.stringify(item)}`);
+  }
+  const las = await shot();
+  await page.screenshot({ path: join(artifacts, 'viewer-las.png') });
+  const lit = countForeground(las, BACKGROUND);
+  const ground = matching(las, colourOf(2));
+  const building = matching(las, colourOf(6));
+  figures.las_view = { lit_pixels: lit, ground_pixels: ground, building_pixels: building };
+  assert.ok(ground > 0.05 * lit, `ground colour on ${ground} of ${lit} map pixels`);
+  assert.ok(building > 0.05 * lit, `building colour on ${building} of ${lit} map pixels`);
+  await page.selectOption('#colour-select', '0');
+  const height = await shot();
+  assert.equal(await page.$eval('#las-legend', (e) => e.hidden), true, 'the legend hides in height mode');
+  const groundInHeight = matching(height, colourOf(2));
+  figures.las_view.ground_pixels_in_height_mode = groundInHeight;
+  assert.ok(groundInHeight < 0.1 * ground, `ground colour on ${groundInHeight} pixels in height mode`);
 }
 
 async function checkLiveGrowth(page, before, second, ingest) {
@@ -270,7 +307,7 @@ try {
   const reader = fx.key('acme', 'read');
   const stranger = fx.key('elsewhere', 'read');
   await fx.start();
-  figures.stream_a = await fx.stream(MAP, first, ingest);
+  figures.stream_a = await fx.stream(MAP, first, ingest, ['--segment', 'road']);
   const details = await settledMap(reader);
   const { tiles } = await json(`/api/v1/maps/${MAP}/tiles`, reader);
   const expiring = await signedLink(reader, 'format=ply&seconds=10');

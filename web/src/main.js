@@ -7,7 +7,7 @@ import * as THREE from 'three';
 import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
 import { TilesRenderer } from '3d-tiles-renderer';
 import { Api, ApiError } from './api.js';
-import { DecodePool, DracoTilesPlugin, makeUniforms, ColourMode } from './points.js';
+import { DecodePool, DracoTilesPlugin, makeUniforms, ColourMode, LAS_CLASSES } from './points.js';
 import { Overlays } from './overlays.js';
 import { MeasureTool } from './measure.js';
 
@@ -30,6 +30,7 @@ const state = {
   lastMeasure: null,
   reloads: 0,
   errors: [],
+  lasClasses: LAS_CLASSES,  // the LAS colours (the tests check the drawn pixels against them)
 };
 window.waymark = state;
 
@@ -350,8 +351,27 @@ async function download() {
   }
 }
 
+// The legend of the LAS colours, shown while the points are coloured by them.
+function fillLasLegend() {
+  $('las-legend').replaceChildren(...LAS_CLASSES.map(({ code, name, rgb }) => {
+    const item = document.createElement('li');
+    const swatch = document.createElement('span');
+    swatch.className = 'swatch';
+    swatch.style.background = `rgb(${rgb.join(',')})`;
+    item.append(swatch, `${code >= 0 ? code : '…'} ${name}`);
+    item.dataset.code = String(code);
+    return item;
+  }));
+}
+
+function setColourMode(mode) {
+  uniforms.mode.value = mode;
+  $('las-legend').hidden = mode !== ColourMode.las;
+}
+
 function wirePanels() {
-  $('colour-select').addEventListener('change', (e) => { uniforms.mode.value = Number(e.target.value); });
+  fillLasLegend();
+  $('colour-select').addEventListener('change', (e) => setColourMode(Number(e.target.value)));
   $('size-input').addEventListener('input', (e) => { uniforms.pointSize.value = Number(e.target.value) || 2; });
   $('show-trajectories').addEventListener('change', (e) => { overlays.trajectories.visible = e.target.checked; });
   $('show-loops').addEventListener('change', (e) => { overlays.loops.visible = e.target.checked; });

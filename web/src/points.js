@@ -1,5 +1,5 @@
 // Map tiles as three.js points: a pool of Draco decode workers, one shader
-// that colours by height, intensity, class label, session or RGB, and the
+// that colours by height, intensity, class label, LAS class, session or RGB, and the
 // 3d-tiles-renderer plugin that turns a tile's bytes into points.
 import * as THREE from 'three';
 import { fetchRetrying } from './api.js';
@@ -29,7 +29,25 @@ export class DecodePool {
   }
 }
 
-export const ColourMode = { height: 0, intensity: 1, label: 2, session: 3, rgb: 4 };
+export const ColourMode = { height: 0, intensity: 1, label: 2, session: 3, rgb: 4, las: 5 };
+
+// The LAS classification codes a segmented map carries (core/segment): one
+// fixed colour each, shared by the shader and the legend. Codes not listed
+// take the last entry's colour.
+export const LAS_CLASSES = [
+  { code: 0, name: 'never classified', rgb: [70, 70, 70] },
+  { code: 1, name: 'unclassified (object)', rgb: [175, 175, 175] },
+  { code: 2, name: 'ground', rgb: [166, 118, 72] },
+  { code: 3, name: 'low vegetation', rgb: [160, 220, 100] },
+  { code: 4, name: 'medium vegetation', rgb: [70, 180, 70] },
+  { code: 5, name: 'high vegetation', rgb: [20, 110, 40] },
+  { code: 6, name: 'building, wall', rgb: [230, 60, 60] },
+  { code: 7, name: 'low noise', rgb: [255, 0, 255] },
+  { code: 9, name: 'water', rgb: [40, 120, 255] },
+  { code: 64, name: 'overhead obstacle', rgb: [255, 170, 0] },
+  { code: -1, name: 'other code', rgb: [255, 255, 255] },
+];
+const LAS_SLOTS = LAS_CLASSES.length;
 
 const vertexShader = /* glsl */ `
   attribute vec3 color;
@@ -41,7 +59,16 @@ const vertexShader = /* glsl */ `
   uniform float zMax;
   uniform float intensityMax;
   uniform float pointSize;
+  uniform float lasCodes[${LAS_SLOTS}];
+  uniform vec3 lasColours[${LAS_SLOTS}];
   varying vec3 vColor;
+
+  vec3 lasColour(float code) {
+    for (int i = 0; i < ${LAS_SLOTS - 1}; ++i) {
+      if (abs(code - lasCodes[i]) < 0.5) return lasColours[i];
+    }
+    return lasColours[${LAS_SLOTS - 1}];
+  }
 
   vec3 ramp(float t) {  // blue - cyan - green - yellow - red
     t = clamp(t, 0.0, 1.0);
@@ -57,6 +84,7 @@ const vertexShader = /* glsl */ `
     else if (mode == 1) vColor = ramp(intensity / max(intensityMax, 1e-6));
     else if (mode == 2) vColor = palette(label);
     else if (mode == 3) vColor = palette(session);
+    else if (mode == 5) vColor = lasColour(label);
     else vColor = color;
     gl_Position = projectionMatrix * viewMatrix * world;
     gl_PointSize = pointSize;
@@ -78,6 +106,8 @@ export function makeUniforms() {
     zMax: { value: 10 },
     intensityMax: { value: 1 },
     pointSize: { value: 2 },
+    lasCodes: { value: LAS_CLASSES.map((c) => c.code) },
+    lasColours: { value: LAS_CLASSES.map((c) => new THREE.Vector3(...c.rgb.map((v) => v / 255))) },
   };
 }
 
