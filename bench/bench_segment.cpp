@@ -6,8 +6,9 @@
 //                 [--eval-seeds 3,4,5,6] [--frames 8] [--frame-step 12]
 //                 [--first-frame 0] [--length-m 400] [--peer-threshold-m 0.2]
 //                 [--repeat 3] [--error-png PREFIX] [--pmf-cell-m 0.5]
-//                 [--pmf-max-window-m 16] [--pmf-slope 1] [--pmf-initial-distance-m 0.3]
-//                 [--pmf-max-distance-m 3] [--peers ransac,pmf] [--diagnose 1]
+//                 [--pmf approximate|exact] [--pmf-max-window-m 16] [--pmf-slope 0.15]
+//                 [--pmf-initial-distance-m 0.15]
+//                 [--pmf-max-distance-m 0.5] [--peers ransac,pmf] [--diagnose 1]
 //
 // The thresholds were tuned on the tune seeds only; the eval seeds are what
 // the figures are (both are reported, so the gap shows).
@@ -30,8 +31,9 @@
 // with --peer-threshold-m and 200 iterations; its inliers are ground (water
 // for the boat profile), other points higher above the plane than the
 // clearance overhead, the rest other. It has no wall or vegetation class.
-// Second peer, same scans: pcl::ProgressiveMorphologicalFilter (Zhang et al.
-// 2003) with --pmf-cell-m, --pmf-max-window-m, --pmf-slope,
+// Second peer, same scans: PCL's progressive morphological filter (Zhang et
+// al. 2003; by default its grid version, --pmf exact for the original) with --pmf-cell-m,
+// --pmf-max-window-m, --pmf-slope,
 // --pmf-initial-distance-m and --pmf-max-distance-m; its ground points are
 // ground (water), the overhead test uses a least-squares plane through them.
 #include <pcl/ModelCoefficients.h>
@@ -39,6 +41,7 @@
 #include <pcl/point_types.h>
 #include <pcl/sample_consensus/method_types.h>
 #include <pcl/sample_consensus/model_types.h>
+#include <pcl/segmentation/approximate_progressive_morphological_filter.h>
 #include <pcl/segmentation/progressive_morphological_filter.h>
 #include <pcl/segmentation/sac_segmentation.h>
 
@@ -82,13 +85,19 @@ struct Options {
   int first_frame = 0;
   double length_m = 400.0;
   double peer_threshold_m = 0.2;
-  // The morphological peer; the settings of PCL's own example for a
-  // terrestrial cloud, a coarser cell than its 1 m default would not see kerbs.
+  // The morphological peer: a 0.5 m cell (PCL's 1 m default would not see
+  // kerbs) and the slope and thresholds that did best of three settings on
+  // tuning seed 1 (PCL's example values, 1 / 0.3 / 3, took cars and walls'
+  // feet as ground: surface precision 0.69 on urban).
+  // exact: pcl::ProgressiveMorphologicalFilter (a neighbour search per point
+  // and window: minutes per 120,000-point scan); else its grid version,
+  // pcl::ApproximateProgressiveMorphologicalFilter (same filter, gridded).
+  bool pmf_exact = false;
   double pmf_cell_m = 0.5;
   double pmf_max_window_m = 16.0;
-  double pmf_slope = 1.0;
-  double pmf_initial_distance_m = 0.3;
-  double pmf_max_distance_m = 3.0;
+  double pmf_slope = 0.15;
+  double pmf_initial_distance_m = 0.15;
+  double pmf_max_distance_m = 0.5;
   int repeat = 3;  // each scan is segmented this often; its time is the least (load on the machine)
   std::vector<std::string> peers{"ransac", "pmf"};  // which peers run
   bool diagnose = false;                            // --diagnose 1: errors by range band per class
@@ -140,6 +149,8 @@ Options parse(int argc, char** argv) {
       o.error_png = value;
     } else if (key == "--peer-threshold-m") {
       o.peer_threshold_m = std::stod(value);
+    } else if (key == "--pmf") {
+      o.pmf_exact = value == "exact";
     } else if (key == "--pmf-cell-m") {
       o.pmf_cell_m = std::stod(value);
     } else if (key == "--pmf-max-window-m") {
@@ -322,15 +333,23 @@ std::vector<int> pmf_labels(const PointCloud& cloud, const segment::SegmentProfi
   pcl::PointCloud<pcl::PointXYZ>::Ptr pc(new pcl::PointCloud<pcl::PointXYZ>);
   pc->reserve(cloud.size());
   for (const auto& p : cloud.xyz) pc->push_back(pcl::PointXYZ(p.x(), p.y(), p.z()));
-  pcl::ProgressiveMorphologicalFilter<pcl::PointXYZ> pmf;
-  pmf.setInputCloud(pc);
-  pmf.setCellSize(static_cast<float>(o.pmf_cell_m));
-  pmf.setMaxWindowSize(static_cast<int>(std::lround(o.pmf_max_window_m / o.pmf_cell_m)));
-  pmf.setSlope(static_cast<float>(o.pmf_slope));
-  pmf.setInitialDistance(static_cast<float>(o.pmf_initial_distance_m));
-  pmf.setMaxDistance(static_cast<float>(o.pmf_max_distance_m));
   std::vector<int> ground;
-  pmf.extract(ground);
+  const auto run = [&](auto& pmf) {
+    pmf.setInputCloud(pc);
+    pmf.setCellSize(static_cast<float>(o.pmf_cell_m));
+    pmf.setMaxWindowSize(static_cast<int>(std::lround(o.pmf_max_window_m / o.pmf_cell_m)));
+    pmf.setSlope(static_cast<float>(o.pmf_slope));
+    pmf.setInitialDistance(static_cast<float>(o.pmf_initial_distance_m));
+    pmf.setMaxDistance(static_cast<float>(o.pmf_max_distance_m));
+    pmf.extract(ground);
+  };
+  if (o.pmf_exact) {
+    pcl::ProgressiveMorphologicalFilter<pcl::PointXYZ> pmf;
+    run(pmf);
+  } else {
+    pcl::ApproximateProgressiveMorphologicalFilter<pcl::PointXYZ> pmf;
+    run(pmf);
+  }
   std::vector<int> labels(cloud.size(), kOther);
   // z = a + b x + c y through the ground points.
   Eigen::Matrix3d normal = Eigen::Matrix3d::Zero();
@@ -605,7 +624,9 @@ int main(int argc, char** argv) {
   Json peers = Json::array();
   for (const auto& p : o.peers) peers.push_back(p);
   settings["peers_run"] = peers;
-  settings["peer_pmf"] = "pcl::ProgressiveMorphologicalFilter, exponential windows";
+  settings["peer_pmf"] =
+      o.pmf_exact ? "pcl::ProgressiveMorphologicalFilter, exponential windows"
+                  : "pcl::ApproximateProgressiveMorphologicalFilter, exponential windows";
   settings["pmf_cell_m"] = o.pmf_cell_m;
   settings["pmf_max_window_m"] = o.pmf_max_window_m;
   settings["pmf_slope"] = o.pmf_slope;

@@ -195,7 +195,9 @@ void mark_way_ends(const SegmentProfile& profile, const ScanImage& image, float 
                    float clearance, std::vector<float>& way_end) {
   constexpr int kColumnReach = 4;
   way_end.assign(static_cast<std::size_t>(image.cols), std::numeric_limits<float>::infinity());
-  const auto buffer = static_cast<float>(profile.wall_buffer_m);
+  // A facade's relief stands in front of its line; a quay's face is where
+  // the channel ends, and a railing just behind it is over the land.
+  const auto buffer = profile.water_surface ? 0.0f : static_cast<float>(profile.wall_buffer_m);
   const auto band = static_cast<float>(profile.water_band_m);
   for (std::size_t p = 0; p < image.winner.size(); ++p) {
     const std::uint8_t f = image.flags[p];
@@ -332,7 +334,10 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
         std::fabs(q.norm() - image.range[pixel]) < std::max(0.3f, 0.02f * rho)) {
       label = pixel_label(pixel, h);
     } else if (std::fabs(h) < surface_band) {
-      label = surface_label(q.z());
+      // Near the surface but not the pixel's nearest return: the surface,
+      // unless the pixel is on a wall (its foot at the waterline, the
+      // quay's edge above a revetment).
+      label = image.flags[pixel] & kWallPixel ? Label::kWall : surface_label(q.z());
     } else if (h < -noise_depth) {
       label = Label::kNoise;
     } else {

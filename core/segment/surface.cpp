@@ -18,6 +18,7 @@ struct ColumnPixels {
   std::vector<std::uint8_t> flat_above;   // the link to the next one up is flat
   std::vector<std::uint8_t> tight_above;  // ... advances far less than ground would
   std::vector<float> flat_run_ahead;      // horizontal length of the flat run starting here
+  std::vector<float> tight_rise_ahead;    // height the run of tight links starting here climbs
 };
 
 constexpr int kMaxRowGap = 3;          // rows a link may skip (dropouts, glass, water)
@@ -42,6 +43,7 @@ void classify_links(const SegmentProfile& profile, const Tolerances& tol, ScanIm
   column.flat_above.assign(n, 0);
   column.tight_above.assign(n, 0);
   column.flat_run_ahead.assign(n, 0.0f);
+  column.tight_rise_ahead.assign(n, 0.0f);
   const auto slope = static_cast<float>(profile.max_terrain_slope);
   for (std::size_t k = 0; k + 1 < n; ++k) {
     if (column.row[k + 1] - column.row[k] > kMaxRowGap) continue;
@@ -71,6 +73,9 @@ void classify_links(const SegmentProfile& profile, const Tolerances& tol, ScanIm
     if (column.flat_above[k - 1]) {
       column.flat_run_ahead[k - 1] = image.rho[b] - image.rho[a] + column.flat_run_ahead[k];
     }
+    if (column.tight_above[k - 1]) {
+      column.tight_rise_ahead[k - 1] = image.z[b] - image.z[a] + column.tight_rise_ahead[k];
+    }
   }
 }
 
@@ -94,6 +99,10 @@ void walk_column(const SegmentProfile& profile, const Tolerances& tol, ScanImage
     if (image.flags[p] & (kSteepAbove | kSteepBelow)) continue;
     // Inside an upright structure: both column neighbours crowd it.
     if (k > 0 && column.tight_above[k - 1] && column.tight_above[k]) continue;
+    // Over water, the lowest return of a face that climbs higher than a
+    // step is the face's foot at the waterline (the water itself seldom
+    // returns a beam at a grazing angle): a revetment's, not the surface.
+    if (profile.water_surface && column.tight_rise_ahead[k] > max_step) continue;
     const float d_rho = image.rho[p] - ref_rho;
     const float d_z = image.z[p] - ref_z;
     bool ground = false;
