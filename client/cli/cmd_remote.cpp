@@ -195,7 +195,8 @@ void stream_once(client::RemoteSession& session, const io::ScanSequence& sequenc
 
 int run_stream(const Args& args) {
   ArgParser parser("stream",
-                   "--server ADDR[,ADDR...] --map NAME INPUT [--profile P] [--rate HZ] [--json]");
+                   "--server ADDR[,ADDR...] --map NAME INPUT [--profile P] [--rate HZ]"
+                   " [--segment P] [--json]");
   add_server_options(parser);
   parser.option("map", "the map (created when new)")
       .option("session", "session name (default: the input folder's name)")
@@ -210,6 +211,10 @@ int run_stream(const Args& args) {
               "with several --server addresses: give up after this long without reaching one",
               std::string("30"), 0.1, 3600)
       .option("poses", "write the acknowledged poses (T_map_sensor) here, KITTI layout")
+      .choice("segment",
+              "the server labels every keyframe (this segmentation profile): tiles and exports"
+              " carry LAS classification codes",
+              std::nullopt, {"road", "boat", "handheld"})
       .positionals(1, 1, "INPUT");
   parser.parse(args);
   if (parser.help_requested()) {
@@ -228,6 +233,7 @@ int run_stream(const Args& args) {
   const std::string session_name = parser.get("session").value_or(sequence.name());
   client::RemoteSessionOptions session_options;
   session_options.profile = *parser.get("profile");
+  session_options.segment = parser.get("segment").value_or("");
 
   StreamTally tally;
   std::optional<std::size_t> first, end;
