@@ -52,6 +52,7 @@ struct Fix {
   double time = 0.0;
   geo::Geodetic position;
   Eigen::Vector3d sigma;
+  Eigen::Vector3d antenna;  // in the node's frame
 };
 
 // [R_a^T (p_b - p_a) - t; 2 vec(q_m^-1 q_a^-1 q_b)], whitened.
@@ -264,6 +265,7 @@ Status PoseGraph::add_gnss(const GnssObservation& fix) {
   if (fix.sigma_enu_m.maxCoeff() > options_.gnss_max_sigma_m)
     return Status::refuse(name + ": sigma above " + std::to_string(options_.gnss_max_sigma_m) +
                           " m");
+  if (Status s = check_rigid(fix.node_T_sensor, "gnss fix: node_T_sensor"); !s) return s;
   if (!state_->fixes.empty() && fix.time < state_->fixes.back().time) {
     return Status::refuse(name + ": time goes back before the previous fix (" +
                           std::to_string(state_->fixes.back().time) + " s)");
@@ -273,6 +275,7 @@ Status PoseGraph::add_gnss(const GnssObservation& fix) {
   f.time = fix.time;
   f.position = fix.position;
   f.sigma = fix.sigma_enu_m.cwiseMax(options_.gnss_min_sigma_m);
+  f.antenna = fix.node_T_sensor * options_.lever_arm_m;
   if (!state_->frame && std::max(f.sigma.x(), f.sigma.y()) <= options_.anchor_max_sigma_m) {
     state_->frame.emplace(fix.position);
   }
@@ -312,7 +315,7 @@ OptimizeReport PoseGraph::optimize() {
       PointFit fit;
       for (std::size_t i = 0; i < st.fixes.size(); ++i) {
         const Node& n = st.nodes.at(st.fixes[i].node);
-        const Eigen::Vector3d antenna = n.pose() * options_.lever_arm_m;
+        const Eigen::Vector3d antenna = n.pose() * st.fixes[i].antenna;
         fit.add(antenna, fix_enu[i], 1.0 / st.fixes[i].sigma.head<2>().squaredNorm());
       }
       Eigen::Matrix3d r;
@@ -321,7 +324,7 @@ OptimizeReport PoseGraph::optimize() {
         std::vector<double> residual(st.fixes.size());
         for (std::size_t i = 0; i < st.fixes.size(); ++i) {
           const Eigen::Vector3d antenna =
-              st.nodes.at(st.fixes[i].node).pose() * options_.lever_arm_m;
+              st.nodes.at(st.fixes[i].node).pose() * st.fixes[i].antenna;
           residual[i] = (r * antenna + t - fix_enu[i]).norm();
         }
         std::vector<double> sorted = residual;
@@ -333,7 +336,7 @@ OptimizeReport PoseGraph::optimize() {
         for (std::size_t i = 0; i < st.fixes.size(); ++i) {
           if (residual[i] > gate) continue;
           const Eigen::Vector3d antenna =
-              st.nodes.at(st.fixes[i].node).pose() * options_.lever_arm_m;
+              st.nodes.at(st.fixes[i].node).pose() * st.fixes[i].antenna;
           trimmed.add(antenna, fix_enu[i], 1.0 / st.fixes[i].sigma.head<2>().squaredNorm());
         }
         if (trimmed.count() >= 3) trimmed.rigid(r, t);
@@ -381,7 +384,7 @@ OptimizeReport PoseGraph::optimize() {
       Node& n = st.nodes.at(st.fixes[i].node);
       gnss_blocks.push_back(problem.AddResidualBlock(
           new ceres::AutoDiffCostFunction<GnssCost, 3, 3, 4>(
-              new GnssCost{fix_enu[i], st.fixes[i].sigma.cwiseInverse(), options_.lever_arm_m}),
+              new GnssCost{fix_enu[i], st.fixes[i].sigma.cwiseInverse(), st.fixes[i].antenna}),
           &gnss_loss, n.p, n.q));
     }
   }

@@ -91,6 +91,11 @@ struct GnssObservation {
   double time = 0.0;  // seconds; fixes must come in non-decreasing time
   geo::Geodetic position;
   Eigen::Vector3d sigma_enu_m{1.0, 1.0, 1.0};
+  // Where the sensor was at the fix's time, in the node's frame: a fix taken
+  // between two keyframes (1 Hz fixes, a keyframe every metre or two) is tied
+  // to its node through the odometry between them, not at the node itself.
+  // The antenna is node_T_sensor * lever_arm_m. Refused when not rigid.
+  Eigen::Isometry3d node_T_sensor = Eigen::Isometry3d::Identity();
 };
 
 struct RejectedEdge {

@@ -1,7 +1,11 @@
 #include "mapping/loop_closure.hpp"
 
 #include <algorithm>
+#include <cmath>
+#include <string>
 #include <utility>
+
+#include "common/error.hpp"
 
 namespace waymark::mapping {
 
@@ -33,7 +37,7 @@ void LoopClosureStage::join(map::SessionId a, map::SessionId b) {
 
 void LoopClosureStage::add_keyframe(const map::Keyframe& keyframe,
                                     const std::optional<map::Edge>& odometry) {
-  Node node{keyframe.session, 0.0};
+  Node node{keyframe.session, keyframe.timestamp, 0.0};
   if (const auto last = last_of_session_.find(keyframe.session); last != last_of_session_.end()) {
     const auto previous = graph_.pose(last->second);
     if (previous) {
@@ -48,13 +52,20 @@ void LoopClosureStage::add_keyframe(const map::Keyframe& keyframe,
   if (odometry) {
     if (const auto from = graph_.pose(odometry->from)) initial = *from * odometry->from_T_to;
   }
-  graph_.add_node(keyframe.id, initial, keyframe.timestamp, keyframe.session);
-  if (odometry)
-    graph_.add_odometry(odometry->from, odometry->to, odometry->from_T_to, odometry->information);
-  for (const map::GnssFix& fix : keyframe.gnss) {
-    graph_.add_gnss({keyframe.id, fix.time, fix.position, fix.sigma_enu_m});
+  if (const graph::Status s =
+          graph_.add_node(keyframe.id, initial, keyframe.timestamp, keyframe.session);
+      !s) {
+    refusals_.push_back(s.reason);
+    return;
+  }
+  if (odometry) {
+    const graph::Status s = graph_.add_odometry(odometry->from, odometry->to, odometry->from_T_to,
+                                                odometry->information);
+    if (!s) refusals_.push_back(s.reason);
   }
   nodes_[keyframe.id] = node;
+  ++session_nodes_[keyframe.session];
+  add_fixes(keyframe, odometry);
   stored_[keyframe.id] = keyframe.pose;
   last_of_session_[keyframe.session] = keyframe.id;
   session_length_m_[keyframe.session] = node.travelled_m;
@@ -65,6 +76,54 @@ void LoopClosureStage::add_keyframe(const map::Keyframe& keyframe,
   entry.time = keyframe.timestamp;
   entry.context = place::make_scan_context(keyframe.cloud, options_.context);
   places_.add(entry);
+}
+
+// A keyframe's fixes were taken between the previous keyframe and this one
+// (or just after it): each is tied to the node through the odometry step,
+// interpolated at constant velocity to the fix's time (at 10 m/s a fix
+// 0.5 s off its keyframe is 5 m off, far above an RTK sigma).
+void LoopClosureStage::add_fixes(const map::Keyframe& keyframe,
+                                 const std::optional<map::Edge>& odometry) {
+  std::optional<double> previous_time;
+  if (odometry) {
+    if (const auto from = nodes_.find(odometry->from); from != nodes_.end())
+      previous_time = from->second.time;
+  }
+  for (const map::GnssFix& fix : keyframe.gnss) {
+    graph::GnssObservation observation{keyframe.id, fix.time, fix.position, fix.sigma_enu_m};
+    const double span = previous_time ? keyframe.timestamp - *previous_time : 0.0;
+    if (odometry && span > 1e-6 && std::isfinite(fix.time)) {
+      // 0 at the previous keyframe, 1 at this one; a little extrapolation
+      // either side, no more.
+      const double alpha = std::clamp((fix.time - *previous_time) / span, -1.0, 2.0);
+      const Eigen::Isometry3d& step = odometry->from_T_to;  // previous_T_this
+      Eigen::Isometry3d previous_T_sensor = Eigen::Isometry3d::Identity();
+      previous_T_sensor.linear() = Eigen::Quaterniond::Identity()
+                                       .slerp(alpha, Eigen::Quaterniond(step.linear()))
+                                       .toRotationMatrix();
+      previous_T_sensor.translation() = alpha * step.translation();
+      observation.node_T_sensor = step.inverse() * previous_T_sensor;
+    }
+    if (const graph::Status s = graph_.add_gnss(observation); !s)
+      refusals_.push_back("keyframe " + std::to_string(keyframe.id) + ": " + s.reason);
+  }
+}
+
+// Refuses work that is not this map's: a keyframe of another map's session
+// would join two maps' graphs.
+void LoopClosureStage::check_event(map::MapStore& store, const KeyframeCommitted& event) const {
+  const std::string what = "keyframe " + std::to_string(event.keyframe);
+  if (event.map != map_) {
+    throw InputError(what, "belongs to map " + std::to_string(event.map) + ", not to the map " +
+                               std::to_string(map_) + " this stage serves");
+  }
+  const map::SessionInfo session = store.get_session(event.session);
+  if (session.map != map_) {
+    throw InputError(what, "its session " + std::to_string(event.session) + " is of map " +
+                               std::to_string(session.map) + ", not of map " +
+                               std::to_string(map_));
+  }
+  if (nodes_.count(event.keyframe)) throw InputError(what, "is already in the graph");
 }
 
 // The map as stored (a resumed session, another session of an existing map):
@@ -87,10 +146,14 @@ void LoopClosureStage::load_map(map::MapStore& store, map::KeyframeId except) {
                  edge == odometry_into.end() ? std::nullopt : std::optional(edge->second));
   }
   for (const map::Edge& loop : loops) {
-    if (graph_.add_loop(loop.from, loop.to, loop.from_T_to, loop.information)) {
-      loop_edges_.push_back(loop.id);
-      join(nodes_[loop.from].session, nodes_[loop.to].session);
+    if (const graph::Status s =
+            graph_.add_loop(loop.from, loop.to, loop.from_T_to, loop.information);
+        !s) {
+      refusals_.push_back("stored loop " + std::to_string(loop.id) + ": " + s.reason);
+      continue;
     }
+    loop_edges_.push_back(loop.id);
+    join(nodes_[loop.from].session, nodes_[loop.to].session);
   }
 }
 
@@ -111,8 +174,14 @@ bool LoopClosureStage::gate(map::KeyframeId query, map::KeyframeId candidate,
 
 StageResult LoopClosureStage::on_keyframe(map::MapStore& store, const KeyframeCommitted& event) {
   if (!loaded_) load_map(store, event.keyframe);
+  check_event(store, event);
   const map::Keyframe keyframe = store.get_keyframe(event.keyframe);
+  if (keyframe.session != event.session)
+    throw InputError("keyframe " + std::to_string(event.keyframe),
+                     "is of session " + std::to_string(keyframe.session) + ", not " +
+                         std::to_string(event.session));
   add_keyframe(keyframe, event.odometry_edge);
+  if (!nodes_.count(keyframe.id)) return {};  // refused (see refusals())
   if (!keyframe.gnss.empty()) ++keyframes_with_fixes_;
 
   StageResult result;
@@ -134,17 +203,25 @@ StageResult LoopClosureStage::on_keyframe(map::MapStore& store, const KeyframeCo
       ++result.loops_rejected;
       continue;
     }
-    const Eigen::Isometry3d from_T_to(v.T_candidate_query);
-    if (!graph_.add_loop(candidate.id, keyframe.id, from_T_to, v.information)) continue;
-    map::Edge edge;
-    edge.from = candidate.id;
-    edge.to = keyframe.id;
-    edge.kind = map::EdgeKind::kLoop;
-    edge.from_T_to = from_T_to;
-    edge.information = v.information;
-    loop_edges_.push_back(store.add_edge(edge));
-    join(keyframe.session, other.session);
-    ++result.loops_accepted;
+    PendingMatch match;
+    match.candidate = candidate.id;
+    match.query = keyframe.id;
+    match.from_T_to = Eigen::Isometry3d(v.T_candidate_query);
+    match.information = v.information;
+    std::vector<PendingMatch> to_add{match};
+    if (component(keyframe.session) != component(other.session)) {
+      match.query_component = component(keyframe.session);
+      match.candidate_component = component(other.session);
+      match.candidate_frame_T_query_frame =
+          *graph_.pose(candidate.id) * match.from_T_to * graph_.pose(keyframe.id)->inverse();
+      match.query_index = session_nodes_[keyframe.session];
+      to_add = relocalise(match);
+      if (to_add.empty()) break;  // held: the next keyframes may confirm it
+    }
+    std::size_t added = 0;
+    for (const PendingMatch& m : to_add) added += add_loop(store, m) ? 1 : 0;
+    if (added == 0) continue;
+    result.loops_accepted += added;
     new_loop = true;
     break;  // one loop a keyframe: the next keyframes add more where it holds
   }
@@ -157,6 +234,60 @@ StageResult LoopClosureStage::on_keyframe(map::MapStore& store, const KeyframeCo
   }
   result.moved = unstored_poses();
   return result;
+}
+
+std::vector<LoopClosureStage::PendingMatch> LoopClosureStage::relocalise(
+    const PendingMatch& match) {
+  // Drop matches of this pair of sessions too old to compare (the querying
+  // session's own drift grows with the keyframes between).
+  std::erase_if(pending_, [&](const PendingMatch& p) {
+    return component(nodes_.at(p.query).session) != p.query_component ||
+           component(nodes_.at(p.candidate).session) != p.candidate_component ||
+           (p.query_component == match.query_component &&
+            match.query_index >
+                p.query_index + static_cast<std::size_t>(options_.relocalise_window));
+  });
+  std::vector<PendingMatch> agreeing{match};
+  std::set<map::KeyframeId> queries{match.query};
+  for (const PendingMatch& p : pending_) {
+    if (p.query_component != match.query_component ||
+        p.candidate_component != match.candidate_component || queries.count(p.query))
+      continue;
+    const Eigen::Isometry3d delta =
+        p.candidate_frame_T_query_frame.inverse() * match.candidate_frame_T_query_frame;
+    if (delta.translation().norm() > options_.gate_m ||
+        Eigen::AngleAxisd(delta.linear()).angle() * 180.0 / M_PI > options_.relocalise_deg)
+      continue;
+    agreeing.push_back(p);
+    queries.insert(p.query);
+  }
+  if (static_cast<int>(agreeing.size()) < options_.relocalise_agree) {
+    pending_.push_back(match);
+    return {};
+  }
+  std::erase_if(pending_, [&](const PendingMatch& p) {
+    return p.query_component == match.query_component &&
+           p.candidate_component == match.candidate_component;
+  });
+  return agreeing;
+}
+
+bool LoopClosureStage::add_loop(map::MapStore& store, const PendingMatch& match) {
+  if (const graph::Status s =
+          graph_.add_loop(match.candidate, match.query, match.from_T_to, match.information);
+      !s) {
+    refusals_.push_back(s.reason);
+    return false;
+  }
+  map::Edge edge;
+  edge.from = match.candidate;
+  edge.to = match.query;
+  edge.kind = map::EdgeKind::kLoop;
+  edge.from_T_to = match.from_T_to;
+  edge.information = match.information;
+  loop_edges_.push_back(store.add_edge(edge));
+  join(nodes_.at(match.query).session, nodes_.at(match.candidate).session);
+  return true;
 }
 
 // Every node whose graph pose differs from the stored one goes back to the

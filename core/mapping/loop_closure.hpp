@@ -9,9 +9,13 @@
 // graph already joins, must put the keyframe within what odometry can have
 // drifted (gate_m + gate_fraction x the distance travelled between the two
 // keyframes; between sessions, gate_m + gate_fraction x the shorter one's
-// length). A loop between sessions not yet joined is a re-localisation and
-// is taken on its verification alone; the graph's robust kernel (GNC) is
-// the last word on every loop.
+// length). A loop between sessions not yet joined is a re-localisation: no
+// prior can check it, and a street that looks like another one verifies as
+// well as the right one, so it is held until `relocalise_agree` matches of
+// different keyframes (within `relocalise_window` keyframes of the querying
+// session) put the two sessions' frames within gate_m and
+// `relocalise_deg` of each other; then they all join the graph. The
+// graph's robust kernel (GNC) is the last word on every loop.
 //
 // One map's worker owns the stage (KeyframeStage's rule).
 #include <cstdint>
@@ -19,6 +23,7 @@
 #include <memory>
 #include <optional>
 #include <set>
+#include <string>
 #include <vector>
 
 #include "graph/pose_graph.hpp"
@@ -37,6 +42,9 @@ struct LoopClosureOptions {
   double gate_m = 2.0;
   double gate_fraction = 0.05;
   int gnss_optimize_every = 10;  // keyframes with new fixes between optimisations
+  int relocalise_agree = 2;
+  int relocalise_window = 30;
+  double relocalise_deg = 5.0;
 };
 
 class LoopClosureStage final : public KeyframeStage {
@@ -48,20 +56,41 @@ class LoopClosureStage final : public KeyframeStage {
   StageResult on_keyframe(map::MapStore& store, const KeyframeCommitted& keyframe) override;
 
   const graph::PoseGraph& graph() const { return graph_; }
+  // Input the graph refused (bad fixes, loops to keyframes it does not
+  // hold), each with its reason; the graph stays as it was without them.
+  const std::vector<std::string>& refusals() const { return refusals_; }
 
  private:
+  // A verified match between sessions not yet joined, waiting for another
+  // that agrees on where the one session's frame lies in the other's.
+  struct PendingMatch {
+    map::KeyframeId candidate = 0, query = 0;
+    map::SessionId query_component = 0, candidate_component = 0;
+    Eigen::Isometry3d from_T_to = Eigen::Isometry3d::Identity();
+    graph::Matrix6d information = graph::Matrix6d::Identity();
+    Eigen::Isometry3d candidate_frame_T_query_frame = Eigen::Isometry3d::Identity();
+    std::size_t query_index = 0;  // nodes of the query session when it was found
+  };
+
   struct Node {
     map::SessionId session = 0;
+    double time = 0.0;
     double travelled_m = 0.0;  // along its session, from the session's first keyframe
   };
 
   void load_map(map::MapStore& store, map::KeyframeId except);
   void add_keyframe(const map::Keyframe& keyframe, const std::optional<map::Edge>& odometry);
+  void add_fixes(const map::Keyframe& keyframe, const std::optional<map::Edge>& odometry);
+  void check_event(map::MapStore& store, const KeyframeCommitted& event) const;
   bool gate(map::KeyframeId query, map::KeyframeId candidate,
             const Eigen::Matrix4d& T_candidate_query) const;
   map::SessionId component(map::SessionId session) const;
   void join(map::SessionId a, map::SessionId b);
   StageResult optimise(map::MapStore& store);
+  // Holds a re-localisation; returns the matches to add (all agreeing ones,
+  // this one included) once enough agree, none before.
+  std::vector<PendingMatch> relocalise(const PendingMatch& match);
+  bool add_loop(map::MapStore& store, const PendingMatch& match);
   std::vector<std::pair<map::KeyframeId, Eigen::Isometry3d>> unstored_poses();
 
   map::MapId map_;
@@ -77,6 +106,9 @@ class LoopClosureStage final : public KeyframeStage {
   std::vector<map::EdgeId> loop_edges_;                      // stored ids, in add_loop order
   std::set<std::size_t> rejected_;                           // loop indices the graph refused
   int keyframes_with_fixes_ = 0;
+  std::vector<std::string> refusals_;
+  std::vector<PendingMatch> pending_;
+  std::map<map::SessionId, std::size_t> session_nodes_;
 };
 
 }  // namespace waymark::mapping

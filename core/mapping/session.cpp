@@ -1,8 +1,10 @@
 #include "mapping/session.hpp"
 
+#include <cmath>
 #include <utility>
 
 #include "common/error.hpp"
+#include "geo/geo_frame.hpp"
 #include "mapping/events.hpp"
 #include "mapping/map_work.hpp"
 #include "odometry/voxel_hash.hpp"
@@ -113,6 +115,7 @@ ScanResult Session::add_scan(const PointCloud& scan, const ScanExtras& extras) {
     }
   }
   result.sequence = next_sequence_;
+  check_fixes(extras.gnss, result.sequence);
   pending_gnss_.insert(pending_gnss_.end(), extras.gnss.begin(), extras.gnss.end());
 
   odometry::FrameResult frame;
@@ -133,6 +136,28 @@ ScanResult Session::add_scan(const PointCloud& scan, const ScanExtras& extras) {
   ++next_sequence_;
   result.frame = std::move(frame);
   return result;
+}
+
+// Checked before anything of the scan is used, so a refused scan leaves the
+// session as it was (the sender may send it again with the fixes mended).
+void Session::check_fixes(const std::vector<map::GnssFix>& fixes, std::int64_t sequence) {
+  std::optional<double> last = last_fix_time_;
+  for (std::size_t i = 0; i < fixes.size(); ++i) {
+    const map::GnssFix& fix = fixes[i];
+    const std::string what = "session " + std::to_string(info_.id) + ", scan " +
+                             std::to_string(sequence) + ", gnss fix " + std::to_string(i);
+    if (!std::isfinite(fix.time)) throw InputError(what, "time is not finite");
+    geo::check_geodetic(fix.position, what);
+    if (!fix.sigma_enu_m.allFinite() || fix.sigma_enu_m.minCoeff() <= 0.0)
+      throw InputError(what, "sigma must be finite positive metres");
+    if (last && fix.time < *last) {
+      throw InputError(what, "time " + std::to_string(fix.time) +
+                                 " s goes back before the previous fix's " + std::to_string(*last) +
+                                 " s");
+    }
+    last = fix.time;
+  }
+  last_fix_time_ = last;
 }
 
 void Session::follow_moved_keyframe() {

@@ -51,6 +51,8 @@ struct ScanExtras {
   // odometry), as the initial value or, with sigmas, fused into ICP.
   std::optional<odometry::PosePrior> prior;
   // Fixes received since the previous scan; stored with the next keyframe.
+  // A scan whose fixes are not finite, out of range (geo::check_geodetic), claim a sigma that is
+  // not positive or go back in time is refused (InputError naming the fix) and nothing is kept.
   std::vector<map::GnssFix> gnss;
   // The sequence number the sender gives the scan (a resumed upload). A
   // number already held is not processed again (duplicate = true); one
@@ -93,6 +95,7 @@ class Session {
           const SessionOptions& options, MapWorker& worker, const EventBus& events);
 
   void resume();
+  void check_fixes(const std::vector<map::GnssFix>& fixes, std::int64_t sequence);
   void follow_moved_keyframe();
   void commit(const PointCloud& scan, const odometry::FrameResult& frame, ScanResult& result);
 
@@ -117,6 +120,7 @@ class Session {
   Eigen::Isometry3d resume_step_ = Eigen::Isometry3d::Identity();
   int resume_scans_left_ = 0;
   std::vector<map::GnssFix> pending_gnss_;
+  std::optional<double> last_fix_time_;  // of this run's fixes (time never goes back)
   std::int64_t next_sequence_ = 0;
   std::int64_t resumed_from_ = 0;
   std::size_t keyframes_ = 0;
