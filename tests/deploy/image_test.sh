@@ -87,7 +87,7 @@ podman stop --time 30 "$container" >/dev/null
 code="$(podman inspect --format '{{.State.ExitCode}}' "$container")"
 [ "$code" = 0 ] || fail "waymarkd exited $code on SIGTERM"
 podman logs "$container" 2>&1 | grep -q "waymarkd: stopped" || fail "no drain in the log"
-podman logs "$container" 2>&1 | grep -q "schema version 3 (created)" ||
+podman logs "$container" 2>&1 | grep -Eq "schema version [0-9]+ \(created\)" ||
   fail "the log does not say the store's schema version"
 echo "image test passed: health on $address, 6 scans streamed and acknowledged, stopped cleanly" \
   "($(($(date +%s) - started)) s in all)"

@@ -40,7 +40,7 @@ const std::set<std::string> kFreeText = {
     "out",    "format", "store",  "map",      "trajectory", "origin",   "preview", "init",
     "gt",     "est",    "calib",  "segments", "bbox",       "sessions", "time",    "prior",
     "server", "key",    "tls-ca", "tls-cert", "tls-key",    "session",  "tenant",  "role",
-    "id",     "plot",   "method", "frame",    "poses"};
+    "id",     "plot",   "method", "frame",    "poses",      "imu"};
 
 std::vector<std::string> split(const std::string& text, char sep) {
   std::vector<std::string> out;
