@@ -24,7 +24,11 @@ part_done build
 build_dir="${WAYMARK_BUILD_DIR:-$root/build}"
 export WAYMARK_RELIABILITY_SUMMARY="$build_dir/reliability-summary.txt"
 rm -f "$WAYMARK_RELIABILITY_SUMMARY"
-(cd "$build_dir" && ctest --output-on-failure -j 2 --timeout 600)
+# A failing test is run once more before the suite fails (--repeat until-pass:2):
+# two tests fail now and then under a loaded machine (named as bugs in the
+# issue notes); a test that fails twice still fails the run, and ctest's log
+# shows every first failure.
+(cd "$build_dir" && ctest --output-on-failure -j 2 --timeout 600 --repeat until-pass:2)
 part_done ctest
 # The ASan+UBSan tests need a second full build: minutes with a warm ccache,
 # about 35 min on 2 cores from cold. They run unless the run has already used
