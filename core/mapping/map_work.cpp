@@ -1,8 +1,10 @@
 #include "mapping/map_work.hpp"
-#include "common/fault.hpp"
 
 #include <algorithm>
 #include <chrono>
+#include <map>
+
+#include "common/fault.hpp"
 
 namespace waymark::mapping {
 
@@ -277,10 +279,22 @@ void MapWorker::lose_ownership(const std::string& why) {
 }
 
 void MapWorker::catch_up() {
-  for (const map::KeyframeId id : store_->ownership()->unworked_keyframes(map_)) {
+  const std::vector<map::KeyframeId> unworked = store_->ownership()->unworked_keyframes(map_);
+  if (unworked.empty()) return;
+  // The stages need what the committing session would have sent: its
+  // session, scan, time and pose, read back from the keyframes' rows.
+  std::map<map::KeyframeId, map::KeyframeMeta> stored;
+  for (const map::KeyframeMeta& meta : store_->list_keyframes(map_, {})) stored[meta.id] = meta;
+  for (const map::KeyframeId id : unworked) {
+    const auto it = stored.find(id);
+    if (it == stored.end()) continue;  // deleted since it was listed
     KeyframeCommitted keyframe;
     keyframe.map = map_;
     keyframe.keyframe = id;
+    keyframe.session = it->second.session;
+    keyframe.sequence = it->second.sequence;
+    keyframe.timestamp = it->second.timestamp;
+    keyframe.pose = it->second.pose;
     enqueue(keyframe);
   }
 }
