@@ -421,16 +421,19 @@ std::int64_t application_id(Connection& impl) {
   return id;
 }
 
-std::int64_t schema_objects(Connection& impl) {
-  Statement s(impl, "SELECT count(*) FROM sqlite_master");
-  return s.step() ? s.integer(0) : 0;
-}
-
 // The version the file holds: 0 for an empty file (no header, no tables).
 // Anything that is not a waymark store is refused before a byte changes.
 std::int64_t stored_version(Connection& impl) {
-  const std::int64_t id = application_id(impl);
-  if (id == 0 && schema_objects(impl) == 0) return 0;
+  application_id(impl);  // refuses a file that is not SQLite at all
+  // The header's id and the tables are read in ONE statement, so from one
+  // snapshot: read apart, another process's schema could commit between the
+  // two, and its new file look like tables without our id.
+  Statement snapshot(impl,
+                     "SELECT (SELECT application_id FROM pragma_application_id),"
+                     " (SELECT count(*) FROM sqlite_master)");
+  if (!snapshot.step()) fail_opening(impl, "cannot read the store header");
+  const std::int64_t id = snapshot.integer(0);
+  if (id == 0 && snapshot.integer(1) == 0) return 0;
   if (id != kApplicationId) {
     throw InputError(impl.path, "not a waymark store: an SQLite database of another application");
   }

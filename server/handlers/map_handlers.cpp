@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "common/error.hpp"
 #include "mapping/aerial_map.hpp"
 #include "rpc_error.hpp"
 
@@ -28,17 +29,26 @@ void CreateMapHandler::handle(const Principal& who, const pb::CreateMapRequest& 
   std::optional<geo::Geodetic> origin;
   if (request.has_origin()) origin = from_proto(request.origin(), "origin");
 
+  const auto taken = [&] {
+    return RpcError(grpc::StatusCode::ALREADY_EXISTS,
+                    "the map name '" + request.name() + "' is taken; choose another");
+  };
   auto store = context_.stores().lease();
-  map::Transaction tx(*store);
-  if (store->find_map(request.name())) {
-    throw RpcError(grpc::StatusCode::ALREADY_EXISTS,
-                   "the map name '" + request.name() + "' is taken; choose another");
+  map::MapId created = 0;
+  try {
+    map::Transaction tx(*store);
+    if (store->find_map(request.name())) throw taken();
+    created = store->create_map(request.name(), tiling).id;
+    store->set_map_tenant(created, who.tenant);
+    if (origin) store->set_geodetic_origin(created, *origin);
+    tx.commit();
+  } catch (const InputError&) {
+    // Another replica sharing the store created the name between our look
+    // and our insert (its unique key refused ours): the name is taken.
+    if (store->find_map(request.name())) throw taken();
+    throw;
   }
-  const map::MapInfo created = store->create_map(request.name(), tiling);
-  store->set_map_tenant(created.id, who.tenant);
-  if (origin) store->set_geodetic_origin(created.id, *origin);
-  tx.commit();
-  context_.describe(*store, store->get_map(created.id), reply);
+  context_.describe(*store, store->get_map(created), reply);
 }
 
 void GetMapHandler::handle(const Principal& who, const pb::GetMapRequest& request,

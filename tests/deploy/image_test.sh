@@ -86,8 +86,11 @@ acked="$(echo "$streamed" | json_field acked)"
 podman stop --time 30 "$container" >/dev/null
 code="$(podman inspect --format '{{.State.ExitCode}}' "$container")"
 [ "$code" = 0 ] || fail "waymarkd exited $code on SIGTERM"
-podman logs "$container" 2>&1 | grep -q "waymarkd: stopped" || fail "no drain in the log"
-podman logs "$container" 2>&1 | grep -Eq "schema version [0-9]+ \(created\)" ||
+# The log is read once and searched afterwards: `podman logs | grep -q` fails
+# under pipefail when grep stops reading before podman has written it all.
+log="$(podman logs "$container" 2>&1)"
+grep -q "waymarkd: stopped" <<<"$log" || fail "no drain in the log"
+grep -Eq "schema version [0-9]+ \(created\)" <<<"$log" ||
   fail "the log does not say the store's schema version"
 echo "image test passed: health on $address, 6 scans streamed and acknowledged, stopped cleanly" \
   "($(($(date +%s) - started)) s in all)"
