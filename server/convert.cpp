@@ -76,16 +76,19 @@ PointCloud decode_points(const pb::PointCloud& cloud, const Limits& limits,
     if (!cloud.xyz().empty()) {
       throw InvalidRequest(field + ": send either xyz or draco, not both");
     }
+    const std::string source = field + ".draco";
     try {
-      out = tiles::decode_tile(cloud.draco(), field + ".draco").cloud;
+      // The header's count is checked before Draco allocates anything for it.
+      const std::uint32_t claimed = tiles::inspect_draco(cloud.draco(), source).points;
+      if (claimed > limits.max_points_per_scan) {
+        throw InvalidRequest(source + ": " + std::to_string(claimed) +
+                                 " points, the server takes at most " +
+                                 std::to_string(limits.max_points_per_scan) + " per scan",
+                             true);
+      }
+      out = tiles::decode_tile(cloud.draco(), source, limits.max_points_per_scan).cloud;
     } catch (const InputError& e) {
       throw InvalidRequest(e.what());
-    }
-    if (out.size() > limits.max_points_per_scan) {
-      throw InvalidRequest(field + ".draco: " + std::to_string(out.size()) +
-                               " points, the server takes at most " +
-                               std::to_string(limits.max_points_per_scan) + " per scan",
-                           true);
     }
     if (n != 0 && n != out.size()) {
       throw InvalidRequest(field + ": point_count " + std::to_string(n) +

@@ -7,6 +7,7 @@
 #include <draco/point_cloud/point_cloud.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -333,6 +334,52 @@ void skip_metadata(ByteReader& in) {
     skip_metadata_block(in, false);
   }
   skip_metadata_block(in, false);
+}
+
+// Bytes of one component of a Draco data type (draco::DataType order), or 0
+// for a type a stream may not declare.
+std::uint32_t draco_type_size(std::uint8_t type) {
+  constexpr std::array<std::uint8_t, 12> kSizes{0, 1, 1, 2, 2, 4, 4, 8, 8, 4, 8, 1};
+  return type < kSizes.size() ? kSizes[type] : 0;
+}
+
+// Reads the attribute descriptors that follow the point count (bitstream
+// 2.x: per decoder a varint count, then per attribute its type, data type,
+// component count, normalised flag and a varint id; the sequential method
+// then gives one decoder type per attribute) and sums what decoding them
+// allocates, refusing a stream that asks for more than kMaxDecodedTileBytes.
+void read_attribute_descriptors(ByteReader& in, DracoStreamInfo& info) {
+  constexpr std::uint32_t kMaxAttributes = 64;
+  constexpr std::uint8_t kMaxComponents = 16;
+  const auto decoders = in.read_le<std::uint8_t>("Draco attribute decoder count");
+  for (std::uint32_t d = 0; d < decoders; ++d) {
+    const std::uint32_t count = read_varint(in);
+    if (count == 0 || count > kMaxAttributes || info.attributes + count > kMaxAttributes) {
+      in.fail("Draco stream declares " + std::to_string(info.attributes + count) +
+              " attributes (1.." + std::to_string(kMaxAttributes) + " are accepted)");
+    }
+    info.attributes += count;
+    for (std::uint32_t a = 0; a < count; ++a) {
+      in.skip(1, "Draco attribute type");
+      const auto type = in.read_le<std::uint8_t>("Draco attribute data type");
+      const auto components = in.read_le<std::uint8_t>("Draco attribute component count");
+      in.skip(1, "Draco attribute normalised flag");
+      read_varint(in);  // unique id
+      const std::uint32_t size = draco_type_size(type);
+      if (size == 0) in.fail("Draco attribute of unknown data type " + std::to_string(type));
+      if (components == 0 || components > kMaxComponents) {
+        in.fail("Draco attribute with " + std::to_string(components) + " components (1.." +
+                std::to_string(kMaxComponents) + " are accepted)");
+      }
+      info.decoded_bytes += std::uint64_t{info.points} * components * size;
+    }
+    if (info.method == 0) in.skip(count, "Draco sequential decoder types");
+  }
+  if (info.decoded_bytes > kMaxDecodedTileBytes) {
+    in.fail("Draco stream would decode to " + std::to_string(info.decoded_bytes >> 20) +
+            " MiB of attribute values (at most " + std::to_string(kMaxDecodedTileBytes >> 20) +
+            " MiB are accepted)");
+  }
 }
 
 // ---- reading attributes ---------------------------------------------------
@@ -782,11 +829,18 @@ DracoStreamInfo inspect_draco(std::string_view bytes, const std::string& source)
             std::to_string(kMaxTilePoints));
   }
   info.points = static_cast<std::uint32_t>(points);
+  read_attribute_descriptors(in, info);
   return info;
 }
 
-TilePoints decode_tile(std::string_view bytes, const std::string& source) {
+TilePoints decode_tile(std::string_view bytes, const std::string& source,
+                       std::uint32_t max_points) {
   const DracoStreamInfo info = inspect_draco(bytes, source);
+  if (info.points > max_points) {
+    throw InputError(source, "Draco stream holds " + std::to_string(info.points) +
+                                 " points, at most " + std::to_string(max_points) +
+                                 " are accepted here");
+  }
   draco::DecoderBuffer buffer;
   buffer.Init(bytes.data(), bytes.size());
   draco::Decoder decoder;

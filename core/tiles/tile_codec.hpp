@@ -119,8 +119,16 @@ struct TileByteBreakdown {
 TileByteBreakdown measure_tile_bytes(const TilePoints& tile, const TileCodecOptions& options = {});
 
 // Decodes a tile; `source` names it in errors. Throws InputError for anything
-// that is not a Draco point cloud this codec can read.
-TilePoints decode_tile(std::string_view bytes, const std::string& source);
+// that is not a Draco point cloud this codec can read, and (before decoding)
+// for a stream whose header claims more than `max_points` points.
+TilePoints decode_tile(std::string_view bytes, const std::string& source,
+                       std::uint32_t max_points = kMaxTilePoints);
+
+// The most memory the attribute descriptors of a stream may ask Draco to
+// allocate for decoded values (points x components x value size, summed over
+// attributes). Draco allocates before it reads a value, so a stream of a few
+// bytes could otherwise ask for gigabytes.
+inline constexpr std::uint64_t kMaxDecodedTileBytes = std::uint64_t{512} << 20;
 
 // What the Draco header says, read without decoding. Throws InputError when
 // the bytes are not a Draco point cloud stream of a supported version.
@@ -130,6 +138,8 @@ struct DracoStreamInfo {
   int method = 0;  // 0 sequential, 1 kd-tree
   std::uint32_t points = 0;
   bool has_metadata = false;
+  std::uint32_t attributes = 0;     // over all attribute decoders
+  std::uint64_t decoded_bytes = 0;  // what decoding the values allocates
 };
 DracoStreamInfo inspect_draco(std::string_view bytes, const std::string& source);
 

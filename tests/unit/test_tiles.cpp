@@ -345,6 +345,39 @@ TEST(TileCodec, LyingHeadersAreRefusedBeforeDecoding) {
   EXPECT_THROW(decode_tile(meta, "t"), InputError);
 }
 
+// Draco allocates every attribute's values for the header's point count
+// before reading one: a few bytes claiming 16 M points of 16 float64
+// components would ask for 2 GiB, and a real tile over a caller's limit
+// should not be decoded at all.
+TEST(TileCodec, AttributeDescriptorsAskingForTooMuchMemoryAreRefusedFirst) {
+  std::string s = "DRACO";
+  s += std::string("\x02\x02\x00\x00\x00\x00", 6);  // 2.2, point cloud, sequential
+  const std::int32_t points = 1 << 24;
+  s.append(reinterpret_cast<const char*>(&points), 4);
+  s += std::string("\x01\x01", 2);                  // one decoder of one attribute
+  s += std::string("\x04\x0a\x10\x00\x00\x00", 6);  // generic, float64 x16, id 0, decoder 0
+  try {
+    decode_tile(s, "tile.drc");
+    FAIL() << "expected InputError";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("MiB of attribute values"), std::string::npos) << e.what();
+  }
+  s[19] = 3;  // three components: 384 MiB, within the budget
+  EXPECT_EQ(inspect_draco(s, "t").decoded_bytes, std::uint64_t{1 << 24} * 3 * 8);
+  s[19] = 0;
+  EXPECT_THROW(inspect_draco(s, "t"), InputError);  // no components
+
+  TilePoints tile = identified_tile(500, 1, {0, 0, 0}, 8.0);
+  const std::string real = encode_tile(tile);
+  EXPECT_EQ(decode_tile(real, "t", 500).size(), 500u);
+  try {
+    decode_tile(real, "scan.drc", 499);
+    FAIL() << "expected InputError";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("at most 499"), std::string::npos) << e.what();
+  }
+}
+
 // ---- levels of detail -----------------------------------------------------
 
 TEST(LevelsOfDetail, CoarseLevelsThinAndFinerLevelsAdd) {
