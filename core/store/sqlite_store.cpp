@@ -17,6 +17,7 @@
 #include <mutex>
 #include <set>
 #include <sstream>
+#include <thread>
 #include <vector>
 
 #include "common/bytes.hpp"
@@ -285,7 +286,8 @@ class Statement {
     const int rc = sqlite3_step(stmt_);
     if (rc == SQLITE_ROW) return true;
     if (rc == SQLITE_DONE) return false;
-    impl_.fail("SQLite");
+    const std::string sql = sqlite3_sql(stmt_);
+    impl_.fail("SQLite (in: " + sql.substr(0, 60) + ")");
   }
 
   void run() {
@@ -475,13 +477,40 @@ SchemaInfo migrate(Connection& impl) {
   return {kSqliteSchemaVersion, found};
 }
 
-void configure(Connection& impl, const StoreOptions& options) {
-  {
-    Statement s(impl, "PRAGMA journal_mode = WAL");
-    if (!s.step() || s.text(0) != "wal") {
-      throw InputError(impl.path, "cannot switch the store to WAL mode");
+// The journal mode the file is in ("wal" once any opener switched it: the
+// mode is stored in the file).
+std::string journal_mode(Connection& impl) {
+  Statement s(impl, "PRAGMA journal_mode");
+  return s.step() ? s.text(0) : "";
+}
+
+// Switching to WAL upgrades the statement's own read lock to a write lock,
+// and SQLite answers that upgrade with SQLITE_BUSY at once, without its busy
+// handler (waiting could deadlock two upgraders). Several processes opening a
+// new file together meet exactly there, so the switch is retried here for as
+// long as the busy handler would have waited.
+void switch_to_wal(Connection& impl) {
+  if (journal_mode(impl) == "wal") return;
+  const auto deadline =
+      std::chrono::steady_clock::now() + std::chrono::milliseconds(kOtherProcessBusyMs);
+  for (;;) {
+    sqlite3_stmt* raw = nullptr;
+    int rc = sqlite3_prepare_v2(impl.db, "PRAGMA journal_mode = WAL", -1, &raw, nullptr);
+    if (rc == SQLITE_OK) rc = sqlite3_step(raw);
+    const auto* mode = rc == SQLITE_ROW ? sqlite3_column_text(raw, 0) : nullptr;
+    const std::string got = mode ? reinterpret_cast<const char*>(mode) : "";
+    sqlite3_finalize(raw);
+    if (rc == SQLITE_ROW && got == "wal") return;
+    if (rc == SQLITE_ROW) throw InputError(impl.path, "cannot switch the store to WAL mode");
+    if ((rc & 0xFF) != SQLITE_BUSY || std::chrono::steady_clock::now() >= deadline) {
+      impl.fail("cannot switch the store to WAL mode");
     }
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
+}
+
+void configure(Connection& impl, const StoreOptions& options) {
+  switch_to_wal(impl);
   impl.exec(options.sync_every_commit ? "PRAGMA synchronous = FULL"
                                       : "PRAGMA synchronous = NORMAL");
   impl.exec("PRAGMA foreign_keys = ON");
