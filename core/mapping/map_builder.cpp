@@ -7,6 +7,7 @@
 #include <utility>
 
 #include "common/error.hpp"
+#include "mapping/aerial_map.hpp"
 
 namespace waymark::mapping {
 
@@ -53,8 +54,11 @@ void MapBuilder::follow_replicas() {
         const std::optional<MapEvent> event = decode_remote_event(payload);
         if (!event) continue;
         events_.publish(*event);
-        if (const auto* keyframe = std::get_if<KeyframeCommitted>(&*event))
-          worker(keyframe->map).keyframe_committed(*keyframe);
+        if (const auto* keyframe = std::get_if<KeyframeCommitted>(&*event)) {
+          if (!is_layer_map(keyframe->map)) worker(keyframe->map).keyframe_committed(*keyframe);
+        } else if (const auto* moved = std::get_if<PosesOptimised>(&*event)) {
+          if (MapWorker* work = existing_worker(moved->map)) work->note_moved(moved->poses);
+        }
       }
       if (batch.reconnected || Clock::now() >= next_scan) {
         adopt_orphans();
@@ -75,7 +79,9 @@ void MapBuilder::adopt_orphans() {
     const std::lock_guard lock(mutex_);
     map::MapOwnership* ownership = store_->ownership();
     for (const map::MapInfo& m : store_->list_maps()) {
-      if (workers_.count(m.id) != 0) continue;
+      // An aerial layer is tiled by the call that keeps it and has no
+      // keyframe work: no replica adopts it.
+      if (workers_.count(m.id) != 0 || is_layer_map_name(m.name)) continue;
       if (!ownership->unworked_keyframes(m.id).empty() || !store_->untiled_keyframes(m.id).empty())
         due.push_back(m.id);
     }
@@ -146,6 +152,21 @@ std::unique_ptr<Session> MapBuilder::open_session(map::MapId map, const std::str
   }
   MapWorker& work = worker(map);
   return std::unique_ptr<Session>(new Session(stores_(), info, options, work, events_));
+}
+
+MapWorker* MapBuilder::existing_worker(map::MapId map) {
+  const std::lock_guard lock(mutex_);
+  const auto it = workers_.find(map);
+  return it == workers_.end() ? nullptr : it->second.get();
+}
+
+bool MapBuilder::is_layer_map(map::MapId map) {
+  const std::lock_guard lock(mutex_);
+  try {
+    return is_layer_map_name(store_->get_map(map).name);
+  } catch (const InputError&) {
+    return false;  // deleted meanwhile: its worker finds that out
+  }
 }
 
 MapWorker& MapBuilder::worker(map::MapId map) {

@@ -123,6 +123,8 @@ class MapBuilder {
 
  private:
   MapWorker& worker(map::MapId map);
+  MapWorker* existing_worker(map::MapId map);  // null when this replica has none
+  bool is_layer_map(map::MapId map);
   void follow_replicas();
   void adopt_orphans();
 

@@ -164,6 +164,12 @@ std::optional<Eigen::Isometry3d> MapWorker::moved_pose(map::KeyframeId keyframe)
   return it->second;
 }
 
+void MapWorker::note_moved(
+    const std::vector<std::pair<map::KeyframeId, Eigen::Isometry3d>>& poses) {
+  const std::lock_guard lock(mutex_);
+  for (const auto& [id, pose] : poses) moved_[id] = pose;
+}
+
 bool MapWorker::retile_due_by_count() const {
   const std::lock_guard lock(mutex_);
   return tiling_.every_keyframes > 0 && untiled_ >= tiling_.every_keyframes;
@@ -228,9 +234,22 @@ void MapWorker::complete_edge(KeyframeCommitted& keyframe) {
   }
 }
 
+// A deleted map keeps no ownership row to take: trying would fail its
+// foreign key, and reconnect, at every poll.
+bool MapWorker::map_deleted() {
+  // Listed rather than fetched: an error reaching the store is not "gone".
+  const std::vector<map::MapInfo> maps = store_->list_maps();
+  return std::none_of(maps.begin(), maps.end(),
+                      [&](const map::MapInfo& m) { return m.id == map_; });
+}
+
 void MapWorker::poll_ownership() {
   if (!owner_) {
-    if (abandoned_) return;  // a draining replica takes no map
+    if (abandoned_ || map_gone_) return;  // a draining replica takes no map
+    if (map_deleted()) {
+      map_gone_ = true;
+      return;
+    }
     map::MapOwnership* ownership = store_->ownership();
     if (ownership->try_own(map_, shared_->replica, shared_->timeout_seconds)) take_over();
     return;
@@ -297,6 +316,15 @@ void MapWorker::catch_up() {
     keyframe.pose = it->second.pose;
     enqueue(keyframe);
   }
+  // Notifications heard while the store was read were queued first; a
+  // session's keyframes must reach the stages oldest first (a keyframe's
+  // odometry edge needs its predecessor in the graph), and ids rise with
+  // commits.
+  const std::lock_guard lock(mutex_);
+  std::stable_sort(queue_.begin(), queue_.end(),
+                   [](const KeyframeCommitted& a, const KeyframeCommitted& b) {
+                     return a.keyframe < b.keyframe;
+                   });
 }
 
 void MapWorker::retile() {
@@ -383,6 +411,9 @@ void MapWorker::run() {
     if (!queue_.empty()) {
       const KeyframeCommitted keyframe = queue_.front();
       queue_.pop_front();
+      // Out of the queue, it may be queued again: a keyframe whose work
+      // failed stays unworked in the store, and the next catch-up retries it.
+      queued_.erase(keyframe.keyframe);
       const bool by_count = tiling_.every_keyframes > 0 && untiled_ + 1 >= tiling_.every_keyframes;
       guarded([&] {
         process(keyframe);

@@ -138,6 +138,9 @@ class MapWorker {
   MapWorkStats stats() const;
   // The latest pose map-level work gave a keyframe, if it moved it.
   std::optional<Eigen::Isometry3d> moved_pose(map::KeyframeId keyframe) const;
+  // Poses the map's owner on another replica moved: this replica's sessions
+  // of the map follow them as they follow their own worker's.
+  void note_moved(const std::vector<std::pair<map::KeyframeId, Eigen::Isometry3d>>& poses);
 
  private:
   void process(const KeyframeCommitted& keyframe);
@@ -148,6 +151,7 @@ class MapWorker {
   void lose_ownership(const std::string& why);
   void lose_ownership_quietly(const std::string& why);
   bool owns_quietly();
+  bool map_deleted();
   void catch_up();
   void complete_edge(KeyframeCommitted& keyframe);
   void enqueue(const KeyframeCommitted& keyframe);
@@ -174,6 +178,7 @@ class MapWorker {
   std::uint64_t flush_wanted_ = 0;
   std::uint64_t flush_done_ = 0;
   bool stopping_ = false;
+  bool map_gone_ = false;               // shared store: deleted, so there is nothing to own
   std::atomic<bool> abandoned_{false};  // also stops a re-tiling (TileBuilderOptions::stop)
   std::exception_ptr error_;
   MapWorkStats stats_;
