@@ -55,10 +55,16 @@ struct ImuOdometryConfig {
   // rotation rate); off: the filter starts from zero and must find it.
   bool estimate_start_gyro_bias = true;  // registered LiDAR-only frames before the filter starts
   double max_gap_s = 0.02;               // longer between samples (or to the scan): a gap
-  // The scan's information is trusted at this share (and the prior handed
-  // to ICP widened by its inverse, the same weighing): the point-to-plane
+  // The scan's information is trusted at this share in the filter's update,
+  // and the prior handed to ICP is widened by its inverse: the point-to-plane
   // Hessian counts every point as independent, which neighbouring points
-  // sharing map and normal errors are not.
+  // sharing map and normal errors are not. The two are NOT one weighing: ICP
+  // sees the scan at 1/s of its information against the prediction, the
+  // update at s, a factor 1/s^2 apart. Both consistent choices were measured
+  // (bench_lio, l515 walks, 900 frames, seeds 1-3; ATE with the IMU, now
+  // 6.4 / 4.2 / 4.4 cm): prior s*A gives 61.8 m / 17.7 m / 34.3 m, update
+  // H/s gives 17.8 cm / 23.6 cm / 109 m. The prediction's covariance and the
+  // scan's information are not calibrated enough for either (issue 19).
   double scan_information_scale = 0.05;
   double noise_inflation = 2.0;  // ImuNoise::inflation
   // Initial standard deviations of the filter.

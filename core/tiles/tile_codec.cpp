@@ -375,6 +375,11 @@ void read_attribute_descriptors(ByteReader& in, DracoStreamInfo& info) {
     }
     if (info.method == 0) in.skip(count, "Draco sequential decoder types");
   }
+  if (info.decoded_bytes > std::uint64_t{info.points} * kMaxDecodedBytesPerPoint) {
+    in.fail(
+        "Draco attributes of " + std::to_string(info.decoded_bytes / std::max(info.points, 1u)) +
+        " bytes a point (at most " + std::to_string(kMaxDecodedBytesPerPoint) + " are accepted)");
+  }
   if (info.decoded_bytes > kMaxDecodedTileBytes) {
     in.fail("Draco stream would decode to " + std::to_string(info.decoded_bytes >> 20) +
             " MiB of attribute values (at most " + std::to_string(kMaxDecodedTileBytes >> 20) +

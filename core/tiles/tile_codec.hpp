@@ -129,6 +129,11 @@ TilePoints decode_tile(std::string_view bytes, const std::string& source,
 // attributes). Draco allocates before it reads a value, so a stream of a few
 // bytes could otherwise ask for gigabytes.
 inline constexpr std::uint64_t kMaxDecodedTileBytes = std::uint64_t{512} << 20;
+// And at most this much a point: this codec's own tiles need under 40 bytes
+// (xyz, rgb, intensity, label, session); the margin takes other writers'
+// normals or extra fields. Without it a stream within a caller's point limit
+// could still ask for 64 attributes of 16 float64s each.
+inline constexpr std::uint64_t kMaxDecodedBytesPerPoint = 128;
 
 // What the Draco header says, read without decoding. Throws InputError when
 // the bytes are not a Draco point cloud stream of a supported version.

@@ -367,8 +367,23 @@ TEST(TileCodec, AttributeDescriptorsAskingForTooMuchMemoryAreRefusedFirst) {
   s[19] = 0;
   EXPECT_THROW(inspect_draco(s, "t"), InputError);  // no components
 
+  std::string wide = "DRACO";
+  wide += std::string("\x02\x02\x00\x00\x00\x00", 6);
+  const std::int32_t few = 1000;
+  wide.append(reinterpret_cast<const char*>(&few), 4);
+  wide += std::string("\x01\x02", 2);  // one decoder of two attributes
+  wide += std::string("\x04\x0a\x10\x00\x00\x04\x0a\x10\x00\x01\x00\x00", 12);
+  try {
+    inspect_draco(wide, "scan.drc");  // 256 bytes a point, 256 kB in all
+    FAIL() << "expected InputError";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("256 bytes a point"), std::string::npos) << e.what();
+  }
+
   TilePoints tile = identified_tile(500, 1, {0, 0, 0}, 8.0);
   const std::string real = encode_tile(tile);
+  EXPECT_LT(inspect_draco(real, "t").decoded_bytes,
+            500u * 40u);  // as kMaxDecodedBytesPerPoint says
   EXPECT_EQ(decode_tile(real, "t", 500).size(), 500u);
   try {
     decode_tile(real, "scan.drc", 499);
