@@ -6,6 +6,7 @@
 
 #include "common/error.hpp"
 #include "convert.hpp"
+#include "map/map_store.hpp"
 
 namespace waymark::server {
 
@@ -40,6 +41,16 @@ grpc::Status guarded(const char* rpc, const std::function<void()>& body) {
               " sequence");
     }
     return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, e.what());
+  } catch (const map::SessionMoved& e) {
+    // The client resumed the session on another replica (this one was paused
+    // or slow to see it go): this call's writes are fenced off, it ends.
+    std::cerr << "waymarkd: " << rpc << ": ABORTED: session moved to another replica: " << e.what()
+              << "\n";
+    return grpc::Status(grpc::StatusCode::ABORTED,
+                        std::string(rpc) +
+                            ": session moved to another replica (a newer call resumed it there);"
+                            " this call's unacknowledged scans were not stored: " +
+                            e.what());
   } catch (const std::bad_alloc&) {
     return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
                         "the server ran out of memory for this request; send less at once");

@@ -2,7 +2,9 @@
 // export, watch. They read scan folders with io::ScanSequence, like the
 // in-process commands, and print the JSON of CLI.md.
 #include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -122,9 +124,63 @@ struct StreamTally {
 
 // One StreamScans call from the session's next sequence to `end`; returns
 // when every scan is acknowledged, throws ClientError when the call fails.
+// Cancels a call that has scans in flight and no acknowledgement for
+// `stall_s` (a server that stopped without closing its connection: a paused
+// replica); 0 never does.
+class StallWatch {
+ public:
+  StallWatch(client::RemoteSession& session, double stall_s) : session_(session) {
+    if (stall_s > 0.0) thread_ = std::thread([this, stall_s] { watch(stall_s); });
+  }
+  ~StallWatch() {
+    {
+      const std::lock_guard lock(mutex_);
+      done_ = true;
+    }
+    wake_.notify_all();
+    if (thread_.joinable()) thread_.join();
+  }
+  StallWatch(const StallWatch&) = delete;
+  StallWatch& operator=(const StallWatch&) = delete;
+
+  void sent() { change(+1); }
+  void acked() { change(-1); }
+  bool stalled() const { return stalled_.load(); }
+
+ private:
+  // The clock runs from the last ack, or from the send that ended a time
+  // with nothing in flight.
+  void change(int delta) {
+    const std::lock_guard lock(mutex_);
+    if (delta < 0 || in_flight_ == 0) last_ack_or_idle_ = Clock::now();
+    in_flight_ += delta;
+  }
+  void watch(double stall_s) {
+    const auto limit = std::chrono::duration_cast<Clock::duration>(
+        std::chrono::duration<double>(stall_s));
+    std::unique_lock lock(mutex_);
+    while (!wake_.wait_for(lock, std::chrono::milliseconds(100), [&] { return done_; })) {
+      if (in_flight_ > 0 && Clock::now() - last_ack_or_idle_ > limit) {
+        stalled_ = true;
+        session_.cancel();
+        return;
+      }
+    }
+  }
+
+  client::RemoteSession& session_;
+  std::mutex mutex_;
+  std::condition_variable wake_;
+  long in_flight_ = 0;
+  Clock::time_point last_ack_or_idle_ = Clock::now();
+  bool done_ = false;
+  std::atomic<bool> stalled_{false};
+  std::thread thread_;
+};
+
 void stream_once(client::RemoteSession& session, const io::ScanSequence& sequence, std::size_t end,
                  double rate, std::size_t schedule_first, Clock::time_point t0,
-                 StreamTally& tally) {
+                 StreamTally& tally, double stall_s) {
   const std::size_t first = static_cast<std::size_t>(session.next_sequence());
   const auto record = [&](const client::RemoteScanResult& r, double latency_ms) {
     tally.latency_ms.push_back(latency_ms);
@@ -149,6 +205,7 @@ void stream_once(client::RemoteSession& session, const io::ScanSequence& sequenc
   std::mutex mutex;
   std::vector<Clock::time_point> sent_at(end - first), due_at(end - first);
   std::exception_ptr send_failure;
+  StallWatch watch(session, stall_s);
   std::thread sender([&] {
     try {
       for (std::size_t i = first; i < end; ++i) {
@@ -162,6 +219,7 @@ void stream_once(client::RemoteSession& session, const io::ScanSequence& sequenc
           due_at[i - first] = due;
           sent_at[i - first] = Clock::now();
         }
+        watch.sent();
         session.send(scan);
       }
     } catch (...) {
@@ -180,10 +238,16 @@ void stream_once(client::RemoteSession& session, const io::ScanSequence& sequenc
       tally.behind_max = std::max(tally.behind_max, seconds(ack - due_at[k]));
     }
     ++k;
+    watch.acked();
     record(*r, latency);
   }
   sender.join();
   tally.sent += end - first;
+  if (watch.stalled()) {
+    throw client::ClientError(grpc::Status(
+        grpc::StatusCode::UNAVAILABLE, "no acknowledgement for " + std::to_string(stall_s) +
+                                           " s with scans in flight: the server is stalled"));
+  }
   if (send_failure) std::rethrow_exception(send_failure);
   if (k < end - first) {
     session.close();  // throws the call's status when it failed
@@ -207,6 +271,11 @@ int run_stream(const Args& args) {
               " acknowledged)",
               std::nullopt, 0.01, 1000)
       .integer("max-scans", "send at most this many scans", std::nullopt, 1, 1000000000)
+      .number("stall-s",
+              "with --rate: a call with scans in flight and no acknowledgement for this long is"
+              " given up (a paused server) and goes on at the next --server address (default:"
+              " never)",
+              std::nullopt, 0.1, 3600)
       .number("failover-s",
               "with several --server addresses: give up after this long without reaching one",
               std::string("30"), 0.1, 3600)
@@ -228,6 +297,7 @@ int run_stream(const Args& args) {
   if (rate < 0.0) throw UsageError("--rate must be positive");
   const std::vector<std::string> addresses = server_addresses(parser);
   const double failover_s = parser.get_double("failover-s", 30.0);
+  const double stall_s = parser.get_double("stall-s", 0.0);
   const io::ScanSequence sequence(parser.positional()[0]);
   const std::string map_name = parser.require("map");
   const std::string session_name = parser.get("session").value_or(sequence.name());
@@ -258,7 +328,7 @@ int run_stream(const Args& args) {
       } else {
         resumed.push_back({{"server", options.address}, {"from", session->next_sequence()}});
       }
-      stream_once(*session, sequence, *end, rate, *first, t0, tally);
+      stream_once(*session, sequence, *end, rate, *first, t0, tally, stall_s);
       break;
     } catch (const client::ClientError& e) {
       if (addresses.size() < 2 || !worth_failing_over(e.code())) throw;

@@ -164,6 +164,10 @@ std::optional<RemoteScanResult> RemoteSession::next_ack() {
   return std::nullopt;
 }
 
+void RemoteSession::cancel() {
+  if (context_) context_->TryCancel();
+}
+
 RemoteScanResult RemoteSession::add_scan(const PointCloud& scan, const RemoteScanExtras& extras) {
   send(scan, extras);
   std::optional<RemoteScanResult> ack = next_ack();

@@ -102,6 +102,9 @@ class RemoteSession {
   void send(const pb::Scan& scan);
   void send_gnss(const map::GnssFix& fix);
   std::optional<RemoteScanResult> next_ack();
+  // Ends the call from any thread (a stalled server): a waiting send() or
+  // next_ack() returns, the call's status is CANCELLED.
+  void cancel();
 
   // Half-closes, reads the remaining acks (passed to `on_ack`) and returns
   // the call's status as an exception when it failed.

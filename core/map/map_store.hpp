@@ -157,12 +157,32 @@ class MapOwnership {
   // Sends `payload` to the other processes' listeners when the current
   // transaction commits (at once outside one).
   virtual void notify(const std::string& payload) = 0;
+
+  // Makes this connection the session's one writer among the processes
+  // (a client that moved to this replica resumes it here): it gets a new
+  // token, the newest wins, and from then on every commit of the session's
+  // scans and keyframes by an older writer is rolled back whole
+  // (SessionMoved). Waits for a commit of the session in progress
+  // elsewhere; a writer stopped inside a transaction is cut after
+  // `timeout_s` (0: never). Returns the token. One session per connection.
+  virtual std::int64_t own_session(SessionId session, const std::string& owner,
+                                   double timeout_s) = 0;
+  // The odometry edge into a keyframe (from its session's previous one), by
+  // index: a keyframe another replica committed arrives without it.
+  virtual std::optional<Edge> odometry_edge_to(KeyframeId keyframe) = 0;
 };
 
 // Ownership was lost: a fenced transaction was rolled back.
 class OwnershipLost : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
+};
+
+// A session's writer was fenced: another process took the session
+// (MapOwnership::own_session) and this one's commit was rolled back.
+class SessionMoved : public OwnershipLost {
+ public:
+  using OwnershipLost::OwnershipLost;
 };
 
 // The other processes' notifications (MapOwnership::notify), for a backend

@@ -1,5 +1,6 @@
 #include "mapping/map_builder.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <exception>
 #include <memory>
@@ -19,14 +20,20 @@ StoreFactory store_factory(const std::string& uri, const map::StoreOptions& opti
 
 MapBuilder::MapBuilder(StoreFactory stores, MapBuilderOptions options)
     : stores_(std::move(stores)), options_(std::move(options)), store_(stores_()) {
-  if (options_.shared && options_.mode == WorkMode::kBackground && store_->ownership() != nullptr)
+  if (options_.shared && options_.mode == WorkMode::kBackground && store_->ownership() != nullptr) {
+    // What exists now is what watchers start from; what they are told of
+    // from here on moves the mark (replay_missed).
+    for (const map::MapInfo& m : store_->list_maps()) seen_version_[m.id] = m.version;
+    seen_subscription_ = events_.subscribe([this](const MapEvent& event) { note_seen(event); });
     follower_ = std::thread([this] { follow_replicas(); });
+  }
 }
 
 // Workers finish their queues before the builder's connection goes.
 MapBuilder::~MapBuilder() {
   stopping_ = true;
   if (follower_.joinable()) follower_.join();
+  if (seen_subscription_) events_.unsubscribe(*seen_subscription_);
   workers_.clear();
 }
 
@@ -49,6 +56,7 @@ void MapBuilder::follow_replicas() {
       } else {
         std::this_thread::sleep_for(std::chrono::milliseconds(200));
       }
+      if (batch.reconnected) replay_missed();
       for (const std::string& payload : batch.payloads) {
         const std::optional<MapEvent> event = decode_remote_event(payload);
         if (!event) continue;
@@ -67,6 +75,48 @@ void MapBuilder::follow_replicas() {
       std::this_thread::sleep_for(std::chrono::milliseconds(200));
     }
   }
+}
+
+void MapBuilder::note_seen(const MapEvent& event) {
+  const auto* tiles = std::get_if<TilesChanged>(&event);
+  if (tiles == nullptr) return;
+  const std::lock_guard lock(seen_mutex_);
+  std::int64_t& seen = seen_version_[tiles->map];
+  seen = std::max(seen, tiles->map_version);
+}
+
+// A listener that lost its connection missed the notifications sent until
+// it listened again: the store says what changed meanwhile. Every tile newer
+// than the last version watchers were told of goes out as one TilesChanged,
+// and every keyframe's stored pose as one PosesOptimised (poses carry no
+// version, so a map that moved at all sends them all), so watchers converge
+// on the store. Notifications heard after the reconnect may repeat some of
+// it; a watcher takes a tile version or pose twice without harm. (A tile
+// removed meanwhile leaves no row to replay.)
+void MapBuilder::replay_missed() {
+  std::vector<MapEvent> missed;
+  {
+    const std::lock_guard lock(mutex_);
+    for (const map::MapInfo& m : store_->list_maps()) {
+      std::int64_t seen = 0;
+      {
+        const std::lock_guard seen_lock(seen_mutex_);
+        const auto it = seen_version_.find(m.id);
+        if (it != seen_version_.end()) seen = it->second;
+      }
+      if (m.version <= seen) continue;
+      TilesChanged tiles{m.id, m.version, {}};
+      for (const map::TileMeta& t : store_->list_tiles(m.id)) {
+        if (t.version > seen) tiles.tiles.push_back({t.key, t.version, false});
+      }
+      PosesOptimised poses{m.id, {}};
+      for (const map::KeyframeMeta& k : store_->list_keyframes(m.id))
+        poses.poses.emplace_back(k.id, k.pose);
+      if (!poses.poses.empty()) missed.emplace_back(std::move(poses));
+      if (!tiles.tiles.empty()) missed.emplace_back(std::move(tiles));
+    }
+  }
+  for (const MapEvent& event : missed) events_.publish(event);
 }
 
 void MapBuilder::adopt_orphans() {
@@ -145,7 +195,8 @@ std::unique_ptr<Session> MapBuilder::open_session(map::MapId map, const std::str
     info = existing ? *existing : store_->create_session(map, name, options.profile);
   }
   MapWorker& work = worker(map);
-  return std::unique_ptr<Session>(new Session(stores_(), info, options, work, events_));
+  const SharedOwnership* shared = options_.shared ? &*options_.shared : nullptr;
+  return std::unique_ptr<Session>(new Session(stores_(), info, options, work, events_, shared));
 }
 
 MapWorker& MapBuilder::worker(map::MapId map) {

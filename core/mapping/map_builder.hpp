@@ -125,6 +125,8 @@ class MapBuilder {
   MapWorker& worker(map::MapId map);
   void follow_replicas();
   void adopt_orphans();
+  void note_seen(const MapEvent& event);
+  void replay_missed();
 
   StoreFactory stores_;
   MapBuilderOptions options_;
@@ -135,6 +137,12 @@ class MapBuilder {
   std::map<map::MapId, std::unique_ptr<PlaceIndex>> places_;
   std::atomic<bool> stopping_{false};
   std::thread follower_;  // shared store: the other replicas' events, orphaned maps
+  // Shared store: per map, the newest map version whose tiles this
+  // replica's watchers have been told of (a reconnected listener replays
+  // what is newer from the store).
+  std::mutex seen_mutex_;
+  std::map<map::MapId, std::int64_t> seen_version_;
+  std::optional<EventBus::Subscription> seen_subscription_;
 };
 
 }  // namespace waymark::mapping

@@ -220,12 +220,8 @@ void MapWorker::process(const KeyframeCommitted& queued) {
 // A keyframe another replica committed arrives without its odometry edge.
 void MapWorker::complete_edge(KeyframeCommitted& keyframe) {
   if (keyframe.odometry_edge) return;
-  for (const map::Edge& edge : store_->list_edges(map_)) {
-    if (edge.kind == map::EdgeKind::kOdometry && edge.to == keyframe.keyframe) {
-      keyframe.odometry_edge = edge;
-      return;
-    }
-  }
+  if (map::MapOwnership* ownership = store_->ownership())
+    keyframe.odometry_edge = ownership->odometry_edge_to(keyframe.keyframe);
 }
 
 void MapWorker::poll_ownership() {

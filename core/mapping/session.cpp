@@ -49,7 +49,8 @@ odometry::OdometryConfig session_config(const SessionOptions& options) {
 }  // namespace
 
 Session::Session(std::unique_ptr<map::MapStore> store, const map::SessionInfo& info,
-                 const SessionOptions& options, MapWorker& worker, const EventBus& events)
+                 const SessionOptions& options, MapWorker& worker, const EventBus& events,
+                 const SharedOwnership* shared)
     : store_(std::move(store)),
       info_(info),
       options_(options),
@@ -57,7 +58,20 @@ Session::Session(std::unique_ptr<map::MapStore> store, const map::SessionInfo& i
       events_(events),
       odometry_(std::make_unique<odometry::Odometry>(session_config(options))) {
   if (options_.segment) segmenter_ = std::make_unique<segment::Segmenter>(*options_.segment);
+  take_writer(shared);
   resume();
+}
+
+// On a store other processes share, a client may have left another replica
+// that still holds this session (paused, or slow to see the client go): this
+// connection becomes the session's writer first, so the other's commits of
+// it fail from now on (map::SessionMoved) and what resume() reads next is
+// final.
+void Session::take_writer(const SharedOwnership* shared) {
+  map::MapOwnership* ownership = store_->ownership();
+  if (ownership == nullptr) return;  // one process: the server's registry is enough
+  ownership->own_session(info_.id, shared ? shared->replica : std::string("local"),
+                         shared ? shared->timeout_seconds : 0.0);
 }
 
 Session::~Session() = default;

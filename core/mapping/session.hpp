@@ -31,6 +31,7 @@ namespace waymark::mapping {
 
 class MapWorker;
 class EventBus;
+struct SharedOwnership;
 
 struct SessionOptions {
   // Odometry profile ("spinning", "solid-state"); also stored as the
@@ -96,9 +97,14 @@ class Session {
 
  private:
   friend class MapBuilder;
+  // `shared`: the replica's name and timeout when several processes share
+  // the store (the session's connection then takes the session's writer
+  // token before reading where it stands: MapOwnership::own_session).
   Session(std::unique_ptr<map::MapStore> store, const map::SessionInfo& info,
-          const SessionOptions& options, MapWorker& worker, const EventBus& events);
+          const SessionOptions& options, MapWorker& worker, const EventBus& events,
+          const SharedOwnership* shared = nullptr);
 
+  void take_writer(const SharedOwnership* shared);
   void resume();
   void check_fixes(const std::vector<map::GnssFix>& fixes, std::int64_t sequence);
   void follow_moved_keyframe();

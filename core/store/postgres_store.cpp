@@ -101,6 +101,18 @@ const Migration kMigrations[] = {
          "ALTER TABLE keyframes ALTER COLUMN worked SET DEFAULT 0",
          "CREATE INDEX keyframes_unworked ON keyframes(map_id) WHERE worked = 0",
      }},
+    // Session ownership between replicas: one row per takeover of a session
+    // (its token; `newest` marks the newest, which alone may commit the
+    // session's scans and keyframes), and the odometry edge into a keyframe
+    // found by index instead of by reading the map's edges.
+    {4,
+     {
+         "CREATE TABLE session_ownership (session_id BIGINT NOT NULL REFERENCES sessions(id)"
+         " ON DELETE CASCADE, token BIGINT NOT NULL, owner TEXT NOT NULL,"
+         " taken_at DOUBLE PRECISION NOT NULL, writes BIGINT NOT NULL DEFAULT 0,"
+         " newest BIGINT NOT NULL DEFAULT 1, PRIMARY KEY (session_id, token))",
+         "CREATE INDEX edges_by_to ON edges(to_kf)",
+     }},
 };
 static_assert(std::size(kMigrations) == kPostgresSchemaVersion,
               "one migration step per schema version");
@@ -249,6 +261,11 @@ struct Connection {
   // outermost commit then checks, in its transaction, that it still does.
   std::optional<MapId> owned_map;
   std::int64_t owned_token = 0;
+  // The session this connection writes (MapOwnership::own_session) and its
+  // token: every outermost commit then checks that no newer writer took it.
+  std::optional<SessionId> owned_session;
+  std::int64_t session_token = 0;
+  std::string reconnect_uri;  // for session_taken_elsewhere(); empty: never asked
   // Statements may come from two threads once the connection owns a map:
   // its user's and the keep-alive (PostgresStore::Impl).
   std::mutex use;
@@ -278,6 +295,14 @@ struct Connection {
       std::string message = r ? PQresultErrorMessage(r) : PQerrorMessage(db);
       PQclear(r);
       while (!message.empty() && message.back() == '\n') message.pop_back();
+      // A session writer stopped inside a transaction is cut by the
+      // database (so that its takeover goes on): when it resumes, what it
+      // meets is a dead connection, and the reason is the session's move.
+      if (owned_session && PQstatus(db) == CONNECTION_BAD && session_taken_elsewhere()) {
+        throw SessionMoved(location + ": session " + std::to_string(*owned_session) +
+                           " moved to another replica while this connection was cut (" +
+                           message + "): its write was not stored");
+      }
       throw InputError(location,
                        "PostgreSQL: " + message + " (in: " + std::string(sql).substr(0, 60) + ")");
     }
@@ -285,6 +310,28 @@ struct Connection {
   }
 
   void exec(const std::string& sql) { run(sql.c_str()); }
+
+  // Asked on a connection of its own (this one is dead): whether a newer
+  // writer took this connection's session.
+  bool session_taken_elsewhere() const {
+    if (reconnect_uri.empty()) return false;
+    PGconn* probe = PQconnectdb(reconnect_uri.c_str());
+    bool taken = false;
+    if (probe != nullptr && PQstatus(probe) == CONNECTION_OK) {
+      const std::string session = std::to_string(*owned_session);
+      const std::string token = std::to_string(session_token);
+      const char* values[] = {session.c_str(), token.c_str()};
+      PGresult* r = PQexecParams(probe,
+                                 "SELECT newest FROM session_ownership WHERE session_id = $1::BIGINT"
+                                 " AND token = $2::BIGINT",
+                                 2, nullptr, values, nullptr, nullptr, 0);
+      taken = PQresultStatus(r) == PGRES_TUPLES_OK && PQntuples(r) == 1 &&
+              std::string_view(PQgetvalue(r, 0, 0)) == "0";
+      PQclear(r);
+    }
+    PQfinish(probe);
+    return taken;
+  }
 
   void begin() {
     exec(depth == 0 ? std::string("BEGIN") : "SAVEPOINT wm" + std::to_string(depth));
@@ -300,6 +347,7 @@ struct Connection {
     }
     try {
       if (owned_map) check_fence();
+      if (owned_session) check_session_fence();
       exec("COMMIT");
     } catch (...) {
       rollback_quietly();
@@ -324,6 +372,26 @@ struct Connection {
       throw OwnershipLost(location + ": map " + std::to_string(*owned_map) +
                           " is no longer owned by this connection (token " +
                           std::to_string(owned_token) + "): its write was rolled back");
+    }
+  }
+
+  // The session fence: this connection's token row is still the session's
+  // newest one. A takeover (own_session) first locks the session's row
+  // FOR UPDATE, which waits for every transaction that wrote rows of the
+  // session (their foreign keys hold the row KEY SHARE): so a takeover
+  // either comes after this whole transaction, and the new writer reads what
+  // it committed, or before it, and this check (or the UPDATE waiting on the
+  // row the takeover changed) sees `newest` cleared and rolls back.
+  void check_session_fence() {
+    Result r = run(
+        "UPDATE session_ownership SET writes = writes + 1 WHERE session_id = $1 AND token = $2"
+        " AND newest = 1",
+        Params().add(*owned_session).add(session_token));
+    if (r.changed() == 0) {
+      throw SessionMoved(location + ": session " + std::to_string(*owned_session) +
+                         " moved to another replica (this connection's token " +
+                         std::to_string(session_token) +
+                         " is no longer the newest): its write was rolled back");
     }
   }
 
@@ -524,6 +592,7 @@ struct PostgresStore::Impl : Connection {
 PostgresStore::PostgresStore(const std::string& uri, const StoreOptions& options)
     : impl_(std::make_unique<Impl>()) {
   impl_->location = redacted(uri);
+  impl_->reconnect_uri = uri;
   impl_->db = PQconnectdb(uri.c_str());
   if (impl_->db == nullptr || PQstatus(impl_->db) != CONNECTION_OK) {
     impl_->fail("cannot connect to the store");
@@ -1107,6 +1176,58 @@ void PostgresStore::mark_worked(KeyframeId keyframe) {
   scope.commit();
 }
 
+std::int64_t PostgresStore::own_session(SessionId session, const std::string& owner,
+                                        double timeout_s) {
+  if (impl_->owned_session && impl_->owned_session != session) {
+    throw std::logic_error("a store connection writes one session at most");
+  }
+  // Taking it again: the takeover's own commit is not fenced by the token
+  // it replaces.
+  impl_->owned_session.reset();
+  // A writer stopped inside a transaction holds the session's rows (and the
+  // map's version row); the database ends that transaction after the
+  // timeout, so a takeover waits that long at most.
+  if (timeout_s > 0.0) {
+    impl_->exec("SET idle_in_transaction_session_timeout = " +
+                std::to_string(static_cast<long>(timeout_s * 1000.0)));
+  }
+  WriteScope scope(*impl_);
+  Result row = impl_->run("SELECT id FROM sessions WHERE id = $1 FOR UPDATE", Params().add(session));
+  if (row.rows() == 0) {
+    throw InputError(impl_->location, "no session with id " + std::to_string(session));
+  }
+  impl_->run("UPDATE session_ownership SET newest = 0 WHERE session_id = $1 AND newest = 1",
+             Params().add(session));
+  Result taken = impl_->run(
+      "INSERT INTO session_ownership (session_id, token, owner, taken_at)"
+      " SELECT $1, COALESCE(max(token), 0) + 1, $2, EXTRACT(EPOCH FROM clock_timestamp())"
+      "::DOUBLE PRECISION FROM session_ownership WHERE session_id = $1 RETURNING token",
+      Params().add(session).add_text(owner));
+  const std::int64_t token = taken.integer(0, 0);
+  scope.commit();
+  impl_->owned_session = session;
+  impl_->session_token = token;
+  return token;
+}
+
+std::optional<Edge> PostgresStore::odometry_edge_to(KeyframeId keyframe) {
+  Result r = impl_->run(
+      "SELECT id, from_kf, to_kf, transform, information FROM edges WHERE to_kf = $1"
+      " AND kind = $2 ORDER BY id LIMIT 1",
+      Params().add(keyframe).add(static_cast<std::int64_t>(EdgeKind::kOdometry)));
+  if (r.rows() == 0) return std::nullopt;
+  const std::string source = impl_->location + ": edge " + std::to_string(r.integer(0, 0));
+  Edge e;
+  e.id = r.integer(0, 0);
+  e.from = r.integer(0, 1);
+  e.to = r.integer(0, 2);
+  e.kind = EdgeKind::kOdometry;
+  e.from_T_to = blob_pose(r.bytes(0, 3), source);
+  const std::vector<double> info = blob_doubles(r.bytes(0, 4), 36, source, "an information matrix");
+  std::memcpy(e.information.data(), info.data(), 36 * sizeof(double));
+  return e;
+}
+
 void PostgresStore::notify(const std::string& payload) {
   impl_->run("SELECT pg_notify($1, $2)",
              Params().add_text(kEventChannel).add_text(process_origin() + " " + payload));
@@ -1123,6 +1244,9 @@ struct PostgresListener::Impl : Connection {
     if (db == nullptr || PQstatus(db) != CONNECTION_OK) fail("cannot connect to the store");
     PQsetNoticeProcessor(
         db, [](void*, const char*) {}, nullptr);
+    // Named, so that an operator (or a test) can tell each replica's
+    // listening connection in pg_stat_activity.
+    exec("SET application_name = 'waymark-listener/" + std::to_string(getpid()) + "'");
     exec(std::string("LISTEN ") + kEventChannel);
   }
 };

@@ -18,7 +18,7 @@
 namespace waymark::store {
 
 // The schema this build reads and writes.
-inline constexpr int kPostgresSchemaVersion = 3;
+inline constexpr int kPostgresSchemaVersion = 4;
 
 // Also the connection's map ownership (map::MapOwnership): an advisory lock
 // on this connection, a token row per takeover, and the fence checked in
@@ -98,6 +98,9 @@ class PostgresStore final : public map::MapStore, public map::MapOwnership {
   bool worked(map::KeyframeId keyframe) override;
   void mark_worked(map::KeyframeId keyframe) override;
   void notify(const std::string& payload) override;
+  std::int64_t own_session(map::SessionId session, const std::string& owner,
+                           double timeout_s) override;
+  std::optional<map::Edge> odometry_edge_to(map::KeyframeId keyframe) override;
 
  private:
   struct Impl;

@@ -21,6 +21,7 @@
 #include <fstream>
 #include <functional>
 #include <future>
+#include <set>
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
@@ -30,6 +31,7 @@
 #include "postgres_server.hpp"
 #include "server_test_support.hpp"
 #include "test_support.hpp"
+#include "tiles/tile_key.hpp"
 
 namespace waymark::test {
 namespace {
@@ -111,6 +113,45 @@ std::vector<Ownership> ownership_of(const std::string& uri, const std::string& m
   return rows;
 }
 
+// One writer of a session, as its session_ownership row says.
+struct SessionWriter {
+  std::string owner;
+  long token = 0;
+  double taken_at = 0.0;
+  long writes = 0;  // fenced commits of the session's scans and keyframes
+  bool newest = false;
+};
+
+std::vector<SessionWriter> writers_of(const std::string& uri, const std::string& session) {
+  std::vector<SessionWriter> rows;
+  for (const std::string& row :
+       query(uri,
+             "SELECT owner || ' ' || token || ' ' || taken_at || ' ' || writes || ' ' || newest"
+             " FROM session_ownership WHERE session_id = (SELECT id FROM sessions WHERE name = '" +
+                 session + "') ORDER BY token")) {
+    std::istringstream in(row);
+    SessionWriter w;
+    int newest = 0;
+    in >> w.owner >> w.token >> w.taken_at >> w.writes >> newest;
+    w.newest = newest != 0;
+    rows.push_back(w);
+  }
+  return rows;
+}
+
+std::string newest_writer(const std::string& uri, const std::string& session) {
+  for (const SessionWriter& w : writers_of(uri, session))
+    if (w.newest) return w.owner;
+  return "";
+}
+
+long writes_by(const std::string& uri, const std::string& session, const std::string& owner) {
+  long n = 0;
+  for (const SessionWriter& w : writers_of(uri, session))
+    if (w.owner == owner) n += w.writes;
+  return n;
+}
+
 // A waymarkd replica: a child process whose log (stderr) goes to a file.
 class Replica {
  public:
@@ -156,6 +197,7 @@ class Replica {
   std::string address() const { return "127.0.0.1:" + std::to_string(port_); }
   std::string log() const { return slurp(log_); }
   void signal(int sig) const { kill(pid_, sig); }
+  pid_t pid() const { return pid_; }
   void kill_now() {
     kill(pid_, SIGKILL);
     waitpid(pid_, nullptr, 0);
@@ -382,6 +424,170 @@ TEST_F(Replicas, WatchMapOnOneReplicaSeesTheOthersSessions) {
   EXPECT_GE(pose_events, 1) << slurp(events);
   EXPECT_GE(tile_events, 1) << slurp(events);
   EXPECT_EQ(ownership_of(uri_, "site").back().owner, "a");
+}
+
+// A replica paused (SIGSTOP) while it serves two sessions: the client of
+// one fails over (`--server a,b`, its stall bound ends the silent call) and
+// resumes it on b; the other's session is resumed on b by a second client
+// while the first still waits on the paused replica. Resumed (SIGCONT), the
+// paused replica writes neither session again: its commits are fenced, the
+// waiting client's stream ends ABORTED "session moved to another replica",
+// and every acknowledged scan is stored once.
+TEST_F(Replicas, PausedSessionServerIsFencedAfterItsClientsMoveAndEveryAckedScanIsKeptOnce) {
+  Replica a(uri_, "a", dir_.file("a.log"));
+  Replica b(uri_, "b", dir_.file("b.log"));
+  const long n = static_cast<long>(drive_->sequence().size());
+  auto moving = stream("one", a.address() + "," + b.address(), "--stall-s 5");
+  auto staying = stream("two", a.address());
+  ASSERT_TRUE(wait_for(90, [&] { return scans_of("one") >= 8 && scans_of("two") >= 8; }))
+      << a.log();
+  ASSERT_EQ(newest_writer(uri_, "one"), "a");
+  ASSERT_EQ(newest_writer(uri_, "two"), "a");
+
+  a.signal(SIGSTOP);
+  const double paused_at = wall_clock_s();
+  ASSERT_TRUE(wait_for(60, [&] { return newest_writer(uri_, "one") == "b"; })) << b.log();
+  const double takeover_s = writers_of(uri_, "one").back().taken_at - paused_at;
+  std::cout << "session takeover after SIGSTOP: " << takeover_s << " s (client stall bound 5 s)\n";
+  RecordProperty("session_takeover_after_pause_ms", static_cast<int>(takeover_s * 1000.0));
+  const long a_writes_one = writes_by(uri_, "one", "a");
+
+  // The second session moves while its client still waits on a.
+  const CommandResult resumed = stream("two", b.address(), "--max-scans 6").get();
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.err << b.log();
+  ASSERT_EQ(newest_writer(uri_, "two"), "b");
+  const long a_writes_two = writes_by(uri_, "two", "a");
+  const long two_rows_before_resume = scans_of("two");
+
+  a.signal(SIGCONT);
+  const CommandResult r1 = moving.get();
+  ASSERT_EQ(r1.exit_code, 0) << r1.err << b.log();
+  const json j1 = json::parse(r1.out);
+  EXPECT_GE(j1["failovers"].get<int>(), 1) << j1.dump();
+  EXPECT_EQ(j1["server"], b.address());
+  EXPECT_EQ(j1["acked"].get<long>(), n) << j1.dump();
+  EXPECT_EQ(j1["durable"].get<long>(), n) << j1.dump();
+
+  // The client left waiting on a hears why its stream ended.
+  const CommandResult r2 = staying.get();
+  EXPECT_NE(r2.exit_code, 0) << r2.out;
+  EXPECT_NE(r2.err.find("session moved to another replica"), std::string::npos) << r2.err;
+  EXPECT_TRUE(wait_for(30, [&] {
+    return a.log().find("ABORTED: session moved to another replica") != std::string::npos;
+  })) << a.log();
+
+  // After each takeover, a committed nothing of the session: its tokens'
+  // fenced-write counts stand still, and no row of the session came later.
+  EXPECT_EQ(writes_by(uri_, "one", "a"), a_writes_one);
+  EXPECT_EQ(writes_by(uri_, "two", "a"), a_writes_two);
+  EXPECT_EQ(scans_of("two"), two_rows_before_resume);
+  for (const std::string session : {"one", "two"}) {
+    const std::string of =
+        " FROM scans WHERE session_id = (SELECT id FROM sessions WHERE name = '" + session + "')";
+    const long rows = count(uri_, "SELECT count(*)" + of);
+    EXPECT_EQ(count(uri_, "SELECT count(DISTINCT sequence)" + of), rows) << session;
+    EXPECT_EQ(count(uri_, "SELECT max(sequence)" + of), rows - 1) << session;
+    EXPECT_EQ(count(uri_, "SELECT count(DISTINCT timestamp)" + of), rows) << session;
+    const std::string keyframes =
+        " FROM keyframes WHERE session_id = (SELECT id FROM sessions WHERE name = '" + session +
+        "')";
+    EXPECT_EQ(count(uri_, "SELECT count(DISTINCT sequence)" + keyframes),
+              count(uri_, "SELECT count(*)" + keyframes))
+        << session << ": a keyframe stored twice";
+  }
+  EXPECT_EQ(scans_of("one"), n);
+}
+
+// A replica's LISTEN connection is cut (pg_terminate_backend) while the
+// replica is stopped, and the other replica streams and works the map
+// meanwhile: the notifications are lost. Resumed, the replica reconnects
+// and replays from the store, so its WatchMap client still gets every tile
+// version and every pose the map now holds, within a bounded wait.
+TEST_F(Replicas, WatchMapCatchesUpAfterItsListenerReconnects) {
+  Replica a(uri_, "a", dir_.file("a.log"));
+  Replica b(uri_, "b", dir_.file("b.log"));
+  ASSERT_EQ(stream("zero", a.address(), "--max-scans 2").get().exit_code, 0);
+  ASSERT_TRUE(wait_for(60, [&] { return !ownership_of(uri_, "site").empty(); }));
+  const bool a_owns = ownership_of(uri_, "site").back().owner == "a";
+  Replica& worker = a_owns ? a : b;
+  Replica& watched = a_owns ? b : a;
+
+  const std::string events = dir_.file("watch.jsonl");
+  const pid_t watcher = fork();
+  if (watcher == 0) {
+    const int out = open(events.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    dup2(out, STDOUT_FILENO);
+    execl(WAYMARK_CLI_PATH, WAYMARK_CLI_PATH, "watch", "--server", watched.address().c_str(),
+          "--key", keys_.acme_read.c_str(), "--map", "site", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  // The watch is live once it has relayed an event of a short session.
+  auto warm = stream("warm", worker.address(), "--max-scans 4");
+  const bool live = wait_for(90, [&] { return !slurp(events).empty(); });
+  ASSERT_EQ(warm.get().exit_code, 0);
+  ASSERT_TRUE(map_work_done(60));
+  ASSERT_TRUE(live) << watched.log();
+
+  watched.signal(SIGSTOP);
+  const std::string listener = "waymark-listener/" + std::to_string(watched.pid());
+  // (In the select list, so that only the rows the filter keeps are cut.)
+  EXPECT_EQ(query(uri_, "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE"
+                        " application_name = '" + listener + "'"),
+            std::vector<std::string>{"t"});
+  const CommandResult streamed = stream("one", worker.address(), "--max-scans 20").get();
+  ASSERT_EQ(streamed.exit_code, 0) << streamed.err;
+  ASSERT_TRUE(map_work_done(90)) << worker.log();
+  const std::size_t heard_before = slurp(events).size();
+
+  // What the map holds now, none of it heard by the stopped replica.
+  std::set<std::string> tiles_wanted;
+  for (const std::string& row : query(uri_, "SELECT tile_key || ' ' || version FROM tiles")) {
+    std::istringstream in(row);
+    long long packed = 0, version = 0;
+    in >> packed >> version;
+    const tiles::TileKey key = tiles::unpack_tile_key(packed, "test");
+    tiles_wanted.insert(std::to_string(key.cell.x) + "," + std::to_string(key.cell.y) + "," +
+                        std::to_string(key.cell.z) + "," + std::to_string(key.level) + "@" +
+                        std::to_string(version));
+  }
+  std::set<long> poses_wanted;
+  for (const std::string& id : query(uri_, "SELECT id FROM keyframes")) poses_wanted.insert(std::stol(id));
+  ASSERT_FALSE(tiles_wanted.empty());
+
+  const double resumed_at = wall_clock_s();
+  watched.signal(SIGCONT);
+  std::set<std::string> tiles_heard;
+  std::set<long> poses_heard;
+  const auto caught_up = [&] {
+    tiles_heard.clear();
+    poses_heard.clear();
+    std::istringstream lines(slurp(events).substr(heard_before));
+    for (std::string line; std::getline(lines, line);) {
+      if (line.empty() || line.back() != '}') continue;  // a line still being written
+      const json event = json::parse(line);
+      for (const json& t : event["changed_tiles"]) {
+        tiles_heard.insert(std::to_string(t["x"].get<long>()) + "," +
+                           std::to_string(t["y"].get<long>()) + "," +
+                           std::to_string(t["z"].get<long>()) + "," +
+                           std::to_string(t["level"].get<long>()) + "@" +
+                           std::to_string(t["version"].get<long>()));
+      }
+      for (const json& id : event["poses_updated"]) poses_heard.insert(id.get<long>());
+    }
+    for (const std::string& t : tiles_wanted)
+      if (tiles_heard.count(t) == 0) return false;
+    for (const long id : poses_wanted)
+      if (poses_heard.count(id) == 0) return false;
+    return true;
+  };
+  const bool converged = wait_for(30, caught_up);
+  std::cout << "watch caught up " << wall_clock_s() - resumed_at << " s after the resume\n";
+  kill(watcher, SIGINT);
+  waitpid(watcher, nullptr, 0);
+  EXPECT_TRUE(converged) << "heard " << tiles_heard.size() << " of " << tiles_wanted.size()
+                         << " tile versions, " << poses_heard.size() << " of "
+                         << poses_wanted.size() << " poses\n"
+                         << watched.log();
 }
 
 }  // namespace

@@ -84,6 +84,21 @@ void postgres_exec(const std::string& uri, const std::string& sql) {
   }
 }
 
+std::string postgres_query(const std::string& uri, const std::string& sql) {
+  const std::unique_ptr<PGconn, ConnectionCloser> c(PQconnectdb(uri.c_str()));
+  if (PQstatus(c.get()) != CONNECTION_OK) {
+    throw std::runtime_error("cannot connect to " + uri + ": " + PQerrorMessage(c.get()));
+  }
+  PGresult* r = PQexec(c.get(), sql.c_str());
+  const bool ok = PQresultStatus(r) == PGRES_TUPLES_OK;
+  const std::string message = PQresultErrorMessage(r);
+  const std::string value =
+      ok && PQntuples(r) > 0 && PQgetisnull(r, 0, 0) == 0 ? PQgetvalue(r, 0, 0) : "";
+  PQclear(r);
+  if (!ok) throw std::runtime_error(sql + ": " + message);
+  return value;
+}
+
 std::string postgres_database(const std::string& name) {
   const std::string& server = postgres_server_uri();
   const std::size_t slash = server.find("/postgres?");

@@ -19,4 +19,8 @@ std::string postgres_database(const std::string& name);
 // with a store behind its back); throws std::runtime_error on failure.
 void postgres_exec(const std::string& uri, const std::string& sql);
 
+// The first column of the first row of a query, as text ("" for no row or
+// NULL); throws std::runtime_error on failure.
+std::string postgres_query(const std::string& uri, const std::string& sql);
+
 }  // namespace waymark::test

@@ -6,6 +6,8 @@
 #include <atomic>
 #include <chrono>
 #include <functional>
+#include <future>
+#include <optional>
 #include <set>
 #include <string>
 #include <thread>
@@ -137,6 +139,8 @@ std::vector<map::SchemaInfo> open_together(const std::string& uri, int openers) 
 // A version-1 store as builds before tenants wrote it: a store of this
 // build with what version 2 added taken away again.
 void downgrade_to_version_one(const std::string& uri) {
+  postgres_exec(uri, "DROP TABLE session_ownership");
+  postgres_exec(uri, "DROP INDEX edges_by_to");
   postgres_exec(uri, "DROP TABLE map_ownership");
   postgres_exec(uri, "DROP INDEX keyframes_unworked");
   postgres_exec(uri, "ALTER TABLE keyframes DROP COLUMN worked");
@@ -186,6 +190,8 @@ TEST_F(PostgresStore, AVersionOneStoreIsMigratedOnceByReplicasStartingTogether) 
   EXPECT_EQ(old.name, "old");
   EXPECT_FALSE(old.tenant.has_value());
   EXPECT_EQ(store.list_sessions(map_id).size(), 1u);
+  // A session stored before session ownership existed gets its first writer.
+  EXPECT_EQ(store.own_session(store.list_sessions(map_id)[0].id, "replica", 0.0), 1);
   const map::TenantInfo acme = store.create_tenant("acme");
   store.set_map_tenant(map_id, acme.id);
   EXPECT_EQ(store.get_map(map_id).tenant, acme.id);
@@ -278,6 +284,108 @@ TEST_F(PostgresStore, ABusyOwnerKeepsTheMapAndACutOwnerLosesIt) {
   EXPECT_FALSE(setup.get_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}).has_value());
   next.put_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}, "tile", 1);
   EXPECT_TRUE(setup.get_tile(map_id, tiles::TileKey{{0, 0, 0}, 0}).has_value());
+}
+
+long session_writes(const std::string& uri, map::SessionId session, std::int64_t token) {
+  return std::stol(postgres_query(uri, "SELECT writes FROM session_ownership WHERE session_id = " +
+                                           std::to_string(session) +
+                                           " AND token = " + std::to_string(token)));
+}
+
+// Session ownership (MapOwnership::own_session): the newest writer of a
+// session wins; an older one's commits of it are rolled back whole, and a
+// takeover waits for a commit of the session in progress, so the new writer
+// reads everything that committed.
+TEST_F(PostgresStore, ASessionTakenByAnotherConnectionFencesTheOldWritersCommits) {
+  store::PostgresStore setup(uri());
+  const map::MapId map_id = setup.create_map("drives").id;
+  const map::SessionId session = setup.create_session(map_id, "drive", "spinning").id;
+  store::PostgresStore old_writer(uri());
+  ASSERT_EQ(old_writer.own_session(session, "a", 0.0), 1);
+  const map::KeyframeId k0 =
+      old_writer.add_keyframe(synthetic_keyframe(session, 0, pose_at(0, 0), 50, 1));
+  old_writer.put_scans(session, {{0, 0.0, k0, Eigen::Isometry3d::Identity()}});
+  const long old_writes = session_writes(uri(), session, 1);
+  EXPECT_EQ(old_writes, 2);  // each commit went through the fence
+
+  store::PostgresStore new_writer(uri());
+  ASSERT_EQ(new_writer.own_session(session, "b", 0.0), 2);
+  // The old writer's keyframe and scan of one transaction: neither is kept.
+  {
+    map::Transaction transaction(old_writer);
+    const map::KeyframeId k1 =
+        old_writer.add_keyframe(synthetic_keyframe(session, 1, pose_at(1, 0), 50, 2));
+    old_writer.put_scans(session, {{1, 0.1, k1, Eigen::Isometry3d::Identity()}});
+    EXPECT_THROW(transaction.commit(), map::SessionMoved);
+  }
+  try {
+    old_writer.put_scans(session, {{1, 0.1, k0, Eigen::Isometry3d::Identity()}});
+    FAIL() << "a fenced writer stored a scan";
+  } catch (const map::SessionMoved& e) {
+    EXPECT_NE(std::string(e.what()).find("moved to another replica"), std::string::npos);
+  }
+  EXPECT_EQ(setup.list_scans(session).size(), 1u);
+  EXPECT_EQ(setup.list_keyframes(map_id).size(), 1u);
+  EXPECT_EQ(session_writes(uri(), session, 1), old_writes);
+  new_writer.put_scans(session, {{1, 0.1, k0, Eigen::Isometry3d::Identity()}});
+  EXPECT_EQ(setup.list_scans(session).size(), 2u);
+  EXPECT_EQ(session_writes(uri(), session, 2), 1);
+
+  // A takeover while the current writer's transaction is open waits for it;
+  // that commit is kept (it came first) and the next writer reads it.
+  std::optional<map::Transaction> open_write;
+  open_write.emplace(new_writer);
+  new_writer.put_scans(session, {{2, 0.2, k0, Eigen::Isometry3d::Identity()}});
+  store::PostgresStore third(uri());
+  auto takeover = std::async(std::launch::async, [&] {
+    const std::int64_t token = third.own_session(session, "c", 0.0);
+    return std::make_pair(token, third.list_scans(session).size());
+  });
+  EXPECT_EQ(takeover.wait_for(std::chrono::milliseconds(400)), std::future_status::timeout);
+  open_write->commit();
+  open_write.reset();
+  ASSERT_EQ(takeover.wait_for(std::chrono::seconds(30)), std::future_status::ready);
+  const auto [token, scans_seen] = takeover.get();
+  EXPECT_EQ(token, 3);
+  EXPECT_EQ(scans_seen, 3u);
+  EXPECT_THROW(new_writer.put_scans(session, {{3, 0.3, k0, Eigen::Isometry3d::Identity()}}),
+               map::SessionMoved);
+  EXPECT_EQ(postgres_query(uri(), "SELECT string_agg(owner || ':' || newest, ',' ORDER BY token)"
+                                  " FROM session_ownership WHERE session_id = " +
+                                      std::to_string(session)),
+            "a:0,b:0,c:1");
+}
+
+// The odometry edge into a keyframe, by index (a keyframe of another
+// replica's session arrives without it).
+TEST_F(PostgresStore, TheOdometryEdgeIntoAKeyframeIsFoundByItsKeyframe) {
+  store::PostgresStore store(uri());
+  const map::MapId map_id = store.create_map("edges").id;
+  const map::SessionId session = store.create_session(map_id, "drive", "spinning").id;
+  std::vector<map::KeyframeId> ids;
+  for (int i = 0; i < 4; ++i) {
+    ids.push_back(store.add_keyframe(synthetic_keyframe(session, i, pose_at(i, 0), 20, i)));
+  }
+  map::Edge loop;
+  loop.from = ids[0];
+  loop.to = ids[3];
+  loop.kind = map::EdgeKind::kLoop;
+  store.add_edge(loop);
+  map::Edge odometry;
+  odometry.from = ids[2];
+  odometry.to = ids[3];
+  odometry.from_T_to = pose_at(1, 0.5);
+  odometry.information(2, 2) = 7.0;
+  odometry.id = store.add_edge(odometry);
+  const std::optional<map::Edge> found = store.odometry_edge_to(ids[3]);
+  ASSERT_TRUE(found.has_value());
+  EXPECT_EQ(found->id, odometry.id);
+  EXPECT_EQ(found->from, ids[2]);
+  EXPECT_EQ(found->kind, map::EdgeKind::kOdometry);
+  EXPECT_TRUE(found->from_T_to.isApprox(odometry.from_T_to));
+  EXPECT_EQ(found->information(2, 2), 7.0);
+  EXPECT_FALSE(store.odometry_edge_to(ids[0]).has_value());
+  EXPECT_FALSE(store.odometry_edge_to(ids[1]).has_value());
 }
 
 TEST_F(PostgresStore, ListenersHearOtherProcessesNotificationsAfterCommit) {
