@@ -53,7 +53,8 @@ Settings parse(int argc, char** argv) {
     }
   }
   if (s.store.empty()) throw std::runtime_error("--store URI (a PostgreSQL store) is required");
-  if (s.keyframes < 2 || s.lookups < 1) throw std::runtime_error("--keyframes >= 2, --lookups >= 1");
+  if (s.keyframes < 2 || s.lookups < 1)
+    throw std::runtime_error("--keyframes >= 2, --lookups >= 1");
   return s;
 }
 
@@ -116,7 +117,8 @@ int main(int argc, char** argv) {
     const Settings s = parse(argc, argv);
     const std::unique_ptr<map::MapStore> store = map::open_map_store(s.store);
     map::MapOwnership* ownership = store->ownership();
-    if (ownership == nullptr) throw std::runtime_error("--store must be a shared (PostgreSQL) store");
+    if (ownership == nullptr)
+      throw std::runtime_error("--store must be a shared (PostgreSQL) store");
     map::MapId map_id = 0;
     const std::vector<map::KeyframeId> ids = build_map(*store, s, map_id);
     std::mt19937 rng(s.seed + 1);

@@ -156,8 +156,8 @@ class StallWatch {
     in_flight_ += delta;
   }
   void watch(double stall_s) {
-    const auto limit = std::chrono::duration_cast<Clock::duration>(
-        std::chrono::duration<double>(stall_s));
+    const auto limit =
+        std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(stall_s));
     std::unique_lock lock(mutex_);
     while (!wake_.wait_for(lock, std::chrono::milliseconds(100), [&] { return done_; })) {
       if (in_flight_ > 0 && Clock::now() - last_ack_or_idle_ > limit) {
@@ -179,8 +179,8 @@ class StallWatch {
 };
 
 void stream_once(client::RemoteSession& session, const io::ScanSequence& sequence, std::size_t end,
-                 double rate, std::size_t schedule_first, Clock::time_point t0,
-                 StreamTally& tally, double stall_s) {
+                 double rate, std::size_t schedule_first, Clock::time_point t0, StreamTally& tally,
+                 double stall_s) {
   const std::size_t first = static_cast<std::size_t>(session.next_sequence());
   const auto record = [&](const client::RemoteScanResult& r, double latency_ms) {
     tally.latency_ms.push_back(latency_ms);
@@ -244,9 +244,9 @@ void stream_once(client::RemoteSession& session, const io::ScanSequence& sequenc
   sender.join();
   tally.sent += end - first;
   if (watch.stalled()) {
-    throw client::ClientError(grpc::Status(
-        grpc::StatusCode::UNAVAILABLE, "no acknowledgement for " + std::to_string(stall_s) +
-                                           " s with scans in flight: the server is stalled"));
+    throw client::ClientError(grpc::Status(grpc::StatusCode::UNAVAILABLE,
+                                           "no acknowledgement for " + std::to_string(stall_s) +
+                                               " s with scans in flight: the server is stalled"));
   }
   if (send_failure) std::rethrow_exception(send_failure);
   if (k < end - first) {

@@ -114,6 +114,9 @@ void MapBuilder::replay_missed() {
         poses.poses.emplace_back(k.id, k.pose);
       if (!poses.poses.empty()) missed.emplace_back(std::move(poses));
       if (!tiles.tiles.empty()) missed.emplace_back(std::move(tiles));
+      const std::lock_guard seen_lock(seen_mutex_);
+      std::int64_t& mark = seen_version_[m.id];
+      mark = std::max(mark, m.version);
     }
   }
   for (const MapEvent& event : missed) events_.publish(event);

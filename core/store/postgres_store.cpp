@@ -300,8 +300,8 @@ struct Connection {
       // meets is a dead connection, and the reason is the session's move.
       if (owned_session && PQstatus(db) == CONNECTION_BAD && session_taken_elsewhere()) {
         throw SessionMoved(location + ": session " + std::to_string(*owned_session) +
-                           " moved to another replica while this connection was cut (" +
-                           message + "): its write was not stored");
+                           " moved to another replica while this connection was cut (" + message +
+                           "): its write was not stored");
       }
       throw InputError(location,
                        "PostgreSQL: " + message + " (in: " + std::string(sql).substr(0, 60) + ")");
@@ -321,10 +321,11 @@ struct Connection {
       const std::string session = std::to_string(*owned_session);
       const std::string token = std::to_string(session_token);
       const char* values[] = {session.c_str(), token.c_str()};
-      PGresult* r = PQexecParams(probe,
-                                 "SELECT newest FROM session_ownership WHERE session_id = $1::BIGINT"
-                                 " AND token = $2::BIGINT",
-                                 2, nullptr, values, nullptr, nullptr, 0);
+      PGresult* r =
+          PQexecParams(probe,
+                       "SELECT newest FROM session_ownership WHERE session_id = $1::BIGINT"
+                       " AND token = $2::BIGINT",
+                       2, nullptr, values, nullptr, nullptr, 0);
       taken = PQresultStatus(r) == PGRES_TUPLES_OK && PQntuples(r) == 1 &&
               std::string_view(PQgetvalue(r, 0, 0)) == "0";
       PQclear(r);
@@ -383,10 +384,10 @@ struct Connection {
   // it committed, or before it, and this check (or the UPDATE waiting on the
   // row the takeover changed) sees `newest` cleared and rolls back.
   void check_session_fence() {
-    Result r = run(
-        "UPDATE session_ownership SET writes = writes + 1 WHERE session_id = $1 AND token = $2"
-        " AND newest = 1",
-        Params().add(*owned_session).add(session_token));
+    Result r =
+        run("UPDATE session_ownership SET writes = writes + 1 WHERE session_id = $1 AND token = $2"
+            " AND newest = 1",
+            Params().add(*owned_session).add(session_token));
     if (r.changed() == 0) {
       throw SessionMoved(location + ": session " + std::to_string(*owned_session) +
                          " moved to another replica (this connection's token " +
@@ -1192,7 +1193,8 @@ std::int64_t PostgresStore::own_session(SessionId session, const std::string& ow
                 std::to_string(static_cast<long>(timeout_s * 1000.0)));
   }
   WriteScope scope(*impl_);
-  Result row = impl_->run("SELECT id FROM sessions WHERE id = $1 FOR UPDATE", Params().add(session));
+  Result row =
+      impl_->run("SELECT id FROM sessions WHERE id = $1 FOR UPDATE", Params().add(session));
   if (row.rows() == 0) {
     throw InputError(impl_->location, "no session with id " + std::to_string(session));
   }

@@ -21,8 +21,8 @@
 #include <fstream>
 #include <functional>
 #include <future>
-#include <set>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -531,8 +531,10 @@ TEST_F(Replicas, WatchMapCatchesUpAfterItsListenerReconnects) {
   watched.signal(SIGSTOP);
   const std::string listener = "waymark-listener/" + std::to_string(watched.pid());
   // (In the select list, so that only the rows the filter keeps are cut.)
-  EXPECT_EQ(query(uri_, "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE"
-                        " application_name = '" + listener + "'"),
+  EXPECT_EQ(query(uri_,
+                  "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE"
+                  " application_name = '" +
+                      listener + "'"),
             std::vector<std::string>{"t"});
   const CommandResult streamed = stream("one", worker.address(), "--max-scans 20").get();
   ASSERT_EQ(streamed.exit_code, 0) << streamed.err;
@@ -551,7 +553,8 @@ TEST_F(Replicas, WatchMapCatchesUpAfterItsListenerReconnects) {
                         std::to_string(version));
   }
   std::set<long> poses_wanted;
-  for (const std::string& id : query(uri_, "SELECT id FROM keyframes")) poses_wanted.insert(std::stol(id));
+  for (const std::string& id : query(uri_, "SELECT id FROM keyframes"))
+    poses_wanted.insert(std::stol(id));
   ASSERT_FALSE(tiles_wanted.empty());
 
   const double resumed_at = wall_clock_s();
@@ -566,11 +569,10 @@ TEST_F(Replicas, WatchMapCatchesUpAfterItsListenerReconnects) {
       if (line.empty() || line.back() != '}') continue;  // a line still being written
       const json event = json::parse(line);
       for (const json& t : event["changed_tiles"]) {
-        tiles_heard.insert(std::to_string(t["x"].get<long>()) + "," +
-                           std::to_string(t["y"].get<long>()) + "," +
-                           std::to_string(t["z"].get<long>()) + "," +
-                           std::to_string(t["level"].get<long>()) + "@" +
-                           std::to_string(t["version"].get<long>()));
+        tiles_heard.insert(
+            std::to_string(t["x"].get<long>()) + "," + std::to_string(t["y"].get<long>()) + "," +
+            std::to_string(t["z"].get<long>()) + "," + std::to_string(t["level"].get<long>()) +
+            "@" + std::to_string(t["version"].get<long>()));
       }
       for (const json& id : event["poses_updated"]) poses_heard.insert(id.get<long>());
     }

@@ -287,9 +287,9 @@ TEST_F(PostgresStore, ABusyOwnerKeepsTheMapAndACutOwnerLosesIt) {
 }
 
 long session_writes(const std::string& uri, map::SessionId session, std::int64_t token) {
-  return std::stol(postgres_query(uri, "SELECT writes FROM session_ownership WHERE session_id = " +
-                                           std::to_string(session) +
-                                           " AND token = " + std::to_string(token)));
+  return std::stol(postgres_query(
+      uri, "SELECT writes FROM session_ownership WHERE session_id = " + std::to_string(session) +
+               " AND token = " + std::to_string(token)));
 }
 
 // Session ownership (MapOwnership::own_session): the newest writer of a
@@ -350,9 +350,10 @@ TEST_F(PostgresStore, ASessionTakenByAnotherConnectionFencesTheOldWritersCommits
   EXPECT_EQ(scans_seen, 3u);
   EXPECT_THROW(new_writer.put_scans(session, {{3, 0.3, k0, Eigen::Isometry3d::Identity()}}),
                map::SessionMoved);
-  EXPECT_EQ(postgres_query(uri(), "SELECT string_agg(owner || ':' || newest, ',' ORDER BY token)"
-                                  " FROM session_ownership WHERE session_id = " +
-                                      std::to_string(session)),
+  EXPECT_EQ(postgres_query(uri(),
+                           "SELECT string_agg(owner || ':' || newest, ',' ORDER BY token)"
+                           " FROM session_ownership WHERE session_id = " +
+                               std::to_string(session)),
             "a:0,b:0,c:1");
 }
 
