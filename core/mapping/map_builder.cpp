@@ -123,7 +123,13 @@ void MapBuilder::replay_missed() {
       mark = std::max(mark, m.version);
     }
   }
-  for (const MapEvent& event : missed) events_.publish(event);
+  for (const MapEvent& event : missed) {
+    events_.publish(event);
+    // Sessions here of a map another replica works follow its poses.
+    const auto* moved = std::get_if<PosesOptimised>(&event);
+    MapWorker* work = moved != nullptr ? existing_worker(moved->map) : nullptr;
+    if (work != nullptr && !work->stats().owner) work->note_moved(moved->poses);
+  }
 }
 
 void MapBuilder::adopt_orphans() {
