@@ -36,6 +36,16 @@ Eigen::Matrix<double, 6, 6> edge_information(const odometry::FrameResult& frame)
   return frame.information.asDiagonal();
 }
 
+// Whether the session's scan `sequence` is stored, read in a transaction of
+// its own: its begin reconnects a cut connection and its commit meets the
+// session fence.
+bool scan_stored(map::MapStore& store, map::SessionId session, std::int64_t sequence) {
+  map::Transaction transaction(store);
+  const std::vector<map::ScanPose> scans = store.list_scans(session);
+  transaction.commit();
+  return !scans.empty() && scans.back().sequence >= sequence;
+}
+
 odometry::OdometryConfig session_config(const SessionOptions& options) {
   if (options.odometry) return *options.odometry;
   const auto config = odometry::config_for_profile(options.profile);
@@ -194,48 +204,68 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
   // turn would hold up every other session's commit.
   std::optional<map::Keyframe> keyframe;
   if (becomes_keyframe) keyframe = make_keyframe(scan, frame, result);
-  map::Transaction transaction(*store_);
-  if (!becomes_keyframe) {
-    const Eigen::Isometry3d keyframe_T_scan = last_keyframe_odometry_.inverse() * frame.pose;
+  // On a shared store the transaction runs once more when it failed without
+  // the session moving: a writer stopped inside it past the store's timeout
+  // had its connection cut, and the store reconnects. Nothing of the scan
+  // changed this session's state before the commit, so the retry is the
+  // same transaction; a failure that is not the connection's fails again.
+  const auto commit_once = [&] {
+    map::Transaction transaction(*store_);
+    if (!becomes_keyframe) {
+      const Eigen::Isometry3d keyframe_T_scan = last_keyframe_odometry_.inverse() * frame.pose;
+      store_->put_scans(info_.id,
+                        {{result.sequence, frame.timestamp, *last_keyframe_, keyframe_T_scan}});
+      WAYMARK_FAULT_POINT("scan.before_commit");
+      transaction.commit();
+      WAYMARK_FAULT_POINT("scan.after_commit");
+      result.durable = true;
+      return;
+    }
+    const map::KeyframeId id = store_->add_keyframe(*keyframe);
+    std::optional<map::Edge> edge;
+    if (last_keyframe_) {
+      edge.emplace();
+      edge->from = *last_keyframe_;
+      edge->to = id;
+      edge->from_T_to = last_keyframe_odometry_.inverse() * frame.pose;
+      edge->information = edge_information(frame);
+      edge->id = store_->add_edge(*edge);
+    }
     store_->put_scans(info_.id,
-                      {{result.sequence, frame.timestamp, *last_keyframe_, keyframe_T_scan}});
+                      {{result.sequence, frame.timestamp, id, Eigen::Isometry3d::Identity()}});
     WAYMARK_FAULT_POINT("scan.before_commit");
+    const KeyframeCommitted event{info_.map,       info_.id,        id,  result.sequence,
+                                  frame.timestamp, result.pose_map, edge};
+    // Other replicas sharing the store hear of it when it commits (the map's
+    // owner may be one of them; their watchers too).
+    if (map::MapOwnership* shared = store_->ownership()) {
+      for (const std::string& payload : encode_remote_event(event)) shared->notify(payload);
+    }
     transaction.commit();
     WAYMARK_FAULT_POINT("scan.after_commit");
+
+    pending_gnss_.clear();
+    last_keyframe_ = id;
+    last_keyframe_odometry_ = frame.pose;
+    ++keyframes_;
     result.durable = true;
+    result.keyframe = id;
+    events_.publish(event);
+    worker_.keyframe_committed(event);
+  };
+  if (store_->ownership() == nullptr) {
+    commit_once();
     return;
   }
-  const map::KeyframeId id = store_->add_keyframe(*keyframe);
-  std::optional<map::Edge> edge;
-  if (last_keyframe_) {
-    edge.emplace();
-    edge->from = *last_keyframe_;
-    edge->to = id;
-    edge->from_T_to = last_keyframe_odometry_.inverse() * frame.pose;
-    edge->information = edge_information(frame);
-    edge->id = store_->add_edge(*edge);
+  try {
+    commit_once();
+  } catch (const map::OwnershipLost&) {
+    throw;
+  } catch (const InputError&) {
+    // Unless the first try's commit went through before its answer was lost.
+    if (scan_stored(*store_, info_.id, result.sequence)) throw;
+    commit_once();
   }
-  store_->put_scans(info_.id,
-                    {{result.sequence, frame.timestamp, id, Eigen::Isometry3d::Identity()}});
-  WAYMARK_FAULT_POINT("scan.before_commit");
-  const KeyframeCommitted event{info_.map,       info_.id,        id,  result.sequence,
-                                frame.timestamp, result.pose_map, edge};
-  // Other replicas sharing the store hear of it when it commits (the map's
-  // owner may be one of them; their watchers too).
-  if (map::MapOwnership* shared = store_->ownership()) {
-    for (const std::string& payload : encode_remote_event(event)) shared->notify(payload);
-  }
-  transaction.commit();
-  WAYMARK_FAULT_POINT("scan.after_commit");
-
-  pending_gnss_.clear();
-  last_keyframe_ = id;
-  last_keyframe_odometry_ = frame.pose;
-  ++keyframes_;
-  result.durable = true;
-  result.keyframe = id;
-  events_.publish(event);
-  worker_.keyframe_committed(event);
 }
 
 map::Keyframe Session::make_keyframe(const PointCloud& scan, const odometry::FrameResult& frame,

@@ -266,6 +266,8 @@ struct Connection {
   std::optional<SessionId> owned_session;
   std::int64_t session_token = 0;
   std::string reconnect_uri;  // for session_taken_elsewhere(); empty: never asked
+  // The SET statements this connection ran, for a new connection to repeat.
+  std::vector<std::string> settings;
   // Statements may come from two threads once the connection owns a map:
   // its user's and the keep-alive (PostgresStore::Impl).
   std::mutex use;
@@ -335,8 +337,23 @@ struct Connection {
   }
 
   void begin() {
+    if (depth == 0) reconnect_session_writer();
     exec(depth == 0 ? std::string("BEGIN") : "SAVEPOINT wm" + std::to_string(depth));
     ++depth;
+  }
+
+  // A session writer stopped inside a transaction past the timeout had its
+  // connection cut by the database (which also rolled the transaction
+  // back). Unless another writer took the session meanwhile (then its
+  // statement failed with SessionMoved), its next transaction runs on a new
+  // connection with the same settings: the fence still checks its token.
+  void reconnect_session_writer() {
+    if (!owned_session || PQstatus(db) != CONNECTION_BAD) return;
+    PQreset(db);
+    if (PQstatus(db) != CONNECTION_OK) fail("cannot reconnect to the store");
+    PQsetNoticeProcessor(
+        db, [](void*, const char*) {}, nullptr);
+    for (const std::string& setting : settings) exec(setting);
   }
 
   void commit() {
@@ -601,8 +618,9 @@ PostgresStore::PostgresStore(const std::string& uri, const StoreOptions& options
   // Quiet notices (e.g. "relation exists") instead of printing to stderr.
   PQsetNoticeProcessor(
       impl_->db, [](void*, const char*) {}, nullptr);
-  impl_->exec(options.sync_every_commit ? "SET synchronous_commit = on"
-                                        : "SET synchronous_commit = off");
+  impl_->settings.emplace_back(options.sync_every_commit ? "SET synchronous_commit = on"
+                                                         : "SET synchronous_commit = off");
+  impl_->exec(impl_->settings.back());
   impl_->schema = migrate(*impl_, options);
 }
 
@@ -1189,8 +1207,9 @@ std::int64_t PostgresStore::own_session(SessionId session, const std::string& ow
   // map's version row); the database ends that transaction after the
   // timeout, so a takeover waits that long at most.
   if (timeout_s > 0.0) {
-    impl_->exec("SET idle_in_transaction_session_timeout = " +
-                std::to_string(static_cast<long>(timeout_s * 1000.0)));
+    impl_->settings.push_back("SET idle_in_transaction_session_timeout = " +
+                              std::to_string(static_cast<long>(timeout_s * 1000.0)));
+    impl_->exec(impl_->settings.back());
   }
   WriteScope scope(*impl_);
   Result row =
