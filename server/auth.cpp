@@ -55,18 +55,61 @@ Principal Authenticator::authenticate(std::string_view authorization, map::KeyRo
   return Principal{record->tenant, tenant_name, record->role, record->id};
 }
 
-map::MapInfo resolve_map(map::MapStore& store, const Principal& who, const std::string& name) {
-  if (name.empty()) throw RpcError(grpc::StatusCode::INVALID_ARGUMENT, "map is empty: name a map");
-  // A layer's own map (an aerial layer) is reached through its map only.
-  const auto found = mapping::is_layer_map_name(name) ? std::nullopt : store.find_map(name);
-  const bool visible = found && (who.role == map::KeyRole::kAdmin ||
-                                 (found->tenant && *found->tenant == who.tenant));
-  if (!visible) {
-    throw RpcError(grpc::StatusCode::NOT_FOUND, "no map named '" + name + "' for tenant '" +
-                                                    who.tenant_name +
-                                                    "' (ListMaps shows the maps this key reaches)");
+namespace {
+
+[[noreturn]] void no_such_map(const Principal& who, const std::string& address) {
+  throw RpcError(grpc::StatusCode::NOT_FOUND, "no map named '" + address + "' for tenant '" +
+                                                  who.tenant_name +
+                                                  "' (ListMaps shows the maps this key reaches)");
+}
+
+// An admin's plain name that its own tenant lacks: the one map of that name
+// among every tenant's, if only one tenant holds it.
+std::optional<map::MapInfo> any_tenants_map(map::MapStore& store, const std::string& name) {
+  std::vector<map::MapInfo> found = store.find_maps_named(name);
+  if (found.size() <= 1) {
+    if (found.empty()) return std::nullopt;
+    return found.front();
   }
+  std::string holders;
+  for (const map::MapInfo& m : found) {
+    if (!holders.empty()) holders += ", ";
+    holders += map::qualified_map_name(store, m);
+  }
+  throw RpcError(grpc::StatusCode::FAILED_PRECONDITION,
+                 "map name '" + name + "' is held by several tenants (" + holders +
+                     "): name one as TENANT:" + name);
+}
+
+}  // namespace
+
+map::MapInfo resolve_map(map::MapStore& store, const Principal& who, const std::string& address) {
+  if (address.empty()) {
+    throw RpcError(grpc::StatusCode::INVALID_ARGUMENT, "map is empty: name a map");
+  }
+  const map::MapAddress parts = map::split_map_address(address);
+  // A layer's own map (an aerial layer) is reached through its map only.
+  if (parts.name.empty() || mapping::is_layer_map_name(parts.name)) no_such_map(who, address);
+  const bool admin = who.role == map::KeyRole::kAdmin;
+  std::optional<map::MapInfo> found;
+  if (!parts.tenant || *parts.tenant == who.tenant_name) {
+    found = store.find_map(parts.name, who.tenant);
+    if (!found && admin && !parts.tenant) found = any_tenants_map(store, parts.name);
+  } else if (admin) {
+    // "TENANT:NAME" reaches another tenant's map, ":NAME" a map of none.
+    if (parts.tenant->empty()) {
+      found = store.find_map(parts.name, std::nullopt);
+    } else if (const auto tenant = store.find_tenant(*parts.tenant)) {
+      found = store.find_map(parts.name, tenant->id);
+    }
+  }
+  if (!found) no_such_map(who, address);
   return *found;
+}
+
+std::string map_address(map::MapStore& store, const Principal& who, const map::MapInfo& map) {
+  if (map.tenant && *map.tenant == who.tenant) return map.name;
+  return map::qualified_map_name(store, map);
 }
 
 }  // namespace waymark::server

@@ -35,9 +35,17 @@ class Authenticator {
   StorePool& stores_;
 };
 
-// The map `name` as the principal may see it: NOT_FOUND when there is no such
-// map or it belongs to another tenant (an admin reaches every map; a map
-// without a tenant, made in-process, only an admin).
-map::MapInfo resolve_map(map::MapStore& store, const Principal& who, const std::string& name);
+// The map at `address` as the principal may see it. Map names are unique
+// per tenant, and a plain NAME is the caller's own tenant's map. An admin
+// also reaches another tenant's map as "TENANT:NAME" (":NAME": a map of no
+// tenant, made in-process), and by a plain name its own tenant lacks when
+// only one tenant holds that name (FAILED_PRECONDITION naming the tenants
+// when several do). NOT_FOUND when there is no such map or another tenant
+// holds it (the answer is the same, so names of other tenants do not leak).
+map::MapInfo resolve_map(map::MapStore& store, const Principal& who, const std::string& address);
+
+// The address by which `who` reaches `map` again: its plain name in the
+// caller's own tenant, else "TENANT:NAME" (signed links, an admin's view).
+std::string map_address(map::MapStore& store, const Principal& who, const map::MapInfo& map);
 
 }  // namespace waymark::server

@@ -136,7 +136,8 @@ int grant_map(const Args& args) {
   ArgParser parser("admin grant-map", "--store URI --map NAME --tenant NAME [--json]");
   parser.flag("json", "print one JSON object on stdout")
       .option("store", "the map store: sqlite:PATH or postgresql://...")
-      .option("map", "a map (e.g. one built with `waymark map build`)")
+      .option("map", "a map (e.g. one built with `waymark map build`); TENANT:NAME when"
+                     " several tenants hold the name")
       .option("tenant", "the tenant that is to own it (created when new)");
   parser.parse(args);
   if (parser.help_requested()) {
@@ -147,7 +148,7 @@ int grant_map(const Args& args) {
   const std::string tenant_name = parser.require("tenant");
   auto store = map::open_map_store(parser.require("store"));
   map::Transaction tx(*store);
-  const auto found = store->find_map(map_name);
+  const auto found = map::find_map_at(*store, map_name);
   if (!found) throw InputError(store->location(), "no map named '" + map_name + "'");
   std::optional<map::TenantInfo> tenant = store->find_tenant(tenant_name);
   if (!tenant) tenant = store->create_tenant(tenant_name);

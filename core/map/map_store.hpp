@@ -44,10 +44,26 @@ class MapStore {
   virtual void rollback() = 0;
 
   // ---- maps ----
-  // Throws InputError when a map of that name exists or the tiling is invalid.
-  virtual MapInfo create_map(const std::string& name, const TilingConfig& tiling) = 0;
+  // A map's name is unique within its tenant: two tenants may each hold a
+  // map "site". Maps of no tenant (made in-process, e.g. `waymark map build`)
+  // share one namespace of their own.
+  // Throws InputError when the tenant already has a map of that name, the
+  // tenant is unknown or the tiling is invalid.
+  virtual MapInfo create_map(const std::string& name, const TilingConfig& tiling,
+                             std::optional<TenantId> tenant) = 0;
+  MapInfo create_map(const std::string& name, const TilingConfig& tiling) {
+    return create_map(name, tiling, std::nullopt);
+  }
   MapInfo create_map(const std::string& name) { return create_map(name, TilingConfig{}); }
-  virtual std::optional<MapInfo> find_map(const std::string& name) = 0;
+  // The map of that name of `tenant` (nullopt: the maps of no tenant).
+  virtual std::optional<MapInfo> find_map(const std::string& name,
+                                          std::optional<TenantId> tenant) = 0;
+  // Every tenant's map of that name, ordered by id.
+  virtual std::vector<MapInfo> find_maps_named(const std::string& name) = 0;
+  // The one map of that name whatever its tenant (the CLI's view of a store
+  // file, which reaches every tenant). Throws InputError naming the tenants
+  // when several hold one; find_map_at() then tells them apart.
+  std::optional<MapInfo> find_map(const std::string& name);
   virtual MapInfo get_map(MapId map) = 0;
   virtual std::vector<MapInfo> list_maps() = 0;
   virtual void set_geodetic_origin(MapId map, const geo::Geodetic& origin) = 0;
@@ -62,7 +78,8 @@ class MapStore {
   virtual std::optional<TenantInfo> find_tenant(const std::string& name) = 0;
   virtual TenantInfo get_tenant(TenantId tenant) = 0;
   virtual std::vector<TenantInfo> list_tenants() = 0;
-  // Gives a map to a tenant (bumps the map's version).
+  // Gives a map to a tenant (bumps the map's version). Throws InputError
+  // when that tenant already has a map of the same name.
   virtual void set_map_tenant(MapId map, TenantId tenant) = 0;
   // Stores a key record; throws InputError when its id is taken or its tenant unknown.
   virtual void add_api_key(const ApiKeyRecord& key) = 0;
@@ -128,6 +145,24 @@ class MapStore {
   // where ownership is trivially local.
   virtual MapOwnership* ownership() { return nullptr; }
 };
+
+// A map as a person names it across tenants: "NAME", or "TENANT:NAME" for
+// the map of that tenant (":NAME": the map of no tenant). A map name never
+// holds ':', so the last one splits. Plain names go through find_map(name).
+// Throws InputError for an unknown tenant or an ambiguous plain name.
+std::optional<MapInfo> find_map_at(MapStore& store, const std::string& address);
+
+// A map address split into its tenant part and name (tenant: nullopt when
+// the address is a plain name; an empty string for ":NAME").
+struct MapAddress {
+  std::optional<std::string> tenant;
+  std::string name;
+};
+MapAddress split_map_address(const std::string& address);
+
+// A map's name as an address that finds it among every tenant's maps
+// ("TENANT:NAME"; ":NAME" for a map of no tenant).
+std::string qualified_map_name(MapStore& store, const MapInfo& map);
 
 // A map's map-level work (place recognition, pose graph, tiling) has one
 // owner at a time among the processes sharing a store (deploy/README.md).

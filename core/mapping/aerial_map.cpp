@@ -58,7 +58,8 @@ bool is_layer_map_name(const std::string& name) {
 }
 
 std::optional<map::MapInfo> find_aerial_layer(map::MapStore& store, const map::MapInfo& map) {
-  return store.find_map(aerial_layer_name(map.name));
+  // The layer is its map's tenant's: names are unique per tenant only.
+  return store.find_map(aerial_layer_name(map.name), map.tenant);
 }
 
 PointCloud map_cloud_from_tiles(map::MapStore& store, const map::MapInfo& map,
@@ -131,8 +132,7 @@ AerialLayerInfo keep_aerial_layer(map::MapStore& store, const map::MapInfo& map,
   {
     map::Transaction transaction(store);
     delete_aerial_layer(store, map);
-    info.layer = store.create_map(aerial_layer_name(map.name), map.tiling);
-    if (map.tenant) store.set_map_tenant(info.layer.id, *map.tenant);
+    info.layer = store.create_map(aerial_layer_name(map.name), map.tiling, map.tenant);
     if (map.origin) store.set_geodetic_origin(info.layer.id, *map.origin);
     info.session = store.create_session(info.layer.id, kAerialSessionKind, kAerialSessionKind).id;
     std::int64_t sequence = 0;

@@ -36,7 +36,8 @@ void LoopClosureStage::join(map::SessionId a, map::SessionId b) {
 }
 
 void LoopClosureStage::add_keyframe(const map::Keyframe& keyframe,
-                                    const std::optional<map::Edge>& odometry) {
+                                    const std::optional<map::Edge>& odometry,
+                                    bool at_stored_pose) {
   Node node{keyframe.session, keyframe.timestamp, 0.0};
   if (const auto last = last_of_session_.find(keyframe.session); last != last_of_session_.end()) {
     const auto previous = graph_.pose(last->second);
@@ -49,7 +50,7 @@ void LoopClosureStage::add_keyframe(const map::Keyframe& keyframe,
   // optimised pose: its stored pose is still the drifted one when the
   // optimiser moved the predecessor since.
   Eigen::Isometry3d initial = keyframe.pose;
-  if (odometry) {
+  if (odometry && !at_stored_pose) {
     if (const auto from = graph_.pose(odometry->from)) initial = *from * odometry->from_T_to;
   }
   if (const graph::Status s =
@@ -128,7 +129,7 @@ void LoopClosureStage::check_event(map::MapStore& store, const KeyframeCommitted
 
 // The map as stored (a resumed session, another session of an existing map):
 // its keyframes join the database and the graph with the stored edges.
-void LoopClosureStage::load_map(map::MapStore& store, map::KeyframeId except) {
+bool LoopClosureStage::load_map(map::MapStore& store, map::KeyframeId except) {
   loaded_ = true;
   std::map<map::KeyframeId, map::Edge> odometry_into;
   std::vector<map::Edge> loops;
@@ -149,8 +150,10 @@ void LoopClosureStage::load_map(map::MapStore& store, map::KeyframeId except) {
   for (const map::KeyframeMeta& meta : store.list_keyframes(map_)) {
     if (meta.id == except || pending.count(meta.id) != 0) continue;
     const auto edge = odometry_into.find(meta.id);
+    // At its stored pose: chained from the first keyframe by odometry it
+    // would undo every optimisation stored before (and be written back so).
     add_keyframe(store.get_keyframe(meta.id),
-                 edge == odometry_into.end() ? std::nullopt : std::optional(edge->second));
+                 edge == odometry_into.end() ? std::nullopt : std::optional(edge->second), true);
   }
   for (const map::Edge& loop : loops) {
     if (const graph::Status s =
@@ -162,6 +165,7 @@ void LoopClosureStage::load_map(map::MapStore& store, map::KeyframeId except) {
     loop_edges_.push_back(loop.id);
     join(nodes_[loop.from].session, nodes_[loop.to].session);
   }
+  return graph_.loop_edges() > 0 || graph_.gnss_fixes() > 0;
 }
 
 bool LoopClosureStage::gate(map::KeyframeId query, map::KeyframeId candidate,
@@ -180,7 +184,11 @@ bool LoopClosureStage::gate(map::KeyframeId query, map::KeyframeId candidate,
 }
 
 StageResult LoopClosureStage::on_keyframe(map::MapStore& store, const KeyframeCommitted& event) {
-  if (!loaded_) load_map(store, event.keyframe);
+  // A process killed between a loop's edge and the poses it moved (the
+  // graph.* fault points) left a stored loop the stored poses do not
+  // follow: the loaded graph is optimised once, from the stored poses
+  // (where nothing was lost that is a no-op within the write threshold).
+  const bool reoptimise = !loaded_ && load_map(store, event.keyframe);
   check_event(store, event);
   const map::Keyframe keyframe = store.get_keyframe(event.keyframe);
   if (keyframe.session != event.session)
@@ -234,7 +242,7 @@ StageResult LoopClosureStage::on_keyframe(map::MapStore& store, const KeyframeCo
   }
   const bool gnss_due = !keyframe.gnss.empty() && options_.gnss_optimize_every > 0 &&
                         keyframes_with_fixes_ % options_.gnss_optimize_every == 0;
-  if (new_loop || gnss_due) {
+  if (new_loop || gnss_due || reoptimise) {
     StageResult optimised = optimise(store);
     result.loops_rejected += optimised.loops_rejected;
     result.loops_withdrawn = optimised.loops_withdrawn;

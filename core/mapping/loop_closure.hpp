@@ -78,8 +78,15 @@ class LoopClosureStage final : public KeyframeStage {
     double travelled_m = 0.0;  // along its session, from the session's first keyframe
   };
 
-  void load_map(map::MapStore& store, map::KeyframeId except);
-  void add_keyframe(const map::Keyframe& keyframe, const std::optional<map::Edge>& odometry);
+  // Loads the stored graph; true when it holds loops or fixes, whose
+  // optimisation the caller runs again (a kill may have come between the
+  // stored loop and the stored poses).
+  bool load_map(map::MapStore& store, map::KeyframeId except);
+  // `at_stored_pose`: the node starts at the keyframe's stored pose (a
+  // loaded map, whose stored poses are the optimiser's); else where its
+  // odometry edge puts it from its predecessor.
+  void add_keyframe(const map::Keyframe& keyframe, const std::optional<map::Edge>& odometry,
+                    bool at_stored_pose = false);
   void add_fixes(const map::Keyframe& keyframe, const std::optional<map::Edge>& odometry);
   void check_event(map::MapStore& store, const KeyframeCommitted& event) const;
   bool gate(map::KeyframeId query, map::KeyframeId candidate,

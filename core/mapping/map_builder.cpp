@@ -95,21 +95,25 @@ std::size_t MapBuilder::keyframe_count(map::MapId map, map::SessionId session) {
   return store_->list_keyframes(map, filter).size();
 }
 
-map::MapInfo MapBuilder::open_map(const std::string& name, const map::TilingConfig& tiling) {
+map::MapInfo MapBuilder::open_map(const std::string& address, const map::TilingConfig& tiling) {
   const std::lock_guard lock(mutex_);
-  if (auto existing = store_->find_map(name)) return *existing;
+  if (auto existing = map::find_map_at(*store_, address)) return *existing;
+  // A new map: of the tenant the address names (which must exist), else of none.
+  const map::MapAddress parts = map::split_map_address(address);
+  std::optional<map::TenantId> tenant;
+  if (parts.tenant && !parts.tenant->empty()) tenant = store_->find_tenant(*parts.tenant)->id;
   try {
-    return store_->create_map(name, tiling);
+    return store_->create_map(parts.name, tiling, tenant);
   } catch (const InputError&) {
     // Another replica sharing the store created it meanwhile.
-    if (auto made = store_->find_map(name)) return *made;
+    if (auto made = store_->find_map(parts.name, tenant)) return *made;
     throw;
   }
 }
 
-std::optional<map::MapInfo> MapBuilder::find_map(const std::string& name) {
+std::optional<map::MapInfo> MapBuilder::find_map(const std::string& address) {
   const std::lock_guard lock(mutex_);
-  return store_->find_map(name);
+  return map::find_map_at(*store_, address);
 }
 
 map::MapInfo MapBuilder::get_map(map::MapId map) {

@@ -81,10 +81,11 @@ class MapBuilder {
   // The store's location, as messages name it.
   std::string location();
 
-  // The map of that name, created with `tiling` when there is none (an
-  // existing map keeps the tiling it was created with).
-  map::MapInfo open_map(const std::string& name, const map::TilingConfig& tiling = {});
-  std::optional<map::MapInfo> find_map(const std::string& name);
+  // The map at that address ("NAME" or "TENANT:NAME", map::find_map_at),
+  // created with `tiling` when there is none (an existing map keeps the
+  // tiling it was created with; a new one belongs to the named tenant).
+  map::MapInfo open_map(const std::string& address, const map::TilingConfig& tiling = {});
+  std::optional<map::MapInfo> find_map(const std::string& address);
   map::MapInfo get_map(map::MapId map);
   std::vector<map::MapInfo> list_maps();
   std::vector<map::SessionInfo> list_sessions(map::MapId map);

@@ -101,6 +101,14 @@ const Migration kMigrations[] = {
          "ALTER TABLE keyframes ALTER COLUMN worked SET DEFAULT 0",
          "CREATE INDEX keyframes_unworked ON keyframes(map_id) WHERE worked = 0",
      }},
+    // Map names unique per tenant, not across the store (another tenant's
+    // taken name must not answer ALREADY_EXISTS). Maps of no tenant count as
+    // tenant 0 in the index (ids start at 1).
+    {4,
+     {
+         "ALTER TABLE maps DROP CONSTRAINT maps_name_key",
+         "CREATE UNIQUE INDEX maps_name_per_tenant ON maps ((coalesce(tenant_id, 0)), name)",
+     }},
 };
 static_assert(std::size(kMigrations) == kPostgresSchemaVersion,
               "one migration step per schema version");
@@ -556,29 +564,46 @@ void PostgresStore::rollback() {
   impl_->rollback();
 }
 
-MapInfo PostgresStore::create_map(const std::string& name, const TilingConfig& tiling) {
+MapInfo PostgresStore::create_map(const std::string& name, const TilingConfig& tiling,
+                                  std::optional<TenantId> tenant) {
   if (name.empty()) throw InputError(impl_->location, "a map needs a name");
   check_tiling_config(tiling, impl_->location + ": map '" + name + "'");
   WriteScope scope(*impl_);
-  if (find_map(name)) throw InputError(impl_->location, "a map named '" + name + "' exists");
+  if (tenant) get_tenant(*tenant);
+  if (find_map(name, tenant)) {
+    throw InputError(impl_->location, "a map named '" + name + "' exists");
+  }
+  Params params;
+  params.add_text(name).add(tiling.tile_edge_m).add(tiling.precision_m).add_text(
+      lod_text(tiling.lod));
+  if (tenant)
+    params.add(*tenant);
+  else
+    params.add_null_int();
   Result r = impl_->run(
-      "INSERT INTO maps (name, version, tile_edge, tile_precision, lod)"
-      " VALUES ($1, 1, $2, $3, $4) RETURNING id",
-      Params()
-          .add_text(name)
-          .add(tiling.tile_edge_m)
-          .add(tiling.precision_m)
-          .add_text(lod_text(tiling.lod)));
+      "INSERT INTO maps (name, version, tile_edge, tile_precision, lod, tenant_id)"
+      " VALUES ($1, 1, $2, $3, $4, $5) RETURNING id",
+      params);
   const MapId id = r.integer(0, 0);
   scope.commit();
   return get_map(id);
 }
 
-std::optional<MapInfo> PostgresStore::find_map(const std::string& name) {
-  Result r =
-      impl_->run((std::string(kMapColumns) + " WHERE name = $1").c_str(), Params().add_text(name));
+std::optional<MapInfo> PostgresStore::find_map(const std::string& name,
+                                               std::optional<TenantId> tenant) {
+  Result r = impl_->run(
+      (std::string(kMapColumns) + " WHERE coalesce(tenant_id, 0) = $1 AND name = $2").c_str(),
+      Params().add(tenant.value_or(0)).add_text(name));
   if (r.rows() == 0) return std::nullopt;
   return read_map_row(r, 0, impl_->location);
+}
+
+std::vector<MapInfo> PostgresStore::find_maps_named(const std::string& name) {
+  Result r = impl_->run((std::string(kMapColumns) + " WHERE name = $1 ORDER BY id").c_str(),
+                        Params().add_text(name));
+  std::vector<MapInfo> maps;
+  for (int i = 0; i < r.rows(); ++i) maps.push_back(read_map_row(r, i, impl_->location));
+  return maps;
 }
 
 MapInfo PostgresStore::get_map(MapId map) {
@@ -650,7 +675,12 @@ std::vector<TenantInfo> PostgresStore::list_tenants() {
 void PostgresStore::set_map_tenant(MapId map, TenantId tenant) {
   WriteScope scope(*impl_);
   require_map(*impl_, map);
-  get_tenant(tenant);
+  const TenantInfo owner = get_tenant(tenant);
+  const MapInfo moved = get_map(map);
+  if (const auto held = find_map(moved.name, tenant); held && held->id != map) {
+    throw InputError(impl_->location, "tenant '" + owner.name + "' already has a map named '" +
+                                          moved.name + "'");
+  }
   impl_->run("UPDATE maps SET tenant_id = $1 WHERE id = $2", Params().add(tenant).add(map));
   bump_version(*impl_, map);
   scope.commit();

@@ -18,7 +18,7 @@
 namespace waymark::store {
 
 // The schema this build reads and writes.
-inline constexpr int kPostgresSchemaVersion = 3;
+inline constexpr int kPostgresSchemaVersion = 4;
 
 // Also the connection's map ownership (map::MapOwnership): an advisory lock
 // on this connection, a token row per takeover, and the fence checked in
@@ -36,14 +36,18 @@ class PostgresStore final : public map::MapStore, public map::MapOwnership {
   map::SchemaInfo schema() const override;
   // The convenience overloads of MapStore (default tiling, no filter).
   using map::MapStore::create_map;
+  using map::MapStore::find_map;
   using map::MapStore::list_keyframes;
 
   void begin() override;
   void commit() override;
   void rollback() override;
 
-  map::MapInfo create_map(const std::string& name, const map::TilingConfig& tiling) override;
-  std::optional<map::MapInfo> find_map(const std::string& name) override;
+  map::MapInfo create_map(const std::string& name, const map::TilingConfig& tiling,
+                          std::optional<map::TenantId> tenant) override;
+  std::optional<map::MapInfo> find_map(const std::string& name,
+                                       std::optional<map::TenantId> tenant) override;
+  std::vector<map::MapInfo> find_maps_named(const std::string& name) override;
   map::MapInfo get_map(map::MapId map) override;
   std::vector<map::MapInfo> list_maps() override;
   void set_geodetic_origin(map::MapId map, const geo::Geodetic& origin) override;

@@ -89,6 +89,25 @@ const Migration kMigrations[] = {
          " role INTEGER NOT NULL, salt BLOB NOT NULL, hash BLOB NOT NULL, created REAL NOT NULL,"
          " revoked INTEGER NOT NULL DEFAULT 0)",
      }},
+    // Map names unique per tenant, not across the store (another tenant's
+    // taken name must not answer ALREADY_EXISTS). SQLite cannot drop a
+    // column's UNIQUE, so the table is rebuilt with its rows and ids; the
+    // migration runs before foreign keys are switched on, and the other
+    // tables' references follow the name "maps" to the new table. The index
+    // counts maps of no tenant as tenant 0 (ids start at 1).
+    {3,
+     {
+         "CREATE TABLE maps_per_tenant (id INTEGER PRIMARY KEY, name TEXT NOT NULL,"
+         " version INTEGER NOT NULL, origin_lat REAL, origin_lon REAL, origin_h REAL,"
+         " tile_edge REAL NOT NULL, tile_precision REAL NOT NULL, lod TEXT NOT NULL,"
+         " tenant_id INTEGER REFERENCES tenants(id))",
+         "INSERT INTO maps_per_tenant (id, name, version, origin_lat, origin_lon, origin_h,"
+         " tile_edge, tile_precision, lod, tenant_id) SELECT id, name, version, origin_lat,"
+         " origin_lon, origin_h, tile_edge, tile_precision, lod, tenant_id FROM maps",
+         "DROP TABLE maps",
+         "ALTER TABLE maps_per_tenant RENAME TO maps",
+         "CREATE UNIQUE INDEX maps_name_per_tenant ON maps(coalesce(tenant_id, 0), name)",
+     }},
 };
 static_assert(std::size(kMigrations) == kSqliteSchemaVersion,
               "one migration step per schema version");
@@ -459,6 +478,10 @@ SchemaInfo migrate(Connection& impl) {
                                     ": the store is newer than this build; upgrade waymark");
   };
   if (seen > kSqliteSchemaVersion) refuse_newer(seen);
+  // Foreign keys stay off while steps rebuild tables (a dropped table's
+  // implicit delete would cascade); configure() turns them on after. The
+  // pragma is a no-op inside a transaction, so it comes first.
+  impl.exec("PRAGMA foreign_keys = OFF");
   WriteScope scope(impl);
   const std::int64_t found = stored_version(impl);
   if (found > kSqliteSchemaVersion) refuse_newer(found);
@@ -540,18 +563,24 @@ std::string SqliteStore::integrity_check() {
   return s.step() ? s.text(0) : "no result";
 }
 
-MapInfo SqliteStore::create_map(const std::string& name, const TilingConfig& tiling) {
+MapInfo SqliteStore::create_map(const std::string& name, const TilingConfig& tiling,
+                                std::optional<TenantId> tenant) {
   if (name.empty()) throw InputError(impl_->path, "a map needs a name");
   check_tiling_config(tiling, impl_->path + ": map '" + name + "'");
   WriteScope scope(*impl_);
-  if (find_map(name)) throw InputError(impl_->path, "a map named '" + name + "' exists");
+  if (tenant) get_tenant(*tenant);
+  if (find_map(name, tenant)) throw InputError(impl_->path, "a map named '" + name + "' exists");
   Statement s(*impl_,
-              "INSERT INTO maps (name, version, tile_edge, tile_precision, lod)"
-              " VALUES (?, 1, ?, ?, ?) RETURNING id");
+              "INSERT INTO maps (name, version, tile_edge, tile_precision, lod, tenant_id)"
+              " VALUES (?, 1, ?, ?, ?, ?) RETURNING id");
   s.bind_text(1, name)
       .bind(2, tiling.tile_edge_m)
       .bind(3, tiling.precision_m)
       .bind_text(4, lod_text(tiling.lod));
+  if (tenant)
+    s.bind(5, *tenant);
+  else
+    s.bind_null(5);
   if (!s.step()) impl_->fail("cannot create map");
   const MapId id = s.integer(0);
   s.run();
@@ -559,11 +588,21 @@ MapInfo SqliteStore::create_map(const std::string& name, const TilingConfig& til
   return get_map(id);
 }
 
-std::optional<MapInfo> SqliteStore::find_map(const std::string& name) {
-  Statement s(*impl_, (std::string(kMapColumns) + " WHERE name = ?").c_str());
-  s.bind_text(1, name);
+std::optional<MapInfo> SqliteStore::find_map(const std::string& name,
+                                             std::optional<TenantId> tenant) {
+  Statement s(*impl_,
+              (std::string(kMapColumns) + " WHERE coalesce(tenant_id, 0) = ? AND name = ?").c_str());
+  s.bind(1, tenant.value_or(0)).bind_text(2, name);
   if (!s.step()) return std::nullopt;
   return read_map_row(s, impl_->path);
+}
+
+std::vector<MapInfo> SqliteStore::find_maps_named(const std::string& name) {
+  Statement s(*impl_, (std::string(kMapColumns) + " WHERE name = ? ORDER BY id").c_str());
+  s.bind_text(1, name);
+  std::vector<MapInfo> maps;
+  while (s.step()) maps.push_back(read_map_row(s, impl_->path));
+  return maps;
 }
 
 MapInfo SqliteStore::get_map(MapId map) {
@@ -638,7 +677,12 @@ std::vector<TenantInfo> SqliteStore::list_tenants() {
 void SqliteStore::set_map_tenant(MapId map, TenantId tenant) {
   WriteScope scope(*impl_);
   require_map(*impl_, map);
-  get_tenant(tenant);
+  const TenantInfo owner = get_tenant(tenant);
+  const MapInfo moved = get_map(map);
+  if (const auto held = find_map(moved.name, tenant); held && held->id != map) {
+    throw InputError(impl_->path, "tenant '" + owner.name + "' already has a map named '" +
+                                      moved.name + "'");
+  }
   Statement s(*impl_, "UPDATE maps SET tenant_id = ? WHERE id = ?");
   s.bind(1, tenant).bind(2, map).run();
   bump_version(*impl_, map);

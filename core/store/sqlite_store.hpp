@@ -14,7 +14,7 @@
 namespace waymark::store {
 
 // The schema this build reads and writes.
-inline constexpr int kSqliteSchemaVersion = 2;
+inline constexpr int kSqliteSchemaVersion = 3;
 
 class SqliteStore final : public map::MapStore {
  public:
@@ -28,14 +28,18 @@ class SqliteStore final : public map::MapStore {
   map::SchemaInfo schema() const override;
   // The convenience overloads of MapStore (default tiling, no filter).
   using map::MapStore::create_map;
+  using map::MapStore::find_map;
   using map::MapStore::list_keyframes;
 
   void begin() override;
   void commit() override;
   void rollback() override;
 
-  map::MapInfo create_map(const std::string& name, const map::TilingConfig& tiling) override;
-  std::optional<map::MapInfo> find_map(const std::string& name) override;
+  map::MapInfo create_map(const std::string& name, const map::TilingConfig& tiling,
+                          std::optional<map::TenantId> tenant) override;
+  std::optional<map::MapInfo> find_map(const std::string& name,
+                                       std::optional<map::TenantId> tenant) override;
+  std::vector<map::MapInfo> find_maps_named(const std::string& name) override;
   map::MapInfo get_map(map::MapId map) override;
   std::vector<map::MapInfo> list_maps() override;
   void set_geodetic_origin(map::MapId map, const geo::Geodetic& origin) override;

@@ -36,16 +36,17 @@ void CreateMapHandler::handle(const Principal& who, const pb::CreateMapRequest& 
   auto store = context_.stores().lease();
   map::MapId created = 0;
   try {
+    // Names are unique within the caller's tenant only: another tenant's
+    // map of that name is neither seen nor in the way.
     map::Transaction tx(*store);
-    if (store->find_map(request.name())) throw taken();
-    created = store->create_map(request.name(), tiling).id;
-    store->set_map_tenant(created, who.tenant);
+    if (store->find_map(request.name(), who.tenant)) throw taken();
+    created = store->create_map(request.name(), tiling, who.tenant).id;
     if (origin) store->set_geodetic_origin(created, *origin);
     tx.commit();
   } catch (const InputError&) {
     // Another replica sharing the store created the name between our look
     // and our insert (its unique key refused ours): the name is taken.
-    if (store->find_map(request.name())) throw taken();
+    if (store->find_map(request.name(), who.tenant)) throw taken();
     throw;
   }
   context_.describe(*store, store->get_map(created), reply);

@@ -410,8 +410,11 @@ void MapRoutes::export_link(const httplib::Request& q, httplib::Response& a) {
   const long long seconds = int_param(q, "seconds", options_.link_seconds, 10, 86400);
   params.erase("seconds");
   const std::int64_t expires = unix_now() + seconds;
-  const std::string path = "/api/v1/maps/" + m.name + "/export";
-  const std::string url = "/api/v1/maps/" + url_encode(m.name) + "/export?" +
+  // The link names the map as its key reaches it: an admin's link to
+  // another tenant's map must not land on its own tenant's map of that name.
+  const std::string address = map_address(*store, who, m);
+  const std::string path = "/api/v1/maps/" + address + "/export";
+  const std::string url = "/api/v1/maps/" + url_encode(address) + "/export?" +
                           links_.sign(path, params, who.key_id, expires);
   a.set_header("Cache-Control", "private, no-store");
   send_json(a, {{"url", url}, {"expires_unix", expires}});

@@ -21,13 +21,17 @@
 #include <cctype>
 #include <cerrno>
 #include <chrono>
+#include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
+#include <map>
 #include <set>
 #include <sstream>
 #include <thread>
 
+#include "graph/pose_graph.hpp"
 #include "map/map_store.hpp"
 #include "postgres_server.hpp"
 #include "server_test_support.hpp"
@@ -617,6 +621,155 @@ TEST_F(CrashRecovery, FaultPointsKillAtNamedLinesAndLoseNoDurableScan) {
                  std::to_string(reached) + " reached), " + std::to_string(ledger.durable.size()) +
                  " durable scans, " + std::to_string(lost) + " lost, " +
                  std::to_string(duplicated) + " stored twice");
+}
+
+// ---- the graph fault points: a drive that closes loops -------------------
+
+// Once round an urban block (384 m) at 10 m/s and on past the start: the
+// return to the start (more than the place index's 30 s later) closes loops,
+// and every loop moves poses through graph.before_update, graph.mid_update
+// (per pose written) and graph.after_update.
+sim::SimConfig loop_drive_config() {
+  sim::SimConfig config = SimulatedDrive::short_drive(-1);
+  config.length_m = 470.0;
+  config.speed_mps = 10.0;
+  config.seed = 5;
+  return config;
+}
+
+// How far re-optimising the stored graph (stored poses, stored edges, as
+// the loop stage loads it) moves the stored poses: zero when the stored
+// poses are the optimum of the stored edges.
+struct GraphCheck {
+  std::size_t keyframes = 0, loops = 0;
+  double reoptimised_max_m = 0.0, reoptimised_max_deg = 0.0;
+  double from_odometry_max_m = 0.0;  // stored poses against the odometry chain
+  std::string problem;
+};
+
+double angle_deg(const Eigen::Isometry3d& delta) {
+  return Eigen::AngleAxisd(delta.linear()).angle() * 180.0 / M_PI;
+}
+
+GraphCheck check_graph(const std::string& store_uri) {
+  GraphCheck out;
+  auto store = map::open_map_store(store_uri);
+  const map::MapInfo site = *store->find_map("site");
+  const std::vector<map::KeyframeMeta> keyframes = store->list_keyframes(site.id);
+  const std::vector<map::Edge> edges = store->list_edges(site.id);
+  out.keyframes = keyframes.size();
+  graph::PoseGraph graph;
+  std::map<map::KeyframeId, Eigen::Isometry3d> stored, chained;
+  for (const map::KeyframeMeta& k : keyframes) {
+    stored[k.id] = k.pose;
+    if (const graph::Status s = graph.add_node(k.id, k.pose, k.timestamp, k.session); !s) {
+      out.problem = "keyframe " + std::to_string(k.id) + ": " + s.reason;
+      return out;
+    }
+  }
+  for (const map::Edge& e : edges) {
+    const graph::Status s = e.kind == map::EdgeKind::kLoop
+                                ? graph.add_loop(e.from, e.to, e.from_T_to, e.information)
+                                : graph.add_odometry(e.from, e.to, e.from_T_to, e.information);
+    if (!s) out.problem = "edge " + std::to_string(e.id) + ": " + s.reason;
+    if (e.kind == map::EdgeKind::kLoop) ++out.loops;
+  }
+  // The odometry chain from the first keyframe: where the poses would be
+  // had no optimisation stuck (edges are stored in keyframe order).
+  if (!keyframes.empty()) chained[keyframes.front().id] = keyframes.front().pose;
+  for (const map::Edge& e : edges) {
+    if (e.kind != map::EdgeKind::kOdometry || !chained.count(e.from)) continue;
+    chained[e.to] = chained[e.from] * e.from_T_to;
+  }
+  for (const auto& [id, pose] : chained) {
+    out.from_odometry_max_m =
+        std::max(out.from_odometry_max_m, (pose.translation() - stored[id].translation()).norm());
+  }
+  if (out.loops == 0) return out;
+  const graph::OptimizeReport report = graph.optimize();
+  if (!report.ok) {
+    out.problem = "the stored graph does not optimise: " + report.reason;
+    return out;
+  }
+  for (const auto& [id, pose] : graph.poses()) {
+    const Eigen::Isometry3d delta = stored[id].inverse() * pose;
+    out.reoptimised_max_m = std::max(out.reoptimised_max_m, delta.translation().norm());
+    out.reoptimised_max_deg = std::max(out.reoptimised_max_deg, angle_deg(delta));
+  }
+  return out;
+}
+
+TEST_F(CrashRecovery, GraphFaultPointsKillAsLoopsCloseAndTheStoredGraphStaysOptimal) {
+  const SimulatedDrive loop_drive(loop_drive_config());
+  const auto frames = static_cast<std::int64_t>(loop_drive.sequence().size());
+  const auto scan_of = [&](std::int64_t s) {
+    return loop_drive.sequence().read(static_cast<std::size_t>(s)).cloud;
+  };
+  const std::string store_uri = "sqlite:" + dir_.file("store.db");
+  const Keys keys = make_keys(store_uri);
+  Ledger ledger;
+  // Each kill comes at the named pass in a fresh process; the last frames
+  // are kept for the run after, so that it loads the graph again.
+  const std::vector<std::string> faults = {"graph.before_update:1", "graph.mid_update:2",
+                                           "graph.after_update:1"};
+  constexpr std::int64_t kKeptForTheEnd = 30;
+  int reached = 0, survived = 0;
+  std::size_t lost = 0, duplicated = 0;
+  for (const std::string& fault : faults) {
+    SCOPED_TRACE(fault);
+    auto server = std::make_unique<Waymarkd>(store_uri, log_file(), fault);
+    ASSERT_TRUE(server->serving()) << read_text(log_file());
+    client_for(*server, keys.acme_ingest).open_map(kMap);
+    const std::string line = "waymark fault: " + fault.substr(0, fault.find(':')) + " pass " +
+                             fault.substr(fault.find(':') + 1) + ": SIGKILL";
+    const std::size_t before = count_of(read_text(log_file()), line);
+    stream_until_refused(*server, keys.acme_ingest, frames - kKeptForTheEnd, scan_of, ledger);
+    // The loop search runs behind the acks: a drive streamed to its end may
+    // still reach the point in the map work after it.
+    server->wait_exit(60.0);
+    server.reset();
+    const bool hit = count_of(read_text(log_file()), line) == before + 1;
+    EXPECT_TRUE(hit) << "the drive reached no " << fault << " (stored " << ledger.durable.size()
+                     << " scans; loops close at the return to the start)";
+    reached += hit ? 1 : 0;
+    server = std::make_unique<Waymarkd>(store_uri, log_file());
+    ASSERT_TRUE(server->serving()) << "the store did not reopen:\n" << read_text(log_file());
+    const Recovery after = check_recovery(*server, keys, store_uri, ledger);
+    for (const std::string& problem : after.problems) ADD_FAILURE() << problem;
+    lost += after.lost;
+    duplicated += after.duplicated;
+    if (after.problems.empty() && hit) ++survived;
+    EXPECT_EQ(server->stop(20.0), 0);
+  }
+  // The rest of the drive on a server that dies by nothing: its first
+  // keyframe loads the graph the kills left.
+  {
+    Waymarkd last(store_uri, log_file());
+    ASSERT_TRUE(last.serving()) << read_text(log_file());
+    EXPECT_EQ(stream_until_refused(last, keys.acme_ingest, frames, scan_of, ledger), "");
+    // Map work drains before the exit (SIGTERM).
+    EXPECT_EQ(last.stop(60.0), 0);
+  }
+  EXPECT_TRUE(missing_durable(store_uri, ledger).empty());
+  const GraphCheck graph = check_graph(store_uri);
+  EXPECT_EQ(graph.problem, "");
+  EXPECT_GT(graph.loops, 0u) << "the drive closed no loop";
+  // Stored poses are the optimiser's (not the bare odometry chain again) and
+  // re-optimising the stored graph moves none of them: nothing half-done.
+  EXPECT_GT(graph.from_odometry_max_m, 0.05) << "no optimisation is in the stored poses";
+  EXPECT_LT(graph.reoptimised_max_m, 0.05);
+  EXPECT_LT(graph.reoptimised_max_deg, 0.5);
+  char figures[160];
+  std::snprintf(figures, sizeof figures,
+                "re-optimised max %.4f m / %.3f deg, %.3f m from the odometry chain",
+                graph.reoptimised_max_m, graph.reoptimised_max_deg, graph.from_odometry_max_m);
+  append_summary("graph fault points: " + std::to_string(survived) + " of " +
+                 std::to_string(faults.size()) + " named kills survived (" +
+                 std::to_string(reached) + " reached), " + std::to_string(ledger.durable.size()) +
+                 " durable scans of " + std::to_string(frames) + ", " + std::to_string(lost) +
+                 " lost, " + std::to_string(duplicated) + " stored twice; " +
+                 std::to_string(graph.keyframes) + " keyframes, " + std::to_string(graph.loops) +
+                 " loops; " + figures);
 }
 
 TEST_F(CrashRecovery, DiskFullIsAPreciseErrorAndLosesNoDurableScan) {

@@ -15,6 +15,7 @@
 #include <regex>
 #include <set>
 #include <string>
+#include <tuple>
 #include <vector>
 
 #include "auth/api_key.hpp"
@@ -66,6 +67,9 @@ struct OwnerData {
   std::string tile_name;  // "L0_x_y_z" of one of the map's tiles
   pb::TileKey tile_key;
   pb::PointCloud scan;  // a scan of the drive, for QueryPlace
+  // An admin key of the other tenant, which takes back the map a stranger's
+  // CreateMap makes (the rows after it must find the owner's name unheld).
+  std::string other_admin_key;
 };
 
 using RpcCall =
@@ -99,7 +103,22 @@ struct RpcCase {
   // A call that runs until cancelled gets a short deadline; others a long
   // one (the machine may be loaded).
   double deadline_s = 60.0;
+  // The reply is the caller's own map of the name it chose (CreateMap):
+  // the owner's map name in it is no leak.
+  bool names_own_map = false;
 };
+
+// Deletes the map `name` as the key's tenant sees it; throws when refused.
+void delete_as(pb::MapService::Stub& stub, const std::string& key, const std::string& name) {
+  grpc::ClientContext context;
+  context.AddMetadata("authorization", "Bearer " + key);
+  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+  pb::DeleteMapRequest q;
+  q.set_name(name);
+  pb::DeleteMapResponse a;
+  const grpc::Status status = stub.DeleteMap(&context, q, &a);
+  if (!status.ok()) throw std::runtime_error("DeleteMap " + name + ": " + status.error_message());
+}
 
 // Every caller but the read-only one is refused the same way on most rows.
 std::map<Caller, StatusCode> expect(StatusCode other, StatusCode read_only) {
@@ -117,16 +136,20 @@ std::map<Caller, StatusCode> expect(StatusCode other, StatusCode read_only) {
 std::map<std::string, RpcCase> rpc_table() {
   std::map<std::string, RpcCase> t;
   const std::string s = "waymark.v1.MapService.";
-  t[s + "CreateMap"] = {[](auto& stub, auto& ctx, const OwnerData&) {
+  t[s + "CreateMap"] = {[](auto& stub, auto& ctx, const OwnerData& owner) {
                           pb::CreateMapRequest q;
                           q.set_name(kOwnerMap);
                           pb::MapInfo a;
-                          return unary_outcome(stub.CreateMap(&ctx, q, &a), a);
+                          const Outcome out = unary_outcome(stub.CreateMap(&ctx, q, &a), a);
+                          if (out.status.ok() && a.tenant() != kOwnerTenant) {
+                            delete_as(stub, owner.other_admin_key, kOwnerMap);
+                          }
+                          return out;
                         },
-                        // Map names are one namespace across tenants (the
-                        // store's maps.name is unique): a taken name is said to
-                        // be taken, and nothing more (docs/reliability.md).
-                        expect(StatusCode::ALREADY_EXISTS, StatusCode::PERMISSION_DENIED)};
+                        // Map names are unique per tenant: the owner's name is
+                        // no obstacle to another tenant, which gets a map of
+                        // its own (TenantMapNames below checks what it sees).
+                        expect(StatusCode::OK, StatusCode::PERMISSION_DENIED), 60.0, true};
   t[s + "GetMap"] = {[](auto& stub, auto& ctx, const OwnerData&) {
                        pb::GetMapRequest q;
                        q.set_name(kOwnerMap);
@@ -367,6 +390,9 @@ class IsolationWorld {
     // are no owner data.
     owner_key_ids_.resize(2);
     keys_[Caller::kNoKey] = "";
+    const auth::NewKey other_admin = auth::make_api_key(other.id, map::KeyRole::kAdmin);
+    store->add_api_key(other_admin.record);
+    owner_.other_admin_key = other_admin.key;
   }
 
   // The owner streams a short drive into its map, so that every RPC has
@@ -490,7 +516,7 @@ TEST_F(TenantIsolation, EveryRpcGivesEachCallerItsStatusAndStrangersNoOwnerData)
         EXPECT_EQ(got.status.error_message().find(secret), std::string::npos)
             << "the message names the owner's '" << secret << "': " << got.status.error_message();
       }
-      for (const std::string& secret : w.owner_secrets(true)) {
+      for (const std::string& secret : w.owner_secrets(!row->second.names_own_map)) {
         EXPECT_EQ(got.replies.find(secret), std::string::npos)
             << "a reply carries the owner's '" << secret << "'";
       }
@@ -547,6 +573,185 @@ TEST_F(TenantIsolation, EveryApiRouteGivesEachCallerItsStatusAndStrangersNoOwner
       }
     }
   }
+}
+
+// ---- map names are unique per tenant ----------------------------------
+
+// A server whose store holds tenants acme (read, ingest and admin keys),
+// zeta and kappa (ingest keys), and no maps.
+class NamesWorld {
+ public:
+  NamesWorld() {
+    const std::string store_uri = "sqlite:" + dir_.file("names.db");
+    keys_ = test::make_keys(store_uri);
+    {
+      auto store = map::open_map_store(store_uri);
+      const auth::NewKey kappa = auth::make_api_key(store->create_tenant("kappa").id,
+                                                    map::KeyRole::kIngest);
+      store->add_api_key(kappa.record);
+      kappa_ingest_ = kappa.key;
+    }
+    ServerOptions options;
+    options.grpc_address = "127.0.0.1:0";
+    options.store_uri = store_uri;
+    options.drain_seconds = 1.0;
+    server_ = std::make_unique<WaymarkServer>(options);
+    server_->start();
+    http::HttpOptions http_options;
+    http_options.address = "127.0.0.1:0";
+    http_ = std::make_unique<http::HttpServer>(server_->context(), http_options);
+    http_->start();
+    stub_ = pb::MapService::NewStub(grpc::CreateChannel(
+        "127.0.0.1:" + std::to_string(server_->port()), grpc::InsecureChannelCredentials()));
+  }
+  ~NamesWorld() {
+    http_->stop();
+    server_->shutdown();
+  }
+
+  std::unique_ptr<grpc::ClientContext> as(const std::string& key) {
+    auto context = std::make_unique<grpc::ClientContext>();
+    context->AddMetadata("authorization", "Bearer " + key);
+    context->set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
+    return context;
+  }
+  grpc::Status create(const std::string& key, const std::string& name, double edge,
+                      pb::MapInfo* out) {
+    pb::CreateMapRequest q;
+    q.set_name(name);
+    q.set_tile_edge_m(edge);
+    return stub_->CreateMap(as(key).get(), q, out);
+  }
+  grpc::Status get(const std::string& key, const std::string& name, pb::MapInfo* out) {
+    pb::GetMapRequest q;
+    q.set_name(name);
+    return stub_->GetMap(as(key).get(), q, out);
+  }
+  std::vector<pb::MapInfo> list(const std::string& key) {
+    pb::ListMapsResponse a;
+    const grpc::Status status = stub_->ListMaps(as(key).get(), pb::ListMapsRequest(), &a);
+    EXPECT_TRUE(status.ok()) << status.error_message();
+    return {a.maps().begin(), a.maps().end()};
+  }
+  httplib::Result http_get(const std::string& key, const std::string& path) {
+    httplib::Client c("127.0.0.1", http_->port());
+    c.set_read_timeout(30, 0);
+    return c.Get(path, {{"Authorization", "Bearer " + key}});
+  }
+
+  test::TempDir dir_;
+  test::Keys keys_;
+  std::string kappa_ingest_;
+  std::unique_ptr<WaymarkServer> server_;
+  std::unique_ptr<http::HttpServer> http_;
+  std::unique_ptr<pb::MapService::Stub> stub_;
+};
+
+TEST(TenantMapNames, TwoTenantsEachCreateAMapOfOneNameAndEachSeesOnlyItsOwn) {
+  NamesWorld w;
+  pb::MapInfo acme_site;
+  pb::MapInfo zeta_site;
+  ASSERT_TRUE(w.create(w.keys_.acme_ingest, "site", 16.0, &acme_site).ok());
+  // Another tenant's taken name is no obstacle, and says nothing.
+  const grpc::Status made = w.create(w.keys_.zeta_ingest, "site", 64.0, &zeta_site);
+  ASSERT_TRUE(made.ok()) << made.error_message();
+  EXPECT_EQ(acme_site.tenant(), "acme");
+  EXPECT_EQ(zeta_site.tenant(), "zeta");
+
+  // ALREADY_EXISTS within one tenant only.
+  pb::MapInfo again;
+  const grpc::Status acme_again = w.create(w.keys_.acme_ingest, "site", 16.0, &again);
+  EXPECT_EQ(acme_again.error_code(), StatusCode::ALREADY_EXISTS);
+  const grpc::Status zeta_again = w.create(w.keys_.zeta_ingest, "site", 64.0, &again);
+  EXPECT_EQ(zeta_again.error_code(), StatusCode::ALREADY_EXISTS);
+  EXPECT_EQ(zeta_again.error_message().find("acme"), std::string::npos)
+      << zeta_again.error_message();
+
+  // Each tenant's plain name is its own map, over gRPC and HTTP.
+  for (const auto& [key, tenant, edge] :
+       {std::tuple{w.keys_.acme_read, "acme", 16.0}, {w.keys_.zeta_ingest, "zeta", 64.0}}) {
+    SCOPED_TRACE(tenant);
+    pb::MapInfo seen;
+    ASSERT_TRUE(w.get(key, "site", &seen).ok());
+    EXPECT_EQ(seen.tenant(), tenant);
+    EXPECT_EQ(seen.tile_edge_m(), edge);
+    const std::vector<pb::MapInfo> listed = w.list(key);
+    ASSERT_EQ(listed.size(), 1u);
+    EXPECT_EQ(listed[0].name(), "site");
+    EXPECT_EQ(listed[0].tenant(), tenant);
+    const httplib::Result one = w.http_get(key, "/api/v1/maps/site");
+    ASSERT_TRUE(one);
+    EXPECT_EQ(one->status, 200);
+    EXPECT_NE(one->body.find(std::string("\"tenant\":\"") + tenant + "\""), std::string::npos)
+        << one->body.substr(0, 300);
+    const httplib::Result all = w.http_get(key, "/api/v1/maps");
+    ASSERT_TRUE(all);
+    EXPECT_EQ(all->status, 200);
+    EXPECT_EQ(all->body.find(tenant == std::string("acme") ? "zeta" : "acme"), std::string::npos)
+        << all->body.substr(0, 300);
+  }
+  // A tenant-qualified name does not cross tenants for a non-admin key.
+  pb::MapInfo crossed;
+  EXPECT_EQ(w.get(w.keys_.zeta_ingest, "acme:site", &crossed).error_code(), StatusCode::NOT_FOUND);
+  EXPECT_EQ(w.get(w.keys_.zeta_ingest, ":site", &crossed).error_code(), StatusCode::NOT_FOUND);
+  EXPECT_EQ(w.http_get(w.keys_.zeta_ingest, "/api/v1/maps/acme:site")->status, 404);
+  EXPECT_EQ(w.get(w.keys_.zeta_ingest, "zeta:site", &crossed).error_code(), StatusCode::OK);
+  EXPECT_EQ(crossed.tenant(), "zeta");
+  // A tenant that holds no "site" sees none.
+  EXPECT_EQ(w.get(w.kappa_ingest_, "site", &crossed).error_code(), StatusCode::NOT_FOUND);
+  EXPECT_TRUE(w.list(w.kappa_ingest_).empty());
+}
+
+TEST(TenantMapNames, AnAdminNamesAnotherTenantsMapAsTenantColonName) {
+  NamesWorld w;
+  pb::MapInfo made;
+  ASSERT_TRUE(w.create(w.keys_.acme_ingest, "site", 16.0, &made).ok());
+  ASSERT_TRUE(w.create(w.keys_.zeta_ingest, "site", 64.0, &made).ok());
+  ASSERT_TRUE(w.create(w.keys_.zeta_ingest, "harbour", 32.0, &made).ok());
+  ASSERT_TRUE(w.create(w.kappa_ingest_, "harbour", 128.0, &made).ok());
+  ASSERT_TRUE(w.create(w.kappa_ingest_, "quarry", 32.0, &made).ok());
+  const std::string& admin = w.keys_.acme_admin;  // acme's admin
+  pb::MapInfo seen;
+  // A plain name is the admin's own tenant's map first.
+  ASSERT_TRUE(w.get(admin, "site", &seen).ok());
+  EXPECT_EQ(seen.tenant(), "acme");
+  ASSERT_TRUE(w.get(admin, "zeta:site", &seen).ok());
+  EXPECT_EQ(seen.tenant(), "zeta");
+  EXPECT_EQ(seen.tile_edge_m(), 64.0);
+  // A name only one other tenant holds is found plainly; one several hold
+  // must be qualified, and the answer says by whom.
+  ASSERT_TRUE(w.get(admin, "quarry", &seen).ok());
+  EXPECT_EQ(seen.tenant(), "kappa");
+  const grpc::Status ambiguous = w.get(admin, "harbour", &seen);
+  EXPECT_EQ(ambiguous.error_code(), StatusCode::FAILED_PRECONDITION);
+  EXPECT_NE(ambiguous.error_message().find("kappa:harbour"), std::string::npos)
+      << ambiguous.error_message();
+  EXPECT_NE(ambiguous.error_message().find("zeta:harbour"), std::string::npos)
+      << ambiguous.error_message();
+  ASSERT_TRUE(w.get(admin, "kappa:harbour", &seen).ok());
+  EXPECT_EQ(seen.tile_edge_m(), 128.0);
+  EXPECT_EQ(w.get(admin, "nobody:site", &seen).error_code(), StatusCode::NOT_FOUND);
+  EXPECT_EQ(w.get(admin, "zeta:quarry", &seen).error_code(), StatusCode::NOT_FOUND);
+  // The admin lists every tenant's maps, each with its tenant.
+  std::set<std::string> listed;
+  for (const pb::MapInfo& m : w.list(admin)) listed.insert(m.tenant() + ":" + m.name());
+  EXPECT_EQ(listed, (std::set<std::string>{"acme:site", "zeta:site", "zeta:harbour",
+                                           "kappa:harbour", "kappa:quarry"}));
+  // HTTP takes the same addresses; a signed link names the map as its key
+  // reaches it, so the admin's link to zeta's map is not its own "site".
+  const httplib::Result zeta_http = w.http_get(admin, "/api/v1/maps/zeta:site");
+  ASSERT_TRUE(zeta_http);
+  EXPECT_EQ(zeta_http->status, 200);
+  EXPECT_NE(zeta_http->body.find("\"tenant\":\"zeta\""), std::string::npos);
+  const httplib::Result link = w.http_get(admin, "/api/v1/maps/zeta%3Asite/export-link?format=ply");
+  ASSERT_TRUE(link);
+  EXPECT_EQ(link->status, 200) << link->body.substr(0, 300);
+  EXPECT_NE(link->body.find("/api/v1/maps/zeta%3Asite/export?"), std::string::npos)
+      << link->body.substr(0, 300);
+  const httplib::Result own_link = w.http_get(admin, "/api/v1/maps/site/export-link?format=ply");
+  ASSERT_TRUE(own_link);
+  EXPECT_NE(own_link->body.find("/api/v1/maps/site/export?"), std::string::npos)
+      << own_link->body.substr(0, 300);
 }
 
 }  // namespace

@@ -25,7 +25,14 @@ namespace waymark::test {
 // A short 32-beam drive through the urban scene in KITTI layout.
 class SimulatedDrive {
  public:
-  explicit SimulatedDrive(long frames) {
+  explicit SimulatedDrive(long frames) : SimulatedDrive(short_drive(frames)) {}
+  // Any drive; `config.out` is set to a folder of its own.
+  explicit SimulatedDrive(sim::SimConfig config) {
+    config.out = dir_.file("drive");
+    sim::run_simulation(config, nullptr);
+    sequence_ = std::make_unique<io::ScanSequence>(config.out);
+  }
+  static sim::SimConfig short_drive(long frames) {
     sim::SimConfig config;
     config.scene = "urban";
     config.sensor = "hdl32";
@@ -34,9 +41,7 @@ class SimulatedDrive {
     config.max_frames = frames;
     config.seed = 3;
     config.threads = 2;
-    config.out = dir_.file("drive");
-    sim::run_simulation(config, nullptr);
-    sequence_ = std::make_unique<io::ScanSequence>(config.out);
+    return config;
   }
   const io::ScanSequence& sequence() const { return *sequence_; }
   std::string folder() const { return dir_.file("drive"); }

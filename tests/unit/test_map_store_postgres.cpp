@@ -137,6 +137,8 @@ std::vector<map::SchemaInfo> open_together(const std::string& uri, int openers) 
 // A version-1 store as builds before tenants wrote it: a store of this
 // build with what version 2 added taken away again.
 void downgrade_to_version_one(const std::string& uri) {
+  postgres_exec(uri, "DROP INDEX maps_name_per_tenant");
+  postgres_exec(uri, "ALTER TABLE maps ADD CONSTRAINT maps_name_key UNIQUE (name)");
   postgres_exec(uri, "DROP TABLE map_ownership");
   postgres_exec(uri, "DROP INDEX keyframes_unworked");
   postgres_exec(uri, "ALTER TABLE keyframes DROP COLUMN worked");
@@ -189,6 +191,49 @@ TEST_F(PostgresStore, AVersionOneStoreIsMigratedOnceByReplicasStartingTogether) 
   const map::TenantInfo acme = store.create_tenant("acme");
   store.set_map_tenant(map_id, acme.id);
   EXPECT_EQ(store.get_map(map_id).tenant, acme.id);
+}
+
+// A version-3 store as builds before per-tenant map names wrote it.
+void downgrade_to_version_three(const std::string& uri) {
+  postgres_exec(uri, "DROP INDEX maps_name_per_tenant");
+  postgres_exec(uri, "ALTER TABLE maps ADD CONSTRAINT maps_name_key UNIQUE (name)");
+  postgres_exec(uri, "UPDATE waymark_schema SET version = 3");
+}
+
+TEST_F(PostgresStore, AVersionThreeStoreIsMigratedToPerTenantNamesKeepingEveryRow) {
+  map::MapId site = 0;
+  map::SessionId session = 0;
+  {
+    store::PostgresStore made(uri());
+    const map::TenantInfo acme = made.create_tenant("acme");
+    made.create_tenant("zeta");
+    site = made.create_map("site", map::TilingConfig{}, acme.id).id;
+    session = made.create_session(site, "drive", "spinning").id;
+    made.put_tile(site, tiles::TileKey{tiles::CellKey{0, 0, 0}, 0}, "tile", 3);
+  }
+  downgrade_to_version_three(uri());
+  // Under version 3 the name is taken for every tenant.
+  EXPECT_ANY_THROW(postgres_exec(uri(),
+                                 "INSERT INTO maps (name, version, tile_edge, tile_precision, lod,"
+                                 " tenant_id) SELECT 'site', 1, 32, 0.01, '', id FROM tenants"
+                                 " WHERE name = 'zeta'"));
+  store::PostgresStore store(uri());
+  EXPECT_EQ(store.schema().opened_at, 3);
+  EXPECT_EQ(store.schema().version, store::kPostgresSchemaVersion);
+  const map::TenantId acme = store.find_tenant("acme")->id;
+  const map::TenantId zeta = store.find_tenant("zeta")->id;
+  const map::MapInfo kept = store.get_map(site);
+  EXPECT_EQ(kept.name, "site");
+  EXPECT_EQ(kept.tenant, acme);
+  EXPECT_EQ(store.list_sessions(site).size(), 1u);
+  EXPECT_EQ(store.list_tiles(site).size(), 1u);
+  const map::MapInfo zeta_site = store.create_map("site", map::TilingConfig{}, zeta);
+  EXPECT_NE(zeta_site.id, site);
+  EXPECT_THROW(store.create_map("site", map::TilingConfig{}, acme), InputError);
+  EXPECT_EQ(store.find_maps_named("site").size(), 2u);
+  store.delete_map(site);
+  EXPECT_THROW(store.get_session(session), InputError);
+  EXPECT_EQ(store.find_map("site", zeta)->id, zeta_site.id);
 }
 
 TEST_F(PostgresStore, AnEmptyDatabaseIsNotCreatedWhenCreateIsOff) {

@@ -65,6 +65,74 @@ TEST_P(MapStoreContract, AMapBelongsToItsTenantAcrossReopening) {
   }
 }
 
+TEST_P(MapStoreContract, MapNamesAreUniquePerTenantAndTwoTenantsMayShareOne) {
+  map::MapId acme_site = 0;
+  map::MapId zeta_site = 0;
+  map::MapId free_site = 0;
+  {
+    auto store = open();
+    const map::TenantInfo acme = store->create_tenant("acme");
+    const map::TenantInfo zeta = store->create_tenant("zeta");
+    map::TilingConfig coarse;
+    coarse.tile_edge_m = 64.0;
+    acme_site = store->create_map("site", map::TilingConfig{}, acme.id).id;
+    zeta_site = store->create_map("site", coarse, zeta.id).id;
+    free_site = store->create_map("site").id;
+    EXPECT_NE(acme_site, zeta_site);
+    // Taken within one tenant only, the maps of no tenant being one more.
+    EXPECT_THROW(store->create_map("site", map::TilingConfig{}, acme.id), InputError);
+    EXPECT_THROW(store->create_map("site", coarse, zeta.id), InputError);
+    EXPECT_THROW(store->create_map("site"), InputError);
+    EXPECT_THROW(store->create_map("lone", map::TilingConfig{}, acme.id + zeta.id + 100),
+                 InputError);
+    // A map moved to a tenant that already holds its name is refused.
+    const map::MapInfo lone = store->create_map("lone", map::TilingConfig{}, zeta.id);
+    const map::MapInfo stray = store->create_map("lone");
+    EXPECT_THROW(store->set_map_tenant(stray.id, zeta.id), InputError);
+    EXPECT_NO_THROW(store->set_map_tenant(lone.id, zeta.id));  // its own tenant: no change
+    EXPECT_FALSE(store->get_map(stray.id).tenant);
+  }
+  auto store = open();  // reopened: the rows and the unique key are durable
+  const map::TenantId acme = store->find_tenant("acme")->id;
+  const map::TenantId zeta = store->find_tenant("zeta")->id;
+  ASSERT_TRUE(store->find_map("site", acme));
+  ASSERT_TRUE(store->find_map("site", zeta));
+  ASSERT_TRUE(store->find_map("site", std::nullopt));
+  EXPECT_EQ(store->find_map("site", acme)->id, acme_site);
+  EXPECT_EQ(store->find_map("site", zeta)->id, zeta_site);
+  EXPECT_EQ(store->find_map("site", std::nullopt)->id, free_site);
+  EXPECT_EQ(store->find_map("site", zeta)->tiling.tile_edge_m, 64.0);
+  EXPECT_EQ(*store->find_map("site", zeta)->tenant, zeta);
+  EXPECT_FALSE(store->find_map("nowhere", acme));
+  const std::vector<map::MapInfo> named = store->find_maps_named("site");
+  ASSERT_EQ(named.size(), 3u);
+  EXPECT_EQ(named[0].id, acme_site);
+  EXPECT_EQ(named[1].id, zeta_site);
+  EXPECT_EQ(named[2].id, free_site);
+  // A plain name held by several tenants is ambiguous and says by whom.
+  try {
+    (void)store->find_map("site");
+    ADD_FAILURE() << "an ambiguous name was resolved";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("'acme', 'zeta', (no tenant)"), std::string::npos)
+        << e.what();
+  }
+  // Addresses tell them apart: TENANT:NAME, and :NAME for no tenant.
+  EXPECT_EQ(map::find_map_at(*store, "zeta:site")->id, zeta_site);
+  EXPECT_EQ(map::find_map_at(*store, "acme:site")->id, acme_site);
+  EXPECT_EQ(map::find_map_at(*store, ":site")->id, free_site);
+  EXPECT_EQ(map::qualified_map_name(*store, store->get_map(zeta_site)), "zeta:site");
+  EXPECT_EQ(map::qualified_map_name(*store, store->get_map(free_site)), ":site");
+  EXPECT_FALSE(map::find_map_at(*store, "zeta:nowhere"));
+  EXPECT_THROW(map::find_map_at(*store, "nobody:site"), InputError);
+  // Deleting one tenant's map leaves the others' of the same name.
+  store->delete_map(acme_site);
+  EXPECT_FALSE(store->find_map("site", acme));
+  EXPECT_EQ(store->find_map("site", zeta)->id, zeta_site);
+  EXPECT_EQ(store->find_maps_named("site").size(), 2u);
+  EXPECT_NO_THROW(store->create_map("site", map::TilingConfig{}, acme));
+}
+
 TEST_P(MapStoreContract, DeletingAMapRemovesEverythingItHolds) {
   auto store = open();
   const map::MapInfo doomed = store->create_map("doomed");
@@ -183,7 +251,7 @@ TEST(StoreFiles, AVersionOneStoreIsMigratedKeepingItsMaps) {
   downgrade_to_version_one(path);
   {
     store::SqliteStore store(path);
-    EXPECT_EQ(store.schema().version, 2);
+    EXPECT_EQ(store.schema().version, store::kSqliteSchemaVersion);
     EXPECT_EQ(store.schema().opened_at, 1);
     const map::MapInfo old = store.get_map(map_id);
     EXPECT_EQ(old.name, "old");
@@ -193,8 +261,92 @@ TEST(StoreFiles, AVersionOneStoreIsMigratedKeepingItsMaps) {
     store.set_map_tenant(map_id, acme.id);
   }
   store::SqliteStore again(path);
-  EXPECT_EQ(again.schema().opened_at, 2);  // nothing left to do
+  EXPECT_EQ(again.schema().opened_at, store::kSqliteSchemaVersion);  // nothing left to do
   EXPECT_TRUE(again.get_map(map_id).tenant.has_value());
+}
+
+// A version-2 file as builds before per-tenant map names wrote it: maps.name
+// unique across the store again (the table rebuilt as version 2 made it).
+void downgrade_to_version_two(const std::string& path) {
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  run_sql(db, "PRAGMA foreign_keys = OFF");
+  run_sql(db,
+          "CREATE TABLE maps_v2 (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE,"
+          " version INTEGER NOT NULL, origin_lat REAL, origin_lon REAL, origin_h REAL,"
+          " tile_edge REAL NOT NULL, tile_precision REAL NOT NULL, lod TEXT NOT NULL,"
+          " tenant_id INTEGER REFERENCES tenants(id))");
+  run_sql(db, "INSERT INTO maps_v2 SELECT * FROM maps");
+  run_sql(db, "DROP TABLE maps");
+  run_sql(db, "ALTER TABLE maps_v2 RENAME TO maps");
+  run_sql(db, "UPDATE waymark_schema SET version = 2");
+  sqlite3_close(db);
+}
+
+TEST(StoreFiles, AVersionTwoStoreIsMigratedToPerTenantNamesKeepingEveryRow) {
+  TempDir dir;
+  const std::string path = dir.file("v2.db");
+  map::MapId site = 0;
+  map::MapId free = 0;
+  map::SessionId session = 0;
+  map::KeyframeId k1 = 0;
+  map::KeyframeId k2 = 0;
+  {
+    store::SqliteStore made(path);
+    const map::TenantInfo acme = made.create_tenant("acme");
+    made.create_tenant("zeta");
+    site = made.create_map("site", map::TilingConfig{}, acme.id).id;
+    free = made.create_map("free").id;
+    made.set_geodetic_origin(site, geo::Geodetic{47.5, 8.5, 400.0});
+    session = made.create_session(site, "drive", "spinning").id;
+    k1 = made.add_keyframe(synthetic_keyframe(session, 0, pose_at(0, 0), 50, 1));
+    k2 = made.add_keyframe(synthetic_keyframe(session, 5, pose_at(2, 0), 50, 2));
+    map::Edge edge;
+    edge.from = k1;
+    edge.to = k2;
+    made.add_edge(edge);
+    made.put_scans(session, {{0, 0.0, k1, Eigen::Isometry3d::Identity()}});
+    made.put_tile(site, tiles::TileKey{tiles::CellKey{0, 0, 0}, 0}, "tile", 3);
+  }
+  downgrade_to_version_two(path);
+  {
+    // Under version 2 the name is taken for every tenant.
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+    EXPECT_NE(sqlite3_exec(db,
+                           "INSERT INTO maps (name, version, tile_edge, tile_precision, lod,"
+                           " tenant_id) VALUES ('site', 1, 32, 0.01, '', 2)",
+                           nullptr, nullptr, nullptr),
+              SQLITE_OK);
+    sqlite3_close(db);
+  }
+  store::SqliteStore store(path);
+  EXPECT_EQ(store.schema().opened_at, 2);
+  EXPECT_EQ(store.schema().version, store::kSqliteSchemaVersion);
+  EXPECT_EQ(store.integrity_check(), "ok");
+  const map::TenantId acme = store.find_tenant("acme")->id;
+  const map::TenantId zeta = store.find_tenant("zeta")->id;
+  // Every row kept, with its ids, and the references still hold.
+  const map::MapInfo kept = store.get_map(site);
+  EXPECT_EQ(kept.name, "site");
+  EXPECT_EQ(kept.tenant, acme);
+  ASSERT_TRUE(kept.origin);
+  EXPECT_EQ(kept.origin->lat_deg, 47.5);
+  EXPECT_FALSE(store.get_map(free).tenant);
+  EXPECT_EQ(store.list_sessions(site).size(), 1u);
+  EXPECT_EQ(store.list_keyframes(site).size(), 2u);
+  EXPECT_EQ(store.list_edges(site).size(), 1u);
+  EXPECT_EQ(store.list_scans(session).size(), 1u);
+  EXPECT_EQ(store.list_tiles(site).size(), 1u);
+  // Now another tenant may take the name; the owner still may not.
+  const map::MapInfo zeta_site = store.create_map("site", map::TilingConfig{}, zeta);
+  EXPECT_NE(zeta_site.id, site);
+  EXPECT_THROW(store.create_map("site", map::TilingConfig{}, acme), InputError);
+  // Foreign keys follow the rebuilt table: deleting the map cascades.
+  store.delete_map(site);
+  EXPECT_THROW(store.get_session(session), InputError);
+  EXPECT_TRUE(store.list_tiles(site).empty());
+  EXPECT_EQ(store.find_map("site", zeta)->id, zeta_site.id);
 }
 
 TEST(StoreFiles, ProcessesOpeningOneNewFileTogetherCreateTheSchemaOnce) {
@@ -239,7 +391,9 @@ TEST(StoreFiles, ANewerStoreIsRefusedWithWhatToDo) {
     FAIL() << "opened a version-9 store";
   } catch (const InputError& e) {
     const std::string message = e.what();
-    EXPECT_NE(message.find("store schema version 9, this build reads version 2"), std::string::npos)
+    EXPECT_NE(message.find("store schema version 9, this build reads version " +
+                           std::to_string(store::kSqliteSchemaVersion)),
+              std::string::npos)
         << message;
     EXPECT_NE(message.find("upgrade waymark"), std::string::npos) << message;
   }
