@@ -136,8 +136,9 @@ int grant_map(const Args& args) {
   ArgParser parser("admin grant-map", "--store URI --map NAME --tenant NAME [--json]");
   parser.flag("json", "print one JSON object on stdout")
       .option("store", "the map store: sqlite:PATH or postgresql://...")
-      .option("map", "a map (e.g. one built with `waymark map build`); TENANT:NAME when"
-                     " several tenants hold the name")
+      .option("map",
+              "a map (e.g. one built with `waymark map build`); TENANT:NAME when"
+              " several tenants hold the name")
       .option("tenant", "the tenant that is to own it (created when new)");
   parser.parse(args);
   if (parser.help_requested()) {

@@ -36,8 +36,7 @@ void LoopClosureStage::join(map::SessionId a, map::SessionId b) {
 }
 
 void LoopClosureStage::add_keyframe(const map::Keyframe& keyframe,
-                                    const std::optional<map::Edge>& odometry,
-                                    bool at_stored_pose) {
+                                    const std::optional<map::Edge>& odometry, bool at_stored_pose) {
   Node node{keyframe.session, keyframe.timestamp, 0.0};
   if (const auto last = last_of_session_.find(keyframe.session); last != last_of_session_.end()) {
     const auto previous = graph_.pose(last->second);

@@ -574,8 +574,10 @@ MapInfo PostgresStore::create_map(const std::string& name, const TilingConfig& t
     throw InputError(impl_->location, "a map named '" + name + "' exists");
   }
   Params params;
-  params.add_text(name).add(tiling.tile_edge_m).add(tiling.precision_m).add_text(
-      lod_text(tiling.lod));
+  params.add_text(name)
+      .add(tiling.tile_edge_m)
+      .add(tiling.precision_m)
+      .add_text(lod_text(tiling.lod));
   if (tenant)
     params.add(*tenant);
   else
@@ -678,8 +680,8 @@ void PostgresStore::set_map_tenant(MapId map, TenantId tenant) {
   const TenantInfo owner = get_tenant(tenant);
   const MapInfo moved = get_map(map);
   if (const auto held = find_map(moved.name, tenant); held && held->id != map) {
-    throw InputError(impl_->location, "tenant '" + owner.name + "' already has a map named '" +
-                                          moved.name + "'");
+    throw InputError(impl_->location,
+                     "tenant '" + owner.name + "' already has a map named '" + moved.name + "'");
   }
   impl_->run("UPDATE maps SET tenant_id = $1 WHERE id = $2", Params().add(tenant).add(map));
   bump_version(*impl_, map);

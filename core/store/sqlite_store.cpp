@@ -619,8 +619,9 @@ MapInfo SqliteStore::create_map(const std::string& name, const TilingConfig& til
 
 std::optional<MapInfo> SqliteStore::find_map(const std::string& name,
                                              std::optional<TenantId> tenant) {
-  Statement s(*impl_,
-              (std::string(kMapColumns) + " WHERE coalesce(tenant_id, 0) = ? AND name = ?").c_str());
+  Statement s(
+      *impl_,
+      (std::string(kMapColumns) + " WHERE coalesce(tenant_id, 0) = ? AND name = ?").c_str());
   s.bind(1, tenant.value_or(0)).bind_text(2, name);
   if (!s.step()) return std::nullopt;
   return read_map_row(s, impl_->path);
@@ -709,8 +710,8 @@ void SqliteStore::set_map_tenant(MapId map, TenantId tenant) {
   const TenantInfo owner = get_tenant(tenant);
   const MapInfo moved = get_map(map);
   if (const auto held = find_map(moved.name, tenant); held && held->id != map) {
-    throw InputError(impl_->path, "tenant '" + owner.name + "' already has a map named '" +
-                                      moved.name + "'");
+    throw InputError(impl_->path,
+                     "tenant '" + owner.name + "' already has a map named '" + moved.name + "'");
   }
   Statement s(*impl_, "UPDATE maps SET tenant_id = ? WHERE id = ?");
   s.bind(1, tenant).bind(2, map).run();

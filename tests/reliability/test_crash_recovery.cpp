@@ -357,9 +357,9 @@ struct Recovery {
 // What a restart must show: every durable scan stored once and nothing twice,
 // the session resuming right after its last durable scan, a map that exports.
 Recovery check_recovery(const Waymarkd& server, const Keys& keys, const std::string& store_uri,
-                        const Ledger& ledger) {
+                        const Ledger& ledger, const std::string& session_name = "run") {
   Recovery out;
-  const std::vector<std::int64_t> stored = stored_sequences(store_uri, "site", "run");
+  const std::vector<std::int64_t> stored = stored_sequences(store_uri, "site", session_name);
   const std::set<std::int64_t> unique(stored.begin(), stored.end());
   out.duplicated = stored.size() - unique.size();
   if (out.duplicated != 0) out.problems.push_back("a scan is stored twice");
@@ -378,7 +378,8 @@ Recovery check_recovery(const Waymarkd& server, const Keys& keys, const std::str
   }
   const std::int64_t last_stored = stored.empty() ? -1 : stored.back();
   try {
-    const pb::SessionInfo info = client_for(server, keys.acme_ingest).session_info("site", "run");
+    const pb::SessionInfo info =
+        client_for(server, keys.acme_ingest).session_info("site", session_name);
     if (info.last_durable_sequence() != last_stored || info.next_sequence() != last_stored + 1 ||
         info.next_sequence() < ledger.last() + 1) {
       out.problems.push_back("the session resumes at " + std::to_string(info.next_sequence()) +
@@ -507,10 +508,10 @@ bool mentions(const std::string& text, std::initializer_list<const char*> words)
 // sent. The refusal's text, empty when none came.
 std::string stream_until_refused(const Waymarkd& server, const std::string& key, std::int64_t limit,
                                  const std::function<PointCloud(std::int64_t)>& scan,
-                                 Ledger& ledger) {
+                                 Ledger& ledger, const std::string& session_name = "run") {
   try {
     client::Client ingest = client_for(server, key);
-    std::unique_ptr<client::RemoteSession> session = ingest.open_session("site", "run");
+    std::unique_ptr<client::RemoteSession> session = ingest.open_session("site", session_name);
     for (std::int64_t s = session->next_sequence(); s < limit; ++s) {
       client::RemoteScanExtras extras;
       extras.sequence = s;
@@ -527,8 +528,9 @@ std::string stream_until_refused(const Waymarkd& server, const std::string& key,
   return "";
 }
 
-std::vector<std::string> missing_durable(const std::string& store_uri, const Ledger& ledger) {
-  const std::vector<std::int64_t> stored = stored_sequences(store_uri, "site", "run");
+std::vector<std::string> missing_durable(const std::string& store_uri, const Ledger& ledger,
+                                         const std::string& session_name = "run") {
+  const std::vector<std::int64_t> stored = stored_sequences(store_uri, "site", session_name);
   const std::set<std::int64_t> unique(stored.begin(), stored.end());
   std::vector<std::string> missing;
   if (unique.size() != stored.size()) missing.push_back("a scan stored twice");
@@ -623,19 +625,15 @@ TEST_F(CrashRecovery, FaultPointsKillAtNamedLinesAndLoseNoDurableScan) {
                  std::to_string(duplicated) + " stored twice");
 }
 
-// ---- the graph fault points: a drive that closes loops -------------------
+// ---- the graph fault points: a second session that closes loops ---------
 
-// Once round an urban block (384 m) at 10 m/s and on past the start: the
-// return to the start (more than the place index's 30 s later) closes loops,
-// and every loop moves poses through graph.before_update, graph.mid_update
-// (per pose written) and graph.after_update.
-sim::SimConfig loop_drive_config() {
-  sim::SimConfig config = SimulatedDrive::short_drive(-1);
-  config.length_m = 470.0;
-  config.speed_mps = 10.0;
-  config.seed = 5;
-  return config;
-}
+// A second session over the drive, started kSecondSessionOffset frames in:
+// its own odometry frame starts there, so once loop closure matches it to
+// the first session (re-localisation: two agreeing matches) the optimiser
+// moves every keyframe of it by metres, through graph.before_update,
+// graph.mid_update (per pose written) and graph.after_update.
+constexpr std::int64_t kSecondSessionOffset = 16;
+constexpr const char* kSecondSession = "again";
 
 // How far re-optimising the stored graph (stored poses, stored edges, as
 // the loop stage loads it) moves the stored poses: zero when the stored
@@ -643,7 +641,7 @@ sim::SimConfig loop_drive_config() {
 struct GraphCheck {
   std::size_t keyframes = 0, loops = 0;
   double reoptimised_max_m = 0.0, reoptimised_max_deg = 0.0;
-  double from_odometry_max_m = 0.0;  // stored poses against the odometry chain
+  double second_session_moved_m = 0.0;  // its first keyframe from its own origin
   std::string problem;
 };
 
@@ -656,34 +654,25 @@ GraphCheck check_graph(const std::string& store_uri) {
   auto store = map::open_map_store(store_uri);
   const map::MapInfo site = *store->find_map("site");
   const std::vector<map::KeyframeMeta> keyframes = store->list_keyframes(site.id);
-  const std::vector<map::Edge> edges = store->list_edges(site.id);
   out.keyframes = keyframes.size();
   graph::PoseGraph graph;
-  std::map<map::KeyframeId, Eigen::Isometry3d> stored, chained;
+  std::map<map::KeyframeId, Eigen::Isometry3d> stored;
+  std::set<map::SessionId> sessions;
   for (const map::KeyframeMeta& k : keyframes) {
     stored[k.id] = k.pose;
+    if (sessions.insert(k.session).second && sessions.size() == 2)
+      out.second_session_moved_m = k.pose.translation().norm();
     if (const graph::Status s = graph.add_node(k.id, k.pose, k.timestamp, k.session); !s) {
       out.problem = "keyframe " + std::to_string(k.id) + ": " + s.reason;
       return out;
     }
   }
-  for (const map::Edge& e : edges) {
+  for (const map::Edge& e : store->list_edges(site.id)) {
     const graph::Status s = e.kind == map::EdgeKind::kLoop
                                 ? graph.add_loop(e.from, e.to, e.from_T_to, e.information)
                                 : graph.add_odometry(e.from, e.to, e.from_T_to, e.information);
     if (!s) out.problem = "edge " + std::to_string(e.id) + ": " + s.reason;
     if (e.kind == map::EdgeKind::kLoop) ++out.loops;
-  }
-  // The odometry chain from the first keyframe: where the poses would be
-  // had no optimisation stuck (edges are stored in keyframe order).
-  if (!keyframes.empty()) chained[keyframes.front().id] = keyframes.front().pose;
-  for (const map::Edge& e : edges) {
-    if (e.kind != map::EdgeKind::kOdometry || !chained.count(e.from)) continue;
-    chained[e.to] = chained[e.from] * e.from_T_to;
-  }
-  for (const auto& [id, pose] : chained) {
-    out.from_odometry_max_m =
-        std::max(out.from_odometry_max_m, (pose.translation() - stored[id].translation()).norm());
   }
   if (out.loops == 0) return out;
   const graph::OptimizeReport report = graph.optimize();
@@ -700,74 +689,91 @@ GraphCheck check_graph(const std::string& store_uri) {
 }
 
 TEST_F(CrashRecovery, GraphFaultPointsKillAsLoopsCloseAndTheStoredGraphStaysOptimal) {
-  const SimulatedDrive loop_drive(loop_drive_config());
-  const auto frames = static_cast<std::int64_t>(loop_drive.sequence().size());
-  const auto scan_of = [&](std::int64_t s) {
-    return loop_drive.sequence().read(static_cast<std::size_t>(s)).cloud;
-  };
   const std::string store_uri = "sqlite:" + dir_.file("store.db");
   const Keys keys = make_keys(store_uri);
-  Ledger ledger;
-  // Each kill comes at the named pass in a fresh process; the last frames
-  // are kept for the run after, so that it loads the graph again.
+  const auto first_of = [this](std::int64_t s) { return scan(s); };
+  const auto again_of = [this](std::int64_t s) { return scan(s + kSecondSessionOffset); };
+  const std::int64_t again_frames = kFrames - kSecondSessionOffset;
+  Ledger first, again;
+  {
+    Waymarkd server(store_uri, log_file());
+    ASSERT_TRUE(server.serving()) << read_text(log_file());
+    client_for(server, keys.acme_ingest).open_map(kMap);
+    ASSERT_EQ(stream_until_refused(server, keys.acme_ingest, kFrames, first_of, first), "");
+    EXPECT_EQ(server.stop(60.0), 0);
+  }
+  // Each kill comes at the named pass in a fresh process. The first run
+  // streams the second session until re-localisation moves it; a later run
+  // dies at its first keyframe, when the loop stage loads the graph the kill
+  // before left and optimises it again. The last frames are kept for the
+  // run after the kills.
   const std::vector<std::string> faults = {"graph.before_update:1", "graph.mid_update:2",
                                            "graph.after_update:1"};
-  constexpr std::int64_t kKeptForTheEnd = 30;
+  constexpr std::int64_t kFramesPerLaterRun = 6;
+  constexpr std::int64_t kKeptForTheEnd = 6;
   int reached = 0, survived = 0;
   std::size_t lost = 0, duplicated = 0;
   for (const std::string& fault : faults) {
     SCOPED_TRACE(fault);
     auto server = std::make_unique<Waymarkd>(store_uri, log_file(), fault);
     ASSERT_TRUE(server->serving()) << read_text(log_file());
-    client_for(*server, keys.acme_ingest).open_map(kMap);
     const std::string line = "waymark fault: " + fault.substr(0, fault.find(':')) + " pass " +
                              fault.substr(fault.find(':') + 1) + ": SIGKILL";
     const std::size_t before = count_of(read_text(log_file()), line);
-    stream_until_refused(*server, keys.acme_ingest, frames - kKeptForTheEnd, scan_of, ledger);
-    // The loop search runs behind the acks: a drive streamed to its end may
-    // still reach the point in the map work after it.
+    const std::int64_t limit =
+        &fault == &faults.front()
+            ? again_frames - kKeptForTheEnd - kFramesPerLaterRun * std::int64_t(faults.size() - 1)
+            : again.last() + 1 + kFramesPerLaterRun;
+    stream_until_refused(*server, keys.acme_ingest, limit, again_of, again, kSecondSession);
+    // The loop search runs behind the acks: the point may come in the map
+    // work after the last ack.
     server->wait_exit(60.0);
     server.reset();
     const bool hit = count_of(read_text(log_file()), line) == before + 1;
-    EXPECT_TRUE(hit) << "the drive reached no " << fault << " (stored " << ledger.durable.size()
-                     << " scans; loops close at the return to the start)";
+    EXPECT_TRUE(hit) << "the second session reached no " << fault << " (" << again.durable.size()
+                     << " durable scans)";
     reached += hit ? 1 : 0;
     server = std::make_unique<Waymarkd>(store_uri, log_file());
     ASSERT_TRUE(server->serving()) << "the store did not reopen:\n" << read_text(log_file());
-    const Recovery after = check_recovery(*server, keys, store_uri, ledger);
+    Recovery after = check_recovery(*server, keys, store_uri, again, kSecondSession);
+    const std::vector<std::string> first_missing = missing_durable(store_uri, first);
+    after.problems.insert(after.problems.end(), first_missing.begin(), first_missing.end());
     for (const std::string& problem : after.problems) ADD_FAILURE() << problem;
-    lost += after.lost;
+    lost += after.lost + first_missing.size();
     duplicated += after.duplicated;
     if (after.problems.empty() && hit) ++survived;
     EXPECT_EQ(server->stop(20.0), 0);
   }
-  // The rest of the drive on a server that dies by nothing: its first
-  // keyframe loads the graph the kills left.
+  // The rest on a server that dies by nothing: its first keyframe loads the
+  // graph the kills left.
   {
     Waymarkd last(store_uri, log_file());
     ASSERT_TRUE(last.serving()) << read_text(log_file());
-    EXPECT_EQ(stream_until_refused(last, keys.acme_ingest, frames, scan_of, ledger), "");
-    // Map work drains before the exit (SIGTERM).
+    EXPECT_EQ(
+        stream_until_refused(last, keys.acme_ingest, again_frames, again_of, again, kSecondSession),
+        "");
     EXPECT_EQ(last.stop(60.0), 0);
   }
-  EXPECT_TRUE(missing_durable(store_uri, ledger).empty());
+  EXPECT_TRUE(missing_durable(store_uri, first).empty());
+  EXPECT_TRUE(missing_durable(store_uri, again, kSecondSession).empty());
   const GraphCheck graph = check_graph(store_uri);
   EXPECT_EQ(graph.problem, "");
-  EXPECT_GT(graph.loops, 0u) << "the drive closed no loop";
-  // Stored poses are the optimiser's (not the bare odometry chain again) and
-  // re-optimising the stored graph moves none of them: nothing half-done.
-  EXPECT_GT(graph.from_odometry_max_m, 0.05) << "no optimisation is in the stored poses";
+  EXPECT_GT(graph.loops, 0u) << "the sessions were never joined";
+  // The second session sits in the first one's frame (the optimiser's poses
+  // are stored, not its own odometry frame again), and re-optimising the
+  // stored graph moves no pose: nothing half-done.
+  EXPECT_GT(graph.second_session_moved_m, 1.0);
   EXPECT_LT(graph.reoptimised_max_m, 0.05);
   EXPECT_LT(graph.reoptimised_max_deg, 0.5);
   char figures[160];
   std::snprintf(figures, sizeof figures,
-                "re-optimised max %.4f m / %.3f deg, %.3f m from the odometry chain",
-                graph.reoptimised_max_m, graph.reoptimised_max_deg, graph.from_odometry_max_m);
+                "re-optimised max %.4f m / %.3f deg, second session moved %.2f m",
+                graph.reoptimised_max_m, graph.reoptimised_max_deg, graph.second_session_moved_m);
   append_summary("graph fault points: " + std::to_string(survived) + " of " +
                  std::to_string(faults.size()) + " named kills survived (" +
-                 std::to_string(reached) + " reached), " + std::to_string(ledger.durable.size()) +
-                 " durable scans of " + std::to_string(frames) + ", " + std::to_string(lost) +
-                 " lost, " + std::to_string(duplicated) + " stored twice; " +
+                 std::to_string(reached) + " reached), " +
+                 std::to_string(first.durable.size() + again.durable.size()) + " durable scans, " +
+                 std::to_string(lost) + " lost, " + std::to_string(duplicated) + " stored twice; " +
                  std::to_string(graph.keyframes) + " keyframes, " + std::to_string(graph.loops) +
                  " loops; " + figures);
 }

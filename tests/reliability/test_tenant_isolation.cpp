@@ -586,8 +586,8 @@ class NamesWorld {
     keys_ = test::make_keys(store_uri);
     {
       auto store = map::open_map_store(store_uri);
-      const auth::NewKey kappa = auth::make_api_key(store->create_tenant("kappa").id,
-                                                    map::KeyRole::kIngest);
+      const auth::NewKey kappa =
+          auth::make_api_key(store->create_tenant("kappa").id, map::KeyRole::kIngest);
       store->add_api_key(kappa.record);
       kappa_ingest_ = kappa.key;
     }
