@@ -78,6 +78,10 @@ class MapStore {
                                      const std::string& sensor) = 0;
   virtual SessionInfo get_session(SessionId session) = 0;
   virtual std::vector<SessionInfo> list_sessions(MapId map) = 0;
+  // Deletes a session with its keyframes, scans, their edges and cells, and
+  // bumps its map's version; the map's tiles stay as they are (a caller
+  // re-tiles or removes them). Throws InputError for an unknown id.
+  virtual void delete_session(SessionId session) = 0;
 
   // ---- keyframes ----
   // Stores a keyframe of an existing session (its id field is ignored) and

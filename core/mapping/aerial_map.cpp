@@ -120,6 +120,25 @@ bool delete_aerial_layer(map::MapStore& store, const map::MapInfo& map) {
   return true;
 }
 
+namespace {
+
+// The map's layer, made empty for a new cloud: an existing layer keeps its
+// map (its id and its version counter, so every tile written next gets a
+// version above any a client has seen) and loses its sessions; a new one
+// takes the map's tiling, tenant and origin.
+map::MapInfo empty_layer(map::MapStore& store, const map::MapInfo& map) {
+  if (std::optional<map::MapInfo> layer = find_aerial_layer(store, map)) {
+    for (const map::SessionInfo& s : store.list_sessions(layer->id)) store.delete_session(s.id);
+    return *layer;
+  }
+  map::MapInfo layer = store.create_map(aerial_layer_name(map.name), map.tiling);
+  if (map.tenant) store.set_map_tenant(layer.id, *map.tenant);
+  if (map.origin) store.set_geodetic_origin(layer.id, *map.origin);
+  return layer;
+}
+
+}  // namespace
+
 AerialLayerInfo keep_aerial_layer(map::MapStore& store, const map::MapInfo& map,
                                   const PointCloud& uav, const Eigen::Matrix4d& T_map_uav,
                                   const map::TileBuilderOptions& tile_options) {
@@ -128,12 +147,11 @@ AerialLayerInfo keep_aerial_layer(map::MapStore& store, const map::MapInfo& map,
   const auto pieces = cut_into_columns(uav, T_map_uav, map.tiling.tile_edge_m);
   if (pieces.empty()) throw InputError("aerial layer", "the UAV cloud has no finite points");
   AerialLayerInfo info;
+  std::int64_t replaced_at = 0;  // the layer's version before this cloud: older tiles are stale
   {
     map::Transaction transaction(store);
-    delete_aerial_layer(store, map);
-    info.layer = store.create_map(aerial_layer_name(map.name), map.tiling);
-    if (map.tenant) store.set_map_tenant(info.layer.id, *map.tenant);
-    if (map.origin) store.set_geodetic_origin(info.layer.id, *map.origin);
+    info.layer = empty_layer(store, map);
+    replaced_at = store.get_map(info.layer.id).version;
     info.session = store.create_session(info.layer.id, kAerialSessionKind, kAerialSessionKind).id;
     std::int64_t sequence = 0;
     for (const auto& [column, piece] : pieces) {
@@ -150,6 +168,13 @@ AerialLayerInfo keep_aerial_layer(map::MapStore& store, const map::MapInfo& map,
   }
   map::TileBuilder builder(store, info.layer.id, tile_options);
   info.tiling = builder.update();
+  // Tiles of the old cloud that the new one does not cover: the build wrote
+  // every tile the new cloud has, so whatever is older is gone from the layer.
+  for (const map::TileMeta& t : store.list_tiles(info.layer.id)) {
+    if (t.version > replaced_at) continue;
+    store.remove_tile(info.layer.id, t.key);
+    ++info.tiling.tiles_removed;
+  }
   info.layer = store.get_map(info.layer.id);
   return info;
 }

@@ -10,8 +10,9 @@
 // of kind kAerialSessionKind whose keyframes are the aligned cloud cut into
 // tile columns, tiled like any map: so the layer has its own tiles and
 // versions, and every store backend keeps it without a schema of its own.
-// Keeping a new layer replaces the old one (its tiles then start at new
-// versions of a new layer map: a client sees the layer id change).
+// Keeping a new layer replaces the old one's cloud in the same layer map:
+// its id stays and its tile versions go on rising (a client that fetched a
+// tile at version V sees a higher one for that tile, or the tile gone).
 #include <Eigen/Core>
 #include <cstddef>
 #include <cstdint>
@@ -68,7 +69,8 @@ struct AerialLayerInfo {
 };
 
 // Keeps `uav` moved by the similarity T_map_uav as the map's aerial layer,
-// replacing any layer the map had, and tiles it. Every field of the cloud
+// replacing the cloud of any layer the map had (the layer's tiles the new
+// cloud does not cover are removed), and tiles it. Every field of the cloud
 // the tiles carry (intensity, labels, colour) is kept.
 AerialLayerInfo keep_aerial_layer(map::MapStore& store, const map::MapInfo& map,
                                   const PointCloud& uav, const Eigen::Matrix4d& T_map_uav,

@@ -738,6 +738,15 @@ std::vector<SessionInfo> PostgresStore::list_sessions(MapId map) {
   return out;
 }
 
+void PostgresStore::delete_session(SessionId session) {
+  WriteScope scope(*impl_);
+  const MapId map = session_map(*impl_, session);
+  // Keyframes, scans, edges and cells cascade from the session.
+  impl_->run("DELETE FROM sessions WHERE id = $1", Params().add(session));
+  bump_version(*impl_, map);
+  scope.commit();
+}
+
 KeyframeId PostgresStore::add_keyframe(const Keyframe& keyframe) {
   check_keyframe(keyframe, impl_->location);
   const std::string cloud = encode_cloud_blob(keyframe.cloud);

@@ -63,6 +63,7 @@ class PostgresStore final : public map::MapStore, public map::MapOwnership {
                                   const std::string& sensor) override;
   map::SessionInfo get_session(map::SessionId session) override;
   std::vector<map::SessionInfo> list_sessions(map::MapId map) override;
+  void delete_session(map::SessionId session) override;
 
   map::KeyframeId add_keyframe(const map::Keyframe& keyframe) override;
   map::Keyframe get_keyframe(map::KeyframeId keyframe) override;

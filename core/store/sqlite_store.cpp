@@ -723,6 +723,16 @@ std::vector<SessionInfo> SqliteStore::list_sessions(MapId map) {
   return out;
 }
 
+void SqliteStore::delete_session(SessionId session) {
+  WriteScope scope(*impl_);
+  const MapId map = session_map(*impl_, session);
+  // Keyframes, scans, edges and cells cascade from the session.
+  Statement s(*impl_, "DELETE FROM sessions WHERE id = ?");
+  s.bind(1, session).run();
+  bump_version(*impl_, map);
+  scope.commit();
+}
+
 KeyframeId SqliteStore::add_keyframe(const Keyframe& keyframe) {
   check_keyframe(keyframe, impl_->path);
   const std::string cloud = encode_cloud_blob(keyframe.cloud);

@@ -2,10 +2,15 @@
 // instantiation.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <map>
+#include <set>
+
 #include "common/error.hpp"
 #include "map/cloud_blob.hpp"
 #include "map_fixtures.hpp"
 #include "map_store_contract.hpp"
+#include "mapping/aerial_map.hpp"
 #include "store/sqlite_store.hpp"
 
 namespace waymark::test {
@@ -208,6 +213,113 @@ TEST_P(MapStoreContract, ScansAreKeptInSequenceOrder) {
   EXPECT_EQ(scans[2].timestamp, 0.2);
   EXPECT_EQ(scans[1].keyframe_T_scan.translation().x(), 1.5);
   EXPECT_THROW(store->put_scans(s.id, {{5, 0.5, k + 100, pose_at(0, 0)}}), InputError);
+}
+
+TEST_P(MapStoreContract, DeletingASessionTakesItsKeyframesScansEdgesAndCellsOnly) {
+  auto store = open();
+  const MapInfo m = store->create_map("m");
+  const auto gone = store->create_session(m.id, "gone", "spinning");
+  const auto kept = store->create_session(m.id, "kept", "spinning");
+  const auto a = store->add_keyframe(synthetic_keyframe(gone.id, 0, pose_at(0, 0), 10, 1));
+  const auto b = store->add_keyframe(synthetic_keyframe(gone.id, 1, pose_at(1, 0), 10, 2));
+  const auto c = store->add_keyframe(synthetic_keyframe(kept.id, 0, pose_at(0, 0), 10, 3));
+  const auto d = store->add_keyframe(synthetic_keyframe(kept.id, 1, pose_at(1, 0), 10, 4));
+  store->put_scans(gone.id, {{0, 0.0, a, pose_at(0, 0)}});
+  store->put_scans(kept.id, {{0, 0.0, c, pose_at(0, 0)}});
+  map::Edge within;
+  within.from = a;
+  within.to = b;
+  store->add_edge(within);
+  map::Edge between = within;
+  between.to = c;  // a loop from the deleted session into the kept one
+  store->add_edge(between);
+  map::Edge kept_edge = within;
+  kept_edge.from = c;
+  kept_edge.to = d;
+  store->add_edge(kept_edge);
+  store->set_keyframe_cells(a, {{0, 0, 0}});
+  store->set_keyframe_cells(c, {{0, 0, 0}});
+  store->put_tile(m.id, {{0, 0, 0}, 0}, "tile", 1);
+  const std::int64_t before = store->get_map(m.id).version;
+
+  store->delete_session(gone.id);
+  EXPECT_GT(store->get_map(m.id).version, before);
+  ASSERT_EQ(store->list_sessions(m.id).size(), 1u);
+  EXPECT_EQ(store->list_sessions(m.id)[0].id, kept.id);
+  const auto keyframes = store->list_keyframes(m.id);
+  ASSERT_EQ(keyframes.size(), 2u);
+  EXPECT_EQ(keyframes[0].id, c);
+  EXPECT_TRUE(store->list_scans(gone.id).empty());
+  EXPECT_EQ(store->list_scans(kept.id).size(), 1u);
+  const auto edges = store->list_edges(m.id);
+  ASSERT_EQ(edges.size(), 1u);
+  EXPECT_EQ(edges[0].from, c);
+  EXPECT_EQ(store->cell_keyframes(m.id, {0, 0, 0}), (std::vector<map::KeyframeId>{c}));
+  EXPECT_TRUE(store->get_tile(m.id, {{0, 0, 0}, 0})) << "tiles are the caller's to rebuild";
+  EXPECT_THROW(store->get_session(gone.id), InputError);
+  EXPECT_THROW(store->delete_session(gone.id), InputError);
+}
+
+// A flat cloud over whole tile columns [first, last] along x (one row in y).
+PointCloud columns_cloud(int first, int last, double edge_m) {
+  PointCloud cloud;
+  for (int column = first; column <= last; ++column) {
+    for (int i = 0; i < 40; ++i) {
+      for (int j = 0; j < 40; ++j) {
+        cloud.xyz.emplace_back(static_cast<float>((column + (i + 0.5) / 40.0) * edge_m),
+                               static_cast<float>((j + 0.5) / 40.0 * edge_m), 0.1f * (i % 3));
+      }
+    }
+  }
+  return cloud;
+}
+
+// A replaced aerial layer keeps its map: every tile it had that the new
+// cloud also covers comes back at a higher version, and one it no longer
+// covers is gone (as ListTiles shows a removed tile: absent).
+TEST_P(MapStoreContract, AReplacedAerialLayerKeepsItsMapAndItsTileVersionsRise) {
+  auto store = open();
+  const MapInfo m = store->create_map("site");
+  const double edge = m.tiling.tile_edge_m;
+  const Eigen::Matrix4d identity = Eigen::Matrix4d::Identity();
+  const PointCloud first = columns_cloud(0, 2, edge);
+  const mapping::AerialLayerInfo one = mapping::keep_aerial_layer(*store, m, first, identity);
+  const auto tiles_one = store->list_tiles(one.layer.id);
+  std::map<TileKey, std::int64_t> version_one;
+  std::int64_t newest_one = 0;
+  for (const map::TileMeta& t : tiles_one) {
+    version_one[t.key] = t.version;
+    newest_one = std::max(newest_one, t.version);
+  }
+  ASSERT_FALSE(version_one.empty());
+
+  const PointCloud second = columns_cloud(1, 3, edge);  // column 0 left, column 3 new
+  const mapping::AerialLayerInfo two = mapping::keep_aerial_layer(*store, m, second, identity);
+  EXPECT_EQ(two.layer.id, one.layer.id) << "the layer keeps its map";
+  EXPECT_GT(two.layer.version, one.layer.version);
+  ASSERT_EQ(store->list_sessions(two.layer.id).size(), 1u) << "the old cloud's session is gone";
+  std::size_t rewritten = 0, removed = 0;
+  std::uint64_t points = 0;
+  std::set<TileKey> listed;
+  for (const map::TileMeta& t : store->list_tiles(two.layer.id)) {
+    listed.insert(t.key);
+    points += t.points;
+    EXPECT_GT(t.version, newest_one) << "a tile of the new layer at or below an old version";
+    if (version_one.count(t.key)) ++rewritten;
+  }
+  for (const auto& [key, version] : version_one) {
+    if (key.cell.x != 0) continue;
+    EXPECT_FALSE(listed.count(key)) << "a tile of the dropped column is still listed";
+    EXPECT_FALSE(store->get_tile(two.layer.id, key)) << "and still readable";
+    ++removed;
+  }
+  EXPECT_GT(rewritten, 0u);
+  EXPECT_GT(removed, 0u);
+  EXPECT_EQ(two.tiling.tiles_removed, removed);
+  EXPECT_EQ(points, second.size()) << "each point of the new cloud in the layer once";
+  // The map's own tiles and sessions are untouched.
+  EXPECT_TRUE(store->list_tiles(m.id).empty());
+  EXPECT_TRUE(store->list_sessions(m.id).empty());
 }
 
 TEST_P(MapStoreContract, EdgesRoundTripAndCanBeRemoved) {
