@@ -13,7 +13,8 @@ if(WAYMARK_BUILD_SERVER)
   target_link_libraries(waymark PRIVATE waymark_client)
   target_compile_definitions(waymark PRIVATE WAYMARK_WITH_CLIENT=1)
 else()
-  list(REMOVE_ITEM WAYMARK_CLI_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/cli/cmd_remote.cpp)
+  list(REMOVE_ITEM WAYMARK_CLI_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/cli/cmd_remote.cpp
+       ${CMAKE_CURRENT_SOURCE_DIR}/cli/cmd_align_aerial_remote.cpp)
   set_property(TARGET waymark PROPERTY SOURCES ${WAYMARK_CLI_SOURCES})
 endif()
 

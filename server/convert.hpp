@@ -35,6 +35,10 @@ struct Limits {
   std::size_t max_open_sessions = 64;
   std::size_t max_watchers = 256;
   std::size_t session_queue = 8;  // scans read ahead of the session worker
+  // Scans a second one session may send (0: no limit), and how many at once
+  // (server/scan_rate.hpp): above every sensor profile the server maps.
+  double max_scans_per_second = 50.0;
+  double scan_burst = 50.0;
 };
 
 void to_proto(const Eigen::Isometry3d& pose, pb::Transform* out);

@@ -28,6 +28,7 @@ constexpr const char* kUsage =
     "usage: waymarkd --grpc ADDR --store sqlite:PATH|postgresql://... [--http ADDR]\n"
     "                [--tls-cert PEM --tls-key PEM [--tls-client-ca PEM]]\n"
     "                [--max-points N] [--max-message-mb N] [--max-sessions N]\n"
+    "                [--max-scan-rate HZ] [--scan-burst N]\n"
     "                [--drain-seconds S] [--transport-memory-mb N]\n"
     "                [--replica-name NAME] [--ownership-poll-s S] [--ownership-timeout-s S]\n"
     "                [--web-root DIR] [--http-cors-origin ORIGIN] [--http-link-seconds S]\n"
@@ -49,6 +50,17 @@ double seconds_value(const std::string& flag, const std::string& text, double mi
   if (end == text.c_str() || *end != '\0' || !(v >= min && v <= max)) {
     std::cerr << "waymarkd: " << flag << " must be a number of seconds in [" << min << ", " << max
               << "]\n";
+    std::exit(2);
+  }
+  return v;
+}
+
+double rate_value(const std::string& flag, const std::string& text, double max) {
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (end == text.c_str() || *end != '\0' || !(v >= 0.0 && v <= max)) {
+    std::cerr << "waymarkd: " << flag << " must be a number of scans a second in [0, " << max
+              << "] (0: no limit)\n";
     std::exit(2);
   }
   return v;
@@ -128,6 +140,11 @@ int main(int argc, char** argv) {
     } else if (flag == "--max-message-mb") {
       options.limits.max_message_bytes = static_cast<std::size_t>(number(flag, value, 1, 2047))
                                          << 20;
+    } else if (flag == "--max-scan-rate") {
+      // Scans a second per session; 0 turns the limit off.
+      options.limits.max_scans_per_second = rate_value(flag, value, 100000.0);
+    } else if (flag == "--scan-burst") {
+      options.limits.scan_burst = static_cast<double>(number(flag, value, 1, 1000000));
     } else if (flag == "--max-sessions") {
       options.limits.max_open_sessions = static_cast<std::size_t>(number(flag, value, 1, 100000));
     } else if (flag == "--transport-memory-mb") {

@@ -46,7 +46,8 @@ ServiceContext::ServiceContext(mapping::MapBuilder& builder, StorePool::Factory 
       stores_(std::move(stores)),
       auth_(stores_),
       sessions_(limits.max_open_sessions),
-      limits_(limits) {}
+      limits_(limits),
+      scan_rates_(ScanRateLimit{limits.max_scans_per_second, limits.scan_burst}) {}
 
 void ServiceContext::start_draining() {
   {

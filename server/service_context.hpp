@@ -12,6 +12,7 @@
 #include "auth.hpp"
 #include "convert.hpp"
 #include "mapping/map_builder.hpp"
+#include "scan_rate.hpp"
 #include "store_pool.hpp"
 #include "waymark/v1/waymark.pb.h"
 
@@ -61,6 +62,8 @@ class ServiceContext {
   const Authenticator& auth() const { return auth_; }
   SessionRegistry& sessions() { return sessions_; }
   const Limits& limits() const { return limits_; }
+  // Each session's scans-per-second bucket (Limits::max_scans_per_second).
+  ScanRateBook& scan_rates() { return scan_rates_; }
 
   // SIGTERM: streams stop taking new scans, watches end, the server drains.
   bool draining() const { return draining_.load(); }
@@ -77,6 +80,7 @@ class ServiceContext {
   Authenticator auth_;
   SessionRegistry sessions_;
   Limits limits_;
+  ScanRateBook scan_rates_;
   std::atomic<bool> draining_{false};
   std::mutex drain_mutex_;
   std::condition_variable drain_cv_;

@@ -46,6 +46,15 @@ void print_human(const aerial::AerialResult& r) {
 }  // namespace
 
 int run_align_aerial(const Args& args) {
+  // With --server the cloud is aligned by waymarkd against a stored map.
+  for (const std::string& arg : args) {
+    if (arg != "--server" && arg.rfind("--server=", 0) != 0) continue;
+#ifdef WAYMARK_WITH_CLIENT
+    return run_align_aerial_remote(args);
+#else
+    throw UsageError("--server: this waymark was built without the server client");
+#endif
+  }
   ArgParser parser("align-aerial",
                    "UAV LIDAR [--json] [--method heightmap|fpfh|open-ground] [--no-refine] "
                    "[--max-tilt-deg D]");
@@ -61,7 +70,9 @@ int run_align_aerial(const Args& args) {
       .positionals(2, 2, "UAV LIDAR");
   parser.parse(args);
   if (parser.help_requested()) {
-    std::cout << parser.usage();
+    std::cout << parser.usage()
+              << "\nWith --server ADDR --map NAME FILE the server aligns FILE against the map's"
+                 " own tiles (waymark align-aerial --server ADDR --help).\n";
     return 0;
   }
 

@@ -22,14 +22,10 @@
 #include "common/error.hpp"
 #include "eval/trajectory.hpp"
 #include "output.hpp"
+#include "remote_options.hpp"
 #include "waymark_client.hpp"
 
 namespace waymark::cli {
-
-namespace {
-
-using Clock = std::chrono::steady_clock;
-namespace pb = ::waymark::v1;
 
 void add_server_options(ArgParser& parser) {
   parser
@@ -59,6 +55,11 @@ client::ClientOptions client_options(const ArgParser& parser) {
   }
   return options;
 }
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+namespace pb = ::waymark::v1;
 
 double percentile(std::vector<double> values, double q) {
   if (values.empty()) return 0.0;
@@ -118,6 +119,7 @@ struct StreamTally {
   std::set<std::int64_t> durable;
   double behind_max = 0.0;
   std::size_t sent = 0;
+  std::size_t refused = 0;  // scans the server refused (bad content, over its rate)
 };
 
 // One StreamScans call from the session's next sequence to `end`; returns
@@ -128,21 +130,34 @@ void stream_once(client::RemoteSession& session, const io::ScanSequence& sequenc
   const std::size_t first = static_cast<std::size_t>(session.next_sequence());
   const auto record = [&](const client::RemoteScanResult& r, double latency_ms) {
     tally.latency_ms.push_back(latency_ms);
-    tally.poses[r.sequence] = r.pose_map;
+    // A refused scan has no sequence or pose: it counts as refused, not acknowledged.
+    if (!r.refused) tally.poses[r.sequence] = r.pose_map;
     if (r.durable || r.duplicate) tally.durable.insert(r.sequence);
+    if (r.refused) ++tally.refused;
     if (!r.error.empty()) std::cerr << "scan " << r.sequence << ": " << r.error << "\n";
   };
+  const double limit = session.info().max_scans_per_second();
   if (rate <= 0.0) {
-    // Lockstep: the next scan goes when the last one is acknowledged.
+    // Lockstep: the next scan goes when the last one is acknowledged, and no
+    // sooner than the server's per-session rate allows (so none is refused).
+    const auto spacing = std::chrono::duration_cast<Clock::duration>(
+        std::chrono::duration<double>(limit > 0.0 ? 1.0 / limit : 0.0));
+    Clock::time_point last_send = Clock::now() - spacing;
     for (std::size_t i = first; i < end; ++i) {
       const PointCloud scan = read_scan(sequence, i);
+      std::this_thread::sleep_until(last_send + spacing);
       const Clock::time_point send = Clock::now();
+      last_send = send;
       const client::RemoteScanResult r = session.add_scan(scan);
       ++tally.sent;
       record(r, seconds(Clock::now() - send) * 1000.0);
     }
     session.close();
     return;
+  }
+  if (limit > 0.0 && rate > limit) {
+    std::cerr << "stream: --rate " << rate << " is above the server's limit of " << limit
+              << " scans a second per session: the scans beyond it are refused\n";
   }
   // A sensor's schedule: scan k goes at t0 + k / rate (or as soon as flow
   // control lets it); acknowledgements are read on this thread.
@@ -284,6 +299,7 @@ int run_stream(const Args& args) {
   j["sent"] = tally.sent;
   j["acked"] = tally.poses.size();
   j["durable"] = tally.durable.size();
+  j["refused"] = tally.refused;
   j["resumed_from"] = *first;
   j["ms_per_scan_median"] = percentile(tally.latency_ms, 0.5);
   j["ms_per_scan_p99"] = percentile(tally.latency_ms, 0.99);

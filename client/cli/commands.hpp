@@ -29,6 +29,8 @@ int run_compare(const Args& args);
 int run_admin(const Args& args);
 // stream, upload, export, watch: the commands that talk to waymarkd.
 int run_remote(const std::string& name, const Args& args);
+// align-aerial --server: the UAV cloud aligned by waymarkd against a map's tiles.
+int run_align_aerial_remote(const Args& args);
 
 // All commands, in the order `waymark --help` lists them.
 const std::vector<Command>& commands();

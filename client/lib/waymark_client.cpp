@@ -1,5 +1,6 @@
 #include "waymark_client.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cstring>
 #include <fstream>
@@ -397,6 +398,66 @@ void Client::watch(const std::string& map, bool keyframes,
     }
   }
   check(reader->Finish());
+}
+
+namespace {
+
+// Points [begin, end) of the cloud as one AlignAerialToMap message: xyz as
+// the cloud holds them (float32 relative to its origin, which the first
+// message sends as the offset), rgb and intensity when it has them.
+pb::AlignAerialToMapRequest aerial_chunk(const PointCloud& uav, std::size_t begin,
+                                         std::size_t end) {
+  pb::AlignAerialToMapRequest chunk;
+  const std::size_t n = end - begin;
+  chunk.set_point_count(static_cast<std::uint32_t>(n));
+  std::string xyz(n * 12, '\0');
+  for (std::size_t i = 0; i < n; ++i)
+    std::memcpy(xyz.data() + i * 12, uav.xyz[begin + i].data(), 12);
+  chunk.set_xyz(std::move(xyz));
+  if (uav.has_rgb()) {
+    std::string rgb(n * 6, '\0');
+    for (std::size_t i = 0; i < n; ++i)
+      std::memcpy(rgb.data() + i * 6, uav.rgb[begin + i].data(), 6);
+    chunk.set_rgb(std::move(rgb));
+  }
+  if (uav.has_intensity()) {
+    chunk.set_intensity(std::string(reinterpret_cast<const char*>(uav.intensity.data() + begin),
+                                    n * sizeof(float)));
+  }
+  return chunk;
+}
+
+}  // namespace
+
+pb::AlignAerialToMapResponse Client::align_aerial_to_map(const std::string& map,
+                                                         const PointCloud& uav,
+                                                         const AerialToMapOptions& options) {
+  const std::size_t per_chunk = std::max<std::size_t>(1, options.chunk_points);
+  auto call = context(false);
+  pb::AlignAerialToMapResponse reply;
+  auto writer = stub_->AlignAerialToMap(call.get(), &reply);
+  std::size_t begin = 0;
+  std::uint32_t index = 0;
+  bool open = true;
+  do {
+    const std::size_t end = std::min(uav.size(), begin + per_chunk);
+    pb::AlignAerialToMapRequest chunk = aerial_chunk(uav, begin, end);
+    if (index == 0) {
+      chunk.set_map(map);
+      chunk.set_keep_layer(options.keep_layer);
+      chunk.set_offset_x(uav.origin.x());
+      chunk.set_offset_y(uav.origin.y());
+      chunk.set_offset_z(uav.origin.z());
+    }
+    chunk.set_chunk_index(index++);
+    chunk.set_last(end == uav.size());
+    open = writer->Write(chunk);  // false: the server answered early (its status says why)
+    begin = end;
+    if (open && options.on_progress) options.on_progress(begin, uav.size());
+  } while (open && begin < uav.size());
+  if (open) writer->WritesDone();
+  check(writer->Finish());
+  return reply;
 }
 
 pb::RegisterResponse Client::register_clouds(const pb::RegisterRequest& request) {

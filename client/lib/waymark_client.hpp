@@ -125,6 +125,15 @@ struct UploadOutcome {
   std::uint64_t sent = 0;
 };
 
+struct AerialToMapOptions {
+  // Keep the aligned cloud as the map's aerial layer, replacing its cloud
+  // (needs an ingest key).
+  bool keep_layer = false;
+  std::size_t chunk_points = 100'000;  // points per message (about 2.2 MB with rgb and intensity)
+  // Called after each chunk is sent: points sent so far, of all.
+  std::function<void(std::size_t sent, std::size_t total)> on_progress;
+};
+
 class Client {
  public:
   explicit Client(const ClientOptions& options);
@@ -165,6 +174,12 @@ class Client {
              const std::function<bool(const pb::MapEvent&)>& on_event, double timeout_s = 0.0);
 
   pb::RegisterResponse register_clouds(const pb::RegisterRequest& request);
+
+  // Streams a UAV cloud (its own frame and units, z up) to AlignAerialToMap
+  // in numbered chunks and returns the similarity T_map_uav the server found
+  // against the map's own tiles (and the layer it kept, when asked).
+  pb::AlignAerialToMapResponse align_aerial_to_map(const std::string& map, const PointCloud& uav,
+                                                   const AerialToMapOptions& options = {});
 
   pb::MapService::Stub& stub() { return *stub_; }
   // A context with the key's metadata (and the unary timeout when asked).

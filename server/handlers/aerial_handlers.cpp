@@ -101,6 +101,13 @@ void fill_alignment(const mapping::AerialMapResult& r, std::size_t uav_points,
   reply->set_map_points(r.map_points);
   reply->set_map_levels(static_cast<std::uint32_t>(r.map_levels));
   reply->set_map_version(r.map_version);
+  reply->set_candidate_matches(r.alignment.candidate_matches);
+  reply->set_uav_keypoints(r.alignment.source_keypoints);
+  reply->set_map_keypoints(r.alignment.target_keypoints);
+  reply->set_correlation(r.alignment.correlation);
+  reply->set_fitness(r.alignment.fitness);
+  reply->set_rms(r.alignment.rms);
+  reply->set_observability(r.alignment.observability);
 }
 
 }  // namespace

@@ -1,11 +1,13 @@
 #include "handlers/session_handlers.hpp"
 
+#include <chrono>
 #include <cmath>
 #include <numbers>
 
 #include "common/error.hpp"
 #include "mapping/aerial_map.hpp"
 #include "rpc_error.hpp"
+#include "scan_rate.hpp"
 #include "segment/segment.hpp"
 
 namespace waymark::server {
@@ -153,6 +155,42 @@ ScanItem checked_scan_item(const pb::Scan& scan, const Limits& limits, std::uint
   }
 }
 
+// A scan over the session's rate: refused unread (its points are not even decoded).
+ScanItem rate_refused_item(const pb::Scan& scan, const ScanRateLimit& limit, std::uint64_t index) {
+  ScanItem refused;
+  if (scan.has_sequence()) refused.extras.sequence = scan.sequence();
+  refused.refusal = rate_refusal(limit, index);
+  return refused;
+}
+
+// Queues the item. A push that waited for room (the session worker behind)
+// is time the server held the client back: its bucket is credited for it.
+bool push_crediting_hold(SessionPipeline& pipeline, ScanItem item, ScanRateLimiter& limiter) {
+  constexpr double kWaited = 1e-3;  // a push that only took the lock is no hold
+  const double from = steady_seconds();
+  const bool pushed = pipeline.push(std::move(item));
+  const double to = steady_seconds();
+  if (to - from >= kWaited) limiter.held_back(from, to);
+  return pushed;
+}
+
+// Waits until the bucket has a token and takes it; false when the server
+// starts draining first.
+bool wait_for_token(ServiceContext& context, ScanRateLimiter& limiter) {
+  for (;;) {
+    const double now = steady_seconds();
+    const double wait = limiter.wait_s(now);
+    if (wait <= 0.0 && limiter.admit(now)) return true;
+    const auto ms = std::chrono::milliseconds(static_cast<long>(wait * 1000.0) + 1);
+    if (context.wait_draining(ms)) return false;
+  }
+}
+
+void describe_rate(const Limits& limits, pb::SessionInfo* out) {
+  out->set_max_scans_per_second(limits.max_scans_per_second);
+  out->set_scan_burst(limits.max_scans_per_second > 0.0 ? limits.scan_burst : 0.0);
+}
+
 void refused_ack(const ScanItem& item, pb::ScanAck* ack) {
   ack->set_sequence(item.extras.sequence.value_or(-1));
   ack->set_refused(true);
@@ -166,6 +204,7 @@ void OpenSessionHandler::handle(const Principal& who, const pb::OpenSessionReque
                                 pb::SessionInfo* reply) {
   OpenedSession opened = open_session(context_, who, request.start());
   describe_session(opened.map, *opened.session, opened.last_durable, opened.resumed, reply);
+  describe_rate(context_.limits(), reply);
 }
 
 void CloseSessionHandler::handle(const Principal& who, const pb::CloseSessionRequest& request,
@@ -240,6 +279,9 @@ void StreamScansHandler::handle(const Principal& who, Stream& stream,
   pb::StreamScansResponse started;
   describe_session(opened.map, *opened.session, opened.last_durable, opened.resumed,
                    started.mutable_started());
+  describe_rate(context_.limits(), started.mutable_started());
+  ScanRateBook::Lease rate =
+      context_.scan_rates().take(opened.map.id, opened.session->info().name, steady_seconds());
   if (!stream.Write(started)) return;
 
   bool client_gone = false;
@@ -290,8 +332,15 @@ void StreamScansHandler::handle(const Principal& who, Stream& stream,
     }
     if (next.has_start()) throw InvalidRequest("`start` may only be the first message");
     if (!next.has_scan()) throw InvalidRequest("a message without a body");
-    ScanItem item = checked_scan_item(next.scan(), context_.limits(), index++, pending_gnss);
-    if (!pipeline.push(std::move(item))) break;  // the worker failed: finish() says why
+    // Over the session's rate the scan is refused like a bad one: in order, the stream goes on.
+    const std::uint64_t this_scan = index++;
+    ScanItem item =
+        rate.limiter().admit(steady_seconds())
+            ? checked_scan_item(next.scan(), context_.limits(), this_scan, pending_gnss)
+            : rate_refused_item(next.scan(), rate.limiter().limit(), this_scan);
+    if (!push_crediting_hold(pipeline, std::move(item), rate.limiter())) {
+      break;  // the worker failed: finish() says why
+    }
   }
   drained = context_.draining();
   pipeline.finish();
@@ -315,6 +364,8 @@ void UploadScansHandler::handle(const Principal& who, Stream& stream,
     throw InvalidRequest("the first message of UploadScans must be `start` (a SessionStart)");
   }
   OpenedSession opened = open_session(context_, who, request.start());
+  ScanRateBook::Lease rate =
+      context_.scan_rates().take(opened.map.id, opened.session->info().name, steady_seconds());
   std::int64_t last_durable = opened.last_durable;
   std::uint64_t processed = 0, duplicates = 0, not_durable = 0;
   SessionPipeline pipeline(*opened.session, context_.limits().session_queue,
@@ -339,7 +390,9 @@ void UploadScansHandler::handle(const Principal& who, Stream& stream,
     if (next.has_start()) throw InvalidRequest("`start` may only be the first message");
     if (!next.has_scan()) throw InvalidRequest("a message without a body");
     ScanItem item = scan_item(next.scan(), context_.limits(), true, received++, no_gnss);
-    if (!pipeline.push(std::move(item))) break;
+    // An upload is a batch, not a sensor: held to the session's rate, never refused for it.
+    if (!wait_for_token(context_, rate.limiter())) break;  // draining
+    if (!push_crediting_hold(pipeline, std::move(item), rate.limiter())) break;
   }
   drained = context_.draining();
   pipeline.finish();

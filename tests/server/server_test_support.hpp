@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include "auth/api_key.hpp"
 #include "cloud/sequence.hpp"
@@ -76,7 +77,15 @@ inline Keys make_keys(const std::string& store_uri) {
 // A waymarkd child; its port is read from the "port N" line it prints.
 class ServerProcess {
  public:
-  explicit ServerProcess(const std::string& store_uri, const char* drain_seconds = "3") {
+  // `extra`: more waymarkd flags.
+  explicit ServerProcess(const std::string& store_uri, const char* drain_seconds = "3",
+                         const std::vector<std::string>& extra = {}) {
+    std::vector<std::string> args = {WAYMARKD_PATH, "--grpc",          "127.0.0.1:0", "--store",
+                                     store_uri,     "--drain-seconds", drain_seconds};
+    args.insert(args.end(), extra.begin(), extra.end());
+    std::vector<char*> argv;
+    for (std::string& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
     int out[2];
     if (pipe(out) != 0) throw std::runtime_error("pipe failed");
     pid_ = fork();
@@ -84,8 +93,7 @@ class ServerProcess {
       dup2(out[1], STDOUT_FILENO);
       close(out[0]);
       close(out[1]);
-      execl(WAYMARKD_PATH, WAYMARKD_PATH, "--grpc", "127.0.0.1:0", "--store", store_uri.c_str(),
-            "--drain-seconds", drain_seconds, static_cast<char*>(nullptr));
+      execv(WAYMARKD_PATH, argv.data());
       _exit(127);
     }
     close(out[1]);

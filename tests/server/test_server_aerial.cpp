@@ -9,9 +9,12 @@
 #include <fstream>
 #include <functional>
 #include <limits>
+#include <map>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
+#include <tuple>
 
 #include "cloud/io.hpp"
 #include "map/tile_builder.hpp"
@@ -346,6 +349,128 @@ TEST(ServerAerialTest, ServerRefusesBadAerialStreams) {
          "no map named");
   // The server still serves.
   EXPECT_EQ(ingest.list_maps().size(), 1u);
+}
+
+// The CLI's side of AlignAerialToMap: `waymark align-aerial --server` streams
+// a UAV cloud file to this server and aligns it against a small stored map
+// (the synthetic airborne trial's LiDAR window); kept twice, the layer keeps
+// its id and its tile versions rise; bad input is a clear error and exit 1.
+TEST(ServerAerialTest, CliAlignsAUavFileToAStoredMapAndKeepsTheLayerTwice) {
+  AerialServer s;
+  client::Client ingest = s.client(s.keys.acme_ingest);
+  ingest.open_map("site");
+  const aerial::Trial trial = aerial::make_trial(aerial::synthetic_airborne(100), 1);
+  store_street_map(s.store_uri, "site", trial.target);
+  // Colour and intensity go along in the chunks and into the layer's tiles
+  // (8-bit colours: 257 times a byte survives the file).
+  PointCloud coloured = trial.source;
+  coloured.enable(kRgb | kIntensity);
+  for (std::size_t i = 0; i < coloured.size(); ++i) {
+    const auto byte = static_cast<std::uint16_t>(i % 256);
+    coloured.rgb[i] = {static_cast<std::uint16_t>(257 * byte), 0, 257 * 255};
+    coloured.intensity[i] = static_cast<float>(i % 100);
+  }
+  const std::string uav = s.dir.file("uav.ply");
+  io::write_cloud(uav, coloured);
+  const std::string server = "--server 127.0.0.1:" + std::to_string(s.server->port());
+  const std::string ingest_key = " --key " + s.keys.acme_ingest;
+
+  const auto align = [&](const std::string& extra) {
+    const test::CommandResult r = test::run_cli("align-aerial " + server + ingest_key +
+                                                " --map site '" + uav + "' --json " + extra);
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    return nlohmann::json::parse(r.out);
+  };
+  const nlohmann::json first = align("--keep-layer --chunk-points 20000");
+  ASSERT_TRUE(first["converged"].get<bool>()) << first.dump();
+  Eigen::Matrix4d estimate;
+  for (int k = 0; k < 16; ++k) estimate(k / 4, k % 4) = first["transform"][k].get<double>();
+  const aerial::TrialErrors e = aerial::trial_errors(trial, estimate);
+  std::cout << "align-aerial --server, synthetic airborne seed 100 trial 1: ds " << e.scale
+            << ", rotation " << e.rotation_deg << " deg, translation " << e.translation_m
+            << " m against " << first["map_points"] << " map points\n";
+  // The bounds of the same trial aligned from whole files (above).
+  EXPECT_LT(e.scale, 0.002);
+  EXPECT_LT(e.rotation_deg, 0.06);
+  EXPECT_LT(e.translation_m, 0.10);
+  // The local command's keys, and what the server adds.
+  for (const char* key : {"scale", "transform", "rotation", "translation", "matches", "ms",
+                          "method", "keypoints", "fitness", "map_points", "map_version"}) {
+    EXPECT_TRUE(first.contains(key)) << key;
+  }
+  EXPECT_EQ(first["rotation"].size(), 9u);
+  EXPECT_EQ(first["translation"].size(), 3u);
+  EXPECT_NEAR(first["translation"][0].get<double>(), estimate(0, 3), 1e-9);
+  EXPECT_EQ(first["uav_points"].get<std::size_t>(), trial.source.size());
+  ASSERT_TRUE(first["layer_kept"].get<bool>());
+  EXPECT_EQ(first["layer_points"].get<std::size_t>(), trial.source.size());
+
+  // Every tile of the first layer, by key, then the layer kept again.
+  const auto layer_tiles = [&] {
+    pb::ListTilesRequest list;
+    list.set_map("site");
+    list.set_layer("aerial");
+    pb::ListTilesResponse tiles;
+    auto context = ingest.context();
+    EXPECT_TRUE(ingest.stub().ListTiles(context.get(), list, &tiles).ok());
+    return tiles;
+  };
+  std::map<std::tuple<int, int, int, unsigned>, std::int64_t> before;
+  const pb::ListTilesResponse first_tiles = layer_tiles();
+  for (const pb::TileInfo& t : first_tiles.tiles())
+    before[{t.key().x(), t.key().y(), t.key().z(), t.key().level()}] = t.version();
+  ASSERT_FALSE(before.empty());
+  {
+    pb::GetTileRequest get;
+    get.set_map("site");
+    get.set_layer("aerial");
+    *get.mutable_key() = first_tiles.tiles(0).key();
+    pb::Tile tile;
+    auto context = ingest.context();
+    ASSERT_TRUE(ingest.stub().GetTile(context.get(), get, &tile).ok());
+    const tiles::TilePoints points = tiles::decode_tile(tile.draco(), "layer tile");
+    ASSERT_TRUE(points.cloud.has_rgb());
+    ASSERT_TRUE(points.cloud.has_intensity());
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      ASSERT_EQ(points.cloud.rgb[i][0] % 257, 0) << "point " << i;
+      ASSERT_EQ(points.cloud.rgb[i][2], 257 * 255) << "point " << i;
+    }
+  }
+  const nlohmann::json second = align("--keep-layer");
+  ASSERT_TRUE(second["layer_kept"].get<bool>()) << second.dump();
+  EXPECT_EQ(second["layer_id"], first["layer_id"]) << "a replaced layer keeps its map";
+  EXPECT_GT(second["layer_version"].get<std::int64_t>(),
+            first["layer_version"].get<std::int64_t>());
+  const pb::ListTilesResponse after = layer_tiles();
+  std::size_t again = 0;
+  for (const pb::TileInfo& t : after.tiles()) {
+    const auto it = before.find({t.key().x(), t.key().y(), t.key().z(), t.key().level()});
+    if (it == before.end()) continue;
+    ++again;
+    EXPECT_GT(t.version(), it->second) << "a tile's version went down or stayed";
+  }
+  EXPECT_EQ(again, before.size()) << "the same cloud covers the same tiles";
+
+  // Bad input: the file, the map, the key; each a one-line error and exit 1.
+  const auto refused = [&](const std::string& args, const std::string& words) {
+    const test::CommandResult r = test::run_cli("align-aerial " + server + " " + args);
+    EXPECT_EQ(r.exit_code, 1) << r.err;
+    EXPECT_NE(r.err.find(words), std::string::npos) << r.err;
+    EXPECT_TRUE(r.out.empty()) << r.out;
+  };
+  refused(ingest_key + " --map site '" + s.dir.file("missing.ply") + "' --json", "missing.ply");
+  refused(ingest_key + " --map nowhere '" + uav + "' --json", "NOT_FOUND: no map named 'nowhere'");
+  refused("--key " + s.keys.acme_read + " --map site '" + uav + "' --keep-layer --json",
+          "PERMISSION_DENIED: keep_layer writes the map's aerial layer");
+  const test::CommandResult no_key =
+      test::run_cli("align-aerial " + server + " --map site '" + uav + "'", "WAYMARK_KEY=");
+  EXPECT_EQ(no_key.exit_code, 2) << no_key.err;
+  // Read keys align (without keeping a layer).
+  const test::CommandResult read = test::run_cli("align-aerial " + server + " --key " +
+                                                 s.keys.acme_read + " --map site '" + uav + "'");
+  EXPECT_EQ(read.exit_code, 0) << read.err;
+  EXPECT_EQ(read.out.rfind("converged (", 0), 0u) << read.out;
+  EXPECT_NE(read.out.find("T_map_uav"), std::string::npos) << read.out;
 }
 
 }  // namespace
