@@ -54,10 +54,10 @@ ScanRateBook::Lease ScanRateBook::take(map::MapId map, const std::string& sessio
   Key key(map, session);
   const std::lock_guard lock(mutex_);
   const auto it = resting_.find(key);
-  if (it == resting_.end()) return Lease(this, std::move(key), ScanRateLimiter(limit_, now_s));
+  if (it == resting_.end()) return {this, std::move(key), ScanRateLimiter(limit_, now_s)};
   const ScanRateLimiter limiter = it->second;
   resting_.erase(it);
-  return Lease(this, std::move(key), limiter);
+  return {this, std::move(key), limiter};
 }
 
 void ScanRateBook::give_back(Key key, ScanRateLimiter limiter, double now_s) {

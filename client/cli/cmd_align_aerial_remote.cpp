@@ -91,7 +91,7 @@ void print_human(const Json& j) {
               static_cast<unsigned long long>(j["matches"].get<std::uint64_t>()));
   std::printf("T_map_uav\n");
   const Json& t = j["transform"];
-  for (int row = 0; row < 4; ++row)
+  for (std::size_t row = 0; row < 4; ++row)
     std::printf("  % .9f % .9f % .9f % .6f\n", t[row * 4].get<double>(),
                 t[row * 4 + 1].get<double>(), t[row * 4 + 2].get<double>(),
                 t[row * 4 + 3].get<double>());
