@@ -474,6 +474,15 @@ struct SetResult {
   std::vector<double> ms, peer_ms, pmf_ms;
   std::size_t frames = 0, points = 0;
   std::array<std::size_t, segment::kLabelCount> label_counts{};
+  // FNV-1a over every frame's labels (and, apart, its heights above the
+  // surface), in order: two runs of the same seeds labelled alike print the
+  // same digest (a speed change must leave it alone).
+  std::uint64_t label_digest = kFnvOffset, height_digest = kFnvOffset;
+  static constexpr std::uint64_t kFnvOffset = 14695981039346656037ull;
+  static void mix(std::uint64_t& digest, const void* bytes, std::size_t size) {
+    const auto* b = static_cast<const unsigned char*>(bytes);
+    for (std::size_t k = 0; k < size; ++k) digest = (digest ^ b[k]) * 1099511628211ull;
+  }
 };
 
 void run_frame(sim::Simulation& s, sim::SceneKind kind, std::size_t frame,
@@ -529,6 +538,10 @@ void run_frame(sim::Simulation& s, sim::SceneKind kind, std::size_t frame,
   }
   if (!error_png.empty()) write_error_png(error_png, cloud, truth, predicted);
   for (int l = 0; l < segment::kLabelCount; ++l) out.label_counts[l] += result.counts[l];
+  SetResult::mix(out.label_digest, result.labels.data(),
+                 result.labels.size() * sizeof(segment::Label));
+  SetResult::mix(out.height_digest, result.height_above_surface.data(),
+                 result.height_above_surface.size() * sizeof(float));
 }
 
 Json timing(const std::vector<double>& ms) {
@@ -577,6 +590,13 @@ Json run_set(const std::string& scene, const std::vector<std::uint64_t>& seeds, 
     counts[std::string(segment::label_name(static_cast<segment::Label>(l)))] = r.label_counts[l];
   }
   j["label_counts"] = counts;
+  const auto hex = [](std::uint64_t v) {
+    std::ostringstream text;
+    text << std::hex << v;
+    return text.str();
+  };
+  j["labels_digest"] = hex(r.label_digest);
+  j["heights_digest"] = hex(r.height_digest);
   if (o.diagnose) {
     Json d;
     d["overhead"] = r.overhead_by_range.json();

@@ -304,11 +304,17 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
   const auto clearance_height = [&](float h, float z) {
     return profile_.water_surface ? z - water_level : h;
   };
+  // Far below the surface is a multipath return. Over water the surface is
+  // the water level too: a landing's face below the plane fitted through
+  // its top is still above the water.
+  const auto below_surface = [&](float h, float z) {
+    return h < -noise_depth && !(profile_.water_surface && z - water_level > -noise_depth);
+  };
   const auto pixel_label = [&](std::size_t p, float h) {
     const std::uint8_t f = image.flags[p];
     if (f & kGroundPixel) return surface_label(image.z[p]);
     if (f & kWallPixel) return Label::kWall;
-    if (h < -noise_depth) return Label::kNoise;
+    if (below_surface(h, image.z[p])) return Label::kNoise;
     if (f & kIsolated) return Label::kNoise;
     // Above the clearance and in front of the column's wall: over where
     // the platform can go (a tree behind a revetment is not in a boat's way).
@@ -338,7 +344,7 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
       // unless the pixel is on a wall (its foot at the waterline, the
       // quay's edge above a revetment).
       label = image.flags[pixel] & kWallPixel ? Label::kWall : surface_label(q.z());
-    } else if (h < -noise_depth) {
+    } else if (below_surface(h, q.z())) {
       label = Label::kNoise;
     } else {
       const bool in_front = rho <= w.wall_rho[pixel % static_cast<std::size_t>(image.cols)];
