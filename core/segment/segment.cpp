@@ -216,13 +216,24 @@ void mark_way_ends(const SegmentProfile& profile, const ScanImage& image, float 
   }
 }
 
+// Empties a result for the next scan; its vectors keep their memory.
+void reset_keeping_memory(SegmentResult& r) {
+  r.counts = {};
+  r.rows = 0;
+  r.columns = 0;
+  r.scan_lines.clear();
+  r.problem.clear();
+  r.ms = 0.0;
+  r.water_level_m = 0.0;
+}
+
 }  // namespace
 
 const SegmentResult& Segmenter::segment(const PointCloud& scan) {
   const auto start = std::chrono::steady_clock::now();
   Work& w = *work_;
   SegmentResult& r = result_;
-  r = SegmentResult{};
+  reset_keeping_memory(r);
   r.labels.assign(scan.size(), Label::kUnlabelled);
   r.height_above_surface.assign(scan.size(), 0.0f);
 
@@ -330,14 +341,14 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
     if (p < 0) continue;
     const Eigen::Vector3f& q = image.q[i];
     const auto pixel = static_cast<std::size_t>(p);
-    const float rho = std::sqrt(q.x() * q.x() + q.y() * q.y());
+    // The pixel's nearest return: its horizontal range is the pixel's.
+    const bool nearest = image.winner[pixel] == static_cast<std::int32_t>(i);
+    const float rho = nearest ? image.rho[pixel] : std::sqrt(q.x() * q.x() + q.y() * q.y());
     const float h =
         q.z() - w.grid.plane_at(image.col_of(pixel), image.cols, rho).height(q.x(), q.y());
     r.height_above_surface[i] = h;
-    const std::int32_t winner = image.winner[pixel];
     Label label;
-    if (winner == static_cast<std::int32_t>(i) ||
-        std::fabs(q.norm() - image.range[pixel]) < std::max(0.3f, 0.02f * rho)) {
+    if (nearest || std::fabs(q.norm() - image.range[pixel]) < std::max(0.3f, 0.02f * rho)) {
       label = pixel_label(pixel, h);
     } else if (std::fabs(h) < surface_band) {
       // Near the surface but not the pixel's nearest return: the surface,

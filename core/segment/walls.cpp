@@ -250,6 +250,35 @@ void scan_row(WallContext& ctx, int row) {
   flush();
 }
 
+// Per scan line, the count of line inliers in the columns before each
+// column (cols + 1 entries a row): how many lie in a window of columns is a
+// difference of two.
+void count_seeds_along_rows(const ScanImage& image, std::vector<std::uint16_t>& before) {
+  const auto stride = static_cast<std::size_t>(image.cols) + 1;
+  before.resize(static_cast<std::size_t>(image.rows) * stride);
+  for (int row = 0; row < image.rows; ++row) {
+    std::uint16_t* b = before.data() + static_cast<std::size_t>(row) * stride;
+    const std::uint8_t* f = image.flags.data() + image.at(row, 0);
+    b[0] = 0;
+    for (int col = 0; col < image.cols; ++col)
+      b[col + 1] = static_cast<std::uint16_t>(b[col] + ((f[col] & kWallSeed) ? 1 : 0));
+  }
+}
+
+// Whether any line inlier lies within `reach` columns of (row, col) along
+// its scan line (the row wraps round).
+bool seed_within(const ScanImage& image, const std::vector<std::uint16_t>& before, int row, int col,
+                 int reach) {
+  const auto stride = static_cast<std::size_t>(image.cols) + 1;
+  const std::uint16_t* b = before.data() + static_cast<std::size_t>(row) * stride;
+  const auto count = [&](int from, int to) { return b[to] - b[from]; };  // columns [from, to)
+  const int lo = col - reach, hi = col + reach + 1;
+  int n = count(std::max(lo, 0), std::min(hi, image.cols));
+  if (lo < 0) n += count(image.cols + lo, image.cols);
+  if (hi > image.cols) n += count(0, hi - image.cols);
+  return n > 0;
+}
+
 // A pixel near a wall line (a few rows up or down its column, or a few
 // columns along its scan line) joins the wall when it lies within the buffer
 // of that line: window recesses, sills and upper floors whose own scan line
@@ -277,12 +306,18 @@ void buffer_walls(const SegmentProfile& profile, ScanImage& image, const std::ve
     return line.distance(q.x(), q.y()) <= buffer &&
            std::fabs(image.rho[o] - image.rho[p]) <= 2.0f * buffer;
   };
+  // Most pixels near a seeded column have no seed in their own scan line
+  // within reach, and need not look along it.
+  static thread_local std::vector<std::uint16_t> seeds_before;
+  count_seeds_along_rows(image, seeds_before);
   for (int col = 0; col < image.cols; ++col) {
     if (!near_seed[static_cast<std::size_t>(col)]) continue;
     const bool own_seed = seeded[static_cast<std::size_t>(col)] != 0;
     for (int row = 0; row < image.rows; ++row) {
       const std::size_t p = image.at(row, col);
       if (!image.filled(p) || (image.flags[p] & (kGroundPixel | kWallPixel))) continue;
+      const bool seed_along_row = seed_within(image, seeds_before, row, col, kColumnReach);
+      if (!own_seed && !seed_along_row) continue;
       const Eigen::Vector3f& q = image.q[static_cast<std::size_t>(image.winner[p])];
       bool joined = false;
       for (int d = 1; d <= kRowReach && own_seed && !joined; ++d) {
@@ -293,7 +328,7 @@ void buffer_walls(const SegmentProfile& profile, ScanImage& image, const std::ve
           }
         }
       }
-      for (int d = 1; d <= kColumnReach && !joined; ++d) {
+      for (int d = 1; d <= kColumnReach && !joined && seed_along_row; ++d) {
         for (const int c : {col - d, col + d}) {
           if (joins(p, q, image.at(row, (c + image.cols) % image.cols))) {
             joined = true;
