@@ -360,7 +360,8 @@ void mark_texture(const SegmentProfile& profile, const Tolerances& tol, ScanImag
   const int rows = image.rows;
   const int cols = image.cols;
   const auto range_at = [&](int row, int col) {
-    col = (col + cols) % cols;
+    // Neighbours are at most two columns away: wrap without a division.
+    col = col < 0 ? col + cols : (col >= cols ? col - cols : col);
     const std::size_t p = image.at(row, col);
     return image.filled(p) ? image.range[p] : -1.0f;
   };
