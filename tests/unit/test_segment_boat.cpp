@@ -133,7 +133,7 @@ Scan scan_scene(const BoatScene& scene, std::uint32_t seed) {
       }
       if (!hit) continue;
       const Eigen::Vector3d p = (best + noise(rng)) * d;
-      s.cloud.xyz.push_back(p.cast<float>());
+      s.cloud.xyz.emplace_back(p.cast<float>());
       s.cloud.ring.push_back(static_cast<std::uint16_t>(beam));
       s.part.push_back(part);
     }
@@ -227,7 +227,7 @@ double share(const Tally& t, Part part, Label label) {
 // The way ends at anything standing in the clearance envelope over the
 // water, a moored boat too, so the deck behind it in those columns is not
 // labelled overhead (a limitation of the rule, left unasserted).
-bool behind_the_boat(const Eigen::Vector3f& p, int columns) {
+bool behind_the_boat(const Eigen::Vector3d& p, int columns) {
   const double azimuth = std::atan2(p.y(), p.x());
   const double slack = 4.5 * 2.0 * M_PI / columns;
   return azimuth > std::atan2(8.0, 48.0) - slack && azimuth < std::atan2(12.0, 42.0) + slack &&
@@ -259,7 +259,7 @@ Outcome segment_river(const BoatScene& scene, std::uint32_t seed) {
   for (std::size_t i = 0; i < s.part.size(); ++i) {
     const auto part = static_cast<std::size_t>(s.part[i]);
     const auto label = static_cast<std::size_t>(r.labels[i]);
-    const Eigen::Vector3f& p = s.cloud.xyz[i];
+    const Eigen::Vector3d p = s.cloud.xyz[i].cast<double>();
     const bool over_clearance = p.z() - kWater >= kClearance;
     ++o.all[part][label];
     if (s.part[i] == Part::kDeck && over_channel(p.y(), kEdgeMargin) &&
