@@ -216,13 +216,24 @@ void mark_way_ends(const SegmentProfile& profile, const ScanImage& image, float 
   }
 }
 
+// Empties a result for the next scan; its vectors keep their memory.
+void reset_keeping_memory(SegmentResult& r) {
+  r.counts = {};
+  r.rows = 0;
+  r.columns = 0;
+  r.scan_lines.clear();
+  r.problem.clear();
+  r.ms = 0.0;
+  r.water_level_m = 0.0;
+}
+
 }  // namespace
 
 const SegmentResult& Segmenter::segment(const PointCloud& scan) {
   const auto start = std::chrono::steady_clock::now();
   Work& w = *work_;
   SegmentResult& r = result_;
-  r = SegmentResult{};
+  reset_keeping_memory(r);
   r.labels.assign(scan.size(), Label::kUnlabelled);
   r.height_above_surface.assign(scan.size(), 0.0f);
 
@@ -304,11 +315,17 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
   const auto clearance_height = [&](float h, float z) {
     return profile_.water_surface ? z - water_level : h;
   };
+  // Far below the surface is a multipath return. Over water the surface is
+  // the water level too: a landing's face below the plane fitted through
+  // its top is still above the water.
+  const auto below_surface = [&](float h, float z) {
+    return h < -noise_depth && !(profile_.water_surface && z - water_level > -noise_depth);
+  };
   const auto pixel_label = [&](std::size_t p, float h) {
     const std::uint8_t f = image.flags[p];
     if (f & kGroundPixel) return surface_label(image.z[p]);
     if (f & kWallPixel) return Label::kWall;
-    if (h < -noise_depth) return Label::kNoise;
+    if (below_surface(h, image.z[p])) return Label::kNoise;
     if (f & kIsolated) return Label::kNoise;
     // Above the clearance and in front of the column's wall: over where
     // the platform can go (a tree behind a revetment is not in a boat's way).
@@ -324,21 +341,21 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
     if (p < 0) continue;
     const Eigen::Vector3f& q = image.q[i];
     const auto pixel = static_cast<std::size_t>(p);
-    const float rho = std::sqrt(q.x() * q.x() + q.y() * q.y());
+    // The pixel's nearest return: its horizontal range is the pixel's.
+    const bool nearest = image.winner[pixel] == static_cast<std::int32_t>(i);
+    const float rho = nearest ? image.rho[pixel] : std::sqrt(q.x() * q.x() + q.y() * q.y());
     const float h =
         q.z() - w.grid.plane_at(image.col_of(pixel), image.cols, rho).height(q.x(), q.y());
     r.height_above_surface[i] = h;
-    const std::int32_t winner = image.winner[pixel];
     Label label;
-    if (winner == static_cast<std::int32_t>(i) ||
-        std::fabs(q.norm() - image.range[pixel]) < std::max(0.3f, 0.02f * rho)) {
+    if (nearest || std::fabs(q.norm() - image.range[pixel]) < std::max(0.3f, 0.02f * rho)) {
       label = pixel_label(pixel, h);
     } else if (std::fabs(h) < surface_band) {
       // Near the surface but not the pixel's nearest return: the surface,
       // unless the pixel is on a wall (its foot at the waterline, the
       // quay's edge above a revetment).
       label = image.flags[pixel] & kWallPixel ? Label::kWall : surface_label(q.z());
-    } else if (h < -noise_depth) {
+    } else if (below_surface(h, q.z())) {
       label = Label::kNoise;
     } else {
       const bool in_front = rho <= w.wall_rho[pixel % static_cast<std::size_t>(image.cols)];
