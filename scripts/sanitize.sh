@@ -21,12 +21,13 @@ start=$(date +%s)
 default_tests='^(Pcd|Ply|Las|Lzf|PointCloud|CloudBlob|TileCodec|TileKey|TileGrid|PointOrder'
 default_tests+='|LevelsOfDetail|Precisions|AllEncodings|Geo|EvalTrajectory|Backends|Postgres'
 default_tests+='|SqliteStore|StoreFiles|StoreDurability|MapStore|TileBuilder|MapExport|Mapping'
-default_tests+='|LoopClosure|PoseGraph|Session|Server|CrashRecovery|OdometryBadInput|SolidStateBadInput)'
+default_tests+='|LoopClosure|PoseGraph|Session|Server|CrashRecovery|OdometryBadInput|SolidStateBadInput'
+default_tests+='|Load|TenantIsolation|TenantMapNames|SecretsInLogs)'
 tests="${WAYMARK_SANITIZE_TESTS:-$default_tests}"
 
 cmake -S "$root" -B "$build_dir" -G Ninja -C "$root/cmake/sanitize-build.cmake" >/dev/null
 cmake --build "$build_dir" -j "$jobs" --target waymark waymarkd waymark_tests \
-  waymark_server_tests waymark_reliability_tests
+  waymark_server_tests waymark_reliability_tests waymark_security_tests
 built=$(date +%s)
 
 cd "$build_dir"

@@ -37,7 +37,20 @@ constexpr int kDeaf = 2;
 // The server's peak resident set with all of the above (64k-point scans of
 // an HDL-32 drive): about 300 MB measured; twice that is a leak or an
 // unbounded queue.
+#if defined(__SANITIZE_ADDRESS__)
+#define WAYMARK_UNDER_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define WAYMARK_UNDER_ASAN 1
+#endif
+#endif
+#ifdef WAYMARK_UNDER_ASAN
+// ASan's shadow and redzones about double the heap, and its quarantine keeps
+// up to 256 MB of freed memory.
+constexpr double kPeakRssBoundMb = 2.0 * 900.0 + 256.0;
+#else
 constexpr double kPeakRssBoundMb = 900.0;
+#endif
 
 double status_mb(pid_t pid, const std::string& field) {
   std::ifstream status("/proc/" + std::to_string(pid) + "/status");
