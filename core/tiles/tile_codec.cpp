@@ -826,6 +826,13 @@ DracoStreamInfo inspect_draco(std::string_view bytes, const std::string& source)
   if (geometry != 0) in.fail("Draco stream holds a mesh, not a point cloud");
   if (info.method > 1)
     in.fail("unknown Draco point cloud encoding method " + std::to_string(info.method));
+  // Before 2.3 the kd-tree method stored its values with sizes of its own
+  // that Draco allocates for unchecked (a 32-point stream asked for 2 GiB);
+  // every Draco release since 1.4 writes 2.3.
+  if (info.method == 1 && info.version_minor < 3)
+    in.fail(
+        "Draco kd-tree streams older than bitstream 2.3 are not read (re-encode with Draco 1.4 or "
+        "later)");
   info.has_metadata = (flags & kDracoMetadataFlag) != 0;
   if (info.has_metadata) skip_metadata(in);
   const auto points = in.read_le<std::int32_t>("Draco point count");

@@ -343,6 +343,17 @@ TEST(TileCodec, LyingHeadersAreRefusedBeforeDecoding) {
   meta[10] = static_cast<char>(0x80);  // flags high byte: metadata present
   meta += std::string("\x00\x01\x01n\xff\xff\xff\xff\x0f", 9);
   EXPECT_THROW(decode_tile(meta, "t"), InputError);
+  // A kd-tree stream before 2.3 (its old decoder allocates sizes it reads).
+  std::string old_kd = header(2, 2, 0);
+  old_kd[8] = 1;
+  old_kd += std::string("\x20\x00\x00\x00\x01\x01\x01\x09\x03\x00\x00", 11);
+  try {
+    decode_tile(old_kd, "scan.drc");
+    FAIL() << "expected InputError";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("older than bitstream 2.3"), std::string::npos)
+        << e.what();
+  }
 }
 
 // Draco allocates every attribute's values for the header's point count
