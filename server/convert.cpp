@@ -90,6 +90,14 @@ PointCloud decode_points(const pb::PointCloud& cloud, const Limits& limits,
     } catch (const InputError& e) {
       throw InvalidRequest(e.what());
     }
+    // Draco's header may claim more points than its stream yields, or none.
+    if (out.empty()) throw InvalidRequest(source + ": a scan needs points (the stream holds none)");
+    if (out.size() > limits.max_points_per_scan) {
+      throw InvalidRequest(source + ": " + std::to_string(out.size()) +
+                               " points decoded, the server takes at most " +
+                               std::to_string(limits.max_points_per_scan) + " per scan",
+                           true);
+    }
     if (n != 0 && n != out.size()) {
       throw InvalidRequest(field + ": point_count " + std::to_string(n) +
                            " but the Draco stream holds " + std::to_string(out.size()) + " points");
