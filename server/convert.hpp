@@ -39,6 +39,9 @@ struct Limits {
   // (server/scan_rate.hpp): above every sensor profile the server maps.
   double max_scans_per_second = 50.0;
   double scan_burst = 50.0;
+  // AlignAerialToMap calls at once: each holds its UAV cloud (up to 8 x
+  // max_points_per_scan points, about 350 MB at the default).
+  std::size_t max_aerial_alignments = 2;
 };
 
 void to_proto(const Eigen::Isometry3d& pose, pb::Transform* out);

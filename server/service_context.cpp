@@ -47,7 +47,8 @@ ServiceContext::ServiceContext(mapping::MapBuilder& builder, StorePool::Factory 
       auth_(stores_),
       sessions_(limits.max_open_sessions),
       limits_(limits),
-      scan_rates_(ScanRateLimit{limits.max_scans_per_second, limits.scan_burst}) {}
+      scan_rates_(ScanRateLimit{limits.max_scans_per_second, limits.scan_burst}),
+      aerial_slots_(limits.max_aerial_alignments) {}
 
 void ServiceContext::start_draining() {
   {

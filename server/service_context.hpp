@@ -10,6 +10,7 @@
 #include <utility>
 
 #include "auth.hpp"
+#include "call_slots.hpp"
 #include "convert.hpp"
 #include "mapping/map_builder.hpp"
 #include "scan_rate.hpp"
@@ -64,6 +65,8 @@ class ServiceContext {
   const Limits& limits() const { return limits_; }
   // Each session's scans-per-second bucket (Limits::max_scans_per_second).
   ScanRateBook& scan_rates() { return scan_rates_; }
+  // AlignAerialToMap calls running (Limits::max_aerial_alignments).
+  CallSlots& aerial_slots() { return aerial_slots_; }
 
   // SIGTERM: streams stop taking new scans, watches end, the server drains.
   bool draining() const { return draining_.load(); }
@@ -81,6 +84,7 @@ class ServiceContext {
   SessionRegistry sessions_;
   Limits limits_;
   ScanRateBook scan_rates_;
+  CallSlots aerial_slots_;
   std::atomic<bool> draining_{false};
   std::mutex drain_mutex_;
   std::condition_variable drain_cv_;

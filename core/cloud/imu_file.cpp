@@ -156,9 +156,10 @@ ImuCalib parse_imu_calib(std::string_view text, const std::string& source) {
     const double v = number(t[1], source, line, "a number");
     if (!std::isfinite(v) || (it->second.positive && !(v > 0.0)) ||
         (!it->second.positive && key != "time_offset_s" && v < 0.0)) {
-      throw InputError(source,
-                       line_problem(line, std::string(key) + " must be " +
-                                              (it->second.positive ? "positive" : "finite, >= 0")));
+      const char* wanted = it->second.positive      ? "positive"
+                           : key == "time_offset_s" ? "finite"
+                                                    : "finite, >= 0";
+      throw InputError(source, line_problem(line, std::string(key) + " must be " + wanted));
     }
     if (key == "time_offset_s" && std::abs(v) > 1.0) {
       throw InputError(source, line_problem(line, "time_offset_s beyond one second"));

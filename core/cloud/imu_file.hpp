@@ -43,7 +43,9 @@ struct ImuCalib {
 std::vector<ImuSample> parse_imu_samples(std::string_view text, const std::string& source);
 ImuCalib parse_imu_calib(std::string_view text, const std::string& source);
 
-// Round-trip exact text (%.17g).
+// Text that parses back: times and calibration round-trip exactly (%.17g);
+// accelerations and rates keep 9 significant digits (%.9g), more than any
+// IMU resolves.
 std::string format_imu_samples(const std::vector<ImuSample>& samples);
 std::string format_imu_calib(const ImuCalib& calib);
 

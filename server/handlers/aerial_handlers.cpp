@@ -125,6 +125,13 @@ void AlignAerialToMapHandler::handle(const Principal& who, Stream& stream,
                    " or higher; key " +
                        who.key_id + " has role read");
   }
+  const CallSlots::Held slot = context_.aerial_slots().try_take();
+  if (!slot) {
+    throw RpcError(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                   std::to_string(context_.aerial_slots().max()) +
+                       " aerial alignments are running, the most this server runs at once (each"
+                       " holds its whole UAV cloud): retry when one has finished");
+  }
   auto store = context_.stores().lease();
   const map::MapInfo found = resolve_map(*store, who, message.map());
   // A UAV cloud may be far larger than a scan; memory bounds it.

@@ -31,7 +31,8 @@ std::optional<segment::SegmentProfile> checked_segment_profile(const std::string
 RpcError shutting_down() {
   return RpcError(grpc::StatusCode::UNAVAILABLE,
                   "the server is shutting down; the session's acknowledged scans are durable and"
-                  " its map work resumes when the server starts again");
+                  " its keyframes are tiled when the server starts again (on an SQLite store a"
+                  " keyframe whose loop search had not run yet is not searched again)");
 }
 
 }  // namespace
@@ -295,31 +296,32 @@ void StreamScansHandler::handle(const Principal& who, Stream& stream,
     ack->set_error(error + " (the session stops here: resume it after its last durable sequence)");
     if (!stream.Write(reply)) client_gone = true;
   };
-  SessionPipeline pipeline(*opened.session, context_.limits().session_queue,
-                           [&](const mapping::ScanResult& result, const ScanItem& item) {
-                             pb::StreamScansResponse reply;
-                             if (item.refusal) {
-                               refused_ack(item, reply.mutable_ack());
-                             } else {
-                               ack_of(result, reply.mutable_ack());
-                             }
-                             if (!stream.Write(reply)) {
-                               client_gone = true;
-                               throw RpcError(grpc::StatusCode::CANCELLED, "the client went away");
-                             }
-                             if (!item.refusal && result.keyframe && !result.duplicate) {
-                               pb::StreamScansResponse event;
-                               pb::KeyframeEvent* k = event.mutable_keyframe();
-                               k->set_keyframe_id(*result.keyframe);
-                               k->set_session(opened.session->info().name);
-                               k->set_session_id(opened.session->info().id);
-                               k->set_sequence(result.sequence);
-                               k->set_timestamp_s(result.frame.timestamp);
-                               to_proto(result.pose_map, k->mutable_pose());
-                               if (!stream.Write(event)) client_gone = true;
-                             }
-                           },
-                           answer_failed_scan);
+  SessionPipeline pipeline(
+      *opened.session, context_.limits().session_queue,
+      [&](const mapping::ScanResult& result, const ScanItem& item) {
+        pb::StreamScansResponse reply;
+        if (item.refusal) {
+          refused_ack(item, reply.mutable_ack());
+        } else {
+          ack_of(result, reply.mutable_ack());
+        }
+        if (!stream.Write(reply)) {
+          client_gone = true;
+          throw RpcError(grpc::StatusCode::CANCELLED, "the client went away");
+        }
+        if (!item.refusal && result.keyframe && !result.duplicate) {
+          pb::StreamScansResponse event;
+          pb::KeyframeEvent* k = event.mutable_keyframe();
+          k->set_keyframe_id(*result.keyframe);
+          k->set_session(opened.session->info().name);
+          k->set_session_id(opened.session->info().id);
+          k->set_sequence(result.sequence);
+          k->set_timestamp_s(result.frame.timestamp);
+          to_proto(result.pose_map, k->mutable_pose());
+          if (!stream.Write(event)) client_gone = true;
+        }
+      },
+      answer_failed_scan);
   std::vector<map::GnssFix> pending_gnss;
   std::uint64_t index = 0;
   bool drained = false;
@@ -334,10 +336,9 @@ void StreamScansHandler::handle(const Principal& who, Stream& stream,
     if (!next.has_scan()) throw InvalidRequest("a message without a body");
     // Over the session's rate the scan is refused like a bad one: in order, the stream goes on.
     const std::uint64_t this_scan = index++;
-    ScanItem item =
-        rate.limiter().admit(steady_seconds())
-            ? checked_scan_item(next.scan(), context_.limits(), this_scan, pending_gnss)
-            : rate_refused_item(next.scan(), rate.limiter().limit(), this_scan);
+    ScanItem item = rate.limiter().admit(steady_seconds())
+                        ? checked_scan_item(next.scan(), context_.limits(), this_scan, pending_gnss)
+                        : rate_refused_item(next.scan(), rate.limiter().limit(), this_scan);
     if (!push_crediting_hold(pipeline, std::move(item), rate.limiter())) {
       break;  // the worker failed: finish() says why
     }

@@ -5,6 +5,7 @@
 // and bad files get INVALID_ARGUMENT naming the field.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cstring>
 #include <fstream>
 #include <functional>
@@ -95,10 +96,11 @@ struct AerialServer {
   test::Keys keys = test::make_keys(store_uri);
   std::unique_ptr<WaymarkServer> server;
 
-  AerialServer() {
+  explicit AerialServer(std::size_t max_alignments = Limits{}.max_aerial_alignments) {
     ServerOptions options;
     options.grpc_address = "127.0.0.1:0";
     options.store_uri = store_uri;
+    options.limits.max_aerial_alignments = max_alignments;
     server = std::make_unique<WaymarkServer>(options);
     server->start();
   }
@@ -355,6 +357,46 @@ TEST(ServerAerialTest, ServerRefusesBadAerialStreams) {
 // a UAV cloud file to this server and aligns it against a small stored map
 // (the synthetic airborne trial's LiDAR window); kept twice, the layer keeps
 // its id and its tile versions rise; bad input is a clear error and exit 1.
+// Each alignment holds its whole UAV cloud, so the server runs a bounded
+// number at once and refuses the next (not queues it) until one finishes.
+TEST(ServerAerialTest, AlignmentsOverTheServersLimitAreRefusedUntilOneFinishes) {
+  AerialServer s(/*max_alignments=*/1);
+  client::Client ingest = s.client(s.keys.acme_ingest);
+  ingest.open_map("empty");
+  PointCloud uav;
+  for (int i = 0; i < 300; ++i)
+    uav.xyz.emplace_back(static_cast<float>(i % 20), static_cast<float>(i / 20), 1.0f);
+  // The first call sends a chunk that is not the last and stays open.
+  pb::AlignAerialToMapResponse held_reply;
+  auto held_context = ingest.context(false);
+  auto held = ingest.stub().AlignAerialToMap(held_context.get(), &held_reply);
+  pb::AlignAerialToMapRequest first;
+  first.set_map("empty");
+  first.set_chunk_index(0);
+  first.set_point_count(0);
+  ASSERT_TRUE(held->Write(first));
+  // Until the server has read that chunk a second call may still get the
+  // slot (and fail for the empty map); within a bounded time it is refused.
+  pb::AlignAerialToMapResponse reply;
+  grpc::Status refused;
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  do {
+    refused = align_to_map(ingest, "empty", uav, false, 100, &reply);
+  } while (refused.error_code() != grpc::StatusCode::RESOURCE_EXHAUSTED &&
+           std::chrono::steady_clock::now() < until);
+  ASSERT_EQ(refused.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << refused.error_message();
+  EXPECT_NE(refused.error_message().find("1 aerial alignments are running"), std::string::npos)
+      << refused.error_message();
+  // The held call ends; its slot comes back and the next call is served.
+  held->WritesDone();
+  const grpc::Status ended = held->Finish();
+  EXPECT_EQ(ended.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << ended.error_message();
+  const grpc::Status served = align_to_map(ingest, "empty", uav, false, 100, &reply);
+  EXPECT_EQ(served.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << served.error_message();
+  EXPECT_NE(served.error_message().find("has no tiles yet"), std::string::npos)
+      << served.error_message();
+}
+
 TEST(ServerAerialTest, CliAlignsAUavFileToAStoredMapAndKeepsTheLayerTwice) {
   AerialServer s;
   client::Client ingest = s.client(s.keys.acme_ingest);
