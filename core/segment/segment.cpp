@@ -106,6 +106,8 @@ struct Segmenter::Work {
   SurfaceGrid grid;
   std::vector<float> scratch_a, scratch_b;
   std::vector<float> wall_rho;  // per column: where the way ends (mark_way_ends)
+  std::vector<BankLine> banks;  // boat: lines of faces standing in the water
+  std::vector<float> bank_end;  // boat, per column: where it crosses a bank line
 };
 
 Segmenter::Segmenter(SegmentProfile profile)
@@ -186,26 +188,72 @@ int column_count(const features::ScanLines& lines,
   return std::clamp((wanted + 31) / 32 * 32, 256, 4096);
 }
 
+// Where each column's ray first crosses a bank line, past the stretch its
+// scan line saw by as much again (at most kBankExtension). Far from the boat
+// a bank's face is seen at a grazing angle by few beams, and whole columns
+// miss it (or see too little of it for a wall); the line seen nearer runs
+// on past them. A line is trusted as far as it was seen: a moored boat's
+// face seen end-on is not carried across the channel.
+void cross_banks(const ScanImage& image, const std::vector<BankLine>& banks,
+                 std::vector<float>& bank_end) {
+  constexpr float kBankExtension = 80.0f;
+  bank_end.assign(static_cast<std::size_t>(image.cols), std::numeric_limits<float>::infinity());
+  for (int col = 0; col < image.cols; ++col) {
+    // Column 0 looks backwards and columns run clockwise (fill_image).
+    const float azimuth = features::kPi - (static_cast<float>(col) + 0.5f) * image.column_angle;
+    const float ux = std::cos(azimuth), uy = std::sin(azimuth);
+    float& first = bank_end[static_cast<std::size_t>(col)];
+    for (const BankLine& bank : banks) {
+      const Line2& l = bank.line;
+      const float towards = l.nx * ux + l.ny * uy;
+      if (std::fabs(towards) < 1e-4f) continue;
+      const float t = (l.nx * l.px + l.ny * l.py) / towards;
+      if (!(t > 0.0f) || t >= first) continue;
+      const float s = l.along(t * ux, t * uy);
+      const float reach = std::min(kBankExtension, bank.hi - bank.lo);
+      if (s >= bank.lo - reach && s <= bank.hi + reach) first = t;
+    }
+  }
+}
+
 // Per column, where the way ends: the nearest wall line (plus the buffer)
-// and, for a boat, the nearest return standing in its clearance envelope
+// and, for a boat, the bank lines carried on past where they were seen
+// (cross_banks) and the nearest return standing in its clearance envelope
 // above the water (a quay's edge, a railing, a revetment no line was found
-// on). Walls are found per scan line and not in every column: a column
-// takes the nearest end of its neighbours too.
-void mark_way_ends(const SegmentProfile& profile, const ScanImage& image, float water_level,
-                   float clearance, std::vector<float>& way_end) {
+// on). A wall or a return standing well in front of a bank line is afloat
+// (a moored boat, a pier): the channel goes on behind it. Walls are found per scan
+// line and not in every column: a column takes the nearest end of its
+// neighbours too.
+void mark_way_ends(const SegmentProfile& profile, const ScanImage& image, const WaterPlane& water,
+                   float clearance, const std::vector<BankLine>& banks,
+                   std::vector<float>& bank_end, std::vector<float>& way_end) {
   constexpr int kColumnReach = 4;
-  way_end.assign(static_cast<std::size_t>(image.cols), std::numeric_limits<float>::infinity());
   // A facade's relief stands in front of its line; a quay's face is where
   // the channel ends, and a railing just behind it is over the land.
   const auto buffer = profile.water_surface ? 0.0f : static_cast<float>(profile.wall_buffer_m);
   const auto band = static_cast<float>(profile.water_band_m);
+  if (profile.water_surface) {
+    cross_banks(image, banks, bank_end);
+    way_end = bank_end;
+  } else {
+    way_end.assign(static_cast<std::size_t>(image.cols), std::numeric_limits<float>::infinity());
+  }
+  // A bank line's crossing is a column's centre's; the bank's own returns
+  // spread over the column (and the neighbours it reaches), far along a
+  // grazing face.
+  const auto afloat = [&](std::size_t p) {
+    const float bank = bank_end[static_cast<std::size_t>(image.col_of(p))];
+    return image.rho[p] < bank - std::max(2.0f, 0.1f * bank);
+  };
   for (std::size_t p = 0; p < image.winner.size(); ++p) {
     const std::uint8_t f = image.flags[p];
     bool ends = (f & kWallSeed) != 0;
     if (!ends && profile.water_surface && image.filled(p) && !(f & kIsolated)) {
-      const float above_water = image.z[p] - water_level;
+      const Eigen::Vector3f& q = image.q[static_cast<std::size_t>(image.winner[p])];
+      const float above_water = q.z() - water.height(q.x(), q.y());
       ends = above_water > band && above_water < clearance;
     }
+    if (ends && profile.water_surface) ends = !afloat(p);
     if (!ends) continue;
     const float rho = image.rho[p] + buffer;
     const int col = image.col_of(p);
@@ -225,6 +273,8 @@ void reset_keeping_memory(SegmentResult& r) {
   r.problem.clear();
   r.ms = 0.0;
   r.water_level_m = 0.0;
+  r.water_slope_x = 0.0;
+  r.water_slope_y = 0.0;
 }
 
 }  // namespace
@@ -283,59 +333,55 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
   const Tolerances tol = tolerances_for(profile_);
   mark_ground(profile_, tol, image);
   fit_surface(profile_, image, w.grid, w.scratch_a, w.scratch_b);
-  // The water level: the median height of the surface near the sensor's own level.
-  float water_level = -static_cast<float>(profile_.sensor_height_m);
-  if (profile_.water_surface) {
-    w.scratch_a.clear();
-    for (std::size_t p = 0; p < image.winner.size(); ++p) {
-      if ((image.flags[p] & kGroundPixel) && std::fabs(image.z[p] - water_level) < 1.0f)
-        w.scratch_a.push_back(image.z[p]);
-    }
-    if (!w.scratch_a.empty()) {
-      auto middle = w.scratch_a.begin() + static_cast<std::ptrdiff_t>(w.scratch_a.size() / 2);
-      std::nth_element(w.scratch_a.begin(), middle, w.scratch_a.end());
-      water_level = *middle;
-    }
-  }
-  r.water_level_m = water_level;
-  measure_stacks(profile_, tol, w.grid, water_level, image);
+  WaterPlane water;
+  water.level = -static_cast<float>(profile_.sensor_height_m);
+  if (profile_.water_surface) water = fit_water(profile_, image, w.scratch_a);
+  r.water_level_m = water.level;
+  r.water_slope_x = water.slope_x;
+  r.water_slope_y = water.slope_y;
+  measure_stacks(profile_, tol, w.grid, water, image);
   mark_texture(profile_, tol, image);
-  mark_walls(profile_, tol, image);
+  mark_walls(profile_, tol, image, w.banks);
 
   const auto clearance = static_cast<float>(profile_.clearance_m);
   const auto noise_depth = static_cast<float>(profile_.noise_depth_m);
   const auto water_band = static_cast<float>(profile_.water_band_m);
   const float surface_band = 2.0f * tol.link_noise + 0.05f;
-  const auto surface_label = [&](float z) {
-    return profile_.water_surface && std::fabs(z - water_level) < water_band ? Label::kWater
-                                                                             : Label::kGround;
+  // Height above the water plane of a point (a boat's reference).
+  const auto above_water = [&](const Eigen::Vector3f& q) {
+    return q.z() - water.height(q.x(), q.y());
+  };
+  const auto surface_label = [&](const Eigen::Vector3f& q) {
+    return profile_.water_surface && std::fabs(above_water(q)) < water_band ? Label::kWater
+                                                                            : Label::kGround;
   };
   // A boat's clearance is its air draft: over the water level, not over
   // the quay a tree stands on.
-  const auto clearance_height = [&](float h, float z) {
-    return profile_.water_surface ? z - water_level : h;
+  const auto clearance_height = [&](float h, const Eigen::Vector3f& q) {
+    return profile_.water_surface ? above_water(q) : h;
   };
   // Far below the surface is a multipath return. Over water the surface is
   // the water level too: a landing's face below the plane fitted through
   // its top is still above the water.
-  const auto below_surface = [&](float h, float z) {
-    return h < -noise_depth && !(profile_.water_surface && z - water_level > -noise_depth);
+  const auto below_surface = [&](float h, const Eigen::Vector3f& q) {
+    return h < -noise_depth && !(profile_.water_surface && above_water(q) > -noise_depth);
   };
   const auto pixel_label = [&](std::size_t p, float h) {
     const std::uint8_t f = image.flags[p];
-    if (f & kGroundPixel) return surface_label(image.z[p]);
+    const Eigen::Vector3f& q = image.q[static_cast<std::size_t>(image.winner[p])];
+    if (f & kGroundPixel) return surface_label(q);
     if (f & kWallPixel) return Label::kWall;
-    if (below_surface(h, image.z[p])) return Label::kNoise;
+    if (below_surface(h, q)) return Label::kNoise;
     if (f & kIsolated) return Label::kNoise;
     // Above the clearance and in front of the column's wall: over where
     // the platform can go (a tree behind a revetment is not in a boat's way).
-    if (clearance_height(h, image.z[p]) >= clearance &&
+    if (clearance_height(h, q) >= clearance &&
         image.rho[p] <= w.wall_rho[p % static_cast<std::size_t>(image.cols)])
       return Label::kOverhead;
     if (f & kRough) return Label::kVegetation;
     return Label::kObject;
   };
-  mark_way_ends(profile_, image, water_level, clearance, w.wall_rho);
+  mark_way_ends(profile_, image, water, clearance, w.banks, w.bank_end, w.wall_rho);
   for (std::size_t i = 0; i < scan.size(); ++i) {
     const std::int32_t p = image.pixel_of[i];
     if (p < 0) continue;
@@ -354,13 +400,12 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
       // Near the surface but not the pixel's nearest return: the surface,
       // unless the pixel is on a wall (its foot at the waterline, the
       // quay's edge above a revetment).
-      label = image.flags[pixel] & kWallPixel ? Label::kWall : surface_label(q.z());
-    } else if (below_surface(h, q.z())) {
+      label = image.flags[pixel] & kWallPixel ? Label::kWall : surface_label(q);
+    } else if (below_surface(h, q)) {
       label = Label::kNoise;
     } else {
       const bool in_front = rho <= w.wall_rho[pixel % static_cast<std::size_t>(image.cols)];
-      label =
-          clearance_height(h, q.z()) >= clearance && in_front ? Label::kOverhead : Label::kObject;
+      label = clearance_height(h, q) >= clearance && in_front ? Label::kOverhead : Label::kObject;
     }
     r.labels[i] = label;
   }

@@ -88,12 +88,16 @@ struct SegmentResult {
   std::vector<Label> labels;                // one per point of the scan
   std::vector<float> height_above_surface;  // metres, one per point (0 where unlabelled)
   std::array<std::size_t, kLabelCount> counts{};
-  int rows = 0;                // scan lines in the range image
-  int columns = 0;             // azimuth bins
-  std::string scan_lines;      // where the scan lines came from (ring field, point order...)
-  std::string problem;         // why nothing was labelled (not a spinning-sensor scan), else ""
-  double ms = 0.0;             // wall time of segment()
-  double water_level_m = 0.0;  // boat: the water level found, sensor frame (levelled)
+  int rows = 0;            // scan lines in the range image
+  int columns = 0;         // azimuth bins
+  std::string scan_lines;  // where the scan lines came from (ring field, point order...)
+  std::string problem;     // why nothing was labelled (not a spinning-sensor scan), else ""
+  double ms = 0.0;         // wall time of segment()
+  // boat: the water level found under the sensor, sensor frame (levelled)
+  double water_level_m = 0.0;
+  // boat: the water plane's rise per metre forward (+x) and to the left (+y):
+  // the hull's pitch and roll.
+  double water_slope_x = 0.0, water_slope_y = 0.0;
 };
 
 // Segments scans one after another, keeping its working memory between them

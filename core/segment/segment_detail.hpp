@@ -41,6 +41,22 @@ struct SurfaceGrid {
   }
 };
 
+// A line in the horizontal plane.
+struct Line2 {
+  float px = 0.0f, py = 0.0f;  // a point on the line
+  float nx = 0.0f, ny = 0.0f;  // unit normal
+  float distance(float x, float y) const { return std::fabs((x - px) * nx + (y - py) * ny); }
+  // Position along the line (direction (ny, -nx)).
+  float along(float x, float y) const { return ny * x - nx * y; }
+};
+
+// A wall line whose face stands in the water (a revetment, a quay wall):
+// where it was seen along the line, from lo to hi.
+struct BankLine {
+  Line2 line;
+  float lo = 0.0f, hi = 0.0f;
+};
+
 // The scan as a range image in the levelled sensor frame. Row 0 is the
 // lowest beam; column 0 looks backwards and columns run clockwise.
 struct ScanImage {
@@ -55,6 +71,7 @@ struct ScanImage {
   std::vector<float> z;                // per pixel: height of the winner
   std::vector<float> range;            // per pixel: range of the winner
   std::vector<std::uint8_t> flags;
+  std::vector<std::uint8_t> foot_at_water;  // water surface only: in a stack standing in the water
 
   std::size_t at(int row, int col) const {
     return static_cast<std::size_t>(row) * static_cast<std::size_t>(cols) +
@@ -64,6 +81,16 @@ struct ScanImage {
   int col_of(std::size_t p) const { return static_cast<int>(p % static_cast<std::size_t>(cols)); }
   // Height of pixel p's point above a surface.
   float height_above(std::size_t p, const SurfaceGrid& grid) const;
+};
+
+// The water surface in the levelled sensor frame. The scan's levelling makes
+// the sensor's spin axis vertical, but the hull's pitch and roll tilt that
+// axis against the water: half a degree is 0.9 m at 100 m.
+struct WaterPlane {
+  float level = 0.0f;    // height under the sensor
+  float slope_x = 0.0f;  // rise per metre forward (+x)
+  float slope_y = 0.0f;  // ... to the left (+y)
+  float height(float x, float y) const { return level + slope_x * x + slope_y * y; }
 };
 
 // Noise-derived tolerances, from the profile and the scan's geometry.
@@ -79,12 +106,18 @@ Tolerances tolerances_for(const SegmentProfile& profile);
 void mark_ground(const SegmentProfile& profile, const Tolerances& tol, ScanImage& image);
 void fit_surface(const SegmentProfile& profile, const ScanImage& image, SurfaceGrid& grid,
                  std::vector<float>& scratch_a, std::vector<float>& scratch_b);
+// The water plane through the surface pixels near the sensor's water level
+// (boat profile).
+WaterPlane fit_water(const SegmentProfile& profile, const ScanImage& image,
+                     std::vector<float>& scratch);
 // Stage 2: vertical stacks, line extraction per scan line, buffering.
-// water_level: the boat's, sensor frame (a face hanging above the clearance
-// over it is a bridge's, not a wall); ignored without a water surface.
+// water: the boat's, sensor frame (a face hanging above the clearance over
+// it is a bridge's, not a wall); ignored without a water surface.
 void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const SurfaceGrid& grid,
-                    float water_level, ScanImage& image);
-void mark_walls(const SegmentProfile& profile, const Tolerances& tol, ScanImage& image);
+                    const WaterPlane& water, ScanImage& image);
+// banks: the lines of faces standing in the water (water surface only).
+void mark_walls(const SegmentProfile& profile, const Tolerances& tol, ScanImage& image,
+                std::vector<BankLine>& banks);
 // Stage 4: roughness and isolated pixels.
 void mark_texture(const SegmentProfile& profile, const Tolerances& tol, ScanImage& image);
 

@@ -4,6 +4,7 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 #include "segment/segment_detail.hpp"
 
@@ -289,6 +290,74 @@ void fit_surface(const SegmentProfile& profile, const ScanImage& image, SurfaceG
     for (int b = first + 1; b < SurfaceGrid::kBands; ++b)
       if (!row[b].fitted) row[b] = row[b - 1];
   }
+}
+
+}  // namespace waymark::segment::detail
+
+// ------------------------------------------------------------------ water
+
+namespace waymark::segment::detail {
+
+namespace {
+
+// Least squares z = level + sx x + sy y over the surface pixels within `gate`
+// of `plane` (and nearer than `max_rho`). The slopes are pulled to zero by a
+// prior as strong as kSlopePriorPixels pixels 1 m from the sensor: water seen
+// in a narrow wedge (beside a quay) must not tilt the plane across it.
+bool refit_water(const ScanImage& image, float max_rho, float gate, WaterPlane& plane) {
+  constexpr double kSlopePriorPixels = 20.0;
+  constexpr double kMaxSlope = 0.1;  // ~6 deg: more is not a hull's pitch or roll
+  Eigen::Matrix3d normal = Eigen::Matrix3d::Zero();
+  normal(1, 1) = normal(2, 2) = kSlopePriorPixels;
+  Eigen::Vector3d rhs = Eigen::Vector3d::Zero();
+  int used = 0;
+  for (std::size_t p = 0; p < image.flags.size(); ++p) {
+    if (!(image.flags[p] & kGroundPixel) || image.rho[p] > max_rho) continue;
+    const Eigen::Vector3f& q = image.q[static_cast<std::size_t>(image.winner[p])];
+    if (std::fabs(q.z() - plane.height(q.x(), q.y())) > gate) continue;
+    const Eigen::Vector3d j(1.0, q.x(), q.y());
+    normal += j * j.transpose();
+    rhs += j * static_cast<double>(q.z());
+    ++used;
+  }
+  if (used < 10) return false;
+  const Eigen::Vector3d s = normal.ldlt().solve(rhs);
+  if (!s.allFinite() || std::hypot(s.y(), s.z()) > kMaxSlope) return false;
+  plane.level = static_cast<float>(s.x());
+  plane.slope_x = static_cast<float>(s.y());
+  plane.slope_y = static_cast<float>(s.z());
+  return true;
+}
+
+}  // namespace
+
+// From a level plane at the median height near the sensor's water level,
+// outwards: near pixels first (a tilt moves far water furthest from a level
+// guess), then all, each time within a tighter gate of the last plane.
+WaterPlane fit_water(const SegmentProfile& profile, const ScanImage& image,
+                     std::vector<float>& scratch) {
+  WaterPlane plane;
+  plane.level = -static_cast<float>(profile.sensor_height_m);
+  scratch.clear();
+  for (std::size_t p = 0; p < image.flags.size(); ++p) {
+    if ((image.flags[p] & kGroundPixel) && std::fabs(image.z[p] - plane.level) < 1.0f)
+      scratch.push_back(image.z[p]);
+  }
+  if (scratch.empty()) return plane;
+  auto middle = scratch.begin() + static_cast<std::ptrdiff_t>(scratch.size() / 2);
+  std::nth_element(scratch.begin(), middle, scratch.end());
+  plane.level = *middle;
+  const float band = static_cast<float>(profile.water_band_m);
+  const float noise = 3.0f * static_cast<float>(profile.range_sigma_m);
+  constexpr float kInf = std::numeric_limits<float>::infinity();
+  const struct {
+    float max_rho, gate;
+  } passes[] = {{12.0f, band}, {kInf, band}, {kInf, std::max(0.5f * band, 2.0f * noise)}};
+  for (const auto& pass : passes) {
+    WaterPlane next = plane;
+    if (refit_water(image, pass.max_rho, pass.gate, next)) plane = next;
+  }
+  return plane;
 }
 
 }  // namespace waymark::segment::detail

@@ -24,10 +24,14 @@ constexpr int kStackRowGap = 10;
 // out of the image at the top with some height already (the sensor sees no
 // higher: a facade above a narrow upward field of view).
 void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const SurfaceGrid& grid,
-                    float water_level, ScanImage& image) {
+                    const WaterPlane& water, ScanImage& image) {
   const auto min_height = static_cast<float>(profile.wall_min_height_m);
   const auto clearance = static_cast<float>(profile.clearance_m);
   const float kerb = static_cast<float>(profile.max_step_m) + tol.link_noise;
+  // The lowest return of a bank's face: at the waterline, or a step above it
+  // where the water in front of it took the lower beams.
+  const float foot_limit = static_cast<float>(profile.water_band_m + profile.max_step_m);
+  image.foot_at_water.assign(profile.water_surface ? image.winner.size() : 0, 0);
   std::vector<std::size_t> stack;
   stack.reserve(static_cast<std::size_t>(image.rows));
   int top_row = 0;
@@ -48,6 +52,10 @@ void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const 
         if (image.z[p] < image.z[bottom]) bottom = p;
       }
       const auto height_of = [&](std::size_t p) { return image.height_above(p, grid); };
+      const auto water_at = [&](std::size_t p) {
+        const Eigen::Vector3f& q = image.q[static_cast<std::size_t>(image.winner[p])];
+        return water.height(q.x(), q.y());
+      };
       const bool leaves_view = top_row >= image.rows - 2 && image.z[top] - image.z[bottom] >= 0.5f;
       // A face whose lowest return is above the clearance (a bridge deck's
       // edge) hangs over the way: an overhead obstacle, not a wall. (A
@@ -56,9 +64,19 @@ void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const 
       // (A boat's clearance counts from the water: over a quay the bridge's
       // deck is lower above the surface than over the channel.)
       const float bottom_height =
-          profile.water_surface ? image.z[bottom] - water_level : height_of(bottom);
+          profile.water_surface ? image.z[bottom] - water_at(bottom) : height_of(bottom);
       const bool grounded = bottom_height < clearance;
-      if (grounded && (height_of(top) >= min_height || leaves_view)) {
+      // A face standing in the water: a bank's (revetment, quay wall).
+      if (profile.water_surface && bottom_height < foot_limit) {
+        for (const std::size_t p : stack) image.foot_at_water[p] = 1;
+      }
+      // Over water the top counts from the water too (whichever is lower):
+      // a moored boat stands 1.5 m above the water, however high a surface
+      // carried far out from a few near returns puts it.
+      const float top_height = profile.water_surface
+                                   ? std::min(height_of(top), image.z[top] - water_at(top))
+                                   : height_of(top);
+      if (grounded && (top_height >= min_height || leaves_view)) {
         for (const std::size_t p : stack) image.flags[p] |= kTallStack;
       }
     }
@@ -92,12 +110,6 @@ void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const 
 }
 
 namespace {
-
-struct Line2 {
-  float px = 0.0f, py = 0.0f;  // a point on the line
-  float nx = 0.0f, ny = 0.0f;  // unit normal
-  float distance(float x, float y) const { return std::fabs((x - px) * nx + (y - py) * ny); }
-};
 
 // Small deterministic generator for the sampled pairs (same scan, same labels).
 struct SplitMix {
@@ -161,11 +173,27 @@ struct WallContext {
   ScanImage& image;
   std::vector<Line2>& lines;
   std::vector<std::int32_t>& line_of;  // per pixel
+  std::vector<BankLine>& banks;
   SplitMix rng;
   std::vector<float> residual;
   std::vector<std::uint8_t> inlier;
   RowRun run;
 };
+
+// A line whose inliers mostly stand in the water is a bank's: kept with
+// its extent along the line, for the way's end past where it was seen. A
+// bank is long: a face shorter than four walls' minimum (a moored boat's
+// seen end-on) is afloat, and the channel goes on round it.
+void keep_if_bank(WallContext& ctx, const RowRun& run, const Line2& line, float lo, float hi) {
+  if (hi - lo < 4.0f * static_cast<float>(ctx.profile.wall_min_length_m)) return;
+  std::size_t inliers = 0, in_water = 0;
+  for (std::size_t k = 0; k < run.pixel.size(); ++k) {
+    if (!ctx.inlier[k]) continue;
+    ++inliers;
+    in_water += ctx.image.foot_at_water[run.pixel[k]];
+  }
+  if (2 * in_water >= inliers) ctx.banks.push_back({line, lo, hi});
+}
 
 // Extracts up to three lines from one run; the outliers of one line are the
 // next one's run (a corner, a recess seen edge on).
@@ -197,6 +225,7 @@ void fit_run(WallContext& ctx, RowRun& run) {
     if (count < 6 || hi - lo < min_length) return;
     const auto id = static_cast<std::int32_t>(ctx.lines.size());
     ctx.lines.push_back(fit.line);
+    if (!ctx.image.foot_at_water.empty()) keep_if_bank(ctx, run, fit.line, lo, hi);
     std::size_t kept = 0;  // the outliers move to the front: the next attempt's run
     for (std::size_t k = 0; k < run.pixel.size(); ++k) {
       const std::size_t p = run.pixel[k];
@@ -343,12 +372,14 @@ void buffer_walls(const SegmentProfile& profile, ScanImage& image, const std::ve
 
 }  // namespace
 
-void mark_walls(const SegmentProfile& profile, const Tolerances& tol, ScanImage& image) {
+void mark_walls(const SegmentProfile& profile, const Tolerances& tol, ScanImage& image,
+                std::vector<BankLine>& banks) {
   static thread_local std::vector<Line2> lines;
   static thread_local std::vector<std::int32_t> line_of;
   lines.clear();
+  banks.clear();
   line_of.assign(image.winner.size(), -1);
-  WallContext ctx{profile, tol, image, lines, line_of, SplitMix{0x5E6D}, {}, {}, {}};
+  WallContext ctx{profile, tol, image, lines, line_of, banks, SplitMix{0x5E6D}, {}, {}, {}};
   for (int row = 0; row < image.rows; ++row) scan_row(ctx, row);
   buffer_walls(profile, image, lines, line_of);
 }

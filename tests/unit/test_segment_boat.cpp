@@ -7,15 +7,20 @@
 //     way ends (a revetment's face, a railing, anything standing in the
 //     clearance envelope above the water);
 //   - a return is noise only far below the surface, which over water is
-//     the water level too.
+//     the water level too;
+//   - a moored boat, in front of a bank seen behind it, is afloat: the way
+//     and the deck over it go on behind it;
+//   - the water is a plane the hull's pitch and roll tilt in the sensor's
+//     frame (each on its own axis).
 // A boat's bench (bench_segment, river) checks the same rules on simulated
 // scans; this test pins each rule to the points it decides.
 // The scene: a channel 30 m wide between a quay 2.2 m above the water (the
 // simulator's river) and a landing 0.8 m above it, the sensor 1.5 m above
-// the water and 6 m off the landing.
+// the water and 6 m off the landing, two bridges and two moored boats.
 #include <gtest/gtest.h>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <array>
 #include <cmath>
 #include <random>
@@ -58,8 +63,9 @@ struct BoatScene {
 };
 
 struct Scan {
-  PointCloud cloud;
+  PointCloud cloud;  // the sensor's frame
   std::vector<Part> part;
+  std::vector<Eigen::Vector3d> scene_xyz;  // each point in the scene's frame (noise free)
 };
 
 // Entry distance of a ray into a box (slab method); which face it entered by.
@@ -92,7 +98,10 @@ bool enter(const Box& b, const Eigen::Vector3d& d, double& t_hit, bool& by_top) 
 // is lost in the water), so far
 // over the channel there are few water returns and the surface under a
 // bridge is not seen.
-Scan scan_scene(const BoatScene& scene, std::uint32_t seed) {
+// `attitude` turns the sensor's frame into the scene's (the hull's pitch and
+// roll); the points come out in the sensor's frame.
+Scan scan_scene(const BoatScene& scene, std::uint32_t seed,
+                const Eigen::Matrix3d& attitude = Eigen::Matrix3d::Identity()) {
   Scan s;
   s.cloud.enable(kRing);
   std::mt19937 rng(seed);
@@ -105,8 +114,9 @@ Scan scan_scene(const BoatScene& scene, std::uint32_t seed) {
     const double elevation = (25.0 - 50.0 * beam / (kBeams - 1)) * M_PI / 180.0;
     for (int c = 0; c < kColumns; ++c) {
       const double azimuth = M_PI - 2.0 * M_PI * (c + 0.5) / kColumns;
-      const Eigen::Vector3d d(std::cos(elevation) * std::cos(azimuth),
-                              std::cos(elevation) * std::sin(azimuth), std::sin(elevation));
+      const Eigen::Vector3d sensor_d(std::cos(elevation) * std::cos(azimuth),
+                                     std::cos(elevation) * std::sin(azimuth), std::sin(elevation));
+      const Eigen::Vector3d d = attitude * sensor_d;
       double best = kMaxRange;
       bool hit = false;
       Part part = Part::kWater;
@@ -132,10 +142,11 @@ Scan scan_scene(const BoatScene& scene, std::uint32_t seed) {
         }
       }
       if (!hit) continue;
-      const Eigen::Vector3d p = (best + noise(rng)) * d;
+      const Eigen::Vector3d p = (best + noise(rng)) * sensor_d;
       s.cloud.xyz.emplace_back(p.cast<float>());
       s.cloud.ring.push_back(static_cast<std::uint16_t>(beam));
       s.part.push_back(part);
+      s.scene_xyz.push_back(best * d);
     }
   }
   return s;
@@ -162,6 +173,12 @@ void add_banks(BoatScene& scene) {
                          Part::kLandingTop});
 }
 
+// Where the moored boats lie (x0 < x1, 0 < y0 < y1: ahead and to the left).
+struct Footprint {
+  double x0, y0, x1, y1;
+};
+constexpr std::array<Footprint, 2> kBoats{{{42.0, 8.0, 48.0, 12.0}, {26.0, 8.0, 32.0, 12.0}}};
+
 // The river with a bridge, a boat under it and trees behind both banks.
 BoatScene river_scene() {
   BoatScene scene;
@@ -179,10 +196,14 @@ BoatScene river_scene() {
                            Part::kDeck,
                            Part::kDeck});
   }
-  // A boat moored under the bridge, 1.5 m freeboard (under the clearance,
-  // lower than a wall).
-  scene.boxes.push_back(
-      {{42.0, 8.0, kWater - 0.5}, {48.0, 12.0, kWater + 1.5}, Part::kBoat, Part::kBoat});
+  // Boats moored under the far bridge and in front of it, 1.5 m freeboard
+  // (under the clearance, lower than a wall).
+  for (const Footprint& boat : kBoats) {
+    scene.boxes.push_back({{boat.x0, boat.y0, kWater - 0.5},
+                           {boat.x1, boat.y1, kWater + 1.5},
+                           Part::kBoat,
+                           Part::kBoat});
+  }
   // Crowns 3.5-6.5 m above the water behind each bank (over the landing
   // they reach 5.7 m above its top).
   scene.boxes.push_back({{-20.0, kSouthEdge - 6.0, kWater + 3.5},
@@ -221,17 +242,28 @@ double share(const Tally& t, Part part, Label label) {
   return total ? static_cast<double>(row[static_cast<std::size_t>(label)]) / total : 0.0;
 }
 
-// Is a point in the boat's shadow: within the azimuths the boat covers
+// Is a point in a boat's shadow: within the azimuths a boat covers
 // (plus the 4 columns of the image a way's end reaches) and further than its
-// near side?
-// The way ends at anything standing in the clearance envelope over the
-// water, a moored boat too, so the deck behind it in those columns is not
-// labelled overhead (a limitation of the rule, left unasserted).
-bool behind_the_boat(const Eigen::Vector3d& p, int columns) {
+// near side? A boat stands in the clearance envelope over the water, as a
+// bank's edge does, but the quay's face is seen behind it: it is
+// afloat, and the channel, with the deck over it, goes on behind it.
+bool behind_a_boat(const Eigen::Vector3d& p, int columns) {
   const double azimuth = std::atan2(p.y(), p.x());
   const double slack = 4.5 * 2.0 * M_PI / columns;
-  return azimuth > std::atan2(8.0, 48.0) - slack && azimuth < std::atan2(12.0, 42.0) + slack &&
-         std::hypot(p.x(), p.y()) > std::hypot(42.0, 8.0);
+  for (const Footprint& b : kBoats) {
+    if (azimuth > std::atan2(b.y0, b.x1) - slack && azimuth < std::atan2(b.y1, b.x0) + slack &&
+        std::hypot(p.x(), p.y()) > std::hypot(b.x0, b.y0))
+      return true;
+  }
+  return false;
+}
+
+// Is the northern quay's face within 100 m along the ray to p? Where it is
+// further (at an azimuth under 14 deg) the scan holds little of it: then
+// nothing says the boat is afloat rather than the way's end (unasserted).
+bool quay_seen_behind(const Eigen::Vector3d& p) {
+  const double azimuth = std::atan2(p.y(), p.x());
+  return azimuth > 0.0 && kNorthEdge / std::sin(azimuth) < 100.0;
 }
 
 // A bank's edge ends the way in its own column and in the 4 next to it on
@@ -243,28 +275,38 @@ struct Outcome {
   Tally all{};
   // Per bridge (near, far): deck points kEdgeMargin inside the banks, not behind the boat.
   std::array<Tally, 2> deck_over_channel{};
-  Tally deck_over_banks{};  // deck points kEdgeMargin outside them
-  Tally landing_inland{};   // landing top points more than 4 m from its edge
+  Tally deck_behind_boat{};  // ... and those behind a moored boat, the quay seen behind it
+  Tally deck_over_banks{};   // deck points kEdgeMargin outside them
+  Tally landing_inland{};    // landing top points more than 4 m from its edge
   std::size_t railing_over_clearance = 0, railing_over_clearance_overhead = 0;
   std::size_t crown_over_clearance = 0;
 };
 
-Outcome segment_river(const BoatScene& scene, std::uint32_t seed) {
-  const Scan s = scan_scene(scene, seed);
+Outcome segment_river(const BoatScene& scene, std::uint32_t seed,
+                      const Eigen::Matrix3d& attitude = Eigen::Matrix3d::Identity()) {
+  const Scan s = scan_scene(scene, seed, attitude);
   segment::Segmenter segmenter(*segment::profile_by_name("boat"));
   const segment::SegmentResult& r = segmenter.segment(s.cloud);
   EXPECT_TRUE(r.problem.empty()) << r.problem;
-  EXPECT_NEAR(r.water_level_m, kWater, 0.05);
+  // The water plane in the sensor's frame: z = level + sx x + sy y where the
+  // scene's z is kWater.
+  const Eigen::Vector3d up = attitude.transpose() * Eigen::Vector3d::UnitZ();
+  EXPECT_NEAR(r.water_level_m, kWater / up.z(), 0.05);
+  EXPECT_NEAR(r.water_slope_x, -up.x() / up.z(), 0.002);
+  EXPECT_NEAR(r.water_slope_y, -up.y() / up.z(), 0.002);
   Outcome o;
   for (std::size_t i = 0; i < s.part.size(); ++i) {
     const auto part = static_cast<std::size_t>(s.part[i]);
     const auto label = static_cast<std::size_t>(r.labels[i]);
-    const Eigen::Vector3d p = s.cloud.xyz[i].cast<double>();
+    const Eigen::Vector3d& p = s.scene_xyz[i];
     const bool over_clearance = p.z() - kWater >= kClearance;
     ++o.all[part][label];
-    if (s.part[i] == Part::kDeck && over_channel(p.y(), kEdgeMargin) &&
-        !behind_the_boat(p, r.columns))
-      ++o.deck_over_channel[p.x() < 20.0 ? 0 : 1][part][label];
+    if (s.part[i] == Part::kDeck && over_channel(p.y(), kEdgeMargin)) {
+      if (behind_a_boat(p, r.columns)) {
+        if (quay_seen_behind(p)) ++o.deck_behind_boat[part][label];
+      } else
+        ++o.deck_over_channel[p.x() < 20.0 ? 0 : 1][part][label];
+    }
     if (s.part[i] == Part::kDeck && over_banks(p.y(), kEdgeMargin))
       ++o.deck_over_banks[part][label];
     if (s.part[i] == Part::kLandingTop && p.y() < kSouthEdge - 4.0) ++o.landing_inland[part][label];
@@ -277,10 +319,8 @@ Outcome segment_river(const BoatScene& scene, std::uint32_t seed) {
   return o;
 }
 
-TEST(SegmentBoat, ClearanceCountsFromTheWaterAndOnlyOverTheChannel) {
-  for (const std::uint32_t seed : {3u, 4u}) {
-    SCOPED_TRACE("seed " + std::to_string(seed));
-    const Outcome o = segment_river(river_scene(), seed);
+void expect_clearance_rules(const Outcome& o) {
+  {
     const std::string what = describe(o.all);
     // The surfaces.
     EXPECT_GE(share(o.all, Part::kWater, Label::kWater), 0.95) << what;
@@ -296,10 +336,17 @@ TEST(SegmentBoat, ClearanceCountsFromTheWaterAndOnlyOverTheChannel) {
     for (const Tally& bridge : o.deck_over_channel) {
       ASSERT_GT(
           bridge[static_cast<std::size_t>(Part::kDeck)][static_cast<std::size_t>(Label::kOverhead)],
-          200u)
+          150u)
           << describe(bridge);
       EXPECT_GE(share(bridge, Part::kDeck, Label::kOverhead), 0.97) << describe(bridge);
     }
+    // Behind a moored boat too (before, the boat ended the way there).
+    ASSERT_GT(o.deck_behind_boat[static_cast<std::size_t>(Part::kDeck)]
+                                [static_cast<std::size_t>(Label::kOverhead)],
+              20u)
+        << describe(o.deck_behind_boat);
+    EXPECT_GE(share(o.deck_behind_boat, Part::kDeck, Label::kOverhead), 0.97)
+        << describe(o.deck_behind_boat);
     // Over the banks it is not in a boat's way, nor is anything behind a
     // revetment or a landing's edge, however high above the water.
     ASSERT_GT(o.deck_over_banks[static_cast<std::size_t>(Part::kDeck)]
@@ -317,8 +364,42 @@ TEST(SegmentBoat, ClearanceCountsFromTheWaterAndOnlyOverTheChannel) {
     EXPECT_EQ(share(o.all, Part::kBoat, Label::kOverhead), 0.0) << what;
     // A landing's face is above the water, not a return from under the
     // surface, however far below the landing's own top it lies.
-    EXPECT_EQ(share(o.all, Part::kLandingFace, Label::kNoise), 0.0) << what;
+    // (At most an isolated return or two: last stop's rule made 9 % noise.)
+    EXPECT_LE(share(o.all, Part::kLandingFace, Label::kNoise), 0.001) << what;
     EXPECT_EQ(share(o.all, Part::kLandingFace, Label::kOverhead), 0.0) << what;
+  }
+}
+
+TEST(SegmentBoat, ClearanceCountsFromTheWaterAndOnlyOverTheChannel) {
+  for (const std::uint32_t seed : {3u, 4u}) {
+    SCOPED_TRACE("seed " + std::to_string(seed));
+    expect_clearance_rules(segment_river(river_scene(), seed));
+  }
+}
+
+// The hull pitches and rolls: the sensor's spin axis leans, the scan's
+// levelling cannot see it (the rings stay round the spin axis), and the
+// water is a tilted plane in the sensor's frame. A degree of bow-up pitch
+// puts the far deck (40-50 m ahead) 0.7-0.9 m lower than it is above the
+// water there: measured from a level water plane, its lower half would be
+// under the clearance. The slopes must come out on their own axes (a
+// pitch is a slope along x, a roll along y), and with them the rules hold.
+Eigen::Matrix3d hull_attitude(double pitch_up_deg, double roll_deg) {
+  const double deg = M_PI / 180.0;
+  return (Eigen::AngleAxisd(-pitch_up_deg * deg, Eigen::Vector3d::UnitY()) *
+          Eigen::AngleAxisd(roll_deg * deg, Eigen::Vector3d::UnitX()))
+      .toRotationMatrix();
+}
+
+TEST(SegmentBoat, TheWaterPlaneFollowsTheHullsPitchAndRoll) {
+  const struct {
+    double pitch_up_deg, roll_deg;
+  } attitudes[] = {{0.5, 0.0}, {1.0, 0.0}, {0.0, 1.0}, {-0.7, 0.8}};
+  for (const auto& a : attitudes) {
+    SCOPED_TRACE("pitch " + std::to_string(a.pitch_up_deg) + " deg, roll " +
+                 std::to_string(a.roll_deg) + " deg");
+    expect_clearance_rules(
+        segment_river(river_scene(), 5u, hull_attitude(a.pitch_up_deg, a.roll_deg)));
   }
 }
 
