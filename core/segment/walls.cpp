@@ -145,13 +145,19 @@ LineFit lmeds_line(const std::vector<Eigen::Vector2f>& pts, float good_enough, S
     if (length < 0.2f) continue;
     Line2 line{pts[i].x(), pts[i].y(), -d.y() / length, d.x() / length};
     residual.clear();
+    std::size_t below_best = 0;
     for (std::size_t k = 0; k < n; k += stride) {
       const float r = line.distance(pts[k].x(), pts[k].y());
       residual.push_back(r * r);
+      below_best += r * r < best.median_sq;
     }
-    auto middle = residual.begin() + static_cast<std::ptrdiff_t>(residual.size() / 2);
-    std::nth_element(residual.begin(), middle, residual.end());
-    if (*middle < best.median_sq) {
+    // The median (element size/2 in order) is below the best so far exactly
+    // when more than size/2 residuals are: most trials lose, and need no
+    // selection to know it.
+    const std::size_t half = residual.size() / 2;
+    if (below_best > half) {
+      auto middle = residual.begin() + static_cast<std::ptrdiff_t>(half);
+      std::nth_element(residual.begin(), middle, residual.end());
       best.median_sq = *middle;
       best.line = line;
     }
