@@ -336,9 +336,9 @@ const SegmentResult& Segmenter::segment(const PointCloud& scan) {
   WaterPlane water;
   water.level = -static_cast<float>(profile_.sensor_height_m);
   if (profile_.water_surface) water = fit_water(profile_, image, w.scratch_a);
-  r.water_level_m = water.level;
-  r.water_slope_x = water.slope_x;
-  r.water_slope_y = water.slope_y;
+  r.water_level_m = static_cast<double>(water.level);
+  r.water_slope_x = static_cast<double>(water.slope_x);
+  r.water_slope_y = static_cast<double>(water.slope_y);
   measure_stacks(profile_, tol, w.grid, water, image);
   mark_texture(profile_, tol, image);
   mark_walls(profile_, tol, image, w.banks);

@@ -315,7 +315,7 @@ bool refit_water(const ScanImage& image, float max_rho, float gate, WaterPlane& 
     if (!(image.flags[p] & kGroundPixel) || image.rho[p] > max_rho) continue;
     const Eigen::Vector3f& q = image.q[static_cast<std::size_t>(image.winner[p])];
     if (std::fabs(q.z() - plane.height(q.x(), q.y())) > gate) continue;
-    const Eigen::Vector3d j(1.0, q.x(), q.y());
+    const Eigen::Vector3d j(1.0, static_cast<double>(q.x()), static_cast<double>(q.y()));
     normal += j * j.transpose();
     rhs += j * static_cast<double>(q.z());
     ++used;
@@ -347,7 +347,7 @@ WaterPlane fit_water(const SegmentProfile& profile, const ScanImage& image,
   auto middle = scratch.begin() + static_cast<std::ptrdiff_t>(scratch.size() / 2);
   std::nth_element(scratch.begin(), middle, scratch.end());
   plane.level = *middle;
-  const float band = static_cast<float>(profile.water_band_m);
+  const auto band = static_cast<float>(profile.water_band_m);
   const float noise = 3.0f * static_cast<float>(profile.range_sigma_m);
   constexpr float kInf = std::numeric_limits<float>::infinity();
   const struct {

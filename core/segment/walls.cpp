@@ -30,7 +30,7 @@ void measure_stacks(const SegmentProfile& profile, const Tolerances& tol, const 
   const float kerb = static_cast<float>(profile.max_step_m) + tol.link_noise;
   // The lowest return of a bank's face: at the waterline, or a step above it
   // where the water in front of it took the lower beams.
-  const float foot_limit = static_cast<float>(profile.water_band_m + profile.max_step_m);
+  const auto foot_limit = static_cast<float>(profile.water_band_m + profile.max_step_m);
   image.foot_at_water.assign(profile.water_surface ? image.winner.size() : 0, 0);
   std::vector<std::size_t> stack;
   stack.reserve(static_cast<std::size_t>(image.rows));

@@ -21,6 +21,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <random>
@@ -146,7 +147,7 @@ Scan scan_scene(const BoatScene& scene, std::uint32_t seed,
       s.cloud.xyz.emplace_back(p.cast<float>());
       s.cloud.ring.push_back(static_cast<std::uint16_t>(beam));
       s.part.push_back(part);
-      s.scene_xyz.push_back(best * d);
+      s.scene_xyz.emplace_back(best * d);
     }
   }
   return s;
@@ -250,12 +251,10 @@ double share(const Tally& t, Part part, Label label) {
 bool behind_a_boat(const Eigen::Vector3d& p, int columns) {
   const double azimuth = std::atan2(p.y(), p.x());
   const double slack = 4.5 * 2.0 * M_PI / columns;
-  for (const Footprint& b : kBoats) {
-    if (azimuth > std::atan2(b.y0, b.x1) - slack && azimuth < std::atan2(b.y1, b.x0) + slack &&
-        std::hypot(p.x(), p.y()) > std::hypot(b.x0, b.y0))
-      return true;
-  }
-  return false;
+  return std::ranges::any_of(kBoats, [&](const Footprint& b) {
+    return azimuth > std::atan2(b.y0, b.x1) - slack && azimuth < std::atan2(b.y1, b.x0) + slack &&
+           std::hypot(p.x(), p.y()) > std::hypot(b.x0, b.y0);
+  });
 }
 
 // Is the northern quay's face within 100 m along the ray to p? Where it is
