@@ -366,31 +366,34 @@ TEST(ServerAerialTest, AlignmentsOverTheServersLimitAreRefusedUntilOneFinishes) 
   PointCloud uav;
   for (int i = 0; i < 300; ++i)
     uav.xyz.emplace_back(static_cast<float>(i % 20), static_cast<float>(i / 20), 1.0f);
-  // The first call sends a chunk that is not the last and stays open.
-  pb::AlignAerialToMapResponse held_reply;
-  auto held_context = ingest.context(false);
-  auto held = ingest.stub().AlignAerialToMap(held_context.get(), &held_reply);
-  pb::AlignAerialToMapRequest first;
-  first.set_map("empty");
-  first.set_chunk_index(0);
-  first.set_point_count(0);
-  ASSERT_TRUE(held->Write(first));
-  // Until the server has read that chunk a second call may still get the
-  // slot (and fail for the empty map); within a bounded time it is refused.
+  // The first call sends a chunk that is not the last and stays open. Until
+  // the server has read that chunk a second call may take the slot itself,
+  // and then the held call is the one refused: such a round is started again.
   pb::AlignAerialToMapResponse reply;
   grpc::Status refused;
-  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+  grpc::Status ended;
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(30);
   do {
+    pb::AlignAerialToMapResponse held_reply;
+    auto held_context = ingest.context(false);
+    auto held = ingest.stub().AlignAerialToMap(held_context.get(), &held_reply);
+    pb::AlignAerialToMapRequest first;
+    first.set_map("empty");
+    first.set_chunk_index(0);
+    first.set_point_count(0);
+    ASSERT_TRUE(held->Write(first));
     refused = align_to_map(ingest, "empty", uav, false, 100, &reply);
+    // The held call ends; its slot comes back.
+    held->WritesDone();
+    ended = held->Finish();
   } while (refused.error_code() != grpc::StatusCode::RESOURCE_EXHAUSTED &&
            std::chrono::steady_clock::now() < until);
   ASSERT_EQ(refused.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << refused.error_message();
   EXPECT_NE(refused.error_message().find("1 aerial alignments are running"), std::string::npos)
       << refused.error_message();
-  // The held call ends; its slot comes back and the next call is served.
-  held->WritesDone();
-  const grpc::Status ended = held->Finish();
+  // The call that held the slot was served to its end: its cloud has no last chunk.
   EXPECT_EQ(ended.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << ended.error_message();
+  // With the slot given back, the next call is served.
   const grpc::Status served = align_to_map(ingest, "empty", uav, false, 100, &reply);
   EXPECT_EQ(served.error_code(), grpc::StatusCode::FAILED_PRECONDITION) << served.error_message();
   EXPECT_NE(served.error_message().find("has no tiles yet"), std::string::npos)
