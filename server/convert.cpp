@@ -217,6 +217,96 @@ void to_proto(const map::GnssFix& fix, pb::GnssFix* out) {
   out->set_sigma_up_m(fix.sigma_enu_m.z());
 }
 
+io::ImuCalib from_proto(const pb::ImuCalibration& calib, const std::string& field) {
+  io::ImuCalib out;
+  if (!calib.has_lidar_from_imu()) {
+    throw InvalidRequest(field +
+                         ".lidar_from_imu is missing (T_lidar_imu, the IMU's pose in the"
+                         " LiDAR frame)");
+  }
+  const Eigen::Matrix4d m = from_proto(calib.lidar_from_imu(), field + ".lidar_from_imu", true);
+  if (m.topRightCorner<3, 1>().norm() > 10.0) {
+    throw InvalidRequest(field + ".lidar_from_imu puts the IMU more than 10 m from the LiDAR");
+  }
+  // Re-orthonormalised: the check above allows 1e-3 of rounding.
+  const Eigen::Quaterniond q(Eigen::Matrix3d(m.topLeftCorner<3, 3>()));
+  out.lidar_from_imu.linear() = q.normalized().toRotationMatrix();
+  out.lidar_from_imu.translation() = m.topRightCorner<3, 1>();
+  if (!std::isfinite(calib.time_offset_s()) || std::abs(calib.time_offset_s()) > 1.0) {
+    throw InvalidRequest(field + ".time_offset_s must be finite and within 1 s");
+  }
+  out.time_offset_s = calib.time_offset_s();
+  // A figure given replaces the default; 0 keeps it.
+  const auto figure = [&](double given, double& into, const char* name, double at_most) {
+    if (!std::isfinite(given) || given < 0.0 || given > at_most) {
+      throw InvalidRequest(field + "." + name + " must lie in [0, " + std::to_string(at_most) +
+                           "] (0: the default)");
+    }
+    if (given > 0.0) into = given;
+  };
+  figure(calib.rate_hz(), out.rate_hz, "rate_hz", 100000.0);
+  figure(calib.accel_noise_density(), out.accel_noise_density, "accel_noise_density", 10.0);
+  figure(calib.gyro_noise_density(), out.gyro_noise_density, "gyro_noise_density", 1.0);
+  figure(calib.accel_random_walk(), out.accel_random_walk, "accel_random_walk", 10.0);
+  figure(calib.gyro_random_walk(), out.gyro_random_walk, "gyro_random_walk", 1.0);
+  figure(calib.accel_range_mps2(), out.accel_range_mps2, "accel_range_mps2", kMaxImuAccelMps2);
+  figure(calib.gyro_range_radps(), out.gyro_range_radps, "gyro_range_radps", kMaxImuGyroRadps);
+  return out;
+}
+
+namespace {
+
+Eigen::Vector3d imu_axes(const pb::ImuVector& v, const std::string& field, double bound,
+                         const char* unit) {
+  const Eigen::Vector3d out(v.x(), v.y(), v.z());
+  if (!out.allFinite()) throw InvalidRequest(field + " is NaN or infinite");
+  if (out.cwiseAbs().maxCoeff() > bound) {
+    throw InvalidRequest(field + " is beyond " + std::to_string(static_cast<int>(bound)) + " " +
+                         unit + " on an axis: no IMU measures that");
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<io::ImuSample> decode_imu_samples(
+    const google::protobuf::RepeatedPtrField<pb::ImuSample>& samples, const ImuStream& stream,
+    double scan_time, const Limits& limits, const std::string& field) {
+  if (static_cast<std::size_t>(samples.size()) > limits.max_imu_samples_per_scan) {
+    throw InvalidRequest(
+        field + ": " + std::to_string(samples.size()) + " IMU samples, a scan may carry at most " +
+        std::to_string(limits.max_imu_samples_per_scan) + " (the samples since the previous scan)");
+  }
+  std::vector<io::ImuSample> out;
+  out.reserve(static_cast<std::size_t>(samples.size()));
+  std::optional<double> previous = stream.last_time;
+  const double latest = scan_time + stream.calib.time_offset_s + 1.0;
+  for (int i = 0; i < samples.size(); ++i) {
+    const pb::ImuSample& s = samples[i];
+    const std::string at = field + " " + std::to_string(i);
+    io::ImuSample sample;
+    sample.t = s.timestamp_s();
+    if (!std::isfinite(sample.t)) throw InvalidRequest(at + ".timestamp_s is not finite");
+    if (previous && !(sample.t > *previous)) {
+      throw InvalidRequest(at + ".timestamp_s " + std::to_string(sample.t) +
+                           " does not rise past the previous sample's " +
+                           std::to_string(*previous) + " s");
+    }
+    if (sample.t > latest) {
+      throw InvalidRequest(at + ".timestamp_s " + std::to_string(sample.t) +
+                           " is more than 1 s after the scan (send each sample with the scan"
+                           " that follows it)");
+    }
+    if (!s.has_accel_mps2()) throw InvalidRequest(at + ".accel_mps2 is missing");
+    if (!s.has_gyro_radps()) throw InvalidRequest(at + ".gyro_radps is missing");
+    sample.accel = imu_axes(s.accel_mps2(), at + ".accel_mps2", kMaxImuAccelMps2, "m/s^2");
+    sample.gyro = imu_axes(s.gyro_radps(), at + ".gyro_radps", kMaxImuGyroRadps, "rad/s");
+    previous = sample.t;
+    out.push_back(sample);
+  }
+  return out;
+}
+
 void to_proto(const tiles::TileKey& key, pb::TileKey* out) {
   out->set_x(key.cell.x);
   out->set_y(key.cell.y);

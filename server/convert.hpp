@@ -5,9 +5,12 @@
 // INVALID_ARGUMENT (or RESOURCE_EXHAUSTED for a limit).
 #include <Eigen/Geometry>
 #include <cstdint>
+#include <optional>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
+#include "cloud/imu_file.hpp"
 #include "cloud/point_cloud.hpp"
 #include "map/map_types.hpp"
 #include "tiles/tile_key.hpp"
@@ -42,6 +45,9 @@ struct Limits {
   // AlignAerialToMap calls at once: each holds its UAV cloud (up to 8 x
   // max_points_per_scan points, about 350 MB at the default).
   std::size_t max_aerial_alignments = 2;
+  // IMU samples one scan may carry: 2 s at 2 kHz, beyond any IMU between
+  // two scans of a sensor the server maps.
+  std::size_t max_imu_samples_per_scan = 4096;
 };
 
 void to_proto(const Eigen::Isometry3d& pose, pb::Transform* out);
@@ -60,6 +66,30 @@ void encode_points(const PointCloud& cloud, pb::PointCloud* out);
 map::GnssFix from_proto(const pb::GnssFix& fix, const std::string& field);
 void to_proto(const map::GnssFix& fix, pb::GnssFix* out);
 geo::Geodetic from_proto(const pb::GeodeticPoint& point, const std::string& field);
+
+// The IMU's calibration (SessionStart.imu): a rigid T_lidar_imu within
+// 10 m, a clock offset within 1 s, noise figures positive (0: the default),
+// ranges >= 0.
+io::ImuCalib from_proto(const pb::ImuCalibration& calib, const std::string& field);
+
+// A call's IMU: its calibration and the last sample taken (IMU clock);
+// stamps rise over the whole call.
+struct ImuStream {
+  io::ImuCalib calib;
+  std::optional<double> last_time;
+};
+// Physical bounds of a sample's axes: far beyond any IMU's range (a
+// saturated part reads at its range, which the odometry judges as data).
+constexpr double kMaxImuAccelMps2 = 2000.0;
+constexpr double kMaxImuGyroRadps = 100.0;
+// A scan's samples, refused (InvalidRequest naming the sample and field)
+// when more than the limit, not finite, beyond the bounds above, missing an
+// axis triple, not rising from the stream's last sample, or more than 1 s
+// after the scan's own time. The stream is not changed: the caller moves
+// last_time once the whole scan is taken.
+std::vector<io::ImuSample> decode_imu_samples(
+    const google::protobuf::RepeatedPtrField<pb::ImuSample>& samples, const ImuStream& stream,
+    double scan_time, const Limits& limits, const std::string& field);
 
 void to_proto(const tiles::TileKey& key, pb::TileKey* out);
 tiles::TileKey from_proto(const pb::TileKey& key, const std::string& field);

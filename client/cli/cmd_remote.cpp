@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "args.hpp"
+#include "cloud/imu_file.hpp"
 #include "cloud/sequence.hpp"
 #include "commands.hpp"
 #include "common/error.hpp"
@@ -121,8 +122,43 @@ struct StreamTally {
   std::set<std::int64_t> durable;
   double behind_max = 0.0;
   std::size_t sent = 0;
-  std::size_t refused = 0;  // scans the server refused (bad content, over its rate)
+  std::size_t refused = 0;      // scans the server refused (bad content, over its rate)
+  std::size_t imu_frames = 0;   // acks whose odometry used the IMU's prediction
+  std::size_t imu_flagged = 0;  // acks whose IMU samples were bad as data (LiDAR alone)
 };
+
+// An IMU's samples (--imu FILE) handed out scan by scan: scan i gets those
+// stamped in [T(i-1), T(i)), T the scan's time on the IMU's clock, as the
+// odometry takes them (odometry/imu_odometry.hpp); the first scan sent gets
+// the last second before it.
+class ImuFeed {
+ public:
+  ImuFeed(std::vector<io::ImuSample> samples, const io::ImuCalib& calib)
+      : samples_(std::move(samples)), calib_(calib) {}
+  const io::ImuCalib& calib() const { return calib_; }
+  std::vector<io::ImuSample> between(std::optional<double> previous_scan, double scan) const {
+    const double to = scan + calib_.time_offset_s;
+    const double from = previous_scan ? *previous_scan + calib_.time_offset_s : to - 1.0;
+    const auto before = [](const io::ImuSample& s, double t) { return s.t < t; };
+    const auto first = std::lower_bound(samples_.begin(), samples_.end(), from, before);
+    const auto last = std::lower_bound(first, samples_.end(), to, before);
+    return {first, last};
+  }
+
+ private:
+  std::vector<io::ImuSample> samples_;  // as in the file: stamps rising
+  io::ImuCalib calib_;
+};
+
+// The scan's extras: its IMU samples since `previous_time` (the scan sent
+// before it in this call; none for the call's first).
+client::RemoteScanExtras extras_for(const ImuFeed* imu, const PointCloud& scan,
+                                    std::optional<double>& previous_time) {
+  client::RemoteScanExtras extras;
+  if (imu) extras.imu = imu->between(previous_time, scan.timestamp);
+  previous_time = scan.timestamp;
+  return extras;
+}
 
 // One StreamScans call from the session's next sequence to `end`; returns
 // when every scan is acknowledged, throws ClientError when the call fails.
@@ -182,14 +218,21 @@ class StallWatch {
 
 void stream_once(client::RemoteSession& session, const io::ScanSequence& sequence, std::size_t end,
                  double rate, std::size_t schedule_first, Clock::time_point t0, StreamTally& tally,
-                 double stall_s) {
+                 double stall_s, const ImuFeed* imu) {
   const std::size_t first = static_cast<std::size_t>(session.next_sequence());
+  // A resumed call's first samples follow the last scan the session holds.
+  std::optional<double> previous_time;
+  if (imu && first > 0 && first <= sequence.size()) {
+    previous_time = read_scan(sequence, first - 1).timestamp;
+  }
   const auto record = [&](const client::RemoteScanResult& r, double latency_ms) {
     tally.latency_ms.push_back(latency_ms);
     // A refused scan has no sequence or pose: it counts as refused, not acknowledged.
     if (!r.refused) tally.poses[r.sequence] = r.pose_map;
     if (r.durable || r.duplicate) tally.durable.insert(r.sequence);
     if (r.refused) ++tally.refused;
+    if (r.imu_used()) ++tally.imu_frames;
+    if (!r.imu_problem.empty()) ++tally.imu_flagged;
     if (!r.error.empty()) std::cerr << "scan " << r.sequence << ": " << r.error << "\n";
   };
   const double limit = session.info().max_scans_per_second();
@@ -204,7 +247,8 @@ void stream_once(client::RemoteSession& session, const io::ScanSequence& sequenc
       std::this_thread::sleep_until(last_send + spacing);
       const Clock::time_point send = Clock::now();
       last_send = send;
-      const client::RemoteScanResult r = session.add_scan(scan);
+      const client::RemoteScanResult r =
+          session.add_scan(scan, extras_for(imu, scan, previous_time));
       ++tally.sent;
       record(r, seconds(Clock::now() - send) * 1000.0);
     }
@@ -235,7 +279,7 @@ void stream_once(client::RemoteSession& session, const io::ScanSequence& sequenc
           sent_at[i - first] = Clock::now();
         }
         watch.sent();
-        session.send(scan);
+        session.send(scan, extras_for(imu, scan, previous_time));
       }
     } catch (...) {
       send_failure = std::current_exception();
@@ -275,7 +319,7 @@ void stream_once(client::RemoteSession& session, const io::ScanSequence& sequenc
 int run_stream(const Args& args) {
   ArgParser parser("stream",
                    "--server ADDR[,ADDR...] --map NAME INPUT [--profile P] [--rate HZ]"
-                   " [--segment P] [--json]");
+                   " [--segment P] [--imu FILE] [--json]");
   add_server_options(parser);
   parser.option("map", "the map (created when new)")
       .option("session", "session name (default: the input folder's name)")
@@ -299,6 +343,9 @@ int run_stream(const Args& args) {
               "the server labels every keyframe (this segmentation profile): tiles and exports"
               " carry LAS classification codes",
               std::nullopt, {"road", "boat", "handheld"})
+      .option("imu",
+              "IMU samples (imu.txt: t ax ay az gx gy gz) sent with the scans, each scan the"
+              " samples since the one before; imu_calib.txt is read from beside it")
       .positionals(1, 1, "INPUT");
   parser.parse(args);
   if (parser.help_requested()) {
@@ -319,6 +366,13 @@ int run_stream(const Args& args) {
   client::RemoteSessionOptions session_options;
   session_options.profile = *parser.get("profile");
   session_options.segment = parser.get("segment").value_or("");
+  std::optional<ImuFeed> imu;
+  if (const auto imu_path = parser.get("imu")) {
+    const std::string calib_path =
+        (std::filesystem::path(*imu_path).parent_path() / "imu_calib.txt").string();
+    imu.emplace(io::read_imu_file(*imu_path), io::read_imu_calib(calib_path));
+    session_options.imu = imu->calib();
+  }
 
   StreamTally tally;
   std::optional<std::size_t> first, end;
@@ -343,7 +397,8 @@ int run_stream(const Args& args) {
       } else {
         resumed.push_back({{"server", options.address}, {"from", session->next_sequence()}});
       }
-      stream_once(*session, sequence, *end, rate, *first, t0, tally, stall_s);
+      stream_once(*session, sequence, *end, rate, *first, t0, tally, stall_s,
+                  imu ? &*imu : nullptr);
       break;
     } catch (const client::ClientError& e) {
       if (addresses.size() < 2 || !worth_failing_over(e.code())) throw;
@@ -370,6 +425,11 @@ int run_stream(const Args& args) {
   j["acked"] = tally.poses.size();
   j["durable"] = tally.durable.size();
   j["refused"] = tally.refused;
+  j["imu"] = imu.has_value();
+  if (imu) {
+    j["imu_frames"] = tally.imu_frames;
+    j["imu_flagged_frames"] = tally.imu_flagged;
+  }
   j["resumed_from"] = *first;
   j["ms_per_scan_median"] = percentile(tally.latency_ms, 0.5);
   j["ms_per_scan_p99"] = percentile(tally.latency_ms, 0.99);

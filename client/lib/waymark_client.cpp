@@ -100,7 +100,21 @@ pb::Scan scan_message(const PointCloud& cloud, const RemoteScanExtras& extras) {
     g->set_sigma_north_m(fix.sigma_enu_m.y());
     g->set_sigma_up_m(fix.sigma_enu_m.z());
   }
+  for (const io::ImuSample& sample : extras.imu) {
+    pb::ImuSample* s = scan.add_imu();
+    s->set_timestamp_s(sample.t);
+    s->mutable_accel_mps2()->set_x(sample.accel.x());
+    s->mutable_accel_mps2()->set_y(sample.accel.y());
+    s->mutable_accel_mps2()->set_z(sample.accel.z());
+    s->mutable_gyro_radps()->set_x(sample.gyro.x());
+    s->mutable_gyro_radps()->set_y(sample.gyro.y());
+    s->mutable_gyro_radps()->set_z(sample.gyro.z());
+  }
   return scan;
+}
+
+bool RemoteScanResult::imu_used() const {
+  return std::find(imu_flags.begin(), imu_flags.end(), "imu_used") != imu_flags.end();
 }
 
 RemoteScanResult result_of(const pb::ScanAck& ack) {
@@ -113,6 +127,8 @@ RemoteScanResult result_of(const pb::ScanAck& ack) {
   r.refused = ack.refused();
   r.odometry_ms = ack.odometry_ms();
   r.error = ack.error();
+  r.imu_flags.assign(ack.imu_flags().begin(), ack.imu_flags().end());
+  r.imu_problem = ack.imu_problem();
   if (ack.pose().m_size() == 16) {
     Eigen::Matrix4d m;
     for (int k = 0; k < 16; ++k) m(k / 4, k % 4) = ack.pose().m(k);
@@ -275,6 +291,19 @@ pb::SessionStart start_of(const std::string& map, const std::string& session,
     start.mutable_origin()->set_latitude_deg(options.origin->lat_deg);
     start.mutable_origin()->set_longitude_deg(options.origin->lon_deg);
     start.mutable_origin()->set_height_m(options.origin->h_m);
+  }
+  if (options.imu) {
+    const io::ImuCalib& c = *options.imu;
+    pb::ImuCalibration* imu = start.mutable_imu();
+    put_transform(c.lidar_from_imu.matrix(), imu->mutable_lidar_from_imu());
+    imu->set_time_offset_s(c.time_offset_s);
+    imu->set_rate_hz(c.rate_hz);
+    imu->set_accel_noise_density(c.accel_noise_density);
+    imu->set_gyro_noise_density(c.gyro_noise_density);
+    imu->set_accel_random_walk(c.accel_random_walk);
+    imu->set_gyro_random_walk(c.gyro_random_walk);
+    imu->set_accel_range_mps2(c.accel_range_mps2);
+    imu->set_gyro_range_radps(c.gyro_range_radps);
   }
   return start;
 }

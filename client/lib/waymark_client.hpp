@@ -25,6 +25,7 @@
 #include <string>
 #include <vector>
 
+#include "cloud/imu_file.hpp"
 #include "cloud/point_cloud.hpp"
 #include "map/map_types.hpp"
 #include "waymark/v1/waymark.grpc.pb.h"
@@ -56,6 +57,8 @@ struct RemoteSessionOptions {
   std::string device;
   std::optional<geo::Geodetic> origin;
   std::string segment;  // a segmentation profile for the keyframes ("road"...), or none
+  // The sensor's IMU: its scans then carry samples (RemoteScanExtras::imu).
+  std::optional<io::ImuCalib> imu;
 };
 
 struct RemoteScanExtras {
@@ -63,6 +66,8 @@ struct RemoteScanExtras {
   double prior_sigma_m = 0.0, prior_sigma_deg = 0.0;
   std::vector<map::GnssFix> gnss;
   std::optional<std::int64_t> sequence;
+  std::vector<io::ImuSample>
+      imu;  // since the previous scan (IMU clock), with RemoteSessionOptions::imu
 };
 
 // A scan's acknowledgement (mapping::ScanResult's fields that cross the wire).
@@ -76,6 +81,10 @@ struct RemoteScanResult {
   double odometry_ms = 0.0;  // the server's odometry time for this scan
   Eigen::Isometry3d pose_map = Eigen::Isometry3d::Identity();
   std::string error;
+  // With an IMU: what the odometry did with it ("imu_used", ...; docs/imu.md).
+  std::vector<std::string> imu_flags;
+  std::string imu_problem;
+  bool imu_used() const;
 };
 
 // The scan message for a cloud (packed xyz, intensity, ring, time).

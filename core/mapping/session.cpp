@@ -66,7 +66,11 @@ Session::Session(std::unique_ptr<map::MapStore> store, const map::SessionInfo& i
       options_(options),
       worker_(worker),
       events_(events),
-      odometry_(std::make_unique<odometry::Odometry>(session_config(options))) {
+      odometry_(options.imu ? nullptr
+                            : std::make_unique<odometry::Odometry>(session_config(options))),
+      inertial_(options.imu ? std::make_unique<odometry::LidarInertialOdometry>(
+                                  session_config(options), *options.imu)
+                            : nullptr) {
   if (options_.segment) segmenter_ = std::make_unique<segment::Segmenter>(*options_.segment);
   take_writer(shared);
   resume();
@@ -108,7 +112,8 @@ void Session::resume() {
   map_T_odometry_ = last.pose;
   PointCloud seed = std::move(last.cloud);
   seed.timestamp = last.timestamp;
-  odometry_->register_scan(seed);
+  ScanResult ignored;
+  register_scan(seed, ScanExtras{}, std::nullopt, ignored);
 
   // The next two scans start from the motion of the last two durable ones,
   // until the odometry has measured a velocity of its own.
@@ -141,19 +146,20 @@ ScanResult Session::add_scan(const PointCloud& scan, const ScanExtras& extras) {
   }
   result.sequence = next_sequence_;
   check_fixes(extras.gnss, result.sequence);
+  check_imu(extras, result.sequence);
   pending_gnss_.insert(pending_gnss_.end(), extras.gnss.begin(), extras.gnss.end());
 
   odometry::FrameResult frame;
   if (extras.prior) {
     odometry::PosePrior prior = *extras.prior;
     prior.pose = map_T_odometry_.inverse() * prior.pose;
-    frame = odometry_->register_scan(scan, prior);
+    frame = register_scan(scan, extras, prior, result);
   } else if (resume_scans_left_ > 0) {
-    frame = odometry_->register_scan(scan, odometry::PosePrior{resume_pose_ * resume_step_});
+    frame = register_scan(scan, extras, odometry::PosePrior{resume_pose_ * resume_step_}, result);
     resume_pose_ = frame.pose;
     --resume_scans_left_;
   } else {
-    frame = odometry_->register_scan(scan);
+    frame = register_scan(scan, extras, std::nullopt, result);
   }
   follow_moved_keyframe();
   result.pose_map = map_T_odometry_ * frame.pose;
@@ -161,6 +167,38 @@ ScanResult Session::add_scan(const PointCloud& scan, const ScanExtras& extras) {
   ++next_sequence_;
   result.frame = std::move(frame);
   return result;
+}
+
+// The LiDAR odometry, or with an IMU the LiDAR-inertial one (`prior` then
+// serves only frames the IMU does not: a resumed session's first scans).
+odometry::FrameResult Session::register_scan(const PointCloud& scan, const ScanExtras& extras,
+                                             const std::optional<odometry::PosePrior>& prior,
+                                             ScanResult& result) {
+  if (!inertial_) {
+    return prior ? odometry_->register_scan(scan, *prior) : odometry_->register_scan(scan);
+  }
+  inertial_->add_samples(extras.imu);
+  odometry::LioFrameResult r = inertial_->register_scan(scan, prior);
+  result.imu_flags = r.imu_flags;
+  result.imu_problem = std::move(r.imu_problem);
+  result.imu_samples = r.imu_samples;
+  r.frame.ms.cpu_ms += r.imu_cpu_ms;
+  return std::move(r.frame);
+}
+
+// Samples only where the session has an IMU; and not with an outside prior,
+// which would be a second prediction of the same pose.
+void Session::check_imu(const ScanExtras& extras, std::int64_t sequence) const {
+  const std::string what =
+      "session " + std::to_string(info_.id) + ", scan " + std::to_string(sequence);
+  if (!inertial_ && !extras.imu.empty()) {
+    throw InputError(what, "carries IMU samples, but the session was opened without an IMU");
+  }
+  if (inertial_ && extras.prior) {
+    throw InputError(what,
+                     "has a prior, but the session's IMU predicts each scan's pose: send one"
+                     " or the other");
+  }
 }
 
 // Checked before anything of the scan is used, so a refused scan leaves the

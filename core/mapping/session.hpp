@@ -22,8 +22,10 @@
 #include <string>
 #include <vector>
 
+#include "cloud/imu_file.hpp"
 #include "cloud/point_cloud.hpp"
 #include "map/map_store.hpp"
+#include "odometry/imu_odometry.hpp"
 #include "odometry/odometry.hpp"
 #include "segment/segment.hpp"
 
@@ -46,6 +48,10 @@ struct SessionOptions {
   // odometry and its cloud carries the labels as LAS classification codes:
   // tiles and exports take them from there.
   std::optional<segment::SegmentProfile> segment;
+  // When set, the sensor's IMU: scans carry its samples (ScanExtras::imu)
+  // and the odometry is LiDAR-inertial (odometry/imu_odometry.hpp), as
+  // `waymark odometry --imu` runs it.
+  std::optional<io::ImuCalib> imu;
 };
 
 struct ScanExtras {
@@ -60,6 +66,11 @@ struct ScanExtras {
   // number already held is not processed again (duplicate = true); one
   // beyond next_sequence() is refused (InputError): scans are consecutive.
   std::optional<std::int64_t> sequence;
+  // The IMU's samples since the previous scan (IMU clock, as sent), in a
+  // session with SessionOptions::imu. Data problems (gaps, saturation) are
+  // flagged per frame; a scan with samples in a session without an IMU, or
+  // with both samples' prediction and `prior`, is refused (InputError).
+  std::vector<io::ImuSample> imu;
 };
 
 struct ScanResult {
@@ -71,6 +82,11 @@ struct ScanResult {
   odometry::FrameResult frame;                                 // flags, timings, errors
   Eigen::Isometry3d pose_map = Eigen::Isometry3d::Identity();  // T_map_scan
   std::optional<map::KeyframeId> keyframe;                     // when the scan became one
+  // With an IMU: odometry::ImuFlag bits, why the samples were not used (bad
+  // data; empty otherwise) and how many the scan took.
+  std::uint32_t imu_flags = 0;
+  std::string imu_problem;
+  std::size_t imu_samples = 0;
 };
 
 class Session {
@@ -107,6 +123,10 @@ class Session {
   void take_writer(const SharedOwnership* shared);
   void resume();
   void check_fixes(const std::vector<map::GnssFix>& fixes, std::int64_t sequence);
+  void check_imu(const ScanExtras& extras, std::int64_t sequence) const;
+  odometry::FrameResult register_scan(const PointCloud& scan, const ScanExtras& extras,
+                                      const std::optional<odometry::PosePrior>& prior,
+                                      ScanResult& result);
   void follow_moved_keyframe();
   void commit(const PointCloud& scan, const odometry::FrameResult& frame, ScanResult& result);
   map::Keyframe make_keyframe(const PointCloud& scan, const odometry::FrameResult& frame,
@@ -117,8 +137,9 @@ class Session {
   SessionOptions options_;
   MapWorker& worker_;
   const EventBus& events_;
-  std::unique_ptr<odometry::Odometry> odometry_;
-  std::unique_ptr<segment::Segmenter> segmenter_;  // with SessionOptions::segment
+  std::unique_ptr<odometry::Odometry> odometry_;               // without an IMU
+  std::unique_ptr<odometry::LidarInertialOdometry> inertial_;  // with SessionOptions::imu
+  std::unique_ptr<segment::Segmenter> segmenter_;              // with SessionOptions::segment
 
   // The odometry's world in the map frame: identity for a new session; the
   // last keyframe's pose for a resumed one (odometry restarts on its cloud).

@@ -124,7 +124,12 @@ std::uint32_t LidarInertialOdometry::check_samples(const std::vector<io::ImuSamp
   return flags;
 }
 
-LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan) {
+LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan,
+                                                    const std::optional<PosePrior>& lidar_prior) {
+  const auto lidar_alone = [&] {
+    return lidar_prior ? odometry_.register_scan(scan, *lidar_prior)
+                       : odometry_.register_scan(scan);
+  };
   LioFrameResult out;
   const double cpu_start = cpu_ms();
   const double time = scan.timestamp;
@@ -143,7 +148,7 @@ LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan) {
 
   if (!filter_.started()) {
     flags |= kImuInitialising;
-    out.frame = odometry_.register_scan(scan);
+    out.frame = lidar_alone();
     const double after = cpu_ms();
     if (bad || out.frame.failed()) {
       init_poses_.clear();  // the window must be contiguous and measured
@@ -156,7 +161,7 @@ LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan) {
     }
     imu_cpu += cpu_ms() - after;
   } else if (bad) {
-    out.frame = odometry_.register_scan(scan);
+    out.frame = lidar_alone();
     const double after = cpu_ms();
     restart_after_lidar_frame(out.frame);
     imu_cpu += cpu_ms() - after;

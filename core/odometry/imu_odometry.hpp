@@ -25,6 +25,7 @@
 // imu_missing once the filter would have needed them).
 #include <cstdint>
 #include <deque>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -98,8 +99,11 @@ class LidarInertialOdometry {
   // already registered are dropped.
   void add_samples(const std::vector<io::ImuSample>& samples);
   // Registers the scan (its timestamp on the LiDAR clock) with the samples
-  // queued up to its time.
-  LioFrameResult register_scan(const PointCloud& scan);
+  // queued up to its time. `lidar_prior` serves only a frame the IMU does
+  // not (before the filter starts, bad IMU data): a resumed session's first
+  // scans start from the motion it had.
+  LioFrameResult register_scan(const PointCloud& scan,
+                               const std::optional<PosePrior>& lidar_prior = std::nullopt);
 
   const ImuFilter& filter() const { return filter_; }
   const Odometry& odometry() const { return odometry_; }

@@ -44,6 +44,8 @@ OpenedSession open_session(ServiceContext& context, const Principal& who,
   std::optional<segment::SegmentProfile> segment_profile = checked_segment_profile(start.segment());
   std::optional<geo::Geodetic> origin;
   if (start.has_origin()) origin = from_proto(start.origin(), "start.origin");
+  std::optional<ImuStream> imu;
+  if (start.has_imu()) imu = ImuStream{from_proto(start.imu(), "start.imu"), std::nullopt};
   map::MapInfo found;
   bool resumed = false;
   {
@@ -75,6 +77,7 @@ OpenedSession open_session(ServiceContext& context, const Principal& who,
   mapping::SessionOptions options;
   options.profile = profile;
   options.segment = std::move(segment_profile);
+  if (imu) options.imu = imu->calib;
   std::unique_ptr<mapping::Session> session;
   try {
     session = context.builder().open_session(found.id, start.session(), options);
@@ -84,11 +87,12 @@ OpenedSession open_session(ServiceContext& context, const Principal& who,
     throw RpcError(grpc::StatusCode::FAILED_PRECONDITION, e.what());
   }
   const std::int64_t last_durable = session->next_sequence() - 1;
-  return OpenedSession{found, std::move(claim), std::move(session), resumed, last_durable};
+  return OpenedSession{found,   std::move(claim), std::move(session),
+                       resumed, last_durable,     std::move(imu)};
 }
 
 ScanItem scan_item(const pb::Scan& scan, const Limits& limits, bool need_sequence,
-                   std::uint64_t index, std::vector<map::GnssFix>& pending_gnss) {
+                   std::uint64_t index, std::vector<map::GnssFix>& pending_gnss, ImuStream* imu) {
   const std::string field = "scan " + std::to_string(index);
   ScanItem item;
   if (scan.has_sequence()) {
@@ -103,6 +107,20 @@ ScanItem scan_item(const pb::Scan& scan, const Limits& limits, bool need_sequenc
     throw InvalidRequest(field + ": timestamp_s is not finite");
   item.cloud = decode_points(scan.cloud(), limits, field + ".cloud");
   item.cloud.timestamp = scan.timestamp_s();
+  if (scan.imu_size() > 0 && imu == nullptr) {
+    throw InvalidRequest(field +
+                         ".imu: the session was opened without start.imu (the IMU's"
+                         " calibration), so its samples cannot be used");
+  }
+  if (imu != nullptr) {
+    if (scan.has_prior()) {
+      throw InvalidRequest(field +
+                           ".prior: the session's IMU predicts every scan's pose (start.imu);"
+                           " send a prior or the IMU, not both");
+    }
+    item.extras.imu =
+        decode_imu_samples(scan.imu(), *imu, scan.timestamp_s(), limits, field + ".imu");
+  }
   if (scan.has_prior()) {
     odometry::PosePrior prior;
     prior.pose = Eigen::Isometry3d(from_proto(scan.prior(), field + ".prior", true));
@@ -123,6 +141,7 @@ ScanItem scan_item(const pb::Scan& scan, const Limits& limits, bool need_sequenc
   for (int i = 0; i < scan.gnss_size(); ++i) {
     item.extras.gnss.push_back(from_proto(scan.gnss(i), field + ".gnss " + std::to_string(i)));
   }
+  if (imu != nullptr && !item.extras.imu.empty()) imu->last_time = item.extras.imu.back().t;
   return item;
 }
 
@@ -137,6 +156,10 @@ void ack_of(const mapping::ScanResult& result, pb::ScanAck* ack) {
   ack->set_failed(!result.duplicate && result.frame.failed());
   ack->set_error(result.frame.error);
   ack->set_odometry_ms(result.frame.ms.total_ms);
+  for (const std::string& flag : odometry::imu_flag_names(result.imu_flags))
+    ack->add_imu_flags(flag);
+  ack->set_imu_problem(result.imu_problem);
+  ack->set_imu_samples(static_cast<std::uint32_t>(result.imu_samples));
 }
 
 namespace {
@@ -144,9 +167,9 @@ namespace {
 // A stream's scan, or (its content refused) an item that only carries why:
 // one bad scan is acknowledged with the reason and the stream goes on.
 ScanItem checked_scan_item(const pb::Scan& scan, const Limits& limits, std::uint64_t index,
-                           std::vector<map::GnssFix>& pending_gnss) {
+                           std::vector<map::GnssFix>& pending_gnss, ImuStream* imu) {
   try {
-    return scan_item(scan, limits, false, index, pending_gnss);
+    return scan_item(scan, limits, false, index, pending_gnss, imu);
   } catch (const InvalidRequest& e) {
     ScanItem refused;
     if (scan.has_sequence()) refused.extras.sequence = scan.sequence();
@@ -337,7 +360,8 @@ void StreamScansHandler::handle(const Principal& who, Stream& stream,
     // Over the session's rate the scan is refused like a bad one: in order, the stream goes on.
     const std::uint64_t this_scan = index++;
     ScanItem item = rate.limiter().admit(steady_seconds())
-                        ? checked_scan_item(next.scan(), context_.limits(), this_scan, pending_gnss)
+                        ? checked_scan_item(next.scan(), context_.limits(), this_scan, pending_gnss,
+                                            opened.imu ? &*opened.imu : nullptr)
                         : rate_refused_item(next.scan(), rate.limiter().limit(), this_scan);
     if (!push_crediting_hold(pipeline, std::move(item), rate.limiter())) {
       break;  // the worker failed: finish() says why
@@ -390,7 +414,8 @@ void UploadScansHandler::handle(const Principal& who, Stream& stream,
     if (!stream.Read(&next)) break;
     if (next.has_start()) throw InvalidRequest("`start` may only be the first message");
     if (!next.has_scan()) throw InvalidRequest("a message without a body");
-    ScanItem item = scan_item(next.scan(), context_.limits(), true, received++, no_gnss);
+    ScanItem item = scan_item(next.scan(), context_.limits(), true, received++, no_gnss,
+                              opened.imu ? &*opened.imu : nullptr);
     // An upload is a batch, not a sensor: held to the session's rate, never refused for it.
     if (!wait_for_token(context_, rate.limiter())) break;  // draining
     if (!push_crediting_hold(pipeline, std::move(item), rate.limiter())) break;

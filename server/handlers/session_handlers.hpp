@@ -6,6 +6,7 @@
 
 #include <functional>
 #include <memory>
+#include <optional>
 
 #include "auth.hpp"
 #include "service_context.hpp"
@@ -20,6 +21,8 @@ struct OpenedSession {
   std::unique_ptr<mapping::Session> session;
   bool resumed = false;
   std::int64_t last_durable = -1;
+  // Opened with SessionStart.imu: the call's IMU stream (its scans' samples).
+  std::optional<ImuStream> imu;
 };
 
 // Checks the start message (names, profile, origin), claims the session and
@@ -29,9 +32,12 @@ OpenedSession open_session(ServiceContext& context, const Principal& who,
                            const pb::SessionStart& start);
 
 // A scan message as core values. `index` counts the call's scans (errors
-// name it); `pending_gnss` (fixes sent between scans) goes with this scan.
+// name it); `pending_gnss` (fixes sent between scans) goes with this scan;
+// `imu` (null: the session has no IMU) checks its samples and, the scan
+// taken, moves on past them.
 ScanItem scan_item(const pb::Scan& scan, const Limits& limits, bool need_sequence,
-                   std::uint64_t index, std::vector<map::GnssFix>& pending_gnss);
+                   std::uint64_t index, std::vector<map::GnssFix>& pending_gnss,
+                   ImuStream* imu = nullptr);
 
 void ack_of(const mapping::ScanResult& result, pb::ScanAck* ack);
 

@@ -1,9 +1,13 @@
 // Fuzz target: a Scan message as waymarkd unpacks it from StreamScans and
 // UploadScans: the protobuf parse, then the decoders session_handlers'
 // scan_item calls (server/convert.hpp): the packed point arrays or the Draco
-// stream (decode_points), the prior transform and the GNSS fixes (from_proto).
+// stream (decode_points), the prior transform and the GNSS fixes (from_proto),
+// the IMU samples (decode_imu_samples); and, when the same bytes read as a
+// SessionStart, its IMU calibration (from_proto), the samples' stream then.
 // Contract: each part either decodes to finite values within the point limit
-// or is refused with InvalidRequest naming the field; nothing else escapes.
+// (samples: within their bounds, rising, at most the per-scan limit; the
+// calibration: rigid, within 10 m and 1 s, positive figures) or is refused
+// with InvalidRequest naming the field; nothing else escapes.
 #include <cmath>
 #include <cstdint>
 #include <cstdlib>
@@ -24,9 +28,31 @@ void refused_cleanly_or(Decode&& decode) {
   }
 }
 
+// The session's IMU calibration, when the bytes read as a SessionStart with one.
+server::ImuStream imu_stream_of(const std::uint8_t* data, std::size_t size) {
+  server::ImuStream imu;
+  server::pb::SessionStart start;
+  if (!start.ParseFromArray(data, static_cast<int>(size)) || !start.has_imu()) return imu;
+  refused_cleanly_or([&] {
+    const waymark::io::ImuCalib calib = server::from_proto(start.imu(), "start.imu");
+    const Eigen::Matrix3d r = calib.lidar_from_imu.linear();
+    if (!((r.transpose() * r - Eigen::Matrix3d::Identity()).norm() < 1e-6)) std::abort();
+    if (!(calib.lidar_from_imu.translation().norm() <= 10.0)) std::abort();
+    if (!(std::abs(calib.time_offset_s) <= 1.0)) std::abort();
+    const double figures[] = {calib.rate_hz, calib.accel_noise_density, calib.gyro_noise_density,
+                              calib.accel_random_walk, calib.gyro_random_walk};
+    for (const double f : figures)
+      if (!(f > 0.0) || !std::isfinite(f)) std::abort();
+    if (!(calib.accel_range_mps2 >= 0.0) || !(calib.gyro_range_radps >= 0.0)) std::abort();
+    imu.calib = calib;
+  });
+  return imu;
+}
+
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  const server::ImuStream imu = imu_stream_of(data, size);
   server::pb::Scan scan;
   if (!scan.ParseFromArray(data, static_cast<int>(size))) return 0;
   server::Limits limits;
@@ -54,6 +80,19 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
       if (!std::isfinite(fix.time) || !(fix.sigma_enu_m.array() > 0.0).all()) std::abort();
       if (std::abs(fix.position.lat_deg) > 90.0 || std::abs(fix.position.lon_deg) > 180.0)
         std::abort();
+    });
+  }
+  if (std::isfinite(scan.timestamp_s())) {
+    refused_cleanly_or([&] {
+      const auto samples =
+          server::decode_imu_samples(scan.imu(), imu, scan.timestamp_s(), limits, "scan.imu");
+      if (samples.size() > limits.max_imu_samples_per_scan) std::abort();
+      for (std::size_t i = 0; i < samples.size(); ++i) {
+        const waymark::io::ImuSample& s = samples[i];
+        if (!std::isfinite(s.t) || (i > 0 && !(s.t > samples[i - 1].t))) std::abort();
+        if (!(s.accel.cwiseAbs().maxCoeff() <= server::kMaxImuAccelMps2)) std::abort();
+        if (!(s.gyro.cwiseAbs().maxCoeff() <= server::kMaxImuGyroRadps)) std::abort();
+      }
     });
   }
   return 0;

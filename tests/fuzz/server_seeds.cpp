@@ -1,7 +1,7 @@
 // Writes the seed corpora of what waymarkd unpacks from clients: Scan
-// messages with packed arrays, a Draco stream, a prior and GNSS fixes
-// (scan_message) and raw Draco streams (draco_scan), made with the server's
-// and the tile codec's own encoders.
+// messages with packed arrays, a Draco stream, a prior and GNSS fixes, IMU
+// samples and a session's IMU calibration (scan_message) and raw Draco streams (draco_scan), made
+// with the server's and the tile codec's own encoders.
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -60,6 +60,28 @@ void scan_seeds(const fs::path& dir) {
   fix.position = {48.1, 11.6, 520.0};
   server::to_proto(fix, with_prior.add_gnss());
   write(dir, "prior_gnss.pb", with_prior.SerializeAsString());
+
+  // IMU samples; and a SessionStart with an IMU calibration (the fuzz
+  // target reads every input as both).
+  server::pb::Scan with_imu = packed;
+  for (int k = 0; k < 6; ++k) {
+    server::pb::ImuSample* s = with_imu.add_imu();
+    s->set_timestamp_s(1700000000.2 + 0.005 * k);
+    s->mutable_accel_mps2()->set_z(9.81);
+    s->mutable_gyro_radps()->set_x(0.01 * k);
+  }
+  write(dir, "imu.pb", with_imu.SerializeAsString());
+  server::pb::SessionStart start;
+  start.set_map("site");
+  start.set_session("walk");
+  server::pb::ImuCalibration* calib = start.mutable_imu();
+  Eigen::Isometry3d lever = Eigen::Isometry3d::Identity();
+  lever.translation() = Eigen::Vector3d(0.012, -0.021, 0.006);
+  server::to_proto(lever, calib->mutable_lidar_from_imu());
+  calib->set_time_offset_s(0.003);
+  calib->set_rate_hz(200.0);
+  calib->set_accel_range_mps2(39.2);
+  write(dir, "imu_calibration.pb", start.SerializeAsString());
 
   server::pb::Scan draco;
   draco.set_sequence(0);

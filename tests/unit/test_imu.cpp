@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <numbers>
 #include <string>
 #include <vector>
 
@@ -239,6 +240,101 @@ TEST(LidarInertial, BadImuDataIsFlaggedAndTheSessionGoesOn) {
   for (const auto& f : run.frames) flagged += (f.imu_flags & odometry::kImuBadData) ? 1 : 0;
   EXPECT_EQ(flagged, 4u);
   EXPECT_LT(run.ate_m, 0.05);
+}
+
+// A hand-held sensor swung fast about its vertical (peak 270 deg/s, 15
+// rad/s^2, as the Ouster-style turns of the odometry issue) while walking,
+// with its IMU 15 cm from the LiDAR. A LiDAR registering each 10 Hz frame to
+// 5 mm / 0.1 deg updates the filter; the residual is how far each update
+// moves the IMU's prediction, in the prediction's own sigmas (6-DoF chi^2).
+// Under such turns a lever arm left out puts metres per second squared of
+// centripetal and tangential acceleration into the prediction.
+struct SwingResidual {
+  double median_chi2 = 0.0;
+  double median_position_error_m = 0.0;  // prediction against the truth, before each update
+};
+
+SwingResidual swing_residual(const Eigen::Vector3d& calibrated_lever_arm_m) {
+  const double duration = 8.0, knot = 0.001;
+  std::vector<double> times;
+  std::vector<Pose> poses;
+  for (double t = 0.0; t <= duration; t += knot) {
+    Pose p = Pose::Identity();
+    p.translation() = Eigen::Vector3d(1.0 * t, 0.3 * std::sin(1.3 * t), 0.05 * std::sin(2.0 * t));
+    const double yaw = 1.5 * std::sin(std::numbers::pi * t);  // 0.5 Hz swing
+    p.linear() = (Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitZ()) *
+                  Eigen::AngleAxisd(0.1 * std::sin(1.7 * t), Eigen::Vector3d::UnitY()) *
+                  Eigen::AngleAxisd(0.08 * std::sin(2.3 * t), Eigen::Vector3d::UnitX()))
+                     .toRotationMatrix();
+    times.push_back(t);
+    poses.push_back(p);
+  }
+  const sim::Trajectory lidar(times, poses);
+  sim::ImuModel model;
+  model.lever_arm_m = Eigen::Vector3d(0.15, 0.0, 0.0);
+  std::vector<io::ImuSample> samples = sim::simulate_imu(lidar, model, 17);
+  io::ImuCalib calib = sim::imu_calib(model);
+  for (io::ImuSample& s : samples) s.t -= calib.time_offset_s;  // onto the LiDAR clock
+  calib.lidar_from_imu.translation() = calibrated_lever_arm_m;
+
+  // Started as the odometry would, from the LiDAR's pose and motion through
+  // the calibration under test.
+  const auto imu_pose = [&](double t) { return lidar.at(t) * calib.lidar_from_imu; };
+  odometry::ImuNoise noise;
+  noise.accel_noise_density = calib.accel_noise_density;
+  noise.gyro_noise_density = calib.gyro_noise_density;
+  noise.accel_random_walk = calib.accel_random_walk;
+  noise.gyro_random_walk = calib.gyro_random_walk;
+  odometry::ImuFilter filter(noise, calib.lidar_from_imu);
+  const double t0 = 0.5, h = 0.005;
+  odometry::ImuState start;
+  start.rotation = imu_pose(t0).linear();
+  start.position = imu_pose(t0).translation();
+  start.velocity = (imu_pose(t0 + h).translation() - imu_pose(t0 - h).translation()) / (2 * h);
+  start.gravity = Eigen::Vector3d(0, 0, -sim::kGravity);
+  start.time = t0;
+  const odometry::ImuOdometryConfig defaults;
+  filter.start(start, 0.002, 0.002, defaults.initial_velocity_sigma,
+               defaults.initial_gyro_bias_sigma, defaults.initial_accel_bias_sigma,
+               defaults.initial_gravity_sigma);
+
+  std::vector<double> chi2, position_error;
+  // As the odometry hands them over: the sample held from the last frame,
+  // then those up to this one.
+  std::size_t next = 0;
+  while (next + 1 < samples.size() && samples[next + 1].t <= t0) ++next;
+  for (double frame = t0 + 0.1; frame < duration - 0.2; frame += 0.1) {
+    std::vector<io::ImuSample> span;
+    for (; next < samples.size() && samples[next].t < frame; ++next) span.push_back(samples[next]);
+    filter.propagate(span, frame);
+    if (next > 0) --next;  // the last sample is held into the next frame
+    const Pose truth = lidar.at(frame);
+    const double error = (filter.lidar_pose().translation() - truth.translation()).norm();
+    filter.update_pose(truth, 0.005, 0.002);
+    if (frame < t0 + 1.0) continue;  // the first second settles the biases
+    chi2.push_back(filter.last_prediction_chi2());
+    position_error.push_back(error);
+  }
+  const auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  };
+  return {median(chi2), median(position_error)};
+}
+
+TEST(LidarInertial, AWrongLeverArmShowsInThePredictionResidualUnderFastTurns) {
+  const SwingResidual calibrated = swing_residual(Eigen::Vector3d(0.15, 0.0, 0.0));
+  const SwingResidual zeroed = swing_residual(Eigen::Vector3d::Zero());
+  std::printf(
+      "median chi2 %.2f (calibrated) / %.2f (lever arm zeroed); prediction error %.4f /"
+      " %.4f m\n",
+      calibrated.median_chi2, zeroed.median_chi2, calibrated.median_position_error_m,
+      zeroed.median_position_error_m);
+  // chi^2 with 6 degrees of freedom: 12.6 is its 95th percentile. The right
+  // lever arm keeps the median residual below it, the missing one does not.
+  constexpr double kChi2Bound = 12.6;
+  EXPECT_LT(calibrated.median_chi2, kChi2Bound);
+  EXPECT_GT(zeroed.median_chi2, kChi2Bound);
 }
 
 }  // namespace
