@@ -2,8 +2,9 @@
 // UploadScans: the protobuf parse, then the decoders session_handlers'
 // scan_item calls (server/convert.hpp): the packed point arrays or the Draco
 // stream (decode_points), the prior transform and the GNSS fixes (from_proto),
-// the IMU samples (decode_imu_samples); and, when the same bytes read as a
-// SessionStart, its IMU calibration (from_proto), the samples' stream then.
+// the IMU samples (decode_imu_samples); and, when the same bytes read as an
+// ImuCalibration (SessionStart.imu), the calibration (from_proto), then the
+// samples' stream.
 // Contract: each part either decodes to finite values within the point limit
 // (samples: within their bounds, rising, at most the per-scan limit; the
 // calibration: rigid, within 10 m and 1 s, positive figures) or is refused
@@ -28,13 +29,14 @@ void refused_cleanly_or(Decode&& decode) {
   }
 }
 
-// The session's IMU calibration, when the bytes read as a SessionStart with one.
+// The session's IMU calibration, when the bytes read as one (it holds no
+// strings, so a parse logs nothing).
 server::ImuStream imu_stream_of(const std::uint8_t* data, std::size_t size) {
   server::ImuStream imu;
-  server::pb::SessionStart start;
-  if (!start.ParseFromArray(data, static_cast<int>(size)) || !start.has_imu()) return imu;
+  server::pb::ImuCalibration given;
+  if (!given.ParseFromArray(data, static_cast<int>(size))) return imu;
   refused_cleanly_or([&] {
-    const waymark::io::ImuCalib calib = server::from_proto(start.imu(), "start.imu");
+    const waymark::io::ImuCalib calib = server::from_proto(given, "start.imu");
     const Eigen::Matrix3d r = calib.lidar_from_imu.linear();
     if (!((r.transpose() * r - Eigen::Matrix3d::Identity()).norm() < 1e-6)) std::abort();
     if (!(calib.lidar_from_imu.translation().norm() <= 10.0)) std::abort();

@@ -61,8 +61,8 @@ void scan_seeds(const fs::path& dir) {
   server::to_proto(fix, with_prior.add_gnss());
   write(dir, "prior_gnss.pb", with_prior.SerializeAsString());
 
-  // IMU samples; and a SessionStart with an IMU calibration (the fuzz
-  // target reads every input as both).
+  // IMU samples; and an IMU calibration (SessionStart.imu; the fuzz target
+  // reads every input as a scan and as a calibration).
   server::pb::Scan with_imu = packed;
   for (int k = 0; k < 6; ++k) {
     server::pb::ImuSample* s = with_imu.add_imu();
@@ -71,17 +71,14 @@ void scan_seeds(const fs::path& dir) {
     s->mutable_gyro_radps()->set_x(0.01 * k);
   }
   write(dir, "imu.pb", with_imu.SerializeAsString());
-  server::pb::SessionStart start;
-  start.set_map("site");
-  start.set_session("walk");
-  server::pb::ImuCalibration* calib = start.mutable_imu();
+  server::pb::ImuCalibration calib;
   Eigen::Isometry3d lever = Eigen::Isometry3d::Identity();
   lever.translation() = Eigen::Vector3d(0.012, -0.021, 0.006);
-  server::to_proto(lever, calib->mutable_lidar_from_imu());
-  calib->set_time_offset_s(0.003);
-  calib->set_rate_hz(200.0);
-  calib->set_accel_range_mps2(39.2);
-  write(dir, "imu_calibration.pb", start.SerializeAsString());
+  server::to_proto(lever, calib.mutable_lidar_from_imu());
+  calib.set_time_offset_s(0.003);
+  calib.set_rate_hz(200.0);
+  calib.set_accel_range_mps2(39.2);
+  write(dir, "imu_calibration.pb", calib.SerializeAsString());
 
   server::pb::Scan draco;
   draco.set_sequence(0);

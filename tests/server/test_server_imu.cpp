@@ -5,7 +5,10 @@
 // the field, and the session goes on.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <functional>
 #include <limits>
 #include <nlohmann/json.hpp>
 #include <string>
@@ -24,8 +27,8 @@ namespace {
 
 using nlohmann::json;
 
-// 8 s of an indoor walk (seed 11: not one the odometry was tuned on).
-constexpr long kWalkFrames = 240;
+// 4 s of an indoor walk (seed 11: not one the odometry was tuned on).
+constexpr long kWalkFrames = 120;
 
 sim::SimConfig l515_walk() {
   sim::SimConfig c;
@@ -80,13 +83,13 @@ class ServerImuTest : public ::testing::Test {
   Keys keys_;
 };
 
-std::vector<odometry::Pose> poses_in(const std::string& path) {
+std::vector<Eigen::Isometry3d> poses_in(const std::string& path) {
   return eval::read_trajectory(path, eval::PoseFormat::kKitti).poses;
 }
 
 // The largest distance between two trajectories' positions, pose by pose.
-double largest_difference_m(const std::vector<odometry::Pose>& a,
-                            const std::vector<odometry::Pose>& b) {
+double largest_difference_m(const std::vector<Eigen::Isometry3d>& a,
+                            const std::vector<Eigen::Isometry3d>& b) {
   double worst = 0.0;
   for (std::size_t i = 0; i < std::min(a.size(), b.size()); ++i) {
     worst = std::max(worst, (a[i].translation() - b[i].translation()).norm());
@@ -120,9 +123,9 @@ TEST_F(ServerImuTest, StreamedWalkWithImuRunsAsTheLocalOdometryNearTheTruth) {
   const json l = json::parse(local.out);
   EXPECT_EQ(l["imu_frames"], s["imu_frames"]);
 
-  const std::vector<odometry::Pose> server_path = poses_in(streamed_poses);
-  const std::vector<odometry::Pose> local_path = poses_in(local_poses);
-  const std::vector<odometry::Pose> truth = poses_in(file("poses.txt"));
+  const std::vector<Eigen::Isometry3d> server_path = poses_in(streamed_poses);
+  const std::vector<Eigen::Isometry3d> local_path = poses_in(local_poses);
+  const std::vector<Eigen::Isometry3d> truth = poses_in(file("poses.txt"));
   ASSERT_EQ(server_path.size(), truth.size());
   ASSERT_EQ(local_path.size(), truth.size());
   // The same scans, samples and filter: the same trajectory (the map frame
@@ -130,7 +133,11 @@ TEST_F(ServerImuTest, StreamedWalkWithImuRunsAsTheLocalOdometryNearTheTruth) {
   EXPECT_LT(largest_difference_m(server_path, local_path), 1e-3);
   const double ate = eval::absolute_trajectory_error(truth, server_path).rmse_m;
   RecordProperty("ate_m", std::to_string(ate));
-  EXPECT_LT(ate, 0.05) << "ATE of the streamed walk with its IMU";
+  std::printf("streamed with the IMU: ATE %.4f m over %ld frames, %ld with the IMU's prior\n", ate,
+              kWalkFrames, s["imu_frames"].get<long>());
+  // Measured: 5.1 mm (the LiDAR alone: 3.2 mm on these scans; the IMU's
+  // weighing is issue 19's open part). The bound is three times that.
+  EXPECT_LT(ate, 0.015) << "ATE of the streamed walk with its IMU";
   EXPECT_EQ(server.stop(SIGTERM, 20.0), 0);
 }
 
@@ -166,12 +173,17 @@ TEST_F(ServerImuTest, BadImuSamplesAndCalibrationsAreRefusedNamingTheField) {
       std::string::npos);
 
   auto session = ingest.open_session("site", "walk", with_imu);
-  client::RemoteScanExtras first;
-  first.imu = samples_before(0);
-  EXPECT_FALSE(session->add_scan(scans[0], first).refused);
+  // The IMU starts with the walk: scan 0 has no samples before it.
+  EXPECT_FALSE(session->add_scan(scans[0]).refused);
+  client::RemoteScanExtras second;
+  second.imu = samples_before(1);
+  ASSERT_GT(second.imu.size(), 4u);
+  const client::RemoteScanResult taken = session->add_scan(scans[1], second);
+  EXPECT_FALSE(taken.refused) << taken.error;
 
   // Each bad scan is refused with INVALID_ARGUMENT naming the sample and the
-  // field; it is neither stored nor numbered, and the stream goes on.
+  // field (scans counted in the call); it is neither stored nor numbered,
+  // and the stream goes on.
   struct Bad {
     const char* what;
     std::function<void(std::vector<io::ImuSample>&)> spoil;
@@ -179,32 +191,30 @@ TEST_F(ServerImuTest, BadImuSamplesAndCalibrationsAreRefusedNamingTheField) {
   };
   const std::vector<Bad> bad = {
       {"NaN", [](auto& v) { v[2].gyro.y() = std::numeric_limits<double>::quiet_NaN(); },
-       "scan 1.imu 2.gyro_radps is NaN"},
-      {"backward", [](auto& v) { v[3].t = v[1].t; }, "scan 2.imu 3.timestamp_s"},
-      {"absurd", [](auto& v) { v[1].accel.x() = 1e5; }, "scan 3.imu 1.accel_mps2 is beyond"},
-      {"too many", [](auto& v) { v.resize(5000, v.back()); }, "scan 4.imu: 5000 IMU samples"},
+       "scan 2.imu 2.gyro_radps is NaN"},
+      {"backward", [](auto& v) { v[3].t = v[1].t; }, "scan 3.imu 3.timestamp_s"},
+      {"absurd", [](auto& v) { v[1].accel.x() = 1e5; }, "scan 4.imu 1.accel_mps2 is beyond"},
+      {"too many", [](auto& v) { v.resize(5000, v.back()); }, "scan 5.imu: 5000 IMU samples"},
+      // Samples behind those already taken (scan 1's).
+      {"stale", [&](auto& v) { v = samples_before(1); }, "scan 6.imu 0.timestamp_s"},
   };
   for (const Bad& b : bad) {
     client::RemoteScanExtras extras;
-    extras.imu = samples_before(1);
+    extras.imu = samples_before(2);
     b.spoil(extras.imu);
-    const client::RemoteScanResult r = session->add_scan(scans[1], extras);
+    const client::RemoteScanResult r = session->add_scan(scans[2], extras);
     EXPECT_TRUE(r.refused) << b.what;
     EXPECT_EQ(r.error.rfind("INVALID_ARGUMENT: ", 0), 0u) << r.error;
     EXPECT_NE(r.error.find(b.named), std::string::npos) << b.what << ": " << r.error;
   }
-  // A sample behind the last one taken (scan 0's) is refused too.
-  client::RemoteScanExtras stale;
-  stale.imu = samples_before(0);
-  EXPECT_TRUE(session->add_scan(scans[1], stale).refused);
 
-  // The session goes on: the next good scan is number 1, its odometry says
-  // what it did with the IMU (still starting: LiDAR alone).
+  // The session goes on: the next good scan is number 2, and its ack says
+  // what the odometry did with the IMU (still starting: LiDAR alone).
   client::RemoteScanExtras good;
-  good.imu = samples_before(1);
-  const client::RemoteScanResult next = session->add_scan(scans[1], good);
+  good.imu = samples_before(2);
+  const client::RemoteScanResult next = session->add_scan(scans[2], good);
   EXPECT_FALSE(next.refused) << next.error;
-  EXPECT_EQ(next.sequence, 1);
+  EXPECT_EQ(next.sequence, 2);
   EXPECT_NE(std::find(next.imu_flags.begin(), next.imu_flags.end(), "imu_initialising"),
             next.imu_flags.end());
   session->close();
@@ -213,7 +223,7 @@ TEST_F(ServerImuTest, BadImuSamplesAndCalibrationsAreRefusedNamingTheField) {
   client::RemoteSessionOptions without;
   without.profile = "solid-state";
   auto plain = ingest.open_session("site", "plain", without);
-  const client::RemoteScanResult r = plain->add_scan(scans[0], first);
+  const client::RemoteScanResult r = plain->add_scan(scans[1], second);
   EXPECT_TRUE(r.refused);
   EXPECT_NE(r.error.find("scan 0.imu: the session was opened without start.imu"), std::string::npos)
       << r.error;

@@ -333,8 +333,11 @@ TEST(LidarInertial, AWrongLeverArmShowsInThePredictionResidualUnderFastTurns) {
   // chi^2 with 6 degrees of freedom: 12.6 is its 95th percentile. The right
   // lever arm keeps the median residual below it, the missing one does not.
   constexpr double kChi2Bound = 12.6;
+  // Measured: 0.01 against 21.8; the prediction 0.9 mm against 53 mm off.
   EXPECT_LT(calibrated.median_chi2, kChi2Bound);
   EXPECT_GT(zeroed.median_chi2, kChi2Bound);
+  EXPECT_LT(calibrated.median_position_error_m, 0.005);
+  EXPECT_GT(zeroed.median_position_error_m, 0.02);
 }
 
 }  // namespace
