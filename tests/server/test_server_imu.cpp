@@ -30,14 +30,14 @@ using nlohmann::json;
 // 4 s of an indoor walk (seed 11: not one the odometry was tuned on).
 constexpr long kWalkFrames = 120;
 
-sim::SimConfig l515_walk() {
+sim::SimConfig l515_walk(long frames) {
   sim::SimConfig c;
   c.scene = "indoor";
   c.sensor = "l515";
   c.trajectory = "random";
   c.length_m = 80.0;
   c.seed = 11;
-  c.max_frames = kWalkFrames;
+  c.max_frames = frames;
   c.imu_rate_hz = 200.0;
   return c;
 }
@@ -62,14 +62,8 @@ std::string message_of(const std::function<void()>& call) {
 
 class ServerImuTest : public ::testing::Test {
  protected:
-  static void SetUpTestSuite() { walk_ = new SimulatedDrive(l515_walk()); }
-  static void TearDownTestSuite() {
-    delete walk_;
-    walk_ = nullptr;
-  }
   void SetUp() override { keys_ = make_keys(store_); }
 
-  static std::string file(const char* name) { return walk_->folder() + "/" + name; }
   client::Client client_of(const ServerProcess& server) const {
     client::ClientOptions options;
     options.address = server.address();
@@ -77,7 +71,6 @@ class ServerImuTest : public ::testing::Test {
     return client::Client(options);
   }
 
-  static inline SimulatedDrive* walk_ = nullptr;
   TempDir dir_;
   std::string store_ = "sqlite:" + dir_.file("store.db");
   Keys keys_;
@@ -98,8 +91,10 @@ double largest_difference_m(const std::vector<Eigen::Isometry3d>& a,
 }
 
 TEST_F(ServerImuTest, StreamedWalkWithImuRunsAsTheLocalOdometryNearTheTruth) {
+  const SimulatedDrive walk(l515_walk(kWalkFrames));
+  const auto file = [&](const char* name) { return walk.folder() + "/" + name; };
   ServerProcess server(store_);
-  const std::string folder = "'" + walk_->folder() + "'";
+  const std::string folder = "'" + walk.folder() + "'";
   const std::string imu = " --imu '" + file("imu.txt") + "'";
   const std::string streamed_poses = dir_.file("streamed.txt");
   const CommandResult streamed =
@@ -142,12 +137,14 @@ TEST_F(ServerImuTest, StreamedWalkWithImuRunsAsTheLocalOdometryNearTheTruth) {
 }
 
 TEST_F(ServerImuTest, BadImuSamplesAndCalibrationsAreRefusedNamingTheField) {
+  const SimulatedDrive walk(l515_walk(6));
+  const auto file = [&](const char* name) { return walk.folder() + "/" + name; };
   ServerProcess server(store_);
   client::Client ingest = client_of(server);
   ingest.open_map("site");
   const io::ImuCalib calib = io::read_imu_calib(file("imu_calib.txt"));
   const std::vector<io::ImuSample> samples = io::read_imu_file(file("imu.txt"));
-  const io::ScanSequence sequence(walk_->folder());
+  const io::ScanSequence sequence(walk.folder());
   std::vector<PointCloud> scans;
   for (std::size_t i = 0; i < 6; ++i) scans.push_back(sequence.read(i).cloud);
   // Scan i's samples: those since scan i-1, on the IMU's clock.

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <limits>
 #include <numbers>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -245,16 +246,16 @@ TEST(LidarInertial, BadImuDataIsFlaggedAndTheSessionGoesOn) {
 // A hand-held sensor swung fast about its vertical (peak 270 deg/s, 15
 // rad/s^2, as the Ouster-style turns of the odometry issue) while walking,
 // with its IMU 15 cm from the LiDAR. A LiDAR registering each 10 Hz frame to
-// 5 mm / 0.1 deg updates the filter; the residual is how far each update
-// moves the IMU's prediction, in the prediction's own sigmas (6-DoF chi^2).
-// Under such turns a lever arm left out puts metres per second squared of
-// centripetal and tangential acceleration into the prediction.
+// 5 mm / 0.1 deg (the truth plus that much noise) updates the filter; the residual is how far each
+// update moves the IMU's prediction, in the prediction's own sigmas (6-DoF chi^2). Under such turns
+// a lever arm left out puts metres per second squared of centripetal and tangential acceleration
+// into the prediction.
 struct SwingResidual {
   double median_chi2 = 0.0;
   double median_position_error_m = 0.0;  // prediction against the truth, before each update
 };
 
-SwingResidual swing_residual(const Eigen::Vector3d& calibrated_lever_arm_m) {
+SwingResidual swing_residual(const Eigen::Vector3d& calibrated_lever_arm_m, std::uint64_t seed) {
   const double duration = 8.0, knot = 0.001;
   std::vector<double> times;
   std::vector<Pose> poses;
@@ -272,7 +273,7 @@ SwingResidual swing_residual(const Eigen::Vector3d& calibrated_lever_arm_m) {
   const sim::Trajectory lidar(times, poses);
   sim::ImuModel model;
   model.lever_arm_m = Eigen::Vector3d(0.15, 0.0, 0.0);
-  std::vector<io::ImuSample> samples = sim::simulate_imu(lidar, model, 17);
+  std::vector<io::ImuSample> samples = sim::simulate_imu(lidar, model, seed);
   io::ImuCalib calib = sim::imu_calib(model);
   for (io::ImuSample& s : samples) s.t -= calib.time_offset_s;  // onto the LiDAR clock
   calib.lidar_from_imu.translation() = calibrated_lever_arm_m;
@@ -298,6 +299,8 @@ SwingResidual swing_residual(const Eigen::Vector3d& calibrated_lever_arm_m) {
                defaults.initial_gyro_bias_sigma, defaults.initial_accel_bias_sigma,
                defaults.initial_gravity_sigma);
 
+  std::mt19937 rng(static_cast<std::uint32_t>(seed) + 6);
+  std::normal_distribution<double> gauss(0.0, 1.0);
   std::vector<double> chi2, position_error;
   // As the odometry hands them over: the sample held from the last frame,
   // then those up to this one.
@@ -310,7 +313,13 @@ SwingResidual swing_residual(const Eigen::Vector3d& calibrated_lever_arm_m) {
     if (next > 0) --next;  // the last sample is held into the next frame
     const Pose truth = lidar.at(frame);
     const double error = (filter.lidar_pose().translation() - truth.translation()).norm();
-    filter.update_pose(truth, 0.005, 0.002);
+    // The registration: the truth with a LiDAR's error (5 mm, 0.1 deg).
+    Pose registered = truth;
+    registered.translation() += 0.005 * Eigen::Vector3d(gauss(rng), gauss(rng), gauss(rng));
+    registered.linear() =
+        odometry::so3_exp(0.002 * Eigen::Vector3d(gauss(rng), gauss(rng), gauss(rng))) *
+        registered.linear();
+    filter.update_pose(registered, 0.005, 0.002);
     if (frame < t0 + 1.0) continue;  // the first second settles the biases
     chi2.push_back(filter.last_prediction_chi2());
     position_error.push_back(error);
@@ -323,21 +332,23 @@ SwingResidual swing_residual(const Eigen::Vector3d& calibrated_lever_arm_m) {
 }
 
 TEST(LidarInertial, AWrongLeverArmShowsInThePredictionResidualUnderFastTurns) {
-  const SwingResidual calibrated = swing_residual(Eigen::Vector3d(0.15, 0.0, 0.0));
-  const SwingResidual zeroed = swing_residual(Eigen::Vector3d::Zero());
-  std::printf(
-      "median chi2 %.2f (calibrated) / %.2f (lever arm zeroed); prediction error %.4f /"
-      " %.4f m\n",
-      calibrated.median_chi2, zeroed.median_chi2, calibrated.median_position_error_m,
-      zeroed.median_position_error_m);
-  // chi^2 with 6 degrees of freedom: 12.6 is its 95th percentile. The right
-  // lever arm keeps the median residual below it, the missing one does not.
-  constexpr double kChi2Bound = 12.6;
-  // Measured: 0.01 against 21.8; the prediction 0.9 mm against 53 mm off.
-  EXPECT_LT(calibrated.median_chi2, kChi2Bound);
-  EXPECT_GT(zeroed.median_chi2, kChi2Bound);
-  EXPECT_LT(calibrated.median_position_error_m, 0.005);
-  EXPECT_GT(zeroed.median_position_error_m, 0.02);
+  for (const std::uint64_t seed : {17u, 18u, 19u}) {  // IMU and registration noise
+    const SwingResidual calibrated = swing_residual(Eigen::Vector3d(0.15, 0.0, 0.0), seed);
+    const SwingResidual zeroed = swing_residual(Eigen::Vector3d::Zero(), seed);
+    std::printf(
+        "seed %u: median chi2 %.2f (calibrated) / %.2f (lever arm zeroed); prediction"
+        " error %.4f / %.4f m\n",
+        static_cast<unsigned>(seed), calibrated.median_chi2, zeroed.median_chi2,
+        calibrated.median_position_error_m, zeroed.median_position_error_m);
+    // chi^2 with 6 degrees of freedom: 12.6 is its 95th percentile. The right
+    // lever arm keeps the median residual below it, the missing one does not.
+    constexpr double kChi2Bound = 12.6;
+    // Measured (seed 17): 1.0 against 23.6; the prediction 4.9 mm against 57 mm off.
+    EXPECT_LT(calibrated.median_chi2, kChi2Bound) << seed;
+    EXPECT_GT(zeroed.median_chi2, kChi2Bound) << seed;
+    EXPECT_LT(calibrated.median_position_error_m, 0.015) << seed;
+    EXPECT_GT(zeroed.median_position_error_m, 0.03) << seed;
+  }
 }
 
 }  // namespace
