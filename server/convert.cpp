@@ -258,7 +258,7 @@ namespace {
 
 Eigen::Vector3d imu_axes(const pb::ImuVector& v, const std::string& field, double bound,
                          const char* unit) {
-  const Eigen::Vector3d out(v.x(), v.y(), v.z());
+  Eigen::Vector3d out(v.x(), v.y(), v.z());
   if (!out.allFinite()) throw InvalidRequest(field + " is NaN or infinite");
   if (out.cwiseAbs().maxCoeff() > bound) {
     throw InvalidRequest(field + " is beyond " + std::to_string(static_cast<int>(bound)) + " " +
