@@ -182,8 +182,18 @@ void detail::ExportWriter::add_stored(const TileMeta& /*meta*/, std::string_view
   throw std::logic_error("this export writer does not take stored tiles");
 }
 
-ExportStats export_map(MapStore& store, MapId map_id, const ExportOptions& options) {
-  const MapInfo map = store.get_map(map_id);
+namespace {
+
+// A layer of `map` (its aerial layer) as its export sees it: in the map's
+// frame, so at the map's geodetic origin. The layer's own row may lack it
+// (the layer was kept before the map had one).
+MapInfo layer_of(MapStore& store, MapId layer, const MapInfo& map) {
+  MapInfo info = store.get_map(layer);
+  info.origin = map.origin;
+  return info;
+}
+
+ExportStats export_map_info(MapStore& store, const MapInfo& map, const ExportOptions& options) {
   const std::string source = options.out.empty() ? std::string("export") : options.out;
   check_options(map, options, source);
   detail::ExportContext context{map, options, std::nullopt, 0, true};
@@ -211,7 +221,7 @@ ExportStats export_map(MapStore& store, MapId map_id, const ExportOptions& optio
   }
   if (with_layers && single_file) {
     for (const auto& [layer, folder] : options.layers) {
-      export_stored_tiles(store, store.get_map(layer), options.filter, *writer);
+      export_stored_tiles(store, layer_of(store, layer, map), options.filter, *writer);
     }
   }
   ExportStats stats = writer->finish();
@@ -220,13 +230,19 @@ ExportStats export_map(MapStore& store, MapId map_id, const ExportOptions& optio
       ExportOptions own = options;
       own.layers.clear();
       own.out = (std::filesystem::path(options.out) / folder).string();
-      const ExportStats part = export_map(store, layer, own);
+      const ExportStats part = export_map_info(store, layer_of(store, layer, map), own);
       stats.points += part.points;
       stats.bytes += part.bytes;
       stats.tiles += part.tiles;
     }
   }
   return stats;
+}
+
+}  // namespace
+
+ExportStats export_map(MapStore& store, MapId map_id, const ExportOptions& options) {
+  return export_map_info(store, store.get_map(map_id), options);
 }
 
 namespace {

@@ -123,13 +123,21 @@ bool delete_aerial_layer(map::MapStore& store, const map::MapInfo& map) {
 
 namespace {
 
+bool same_origin(const std::optional<geo::Geodetic>& a, const std::optional<geo::Geodetic>& b) {
+  if (!a || !b) return !a && !b;
+  return a->lat_deg == b->lat_deg && a->lon_deg == b->lon_deg && a->h_m == b->h_m;
+}
+
 // The map's layer, made empty for a new cloud: an existing layer keeps its
 // map (its id and its version counter, so every tile written next gets a
 // version above any a client has seen) and loses its sessions; a new one
-// takes the map's tiling, tenant and origin.
+// takes the map's tiling, tenant and origin. An existing layer kept before
+// its map had an origin takes it now (exports read the map's anyway).
 map::MapInfo empty_layer(map::MapStore& store, const map::MapInfo& map) {
   if (std::optional<map::MapInfo> layer = find_aerial_layer(store, map)) {
     for (const map::SessionInfo& s : store.list_sessions(layer->id)) store.delete_session(s.id);
+    if (map.origin && !same_origin(layer->origin, map.origin))
+      store.set_geodetic_origin(layer->id, *map.origin);
     return *layer;
   }
   map::MapInfo layer = store.create_map(aerial_layer_name(map.name), map.tiling, map.tenant);

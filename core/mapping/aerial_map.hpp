@@ -6,7 +6,10 @@
 //
 // The aerial layer is a map of its own in the store, named after its map
 // with kAerialLayerSuffix (a '~', which no map name the server accepts
-// carries), with the map's tiling, origin and tenant. It holds one session
+// carries), with the map's tiling, origin and tenant. Its points lie in the
+// map's frame, so an export of the map takes the map's geodetic origin for
+// the layer too (a map may get its origin after its layer was kept; the
+// layer's own row takes it when the layer is kept again). It holds one session
 // of kind kAerialSessionKind whose keyframes are the aligned cloud cut into
 // tile columns, tiled like any map: so the layer has its own tiles and
 // versions, and every store backend keeps it without a schema of its own.

@@ -20,6 +20,7 @@
 #include "map/export.hpp"
 #include "map/tile_builder.hpp"
 #include "map_fixtures.hpp"
+#include "mapping/aerial_map.hpp"
 #include "store/sqlite_store.hpp"
 #include "test_support.hpp"
 #include "tiles/tile_codec.hpp"
@@ -397,6 +398,100 @@ TEST_F(MapExport, UtmNeedsAnOriginAndLandsInTheRightZone) {
   const Bounds b = back.bounds();
   EXPECT_NEAR(0.5 * (b.min.x() + b.max.x()), centre.easting_m, 0.5);
   EXPECT_NEAR(0.5 * (b.min.y() + b.max.y()), centre.northing_m, 0.5);
+}
+
+// A flat UAV-like cloud of 20 m x 20 m, `height_m` above the map frame's
+// origin (above every point of the fixture's keyframes).
+PointCloud raised_square(double height_m) {
+  PointCloud cloud;
+  for (int i = 0; i < 80; ++i) {
+    for (int j = 0; j < 80; ++j) {
+      cloud.xyz.emplace_back(static_cast<float>(10.0 + 0.25 * i), static_cast<float>(0.25 * j),
+                             static_cast<float>(height_m));
+    }
+  }
+  return cloud;
+}
+
+// The centre of the box of the points at or above `height_m` (above: true)
+// or below it.
+Vec3d centre_of(const PointCloud& cloud, double height_m, bool above) {
+  Bounds b;
+  for (std::size_t i = 0; i < cloud.size(); ++i) {
+    const Vec3d p = cloud.position(i);
+    if ((p.z() >= height_m) != above) continue;
+    b.min = b.empty ? p : b.min.cwiseMin(p);
+    b.max = b.empty ? p : b.max.cwiseMax(p);
+    b.empty = false;
+  }
+  return 0.5 * (b.min + b.max);
+}
+
+// The aerial layer lies in its map's frame. A map that gets its geodetic
+// origin only after its layer was kept (the layer was made without one)
+// exports the layer at the map's origin: in UTM the layer's points land
+// where the map's frame puts them, and a directory export georeferences the
+// layer's folder like the map's own.
+TEST_F(MapExport, AnAerialLayerKeptBeforeItsMapHadAnOriginExportsAtTheMapsOrigin) {
+  const double height = 60.0;
+  const PointCloud uav = raised_square(height);
+  const mapping::AerialLayerInfo layer =
+      mapping::keep_aerial_layer(*store, info, uav, Eigen::Matrix4d::Identity());
+  const geo::Geodetic origin{44.0519, -123.0867, 130.0};
+  store->set_geodetic_origin(info.id, origin);
+  info = store->get_map(info.id);
+  ExportOptions options;
+  options.layers = {{layer.layer.id, "aerial"}};
+
+  // One LAS file in UTM: the map's points and the layer's, each where the
+  // map's frame puts them.
+  options.format = ExportFormat::kLas;
+  options.out = dir.file("utm.las");
+  options.coordinates = ExportCoordinates::kUtm;
+  export_map(*store, info.id, options);
+  const PointCloud back = io::read_cloud(options.out).cloud;
+  ASSERT_EQ(back.size(), total + uav.size());
+  const geo::GeoFrame frame(origin);
+  const auto expect_at = [&](const Vec3d& got, const Vec3d& map_point, const char* what) {
+    const geo::Utm want = frame.enu_to_utm(map_point, 10);
+    EXPECT_NEAR(got.x(), want.easting_m, 0.05) << what;
+    EXPECT_NEAR(got.y(), want.northing_m, 0.05) << what;
+    EXPECT_NEAR(got.z(), want.h_m, 0.05) << what;
+  };
+  // Heights in UTM are above the ellipsoid: the map frame's plus about h_m.
+  const double below_layer = height - 1.0;
+  const double below_layer_utm = origin.h_m + below_layer;
+  expect_at(centre_of(back, below_layer_utm, true), centre_of(uav, below_layer, true), "layer");
+  expect_at(centre_of(back, below_layer_utm, false), 0.5 * (expected.min + expected.max), "map");
+
+  // A directory export in UTM writes the layer as an export of its own.
+  options.format = ExportFormat::kDrc;
+  options.out = dir.file("drc");
+  ASSERT_NO_THROW(export_map(*store, info.id, options));
+  for (const std::string folder : {"", "/aerial"}) {
+    const json index = json::parse(slurp(options.out + folder + "/tiles.json"));
+    ASSERT_TRUE(index["geodetic_origin"].is_object()) << "no origin in '" << folder << "'";
+    EXPECT_DOUBLE_EQ(index["geodetic_origin"]["lat_deg"].get<double>(), origin.lat_deg);
+    EXPECT_DOUBLE_EQ(index["geodetic_origin"]["lon_deg"].get<double>(), origin.lon_deg);
+  }
+
+  // 3D Tiles: the layer's root transform is the map's.
+  options.format = ExportFormat::k3dTiles;
+  options.coordinates = ExportCoordinates::kMap;
+  options.out = dir.file("3d");
+  export_map(*store, info.id, options);
+  const json map_root = json::parse(slurp(options.out + "/tileset.json"))["root"];
+  const json layer_root = json::parse(slurp(options.out + "/aerial/tileset.json"))["root"];
+  ASSERT_TRUE(map_root.contains("transform"));
+  ASSERT_TRUE(layer_root.contains("transform")) << "the layer's tileset is not georeferenced";
+  EXPECT_EQ(layer_root["transform"], map_root["transform"]);
+
+  // Kept again, the layer's own row takes the map's origin.
+  const mapping::AerialLayerInfo again =
+      mapping::keep_aerial_layer(*store, info, uav, Eigen::Matrix4d::Identity());
+  ASSERT_TRUE(again.layer.origin);
+  EXPECT_DOUBLE_EQ(again.layer.origin->lat_deg, origin.lat_deg);
+  EXPECT_DOUBLE_EQ(again.layer.origin->h_m, origin.h_m);
 }
 
 TEST_F(MapExport, BadRequestsAreClearErrors) {
