@@ -19,6 +19,7 @@
 
 #include "common/error.hpp"
 #include "map_service.hpp"
+#include "mapping/aerial_map.hpp"
 #include "mapping/map_builder.hpp"
 #include "service_context.hpp"
 
@@ -117,13 +118,17 @@ void WaymarkServer::start() {
   };
   wire_replicas(options_, builder_options);
   builder_ = std::make_unique<mapping::MapBuilder>(stores, builder_options);
-  // After a crash, keyframes may be committed but not yet tiled: starting
-  // those maps' workers (work_stats creates them) tiles them in the
-  // background, instead of waiting for the next session of the map.
+  // After a crash or a drain that ran out of time, keyframes may be
+  // committed but not yet worked (loop search) or tiled: starting those
+  // maps' workers (work_stats creates them) does that in the background,
+  // instead of waiting for the next session of the map. An aerial layer has
+  // no such work (it is tiled when kept).
   {
     const std::unique_ptr<map::MapStore> store = stores();
     for (const map::MapInfo& m : store->list_maps()) {
-      if (!store->untiled_keyframes(m.id).empty()) builder_->work_stats(m.id);
+      if (mapping::is_layer_map_name(m.name)) continue;
+      if (!store->unworked_keyframes(m.id).empty() || !store->untiled_keyframes(m.id).empty())
+        builder_->work_stats(m.id);
     }
   }
   context_ = std::make_unique<ServiceContext>(*builder_, stores, options_.limits);
@@ -169,8 +174,8 @@ void WaymarkServer::shutdown() {
   const std::vector<map::MapId> unfinished = builder_->flush_all_until(work_deadline);
   if (!unfinished.empty()) {
     std::cerr << "waymarkd: drain: map work of " << unfinished.size()
-              << " map(s) not finished within --drain-seconds; their untiled keyframes are"
-                 " tiled at the next start\n";
+              << " map(s) not finished within --drain-seconds; their keyframes' loop search"
+                 " and tiling resume at the next start\n";
   }
 }
 

@@ -143,6 +143,18 @@ class MapStore {
   virtual void set_keyframe_cells(KeyframeId keyframe,
                                   const std::vector<tiles::CellKey>& cells) = 0;
 
+  // ---- map-level work: the stages a map's worker runs on each keyframe ----
+  // A keyframe is stored unworked; its worker marks it worked when the
+  // stages' writes for it are in the store, so work a stopped process left
+  // (a drain that ran out of time, a kill) is found at the next start.
+  // Keyframes stored before a store kept this count as worked.
+  // The map's unworked keyframes, by id.
+  virtual std::vector<KeyframeId> unworked_keyframes(MapId map) = 0;
+  virtual bool worked(KeyframeId keyframe) = 0;
+  // Marks the keyframe's map-level work done (in the caller's transaction,
+  // when there is one).
+  virtual void mark_worked(KeyframeId keyframe) = 0;
+
   // ---- replicas sharing the store ----
   // This connection's map ownership, for a backend several processes share
   // (PostgreSQL); nullptr when one process has the store to itself (SQLite),
@@ -188,11 +200,6 @@ class MapOwnership {
   // The ownership generation this connection holds (0: none); each takeover
   // of a map gets a higher one.
   virtual std::int64_t token(MapId map) = 0;
-  // Keyframes of the map whose map-level work no owner has committed, by id.
-  virtual std::vector<KeyframeId> unworked_keyframes(MapId map) = 0;
-  virtual bool worked(KeyframeId keyframe) = 0;
-  // Marks the keyframe's map-level work done, in the caller's transaction.
-  virtual void mark_worked(KeyframeId keyframe) = 0;
   // Sends `payload` to the other processes' listeners when the current
   // transaction commits (at once outside one).
   virtual void notify(const std::string& payload) = 0;

@@ -168,7 +168,8 @@ AerialLayerInfo keep_aerial_layer(map::MapStore& store, const map::MapInfo& map,
       keyframe.sequence = sequence++;
       keyframe.pose = Eigen::Translation3d(piece.corner) * Eigen::Isometry3d::Identity();
       keyframe.cloud = piece.cloud;
-      store.add_keyframe(keyframe);
+      // A layer has no map-level work (no worker takes it): done as stored.
+      store.mark_worked(store.add_keyframe(keyframe));
       info.points += piece.cloud.size();
     }
     info.keyframes = pieces.size();

@@ -139,13 +139,11 @@ bool LoopClosureStage::load_map(map::MapStore& store, map::KeyframeId except) {
       loops.push_back(e);
     }
   }
-  // On a shared store, keyframes whose map-level work no owner has committed
-  // are left out: they come through on_keyframe (a map's new owner catches
-  // up on them), which queries them for loops.
+  // Keyframes whose map-level work no run has committed are left out: they
+  // come through on_keyframe (the map's worker catches up on them: a new
+  // owner, or the next start after a drain), which queries them for loops.
   std::set<map::KeyframeId> pending;
-  if (map::MapOwnership* ownership = store.ownership()) {
-    for (const map::KeyframeId id : ownership->unworked_keyframes(map_)) pending.insert(id);
-  }
+  for (const map::KeyframeId id : store.unworked_keyframes(map_)) pending.insert(id);
   for (const map::KeyframeMeta& meta : store.list_keyframes(map_)) {
     if (meta.id == except || pending.count(meta.id) != 0) continue;
     const auto edge = odometry_into.find(meta.id);

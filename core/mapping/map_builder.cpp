@@ -136,12 +136,11 @@ void MapBuilder::adopt_orphans() {
   std::vector<map::MapId> due;
   {
     const std::lock_guard lock(mutex_);
-    map::MapOwnership* ownership = store_->ownership();
     for (const map::MapInfo& m : store_->list_maps()) {
       // An aerial layer is tiled by the call that keeps it and has no
       // keyframe work: no replica adopts it.
       if (workers_.count(m.id) != 0 || is_layer_map_name(m.name)) continue;
-      if (!ownership->unworked_keyframes(m.id).empty() || !store_->untiled_keyframes(m.id).empty())
+      if (!store_->unworked_keyframes(m.id).empty() || !store_->untiled_keyframes(m.id).empty())
         due.push_back(m.id);
     }
   }

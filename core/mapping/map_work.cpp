@@ -64,6 +64,7 @@ void MapWorker::keyframe_committed(const KeyframeCommitted& keyframe) {
   if (mode_ == WorkMode::kInline) {
     // Sessions of one map on several threads still take turns here.
     const std::lock_guard turn(inline_turn_);
+    catch_up_inline();
     process(keyframe);
     if (retile_due_by_count()) retile();
     return;
@@ -78,10 +79,9 @@ void MapWorker::enqueue(const KeyframeCommitted& keyframe) {
       ++stats_.abandoned;  // durable; the next start tiles it
       return;
     }
-    if (shared_) {
-      if (!owner_) return;  // the owner hears of it (notification, or its polling)
-      if (!queued_.insert(keyframe.keyframe).second) return;
-    }
+    if (shared_ && !owner_) return;  // the owner hears of it (notification, or its polling)
+    // Handed over twice (by its session or a notification, and the catch-up).
+    if (!queued_.insert(keyframe.keyframe).second) return;
     queue_.push_back(keyframe);
   }
   wake_.notify_one();
@@ -90,6 +90,7 @@ void MapWorker::enqueue(const KeyframeCommitted& keyframe) {
 void MapWorker::flush() {
   if (mode_ == WorkMode::kInline) {
     const std::lock_guard turn(inline_turn_);
+    catch_up_inline();
     bool dirty = false;
     {
       const std::lock_guard lock(mutex_);
@@ -148,6 +149,7 @@ void MapWorker::abandon() {
     abandoned_ = true;
     stats_.abandoned += queue_.size();
     queue_.clear();
+    queued_.clear();
   }
   wake_.notify_all();
 }
@@ -176,15 +178,13 @@ bool MapWorker::retile_due_by_count() const {
 }
 
 void MapWorker::process(const KeyframeCommitted& queued) {
+  if (shared_ && !owner_) return;
+  // Worked already: by an earlier run or owner, or handed over twice (by its
+  // session or a notification, and by the catch-up).
+  if (store_->worked(queued.keyframe)) return;
   map::MapOwnership* ownership = store_->ownership();
   KeyframeCommitted keyframe = queued;
-  if (shared_) {
-    if (!owner_) return;
-    // Worked already: by an earlier owner, or queued twice (a notification
-    // and the catch-up).
-    if (ownership->worked(keyframe.keyframe)) return;
-    complete_edge(keyframe);
-  }
+  complete_edge(keyframe);
   StageResult total;
   {
     // On a shared store the stages' writes, the moved poses and the mark
@@ -203,8 +203,12 @@ void MapWorker::process(const KeyframeCommitted& queued) {
       store_->update_poses(total.moved);
       WAYMARK_FAULT_POINT("graph.after_update");
     }
+    // After the stages' writes: on SQLite, which has no transaction here
+    // (it would hold the store's one write lock through the loop search), a
+    // process killed before this mark searches the keyframe again at its
+    // next start.
+    store_->mark_worked(keyframe.keyframe);
     if (ownership != nullptr) {
-      ownership->mark_worked(keyframe.keyframe);
       if (!total.moved.empty()) {
         for (const std::string& payload : encode_remote_event(PosesOptimised{map_, total.moved}))
           ownership->notify(payload);
@@ -293,14 +297,26 @@ void MapWorker::lose_ownership(const std::string& why) {
   store_ = shared_->reconnect();
 }
 
-void MapWorker::catch_up() {
-  const std::vector<map::KeyframeId> unworked = store_->ownership()->unworked_keyframes(map_);
-  if (unworked.empty()) return;
+// The keyframes whose map-level work no run has committed (a drain that ran
+// out of time, a kill, another replica that lost the map), by id, each as
+// its session would have handed it over.
+std::vector<KeyframeCommitted> MapWorker::unworked() {
+  const std::vector<map::KeyframeId> ids = store_->unworked_keyframes(map_);
+  if (ids.empty()) return {};
   // The stages need what the committing session would have sent: its
   // session, scan, time and pose, read back from the keyframes' rows.
   std::map<map::KeyframeId, map::KeyframeMeta> stored;
   for (const map::KeyframeMeta& meta : store_->list_keyframes(map_, {})) stored[meta.id] = meta;
-  for (const map::KeyframeId id : unworked) {
+  // And the odometry edge into each: a shared store finds it by index
+  // (complete_edge); a store of one process gives the map's edges at once.
+  std::map<map::KeyframeId, map::Edge> odometry_into;
+  if (store_->ownership() == nullptr) {
+    for (const map::Edge& e : store_->list_edges(map_)) {
+      if (e.kind == map::EdgeKind::kOdometry) odometry_into[e.to] = e;
+    }
+  }
+  std::vector<KeyframeCommitted> due;
+  for (const map::KeyframeId id : ids) {
     const auto it = stored.find(id);
     if (it == stored.end()) continue;  // deleted since it was listed
     KeyframeCommitted keyframe;
@@ -310,8 +326,24 @@ void MapWorker::catch_up() {
     keyframe.sequence = it->second.sequence;
     keyframe.timestamp = it->second.timestamp;
     keyframe.pose = it->second.pose;
-    enqueue(keyframe);
+    if (const auto edge = odometry_into.find(id); edge != odometry_into.end())
+      keyframe.odometry_edge = edge->second;
+    due.push_back(keyframe);
   }
+  return due;
+}
+
+// Inline mode: what an earlier run left unworked goes first, once.
+void MapWorker::catch_up_inline() {
+  if (caught_up_) return;
+  caught_up_ = true;  // an error here is the caller's; it is not retried at every call
+  for (const KeyframeCommitted& keyframe : unworked()) process(keyframe);
+}
+
+void MapWorker::catch_up() {
+  const std::vector<KeyframeCommitted> due = unworked();
+  if (due.empty()) return;
+  for (const KeyframeCommitted& keyframe : due) enqueue(keyframe);
   // Notifications heard while the store was read were queued first; a
   // session's keyframes must reach the stages oldest first (a keyframe's
   // odometry edge needs its predecessor in the graph), and ids rise with
@@ -394,6 +426,9 @@ void MapWorker::run() {
     }
     lock.lock();
   };
+  // A worker of one process's store catches up once, first; a shared one
+  // when it takes the map.
+  if (!shared_) guarded([&] { catch_up(); });
   const auto poll = std::chrono::duration<double>(shared_ ? shared_->poll_seconds : 0.0);
   auto next_poll = Clock::now();
   const auto wait = shared_ ? std::min(idle, poll) : idle;

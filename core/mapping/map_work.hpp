@@ -130,10 +130,11 @@ class MapWorker {
   // As flush(), but stops waiting once `give_up` returns true (checked every
   // 200 ms; the work goes on): false then.
   bool flush_unless(const std::function<bool()>& give_up);
-  // Stops the work for good: queued keyframes are dropped (they are durable;
-  // their loop search is not run) and a re-tiling in progress stops between
-  // cells writing nothing, so untiled keyframes stay untiled for the next
-  // start (a worker tiles what it finds untiled). For a bounded shutdown.
+  // Stops the work for good: queued keyframes are dropped (they are durable
+  // and stay unworked: the next start's worker searches them for loops) and
+  // a re-tiling in progress stops between cells writing nothing, so untiled
+  // keyframes stay untiled for the next start (a worker tiles what it finds
+  // untiled). For a bounded shutdown.
   void abandon();
   MapWorkStats stats() const;
   // The latest pose map-level work gave a keyframe, if it moved it.
@@ -152,7 +153,9 @@ class MapWorker {
   void lose_ownership_quietly(const std::string& why);
   bool owns_quietly();
   bool map_deleted();
+  std::vector<KeyframeCommitted> unworked();
   void catch_up();
+  void catch_up_inline();
   void complete_edge(KeyframeCommitted& keyframe);
   void enqueue(const KeyframeCommitted& keyframe);
   bool retile_due_by_count() const;
@@ -169,11 +172,12 @@ class MapWorker {
   std::atomic<bool> owner_{true};  // always, unless shared_
 
   std::mutex inline_turn_;    // inline mode: one caller's work at a time
+  bool caught_up_ = false;    // inline mode, under inline_turn_: unworked keyframes done
   mutable std::mutex mutex_;  // guards what follows
   std::condition_variable wake_;
   std::condition_variable idle_;
   std::deque<KeyframeCommitted> queue_;
-  std::set<map::KeyframeId> queued_;  // shared store: what queue_ holds, by id
+  std::set<map::KeyframeId> queued_;  // what queue_ holds, by id
   std::size_t untiled_ = 0;           // keyframes processed since the last re-tiling
   std::uint64_t flush_wanted_ = 0;
   std::uint64_t flush_done_ = 0;

@@ -95,13 +95,14 @@ class PostgresStore final : public map::MapStore, public map::MapOwnership {
   void set_keyframe_cells(map::KeyframeId keyframe,
                           const std::vector<tiles::CellKey>& cells) override;
 
+  std::vector<map::KeyframeId> unworked_keyframes(map::MapId map) override;
+  bool worked(map::KeyframeId keyframe) override;
+  void mark_worked(map::KeyframeId keyframe) override;
+
   map::MapOwnership* ownership() override { return this; }
   bool try_own(map::MapId map, const std::string& owner, double timeout_s) override;
   bool owns(map::MapId map) override;
   std::int64_t token(map::MapId map) override;
-  std::vector<map::KeyframeId> unworked_keyframes(map::MapId map) override;
-  bool worked(map::KeyframeId keyframe) override;
-  void mark_worked(map::KeyframeId keyframe) override;
   void notify(const std::string& payload) override;
   std::int64_t own_session(map::SessionId session, const std::string& owner,
                            double timeout_s) override;

@@ -109,6 +109,16 @@ const Migration kMigrations[] = {
          "ALTER TABLE maps_per_tenant RENAME TO maps",
          "CREATE UNIQUE INDEX maps_name_per_tenant ON maps(coalesce(tenant_id, 0), name)",
      }},
+    // Which keyframes' map-level work (loop search, pose graph) is done, as
+    // the PostgreSQL backend has kept since its step 3: a drain that runs out
+    // of time leaves the rest to the next start. Keyframes stored before
+    // this step count as worked. SQLite cannot change a column's default
+    // once added, so add_keyframe stores new keyframes unworked itself.
+    {4,
+     {
+         "ALTER TABLE keyframes ADD COLUMN worked INTEGER NOT NULL DEFAULT 1",
+         "CREATE INDEX keyframes_unworked ON keyframes(map_id) WHERE worked = 0",
+     }},
 };
 static_assert(std::size(kMigrations) == kSqliteSchemaVersion,
               "one migration step per schema version");
@@ -814,7 +824,8 @@ KeyframeId SqliteStore::add_keyframe(const Keyframe& keyframe) {
   const MapId map = session_map(*impl_, keyframe.session);
   Statement s(*impl_,
               "INSERT INTO keyframes (session_id, map_id, sequence, timestamp, pose, points, cloud,"
-              " descriptors, gnss, tiled) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 0) RETURNING id");
+              " descriptors, gnss, tiled, worked) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 0, 0)"
+              " RETURNING id");
   s.bind(1, keyframe.session)
       .bind(2, map)
       .bind(3, keyframe.sequence)
@@ -1082,6 +1093,27 @@ void SqliteStore::set_keyframe_cells(KeyframeId keyframe,
   }
   Statement mark(*impl_, "UPDATE keyframes SET tiled = 1 WHERE id = ?");
   mark.bind(1, keyframe).run();
+  scope.commit();
+}
+
+std::vector<KeyframeId> SqliteStore::unworked_keyframes(MapId map) {
+  Statement s(*impl_, "SELECT id FROM keyframes WHERE map_id = ? AND worked = 0 ORDER BY id");
+  s.bind(1, map);
+  std::vector<KeyframeId> out;
+  while (s.step()) out.push_back(s.integer(0));
+  return out;
+}
+
+bool SqliteStore::worked(KeyframeId keyframe) {
+  Statement s(*impl_, "SELECT worked FROM keyframes WHERE id = ?");
+  s.bind(1, keyframe);
+  return !s.step() || s.integer(0) != 0;  // a deleted keyframe has nothing left to do
+}
+
+void SqliteStore::mark_worked(KeyframeId keyframe) {
+  WriteScope scope(*impl_);
+  Statement s(*impl_, "UPDATE keyframes SET worked = 1 WHERE id = ?");
+  s.bind(1, keyframe).run();
   scope.commit();
 }
 

@@ -14,7 +14,7 @@
 namespace waymark::store {
 
 // The schema this build reads and writes.
-inline constexpr int kSqliteSchemaVersion = 3;
+inline constexpr int kSqliteSchemaVersion = 4;
 
 class SqliteStore final : public map::MapStore {
  public:
@@ -86,6 +86,10 @@ class SqliteStore final : public map::MapStore {
   std::vector<map::KeyframeId> cell_keyframes(map::MapId map, const tiles::CellKey& cell) override;
   void set_keyframe_cells(map::KeyframeId keyframe,
                           const std::vector<tiles::CellKey>& cells) override;
+
+  std::vector<map::KeyframeId> unworked_keyframes(map::MapId map) override;
+  bool worked(map::KeyframeId keyframe) override;
+  void mark_worked(map::KeyframeId keyframe) override;
 
   // SQLite's integrity check: "ok" or the first problem found.
   std::string integrity_check();

@@ -31,8 +31,7 @@ std::optional<segment::SegmentProfile> checked_segment_profile(const std::string
 RpcError shutting_down() {
   return RpcError(grpc::StatusCode::UNAVAILABLE,
                   "the server is shutting down; the session's acknowledged scans are durable and"
-                  " its keyframes are tiled when the server starts again (on an SQLite store a"
-                  " keyframe whose loop search had not run yet is not searched again)");
+                  " its map work (loop search, tiling) resumes when the server starts again");
 }
 
 }  // namespace

@@ -322,6 +322,34 @@ TEST_P(MapStoreContract, AReplacedAerialLayerKeepsItsMapAndItsTileVersionsRise) 
   EXPECT_TRUE(store->list_sessions(m.id).empty());
 }
 
+// Which keyframes' map-level work is done: a keyframe is stored unworked,
+// marking it is per keyframe and per map, and a deleted one has nothing
+// left to do.
+TEST_P(MapStoreContract, KeyframesAreStoredUnworkedUntilTheirWorkIsMarked) {
+  auto store = open();
+  const MapInfo m = store->create_map("m");
+  const MapInfo other = store->create_map("other");
+  const auto s = store->create_session(m.id, "run", "spinning");
+  const auto so = store->create_session(other.id, "run", "spinning");
+  const map::KeyframeId a = store->add_keyframe(synthetic_keyframe(s.id, 0, pose_at(0, 0), 10, 1));
+  const map::KeyframeId b = store->add_keyframe(synthetic_keyframe(s.id, 1, pose_at(1, 0), 10, 1));
+  const map::KeyframeId c = store->add_keyframe(synthetic_keyframe(so.id, 0, pose_at(0, 0), 10, 1));
+  EXPECT_EQ(store->unworked_keyframes(m.id), (std::vector<map::KeyframeId>{a, b}));
+  EXPECT_FALSE(store->worked(a));
+  store->mark_worked(b);
+  EXPECT_TRUE(store->worked(b));
+  EXPECT_EQ(store->unworked_keyframes(m.id), std::vector<map::KeyframeId>{a});
+  EXPECT_EQ(store->unworked_keyframes(other.id), std::vector<map::KeyframeId>{c});
+  {
+    map::Transaction rolled_back(*store);
+    store->mark_worked(a);
+  }
+  EXPECT_FALSE(store->worked(a)) << "a mark in a rolled back transaction stayed";
+  store->delete_session(s.id);
+  EXPECT_TRUE(store->unworked_keyframes(m.id).empty());
+  EXPECT_TRUE(store->worked(a)) << "a deleted keyframe has nothing left to do";
+}
+
 TEST_P(MapStoreContract, EdgesRoundTripAndCanBeRemoved) {
   auto store = open();
   const MapInfo m = store->create_map("m");

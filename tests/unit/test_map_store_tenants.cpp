@@ -215,10 +215,22 @@ void run_sql(sqlite3* db, const char* sql) {
   ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, &error), SQLITE_OK) << sql << ": " << error;
 }
 
+// A version-3 file as builds before SQLite kept worked keyframes wrote it:
+// a store of this build without the column and its index.
+void downgrade_to_version_three(const std::string& path) {
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  run_sql(db, "DROP INDEX keyframes_unworked");
+  run_sql(db, "ALTER TABLE keyframes DROP COLUMN worked");
+  run_sql(db, "UPDATE waymark_schema SET version = 3");
+  sqlite3_close(db);
+}
+
 // A version-1 file as builds before tenants wrote it: a store of this build
-// with what version 2 added taken away again (SQLite rebuilds a table to
-// drop a referencing column).
+// with what versions 2 to 4 added taken away again (SQLite rebuilds a table
+// to drop a referencing column).
 void downgrade_to_version_one(const std::string& path) {
+  downgrade_to_version_three(path);
   sqlite3* db = nullptr;
   ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
   run_sql(db, "PRAGMA foreign_keys = OFF");
@@ -268,6 +280,7 @@ TEST(StoreFiles, AVersionOneStoreIsMigratedKeepingItsMaps) {
 // A version-2 file as builds before per-tenant map names wrote it: maps.name
 // unique across the store again (the table rebuilt as version 2 made it).
 void downgrade_to_version_two(const std::string& path) {
+  downgrade_to_version_three(path);
   sqlite3* db = nullptr;
   ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
   run_sql(db, "PRAGMA foreign_keys = OFF");
@@ -347,6 +360,78 @@ TEST(StoreFiles, AVersionTwoStoreIsMigratedToPerTenantNamesKeepingEveryRow) {
   EXPECT_THROW(store.get_session(session), InputError);
   EXPECT_TRUE(store.list_tiles(site).empty());
   EXPECT_EQ(store.find_map("site", zeta)->id, zeta_site.id);
+}
+
+// Version 4 keeps which keyframes' map-level work is done. A version-3 file
+// keeps every row with its ids; its keyframes count as worked (their work
+// ran, or was lost, before the store could say), and the keyframes stored
+// from then on are unworked until their worker marks them.
+TEST(StoreFiles, AVersionThreeStoreGetsWorkedKeyframesKeepingEveryRow) {
+  TempDir dir;
+  const std::string path = dir.file("v3.db");
+  map::MapId site = 0;
+  map::SessionId session = 0;
+  std::vector<map::KeyframeId> old_keyframes;
+  {
+    store::SqliteStore made(path);
+    const map::TenantInfo acme = made.create_tenant("acme");
+    site = made.create_map("site", map::TilingConfig{}, acme.id).id;
+    made.set_geodetic_origin(site, geo::Geodetic{47.5, 8.5, 400.0});
+    session = made.create_session(site, "drive", "spinning").id;
+    for (int i = 0; i < 3; ++i) {
+      old_keyframes.push_back(
+          made.add_keyframe(synthetic_keyframe(session, i, pose_at(2.0 * i, 0), 50, 1 + i)));
+    }
+    map::Edge edge;
+    edge.from = old_keyframes[0];
+    edge.to = old_keyframes[1];
+    made.add_edge(edge);
+    made.put_scans(session, {{0, 0.0, old_keyframes[0], Eigen::Isometry3d::Identity()}});
+    made.put_tile(site, tiles::TileKey{tiles::CellKey{0, 0, 0}, 0}, "tile", 3);
+    made.set_keyframe_cells(old_keyframes[0], {tiles::CellKey{0, 0, 0}});
+  }
+  downgrade_to_version_three(path);
+  {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+    EXPECT_NE(sqlite3_exec(db, "SELECT worked FROM keyframes", nullptr, nullptr, nullptr),
+              SQLITE_OK)
+        << "the downgraded file still has the column";
+    sqlite3_close(db);
+  }
+  store::SqliteStore store(path);
+  EXPECT_EQ(store.schema().opened_at, 3);
+  EXPECT_EQ(store.schema().version, store::kSqliteSchemaVersion);
+  // (No integrity_check here: SQLite 3.40's reports a NULL in every
+  // keyframe_cells row, a table WITHOUT ROWID, even in a store never
+  // migrated.)
+  // Every row kept, with its ids.
+  const map::MapInfo kept = store.get_map(site);
+  EXPECT_EQ(kept.name, "site");
+  EXPECT_EQ(kept.tenant, store.find_tenant("acme")->id);
+  ASSERT_TRUE(kept.origin);
+  EXPECT_EQ(kept.origin->h_m, 400.0);
+  std::vector<map::KeyframeId> listed;
+  for (const map::KeyframeMeta& k : store.list_keyframes(site)) listed.push_back(k.id);
+  EXPECT_EQ(listed, old_keyframes);
+  EXPECT_EQ(store.get_keyframe(old_keyframes[2]).cloud.size(), 50u);
+  EXPECT_EQ(store.list_edges(site).size(), 1u);
+  EXPECT_EQ(store.list_scans(session).size(), 1u);
+  EXPECT_EQ(store.list_tiles(site).size(), 1u);
+  EXPECT_EQ(store.keyframe_cells(old_keyframes[0]).size(), 1u);
+  EXPECT_EQ(store.untiled_keyframes(site).size(), 2u) << "tiled flags kept";
+  // The old keyframes count as worked; a new one is not, until marked.
+  EXPECT_TRUE(store.unworked_keyframes(site).empty());
+  for (const map::KeyframeId id : old_keyframes) EXPECT_TRUE(store.worked(id));
+  const map::KeyframeId fresh =
+      store.add_keyframe(synthetic_keyframe(session, 3, pose_at(6.0, 0), 50, 9));
+  EXPECT_EQ(store.unworked_keyframes(site), std::vector<map::KeyframeId>{fresh});
+  EXPECT_FALSE(store.worked(fresh));
+  store.mark_worked(fresh);
+  EXPECT_TRUE(store.worked(fresh));
+  EXPECT_TRUE(store.unworked_keyframes(site).empty());
+  store::SqliteStore again(path);
+  EXPECT_EQ(again.schema().opened_at, store::kSqliteSchemaVersion);  // nothing left to do
 }
 
 TEST(StoreFiles, ProcessesOpeningOneNewFileTogetherCreateTheSchemaOnce) {

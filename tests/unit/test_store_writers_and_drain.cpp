@@ -177,5 +177,84 @@ TEST(MapWorkDrain, ABoundedFlushAbandonsTheRestAndTheNextWorkerTilesIt) {
   EXPECT_FALSE(store.list_tiles(site.id).empty());
 }
 
+// A stage that records the keyframes it is given, in order.
+class RecordingStage final : public mapping::KeyframeStage {
+ public:
+  explicit RecordingStage(std::vector<map::KeyframeId>& seen) : seen_(seen) {}
+  mapping::StageResult on_keyframe(map::MapStore&, const mapping::KeyframeCommitted& k) override {
+    seen_.push_back(k.keyframe);  // one worker thread calls it
+    return {};
+  }
+
+ private:
+  std::vector<map::KeyframeId>& seen_;
+};
+
+std::vector<std::unique_ptr<mapping::KeyframeStage>> recording(std::vector<map::KeyframeId>& seen) {
+  std::vector<std::unique_ptr<mapping::KeyframeStage>> stages;
+  stages.push_back(std::make_unique<RecordingStage>(seen));
+  return stages;
+}
+
+// On SQLite as on PostgreSQL, the store keeps which keyframes' map-level
+// work is done: the keyframes a drain abandoned get their stages (the loop
+// search) at the next start, each once, oldest first, and nothing else does.
+TEST(MapWorkDrain, KeyframesADrainAbandonedAreWorkedAtTheNextStartOnSqlite) {
+  test::TempDir dir;
+  const std::string path = dir.file("store.db");
+  store::SqliteStore store(path);
+  const map::MapInfo site = store.create_map("site");
+  const map::SessionId session = store.create_session(site.id, "s", "spinning").id;
+  std::vector<mapping::KeyframeCommitted> committed;
+  for (int i = 0; i < 40; ++i) {
+    const map::KeyframeId id = store.add_keyframe(grid_keyframe(session, i));
+    committed.push_back({site.id, session, id, i, static_cast<double>(i),
+                         Eigen::Isometry3d::Identity(), std::nullopt});
+  }
+  EXPECT_EQ(store.unworked_keyframes(site.id).size(), 40u) << "a new keyframe is unworked";
+  mapping::EventBus events;
+  mapping::TilingPolicy policy;
+  policy.idle_seconds = 1000.0;
+  std::vector<std::unique_ptr<mapping::KeyframeStage>> slow;
+  slow.push_back(std::make_unique<SlowStage>());
+  auto worker = std::make_unique<mapping::MapWorker>(
+      std::make_unique<store::SqliteStore>(path), site.id, std::move(slow),
+      mapping::WorkMode::kBackground, policy, map::TileBuilderOptions{}, events);
+  for (const auto& k : committed) worker->keyframe_committed(k);
+  EXPECT_FALSE(worker->flush_until(Clock::now() + 500ms));
+  worker.reset();
+  // Worked oldest first: what is left is the newest keyframes.
+  const std::vector<map::KeyframeId> left = store.unworked_keyframes(site.id);
+  ASSERT_GT(left.size(), 20u);
+  ASSERT_LT(left.size(), 40u);
+  for (std::size_t i = 0; i < left.size(); ++i)
+    EXPECT_EQ(left[i], committed[40 - left.size() + i].keyframe);
+
+  // The next start: its worker runs the stages on exactly what was left.
+  std::vector<map::KeyframeId> seen;
+  {
+    mapping::MapWorker next(std::make_unique<store::SqliteStore>(path), site.id, recording(seen),
+                            mapping::WorkMode::kBackground, policy, map::TileBuilderOptions{},
+                            events);
+    // A session of the new run hands over a keyframe the catch-up also finds.
+    next.keyframe_committed(committed.back());
+    ASSERT_TRUE(next.flush_until(Clock::now() + 60s));
+    EXPECT_EQ(next.stats().keyframes, left.size());
+  }
+  EXPECT_EQ(seen, left);
+  EXPECT_TRUE(store.unworked_keyframes(site.id).empty());
+  EXPECT_TRUE(store.untiled_keyframes(site.id).empty());
+
+  // Inline (the CLI's batch build): a keyframe committed by a run killed
+  // before handing it over is worked by the next run's first flush.
+  const map::KeyframeId orphan = store.add_keyframe(grid_keyframe(session, 40));
+  std::vector<map::KeyframeId> seen_inline;
+  mapping::MapWorker inline_worker(std::make_unique<store::SqliteStore>(path), site.id,
+                                   recording(seen_inline), mapping::WorkMode::kInline, policy,
+                                   map::TileBuilderOptions{}, events);
+  inline_worker.flush();
+  EXPECT_EQ(seen_inline, std::vector<map::KeyframeId>{orphan});
+  EXPECT_TRUE(store.unworked_keyframes(site.id).empty());
+}
 }  // namespace
 }  // namespace waymark
