@@ -136,7 +136,9 @@ void MapBuilder::adopt_orphans() {
   std::vector<map::MapId> due;
   {
     const std::lock_guard lock(mutex_);
-    for (const map::MapInfo& m : store_->list_maps()) {
+    const std::vector<map::MapInfo> maps = store_->list_maps();
+    remember_layer_maps(maps);
+    for (const map::MapInfo& m : maps) {
       // An aerial layer is tiled by the call that keeps it and has no
       // keyframe work: no replica adopts it.
       if (workers_.count(m.id) != 0 || is_layer_map_name(m.name)) continue;
@@ -223,13 +225,26 @@ MapWorker* MapBuilder::existing_worker(map::MapId map) {
   return it == workers_.end() ? nullptr : it->second.get();
 }
 
+// Whether a map id is a layer never changes, so the row is read once per
+// map: every keyframe notification asks, under the builder's lock.
 bool MapBuilder::is_layer_map(map::MapId map) {
   const std::lock_guard lock(mutex_);
+  if (const auto known = layer_maps_.find(map); known != layer_maps_.end()) return known->second;
   try {
-    return is_layer_map_name(store_->get_map(map).name);
+    const bool layer = is_layer_map_name(store_->get_map(map).name);
+    layer_maps_[map] = layer;
+    return layer;
   } catch (const InputError&) {
-    return false;  // deleted meanwhile: its worker finds that out
+    return false;  // deleted meanwhile (not remembered): its worker finds that out
   }
+}
+
+// The whole list of maps, as a poll reads it: it replaces what was known, so
+// a deleted map leaves no entry behind (an id the store gave again, as
+// SQLite may, would otherwise keep its old map's answer).
+void MapBuilder::remember_layer_maps(const std::vector<map::MapInfo>& maps) {
+  layer_maps_.clear();
+  for (const map::MapInfo& m : maps) layer_maps_[m.id] = is_layer_map_name(m.name);
 }
 
 MapWorker& MapBuilder::worker(map::MapId map) {

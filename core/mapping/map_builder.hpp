@@ -126,6 +126,7 @@ class MapBuilder {
   MapWorker& worker(map::MapId map);
   MapWorker* existing_worker(map::MapId map);  // null when this replica has none
   bool is_layer_map(map::MapId map);
+  void remember_layer_maps(const std::vector<map::MapInfo>& maps);  // under mutex_
   void follow_replicas();
   void adopt_orphans();
   void note_seen(const MapEvent& event);
@@ -134,10 +135,11 @@ class MapBuilder {
   StoreFactory stores_;
   MapBuilderOptions options_;
   EventBus events_;
-  std::mutex mutex_;  // guards store_ and workers_
+  std::mutex mutex_;  // guards store_, workers_, places_ and layer_maps_
   std::unique_ptr<map::MapStore> store_;
   std::map<map::MapId, std::unique_ptr<MapWorker>> workers_;
   std::map<map::MapId, std::unique_ptr<PlaceIndex>> places_;
+  std::map<map::MapId, bool> layer_maps_;  // guarded by mutex_: is the map an aerial layer
   std::atomic<bool> stopping_{false};
   std::thread follower_;  // shared store: the other replicas' events, orphaned maps
   // Shared store: per map, the newest map version whose tiles this

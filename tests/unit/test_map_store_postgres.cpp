@@ -2,9 +2,11 @@
 // what only a shared database has (several connections writing one map, a
 // schema guarded against other versions, connection errors).
 #include <gtest/gtest.h>
+#include <libpq-fe.h>
 
 #include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <functional>
 #include <future>
 #include <optional>
@@ -16,6 +18,9 @@
 #include "common/error.hpp"
 #include "map_fixtures.hpp"
 #include "map_store_contract.hpp"
+#include "mapping/aerial_map.hpp"
+#include "mapping/events.hpp"
+#include "mapping/map_builder.hpp"
 #include "postgres_server.hpp"
 #include "store/postgres_store.hpp"
 
@@ -453,6 +458,111 @@ TEST_F(PostgresStore, ListenersHearOtherProcessesNotificationsAfterCommit) {
     transaction.commit();
   }
   EXPECT_TRUE(listener.wait(0.3).payloads.empty());  // this process's own
+}
+
+// A transaction of the test's own holding a table lock: readers of the
+// table wait until it ends (the destructor rolls it back).
+class HeldTableLock {
+ public:
+  HeldTableLock(const std::string& uri, const std::string& table) : db_(PQconnectdb(uri.c_str())) {
+    if (PQstatus(db_) != CONNECTION_OK) throw std::runtime_error(PQerrorMessage(db_));
+    run("BEGIN");
+    run("LOCK TABLE " + table + " IN ACCESS EXCLUSIVE MODE");
+  }
+  ~HeldTableLock() {
+    run("ROLLBACK");
+    PQfinish(db_);
+  }
+  HeldTableLock(const HeldTableLock&) = delete;
+  HeldTableLock& operator=(const HeldTableLock&) = delete;
+
+ private:
+  void run(const std::string& sql) {
+    PGresult* r = PQexec(db_, sql.c_str());
+    const bool ok = PQresultStatus(r) == PGRES_COMMAND_OK;
+    PQclear(r);
+    if (!ok) throw std::runtime_error(sql + ": " + PQerrorMessage(db_));
+  }
+  PGconn* db_;
+};
+
+// The keyframe ids of the KeyframeCommitted events a builder publishes.
+class HeardKeyframes {
+ public:
+  explicit HeardKeyframes(mapping::EventBus& bus) : bus_(bus) {
+    subscription_ = bus_.subscribe([this](const mapping::MapEvent& event) {
+      if (const auto* k = std::get_if<mapping::KeyframeCommitted>(&event)) {
+        const std::lock_guard lock(mutex_);
+        heard_.insert(k->keyframe);
+        changed_.notify_all();
+      }
+    });
+  }
+  ~HeardKeyframes() { bus_.unsubscribe(subscription_); }
+  HeardKeyframes(const HeardKeyframes&) = delete;
+  HeardKeyframes& operator=(const HeardKeyframes&) = delete;
+
+  bool wait_for(map::KeyframeId keyframe, double seconds) {
+    std::unique_lock lock(mutex_);
+    return changed_.wait_for(lock, std::chrono::duration<double>(seconds),
+                             [&] { return heard_.count(keyframe) != 0; });
+  }
+
+ private:
+  mapping::EventBus& bus_;
+  mapping::EventBus::Subscription subscription_;
+  std::mutex mutex_;
+  std::condition_variable changed_;
+  std::set<map::KeyframeId> heard_;
+};
+
+// Another process's KeyframeCommitted notification for `map`.
+void notify_keyframe(const std::string& uri, map::MapId map, map::KeyframeId keyframe) {
+  mapping::KeyframeCommitted k;
+  k.map = map;
+  k.session = 1;
+  k.keyframe = keyframe;
+  const std::string payload = "elsewhere/1/2 " + mapping::encode_remote_event(k).at(0);
+  postgres_exec(uri, "SELECT pg_notify('waymark_map_events', '" + payload + "')");
+}
+
+mapping::MapBuilderOptions replica_options(const std::string& uri, const std::string& name) {
+  mapping::MapBuilderOptions options;
+  options.mode = mapping::WorkMode::kBackground;
+  mapping::SharedOwnership shared;
+  shared.replica = name;
+  shared.poll_seconds = 600.0;  // the maps are listed once, at the start
+  shared.timeout_seconds = 1200.0;
+  options.shared = shared;
+  options.listener = [uri] { return map::open_store_listener(uri); };
+  return options;
+}
+
+// Whether a map is an aerial layer never changes: a replica that knows the
+// map hears its keyframe notifications without reading its row again. Here
+// the maps table is locked: a replica reading it would wait, and the second
+// notification would not be heard.
+TEST_F(PostgresStore, AReplicaHearsAKnownLayersKeyframesWithoutReadingItsMapAgain) {
+  store::PostgresStore setup(uri());
+  setup.create_map("site");
+  const map::MapInfo layer = setup.create_map(mapping::aerial_layer_name("site"));
+  mapping::MapBuilder replica(mapping::store_factory(uri()), replica_options(uri(), "r1"));
+  HeardKeyframes heard(replica.events());
+  // Heard one after another on the replica's one follower thread: once the
+  // last is heard, the first ones are handled and the start's listing of
+  // the maps is done.
+  notify_keyframe(uri(), layer.id, 101);
+  notify_keyframe(uri(), layer.id, 102);
+  ASSERT_TRUE(heard.wait_for(102, 30.0));
+  notify_keyframe(uri(), layer.id, 103);
+  ASSERT_TRUE(heard.wait_for(103, 30.0));
+
+  const HeldTableLock lock(uri(), "maps");
+  notify_keyframe(uri(), layer.id, 104);
+  notify_keyframe(uri(), layer.id, 105);
+  EXPECT_TRUE(heard.wait_for(104, 30.0));
+  EXPECT_TRUE(heard.wait_for(105, 10.0))
+      << "the replica read the layer's map row again for a keyframe notification";
 }
 
 }  // namespace
