@@ -63,7 +63,9 @@ void MapBuilder::follow_replicas() {
         if (!event) continue;
         events_.publish(*event);
         if (const auto* keyframe = std::get_if<KeyframeCommitted>(&*event)) {
-          if (!is_layer_map(keyframe->map)) worker(keyframe->map).keyframe_committed(*keyframe);
+          MapWorker* work =
+              is_layer_map(keyframe->map) ? nullptr : worker_unless_draining(keyframe->map);
+          if (work != nullptr) work->keyframe_committed(*keyframe);
         } else if (const auto* moved = std::get_if<PosesOptimised>(&*event)) {
           if (MapWorker* work = existing_worker(moved->map)) work->note_moved(moved->poses);
         }
@@ -136,6 +138,7 @@ void MapBuilder::adopt_orphans() {
   std::vector<map::MapId> due;
   {
     const std::lock_guard lock(mutex_);
+    if (draining_) return;  // a draining replica takes no new map
     const std::vector<map::MapInfo> maps = store_->list_maps();
     remember_layer_maps(maps);
     for (const map::MapInfo& m : maps) {
@@ -146,7 +149,7 @@ void MapBuilder::adopt_orphans() {
         due.push_back(m.id);
     }
   }
-  for (const map::MapId map : due) worker(map);
+  for (const map::MapId map : due) worker_unless_draining(map);
 }
 
 std::string MapBuilder::location() {
@@ -249,6 +252,25 @@ void MapBuilder::remember_layer_maps(const std::vector<map::MapInfo>& maps) {
 
 MapWorker& MapBuilder::worker(map::MapId map) {
   const std::lock_guard lock(mutex_);
+  return worker_locked(map);
+}
+
+// The follower's way to a map's worker: none once the builder drains, so a
+// replica's drain ends with the workers it had when it began.
+MapWorker* MapBuilder::worker_unless_draining(map::MapId map) {
+  const std::lock_guard lock(mutex_);
+  if (draining_) return nullptr;
+  return &worker_locked(map);
+}
+
+std::vector<map::MapId> MapBuilder::maps_with_workers() {
+  const std::lock_guard lock(mutex_);
+  std::vector<map::MapId> maps;
+  for (const auto& [id, work] : workers_) maps.push_back(id);
+  return maps;
+}
+
+MapWorker& MapBuilder::worker_locked(map::MapId map) {
   auto& slot = workers_[map];
   if (!slot) {
     std::vector<std::unique_ptr<KeyframeStage>> stages;
@@ -310,8 +332,15 @@ std::vector<map::MapId> MapBuilder::flush_all_until(
     std::chrono::steady_clock::time_point deadline) {
   std::vector<MapWorker*> workers;
   {
+    // From here the follower starts no worker (worker_unless_draining), and
+    // no worker takes a map it does not own: the drain's work is what the
+    // workers of now have.
     const std::lock_guard lock(mutex_);
-    for (auto& [id, worker] : workers_) workers.push_back(worker.get());
+    draining_ = true;
+    for (auto& [id, worker] : workers_) {
+      worker->stop_taking_maps();
+      workers.push_back(worker.get());
+    }
   }
   // Each worker flushes on its own thread; asking them one after another
   // would give the last map only what the others left of the time.
@@ -332,6 +361,9 @@ std::vector<map::MapId> MapBuilder::flush_all_until(
   std::vector<map::MapId> unfinished;
   for (std::size_t i = 0; i < workers.size(); ++i) {
     if (!finished[i]) unfinished.push_back(workers[i]->map());
+    // Keyframes other replicas commit from now on are theirs to work: the
+    // workers' queues stay empty until the builder goes.
+    workers[i]->abandon();
   }
   return unfinished;
 }

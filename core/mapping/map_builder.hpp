@@ -111,9 +111,15 @@ class MapBuilder {
   void flush(map::MapId map);
   // Flushes every map that has a worker, all at once, until `deadline`; the
   // workers not done by then abandon what is left (MapWorker::abandon).
-  // Returns the maps that did not finish.
+  // Returns the maps that did not finish. For the end of the builder's work
+  // (a server's drain): from the call on, a shared store's replica starts no
+  // worker and takes no map, and after it every worker has abandoned its
+  // work, so what the replica does until it goes is bounded by `deadline`.
   std::vector<map::MapId> flush_all_until(std::chrono::steady_clock::time_point deadline);
   MapWorkStats work_stats(map::MapId map);
+  // The maps this builder has a worker for (on a shared store: owning or
+  // competing for them), by id.
+  std::vector<map::MapId> maps_with_workers();
 
   // Exports to options.out (a file or a directory), or into a sink.
   map::ExportStats export_map(map::MapId map, const map::ExportOptions& options);
@@ -124,6 +130,8 @@ class MapBuilder {
 
  private:
   MapWorker& worker(map::MapId map);
+  MapWorker* worker_unless_draining(map::MapId map);  // null once draining
+  MapWorker& worker_locked(map::MapId map);           // under mutex_
   MapWorker* existing_worker(map::MapId map);  // null when this replica has none
   bool is_layer_map(map::MapId map);
   void remember_layer_maps(const std::vector<map::MapInfo>& maps);  // under mutex_
@@ -141,6 +149,7 @@ class MapBuilder {
   std::map<map::MapId, std::unique_ptr<PlaceIndex>> places_;
   std::map<map::MapId, bool> layer_maps_;  // guarded by mutex_: is the map an aerial layer
   std::atomic<bool> stopping_{false};
+  bool draining_ = false;  // guarded by mutex_: flush_all_until was called
   std::thread follower_;  // shared store: the other replicas' events, orphaned maps
   // Shared store: per map, the newest map version whose tiles this
   // replica's watchers have been told of (a reconnected listener replays

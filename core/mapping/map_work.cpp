@@ -245,7 +245,7 @@ bool MapWorker::map_deleted() {
 
 void MapWorker::poll_ownership() {
   if (!owner_) {
-    if (abandoned_ || map_gone_) return;  // a draining replica takes no map
+    if (abandoned_ || !taking_maps_ || map_gone_) return;  // a draining replica takes no map
     if (map_deleted()) {
       map_gone_ = true;
       return;

@@ -136,6 +136,9 @@ class MapWorker {
   // keyframes stay untiled for the next start (a worker tiles what it finds
   // untiled). For a bounded shutdown.
   void abandon();
+  // Shared store: a map this worker does not own now it never takes (its
+  // replica drains); the work of a map it owns goes on.
+  void stop_taking_maps() { taking_maps_ = false; }
   MapWorkStats stats() const;
   // The latest pose map-level work gave a keyframe, if it moved it.
   std::optional<Eigen::Isometry3d> moved_pose(map::KeyframeId keyframe) const;
@@ -184,6 +187,7 @@ class MapWorker {
   bool stopping_ = false;
   bool map_gone_ = false;               // shared store: deleted, so there is nothing to own
   std::atomic<bool> abandoned_{false};  // also stops a re-tiling (TileBuilderOptions::stop)
+  std::atomic<bool> taking_maps_{true};  // shared store: may take a map it does not own
   std::exception_ptr error_;
   MapWorkStats stats_;
   std::unordered_map<map::KeyframeId, Eigen::Isometry3d> moved_;

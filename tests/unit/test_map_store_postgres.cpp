@@ -27,6 +27,8 @@
 namespace waymark::test {
 namespace {
 
+using namespace std::chrono_literals;
+
 // One database per test directory: opening the same directory again reaches
 // the same data, as the contract needs.
 std::string database_for(const std::filesystem::path& dir) {
@@ -563,6 +565,53 @@ TEST_F(PostgresStore, AReplicaHearsAKnownLayersKeyframesWithoutReadingItsMapAgai
   EXPECT_TRUE(heard.wait_for(104, 30.0));
   EXPECT_TRUE(heard.wait_for(105, 10.0))
       << "the replica read the layer's map row again for a keyframe notification";
+}
+
+// A replica's drain is bounded by the work its workers had when it began:
+// another replica's keyframe of a map it has no worker for starts none,
+// and a map it competed for but did not own it does not take when the map
+// comes free (the replica that is not draining takes it).
+TEST_F(PostgresStore, ADrainingReplicaStartsNoWorkerAndTakesNoMap) {
+  store::PostgresStore setup(uri());
+  const map::MapInfo held = setup.create_map("held");
+  const map::MapInfo site = setup.create_map("site");
+  const map::MapInfo layer = setup.create_map(mapping::aerial_layer_name("site"));
+  auto holder = std::make_unique<store::PostgresStore>(uri());
+  ASSERT_TRUE(holder->try_own(held.id, "holder", 600.0));
+
+  mapping::MapBuilderOptions fast = replica_options(uri(), "draining");
+  fast.shared->poll_seconds = 0.05;  // it would win any race for the map
+  mapping::MapBuilderOptions slow = replica_options(uri(), "serving");
+  slow.shared->poll_seconds = 0.5;
+  mapping::MapBuilder draining(mapping::store_factory(uri()), fast);
+  mapping::MapBuilder serving(mapping::store_factory(uri()), slow);
+  HeardKeyframes heard_draining(draining.events());
+  HeardKeyframes heard_serving(serving.events());
+  // Both compete for `held`: a keyframe notification starts their workers.
+  notify_keyframe(uri(), held.id, 201);
+  ASSERT_TRUE(heard_draining.wait_for(201, 30.0));
+  ASSERT_TRUE(heard_serving.wait_for(201, 30.0));
+  notify_keyframe(uri(), layer.id, 202);  // heard after 201 is handled
+  ASSERT_TRUE(heard_draining.wait_for(202, 30.0));
+  ASSERT_TRUE(heard_serving.wait_for(202, 30.0));
+  EXPECT_EQ(draining.maps_with_workers(), std::vector<map::MapId>{held.id});
+
+  EXPECT_TRUE(draining.flush_all_until(std::chrono::steady_clock::now() + 5s).empty());
+  notify_keyframe(uri(), site.id, 203);
+  notify_keyframe(uri(), layer.id, 204);
+  ASSERT_TRUE(heard_draining.wait_for(204, 30.0));
+  EXPECT_EQ(draining.maps_with_workers(), std::vector<map::MapId>{held.id})
+      << "the draining replica started a worker for another replica's keyframe";
+
+  holder.reset();  // `held` comes free
+  const auto newest_owner = [&] {
+    return postgres_query(uri(), "SELECT owner FROM map_ownership WHERE map_id = " +
+                                     std::to_string(held.id) + " ORDER BY token DESC LIMIT 1");
+  };
+  const auto deadline = std::chrono::steady_clock::now() + 30s;
+  while (newest_owner() == "holder" && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(20ms);
+  EXPECT_EQ(newest_owner(), "serving");
 }
 
 }  // namespace
