@@ -528,6 +528,17 @@ void notify_keyframe(const std::string& uri, map::MapId map, map::KeyframeId key
   postgres_exec(uri, "SELECT pg_notify('waymark_map_events', '" + payload + "')");
 }
 
+// The same notification again until `heard` has it: a replica's listener
+// connects on its follower thread, and what is sent before is not heard.
+bool notify_until_heard(const std::string& uri, map::MapId map, map::KeyframeId keyframe,
+                        HeardKeyframes& heard) {
+  for (int attempt = 0; attempt < 60; ++attempt) {
+    notify_keyframe(uri, map, keyframe);
+    if (heard.wait_for(keyframe, 0.5)) return true;
+  }
+  return false;
+}
+
 mapping::MapBuilderOptions replica_options(const std::string& uri, const std::string& name) {
   mapping::MapBuilderOptions options;
   options.mode = mapping::WorkMode::kBackground;
@@ -553,7 +564,7 @@ TEST_F(PostgresStore, AReplicaHearsAKnownLayersKeyframesWithoutReadingItsMapAgai
   // Heard one after another on the replica's one follower thread: once the
   // last is heard, the first ones are handled and the start's listing of
   // the maps is done.
-  notify_keyframe(uri(), layer.id, 101);
+  ASSERT_TRUE(notify_until_heard(uri(), layer.id, 101, heard));
   notify_keyframe(uri(), layer.id, 102);
   ASSERT_TRUE(heard.wait_for(102, 30.0));
   notify_keyframe(uri(), layer.id, 103);
@@ -588,9 +599,8 @@ TEST_F(PostgresStore, ADrainingReplicaStartsNoWorkerAndTakesNoMap) {
   HeardKeyframes heard_draining(draining.events());
   HeardKeyframes heard_serving(serving.events());
   // Both compete for `held`: a keyframe notification starts their workers.
-  notify_keyframe(uri(), held.id, 201);
-  ASSERT_TRUE(heard_draining.wait_for(201, 30.0));
-  ASSERT_TRUE(heard_serving.wait_for(201, 30.0));
+  ASSERT_TRUE(notify_until_heard(uri(), held.id, 201, heard_draining));
+  ASSERT_TRUE(notify_until_heard(uri(), held.id, 201, heard_serving));
   notify_keyframe(uri(), layer.id, 202);  // heard after 201 is handled
   ASSERT_TRUE(heard_draining.wait_for(202, 30.0));
   ASSERT_TRUE(heard_serving.wait_for(202, 30.0));
