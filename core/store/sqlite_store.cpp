@@ -411,6 +411,13 @@ MapId keyframe_map(Connection& impl, KeyframeId keyframe) {
   return s.integer(0);
 }
 
+// The keyframe ids a query's first column holds, row by row.
+std::vector<KeyframeId> keyframe_ids(Statement& s) {
+  std::vector<KeyframeId> ids;
+  while (s.step()) ids.push_back(s.integer(0));
+  return ids;
+}
+
 void require_map(Connection& impl, MapId map) {
   Statement s(impl, "SELECT 1 FROM maps WHERE id = ?");
   s.bind(1, map);
@@ -1056,9 +1063,7 @@ void SqliteStore::remove_tile(MapId map, const tiles::TileKey& key) {
 std::vector<KeyframeId> SqliteStore::untiled_keyframes(MapId map) {
   Statement s(*impl_, "SELECT id FROM keyframes WHERE map_id = ? AND tiled = 0 ORDER BY id");
   s.bind(1, map);
-  std::vector<KeyframeId> out;
-  while (s.step()) out.push_back(s.integer(0));
-  return out;
+  return keyframe_ids(s);
 }
 
 std::vector<tiles::CellKey> SqliteStore::keyframe_cells(KeyframeId keyframe) {
@@ -1074,9 +1079,7 @@ std::vector<KeyframeId> SqliteStore::cell_keyframes(MapId map, const tiles::Cell
               "SELECT keyframe_id FROM keyframe_cells WHERE map_id = ? AND cell = ?"
               " ORDER BY keyframe_id");
   s.bind(1, map).bind(2, tiles::pack_cell_key(cell));
-  std::vector<KeyframeId> out;
-  while (s.step()) out.push_back(s.integer(0));
-  return out;
+  return keyframe_ids(s);
 }
 
 void SqliteStore::set_keyframe_cells(KeyframeId keyframe,
@@ -1099,9 +1102,7 @@ void SqliteStore::set_keyframe_cells(KeyframeId keyframe,
 std::vector<KeyframeId> SqliteStore::unworked_keyframes(MapId map) {
   Statement s(*impl_, "SELECT id FROM keyframes WHERE map_id = ? AND worked = 0 ORDER BY id");
   s.bind(1, map);
-  std::vector<KeyframeId> out;
-  while (s.step()) out.push_back(s.integer(0));
-  return out;
+  return keyframe_ids(s);
 }
 
 bool SqliteStore::worked(KeyframeId keyframe) {

@@ -296,31 +296,47 @@ void downgrade_to_version_two(const std::string& path) {
   sqlite3_close(db);
 }
 
+// One row of each kind a migration must keep: tenant "acme"'s map "site"
+// with an origin, a session "drive" with `keyframes` keyframes, an edge
+// between the first two, a scan and a tile.
+struct StoredRows {
+  map::MapId site = 0;
+  map::SessionId session = 0;
+  std::vector<map::KeyframeId> keyframes;
+};
+
+StoredRows store_one_of_each(map::MapStore& store, int keyframes) {
+  StoredRows rows;
+  const map::TenantInfo acme = store.create_tenant("acme");
+  rows.site = store.create_map("site", map::TilingConfig{}, acme.id).id;
+  store.set_geodetic_origin(rows.site, geo::Geodetic{47.5, 8.5, 400.0});
+  rows.session = store.create_session(rows.site, "drive", "spinning").id;
+  for (int i = 0; i < keyframes; ++i) {
+    rows.keyframes.push_back(
+        store.add_keyframe(synthetic_keyframe(rows.session, i, pose_at(2.0 * i, 0), 50, 1 + i)));
+  }
+  map::Edge edge;
+  edge.from = rows.keyframes.at(0);
+  edge.to = rows.keyframes.at(1);
+  store.add_edge(edge);
+  store.put_scans(rows.session, {{0, 0.0, rows.keyframes[0], Eigen::Isometry3d::Identity()}});
+  store.put_tile(rows.site, tiles::TileKey{tiles::CellKey{0, 0, 0}, 0}, "tile", 3);
+  return rows;
+}
+
 TEST(StoreFiles, AVersionTwoStoreIsMigratedToPerTenantNamesKeepingEveryRow) {
   TempDir dir;
   const std::string path = dir.file("v2.db");
-  map::MapId site = 0;
   map::MapId free = 0;
-  map::SessionId session = 0;
-  map::KeyframeId k1 = 0;
-  map::KeyframeId k2 = 0;
+  StoredRows rows;
   {
     store::SqliteStore made(path);
-    const map::TenantInfo acme = made.create_tenant("acme");
+    rows = store_one_of_each(made, 2);
     made.create_tenant("zeta");
-    site = made.create_map("site", map::TilingConfig{}, acme.id).id;
     free = made.create_map("free").id;
-    made.set_geodetic_origin(site, geo::Geodetic{47.5, 8.5, 400.0});
-    session = made.create_session(site, "drive", "spinning").id;
-    k1 = made.add_keyframe(synthetic_keyframe(session, 0, pose_at(0, 0), 50, 1));
-    k2 = made.add_keyframe(synthetic_keyframe(session, 5, pose_at(2, 0), 50, 2));
-    map::Edge edge;
-    edge.from = k1;
-    edge.to = k2;
-    made.add_edge(edge);
-    made.put_scans(session, {{0, 0.0, k1, Eigen::Isometry3d::Identity()}});
-    made.put_tile(site, tiles::TileKey{tiles::CellKey{0, 0, 0}, 0}, "tile", 3);
   }
+  const map::MapId site = rows.site;
+  const map::SessionId session = rows.session;
   downgrade_to_version_two(path);
   {
     // Under version 2 the name is taken for every tenant.
@@ -369,27 +385,15 @@ TEST(StoreFiles, AVersionTwoStoreIsMigratedToPerTenantNamesKeepingEveryRow) {
 TEST(StoreFiles, AVersionThreeStoreGetsWorkedKeyframesKeepingEveryRow) {
   TempDir dir;
   const std::string path = dir.file("v3.db");
-  map::MapId site = 0;
-  map::SessionId session = 0;
-  std::vector<map::KeyframeId> old_keyframes;
+  StoredRows rows;
   {
     store::SqliteStore made(path);
-    const map::TenantInfo acme = made.create_tenant("acme");
-    site = made.create_map("site", map::TilingConfig{}, acme.id).id;
-    made.set_geodetic_origin(site, geo::Geodetic{47.5, 8.5, 400.0});
-    session = made.create_session(site, "drive", "spinning").id;
-    for (int i = 0; i < 3; ++i) {
-      old_keyframes.push_back(
-          made.add_keyframe(synthetic_keyframe(session, i, pose_at(2.0 * i, 0), 50, 1 + i)));
-    }
-    map::Edge edge;
-    edge.from = old_keyframes[0];
-    edge.to = old_keyframes[1];
-    made.add_edge(edge);
-    made.put_scans(session, {{0, 0.0, old_keyframes[0], Eigen::Isometry3d::Identity()}});
-    made.put_tile(site, tiles::TileKey{tiles::CellKey{0, 0, 0}, 0}, "tile", 3);
-    made.set_keyframe_cells(old_keyframes[0], {tiles::CellKey{0, 0, 0}});
+    rows = store_one_of_each(made, 3);
+    made.set_keyframe_cells(rows.keyframes[0], {tiles::CellKey{0, 0, 0}});
   }
+  const map::MapId site = rows.site;
+  const map::SessionId session = rows.session;
+  const std::vector<map::KeyframeId>& old_keyframes = rows.keyframes;
   downgrade_to_version_three(path);
   {
     sqlite3* db = nullptr;

@@ -138,27 +138,50 @@ class SlowStage final : public mapping::KeyframeStage {
   }
 };
 
-TEST(MapWorkDrain, ABoundedFlushAbandonsTheRestAndTheNextWorkerTilesIt) {
+// 40 keyframes of one session committed to an SQLite store, and a worker
+// whose stage is too slow to work them all within a drain's bound.
+class MapWorkDrain : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    site = store.create_map("site");
+    session = store.create_session(site.id, "s", "spinning").id;
+    for (int i = 0; i < 40; ++i) {
+      const map::KeyframeId id = store.add_keyframe(grid_keyframe(session, i));
+      committed.push_back({site.id, session, id, i, static_cast<double>(i),
+                           Eigen::Isometry3d::Identity(), std::nullopt});
+    }
+    policy.idle_seconds = 1000.0;  // only the flush tiles
+  }
+
+  // A worker on its own connection, as a server start makes one.
+  std::unique_ptr<mapping::MapWorker> worker_with(
+      std::vector<std::unique_ptr<mapping::KeyframeStage>> stages,
+      mapping::WorkMode mode = mapping::WorkMode::kBackground) {
+    return std::make_unique<mapping::MapWorker>(std::make_unique<store::SqliteStore>(path), site.id,
+                                                std::move(stages), mode, policy,
+                                                map::TileBuilderOptions{}, events);
+  }
+
+  std::unique_ptr<mapping::MapWorker> slow_worker_with_every_keyframe() {
+    std::vector<std::unique_ptr<mapping::KeyframeStage>> stages;
+    stages.push_back(std::make_unique<SlowStage>());
+    auto worker = worker_with(std::move(stages));
+    for (const auto& k : committed) worker->keyframe_committed(k);
+    return worker;
+  }
+
   test::TempDir dir;
   const std::string path = dir.file("store.db");
-  store::SqliteStore store(path);
-  const map::MapInfo site = store.create_map("site");
-  const map::SessionId session = store.create_session(site.id, "s", "spinning").id;
+  store::SqliteStore store{path};
+  map::MapInfo site;
+  map::SessionId session = 0;
   std::vector<mapping::KeyframeCommitted> committed;
-  for (int i = 0; i < 40; ++i) {
-    const map::KeyframeId id = store.add_keyframe(grid_keyframe(session, i));
-    committed.push_back({site.id, session, id, i, static_cast<double>(i),
-                         Eigen::Isometry3d::Identity(), std::nullopt});
-  }
   mapping::EventBus events;
   mapping::TilingPolicy policy;
-  policy.idle_seconds = 1000.0;  // only the flush tiles
-  std::vector<std::unique_ptr<mapping::KeyframeStage>> stages;
-  stages.push_back(std::make_unique<SlowStage>());
-  auto worker = std::make_unique<mapping::MapWorker>(
-      std::make_unique<store::SqliteStore>(path), site.id, std::move(stages),
-      mapping::WorkMode::kBackground, policy, map::TileBuilderOptions{}, events);
-  for (const auto& k : committed) worker->keyframe_committed(k);
+};
+
+TEST_F(MapWorkDrain, ABoundedFlushAbandonsTheRestAndTheNextWorkerTilesIt) {
+  auto worker = slow_worker_with_every_keyframe();
   const auto start = Clock::now();
   EXPECT_FALSE(worker->flush_until(start + 500ms));  // 40 x 100 ms of work queued
   EXPECT_LT(seconds_since(start), 0.5 + 0.5) << "the flush overran its bound";
@@ -169,10 +192,8 @@ TEST(MapWorkDrain, ABoundedFlushAbandonsTheRestAndTheNextWorkerTilesIt) {
   EXPECT_LT(seconds_since(stopping), 0.5);
   EXPECT_EQ(store.untiled_keyframes(site.id).size(), 40u) << "nothing was tiled by the drain";
   // The next start: a worker counts the untiled keyframes and tiles them.
-  mapping::MapWorker next(std::make_unique<store::SqliteStore>(path), site.id, {},
-                          mapping::WorkMode::kBackground, policy, map::TileBuilderOptions{},
-                          events);
-  EXPECT_TRUE(next.flush_until(Clock::now() + 60s));
+  const auto next = worker_with({});
+  EXPECT_TRUE(next->flush_until(Clock::now() + 60s));
   EXPECT_TRUE(store.untiled_keyframes(site.id).empty());
   EXPECT_FALSE(store.list_tiles(site.id).empty());
 }
@@ -199,28 +220,9 @@ std::vector<std::unique_ptr<mapping::KeyframeStage>> recording(std::vector<map::
 // On SQLite as on PostgreSQL, the store keeps which keyframes' map-level
 // work is done: the keyframes a drain abandoned get their stages (the loop
 // search) at the next start, each once, oldest first, and nothing else does.
-TEST(MapWorkDrain, KeyframesADrainAbandonedAreWorkedAtTheNextStartOnSqlite) {
-  test::TempDir dir;
-  const std::string path = dir.file("store.db");
-  store::SqliteStore store(path);
-  const map::MapInfo site = store.create_map("site");
-  const map::SessionId session = store.create_session(site.id, "s", "spinning").id;
-  std::vector<mapping::KeyframeCommitted> committed;
-  for (int i = 0; i < 40; ++i) {
-    const map::KeyframeId id = store.add_keyframe(grid_keyframe(session, i));
-    committed.push_back({site.id, session, id, i, static_cast<double>(i),
-                         Eigen::Isometry3d::Identity(), std::nullopt});
-  }
+TEST_F(MapWorkDrain, KeyframesADrainAbandonedAreWorkedAtTheNextStartOnSqlite) {
   EXPECT_EQ(store.unworked_keyframes(site.id).size(), 40u) << "a new keyframe is unworked";
-  mapping::EventBus events;
-  mapping::TilingPolicy policy;
-  policy.idle_seconds = 1000.0;
-  std::vector<std::unique_ptr<mapping::KeyframeStage>> slow;
-  slow.push_back(std::make_unique<SlowStage>());
-  auto worker = std::make_unique<mapping::MapWorker>(
-      std::make_unique<store::SqliteStore>(path), site.id, std::move(slow),
-      mapping::WorkMode::kBackground, policy, map::TileBuilderOptions{}, events);
-  for (const auto& k : committed) worker->keyframe_committed(k);
+  auto worker = slow_worker_with_every_keyframe();
   EXPECT_FALSE(worker->flush_until(Clock::now() + 500ms));
   worker.reset();
   // Worked oldest first: what is left is the newest keyframes.
@@ -233,13 +235,11 @@ TEST(MapWorkDrain, KeyframesADrainAbandonedAreWorkedAtTheNextStartOnSqlite) {
   // The next start: its worker runs the stages on exactly what was left.
   std::vector<map::KeyframeId> seen;
   {
-    mapping::MapWorker next(std::make_unique<store::SqliteStore>(path), site.id, recording(seen),
-                            mapping::WorkMode::kBackground, policy, map::TileBuilderOptions{},
-                            events);
+    const auto next = worker_with(recording(seen));
     // A session of the new run hands over a keyframe the catch-up also finds.
-    next.keyframe_committed(committed.back());
-    ASSERT_TRUE(next.flush_until(Clock::now() + 60s));
-    EXPECT_EQ(next.stats().keyframes, left.size());
+    next->keyframe_committed(committed.back());
+    ASSERT_TRUE(next->flush_until(Clock::now() + 60s));
+    EXPECT_EQ(next->stats().keyframes, left.size());
   }
   EXPECT_EQ(seen, left);
   EXPECT_TRUE(store.unworked_keyframes(site.id).empty());
@@ -249,10 +249,7 @@ TEST(MapWorkDrain, KeyframesADrainAbandonedAreWorkedAtTheNextStartOnSqlite) {
   // before handing it over is worked by the next run's first flush.
   const map::KeyframeId orphan = store.add_keyframe(grid_keyframe(session, 40));
   std::vector<map::KeyframeId> seen_inline;
-  mapping::MapWorker inline_worker(std::make_unique<store::SqliteStore>(path), site.id,
-                                   recording(seen_inline), mapping::WorkMode::kInline, policy,
-                                   map::TileBuilderOptions{}, events);
-  inline_worker.flush();
+  worker_with(recording(seen_inline), mapping::WorkMode::kInline)->flush();
   EXPECT_EQ(seen_inline, std::vector<map::KeyframeId>{orphan});
   EXPECT_TRUE(store.unworked_keyframes(site.id).empty());
 }
