@@ -6,6 +6,7 @@
 #include <iostream>
 
 #include "aerial/align_aerial.hpp"
+#include "aerial_output.hpp"
 #include "args.hpp"
 #include "cloud/io.hpp"
 #include "commands.hpp"
@@ -18,14 +19,6 @@ namespace {
 aerial::AerialMethod method_from(const std::string& name) {
   if (const auto method = aerial::aerial_method_from_name(name)) return *method;
   throw UsageError("unknown --method '" + name + "' (expected heightmap, fpfh or open-ground)");
-}
-
-template <typename Matrix>
-Json row_major(const Matrix& m) {
-  Json out = Json::array();
-  for (int r = 0; r < m.rows(); ++r)
-    for (int c = 0; c < m.cols(); ++c) out.push_back(m(r, c));
-  return out;
 }
 
 void print_human(const aerial::AerialResult& r) {
@@ -93,25 +86,7 @@ int run_align_aerial(const Args& args) {
   const aerial::AerialResult r = aerial::align_aerial(uav, lidar, options);
 
   if (parser.has("json")) {
-    Json j;
-    j["scale"] = r.scale;
-    j["transform"] = row_major(r.transform);
-    j["rotation"] = row_major(r.rotation);
-    j["translation"] = row_major(r.translation);
-    j["matches"] = r.matches;
-    j["ms"] = r.ms;
-    j["converged"] = r.converged;
-    j["reason"] = r.reason;
-    j["method"] = r.method;
-    j["candidate_matches"] = r.candidate_matches;
-    j["keypoints"] = {r.source_keypoints, r.target_keypoints};
-    j["correlation"] = r.correlation;
-    j["rms"] = r.rms;
-    j["fitness"] = r.fitness;
-    j["observability"] = r.observability;
-    j["uav_points"] = uav.size();
-    j["lidar_points"] = lidar.size();
-    print_json(j);
+    print_json(aerial_result_json(r, uav.size(), lidar.size()));
   } else {
     print_human(r);
   }

@@ -10,6 +10,7 @@
 #include <iostream>
 #include <string>
 
+#include "aerial_output.hpp"
 #include "args.hpp"
 #include "cloud/io.hpp"
 #include "commands.hpp"
@@ -31,38 +32,32 @@ Eigen::Matrix4d matrix_of(const pb::Transform& t) {
   return m;
 }
 
-template <typename Matrix>
-Json row_major(const Matrix& m) {
-  Json out = Json::array();
-  for (int r = 0; r < m.rows(); ++r)
-    for (int c = 0; c < m.cols(); ++c) out.push_back(m(r, c));
-  return out;
+// The server's answer as the local alignment's result: the map is the target.
+aerial::AerialResult result_of(const pb::AlignAerialToMapResponse& r) {
+  aerial::AerialResult result;
+  result.scale = r.scale();
+  result.transform = matrix_of(r.transform());
+  // transform = [scale * rotation | translation]
+  if (r.scale() > 0.0) result.rotation = result.transform.topLeftCorner<3, 3>() / r.scale();
+  result.translation = result.transform.topRightCorner<3, 1>();
+  result.matches = r.matches();
+  result.ms = r.ms();
+  result.converged = r.converged();
+  result.reason = r.reason();
+  result.method = r.method();
+  result.candidate_matches = r.candidate_matches();
+  result.source_keypoints = r.uav_keypoints();
+  result.target_keypoints = r.map_keypoints();
+  result.correlation = r.correlation();
+  result.rms = r.rms();
+  result.fitness = r.fitness();
+  result.observability = r.observability();
+  return result;
 }
 
 Json reply_json(const pb::AlignAerialToMapResponse& r, const std::string& map) {
-  const Eigen::Matrix4d transform = matrix_of(r.transform());
-  // transform = [scale * rotation | translation]
-  const Eigen::Matrix3d rotation =
-      r.scale() > 0.0 ? Eigen::Matrix3d(transform.topLeftCorner<3, 3>() / r.scale())
-                      : Eigen::Matrix3d::Identity();
-  Json j;
-  j["scale"] = r.scale();
-  j["transform"] = row_major(transform);
-  j["rotation"] = row_major(rotation);
-  j["translation"] = row_major(Eigen::Vector3d(transform.topRightCorner<3, 1>()));
-  j["matches"] = r.matches();
-  j["ms"] = r.ms();
-  j["converged"] = r.converged();
-  j["reason"] = r.reason();
-  j["method"] = r.method();
-  j["candidate_matches"] = r.candidate_matches();
-  j["keypoints"] = {r.uav_keypoints(), r.map_keypoints()};
-  j["correlation"] = r.correlation();
-  j["rms"] = r.rms();
-  j["fitness"] = r.fitness();
-  j["observability"] = r.observability();
-  j["uav_points"] = r.uav_points();
-  j["lidar_points"] = r.map_points();  // the map's tile points stand for the LiDAR cloud
+  // The map's tile points stand for the LiDAR cloud.
+  Json j = aerial_result_json(result_of(r), r.uav_points(), r.map_points());
   j["map"] = map;
   j["map_points"] = r.map_points();
   j["map_levels"] = r.map_levels();
