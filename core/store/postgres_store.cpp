@@ -1164,6 +1164,18 @@ std::int64_t lock_id(MapId map, const std::string& location) {
   return map;
 }
 
+// Records a takeover in an ownership table (map_ownership: map_id,
+// session_ownership: session_id): the next token of that map or session and
+// who took it, in the caller's transaction. Returns the token.
+std::int64_t record_takeover(Connection& db, const std::string& table, const std::string& id_column,
+                             std::int64_t id, const std::string& owner) {
+  const std::string sql = "INSERT INTO " + table + " (" + id_column +
+                          ", token, owner, taken_at) SELECT $1, COALESCE(max(token), 0) + 1, $2,"
+                          " EXTRACT(EPOCH FROM clock_timestamp())::DOUBLE PRECISION FROM " +
+                          table + " WHERE " + id_column + " = $1 RETURNING token";
+  return db.run(sql.c_str(), Params().add(id).add_text(owner)).integer(0, 0);
+}
+
 }  // namespace
 
 bool PostgresStore::try_own(MapId map, const std::string& owner, double timeout_s) {
@@ -1182,12 +1194,7 @@ bool PostgresStore::try_own(MapId map, const std::string& owner, double timeout_
   impl_->exec("SET idle_session_timeout = " + ms);
   impl_->exec("SET idle_in_transaction_session_timeout = " + ms);
   WriteScope scope(*impl_);
-  Result row = impl_->run(
-      "INSERT INTO map_ownership (map_id, token, owner, taken_at)"
-      " SELECT $1, COALESCE(max(token), 0) + 1, $2, EXTRACT(EPOCH FROM clock_timestamp())"
-      "::DOUBLE PRECISION FROM map_ownership WHERE map_id = $1 RETURNING token",
-      Params().add(map).add_text(owner));
-  const std::int64_t token = row.integer(0, 0);
+  const std::int64_t token = record_takeover(*impl_, "map_ownership", "map_id", map, owner);
   scope.commit();
   impl_->owned_map = map;
   impl_->owned_token = token;
@@ -1260,12 +1267,8 @@ std::int64_t PostgresStore::own_session(SessionId session, const std::string& ow
   }
   impl_->run("UPDATE session_ownership SET newest = 0 WHERE session_id = $1 AND newest = 1",
              Params().add(session));
-  Result taken = impl_->run(
-      "INSERT INTO session_ownership (session_id, token, owner, taken_at)"
-      " SELECT $1, COALESCE(max(token), 0) + 1, $2, EXTRACT(EPOCH FROM clock_timestamp())"
-      "::DOUBLE PRECISION FROM session_ownership WHERE session_id = $1 RETURNING token",
-      Params().add(session).add_text(owner));
-  const std::int64_t token = taken.integer(0, 0);
+  const std::int64_t token =
+      record_takeover(*impl_, "session_ownership", "session_id", session, owner);
   scope.commit();
   impl_->owned_session = session;
   impl_->session_token = token;
