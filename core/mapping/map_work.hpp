@@ -130,11 +130,15 @@ class MapWorker {
   // As flush(), but stops waiting once `give_up` returns true (checked every
   // 200 ms; the work goes on): false then.
   bool flush_unless(const std::function<bool()>& give_up);
-  // Stops the work for good: queued keyframes are dropped (they are durable;
-  // their loop search is not run) and a re-tiling in progress stops between
-  // cells writing nothing, so untiled keyframes stay untiled for the next
-  // start (a worker tiles what it finds untiled). For a bounded shutdown.
+  // Stops the work for good: queued keyframes are dropped (they are durable
+  // and stay unworked: the next start's worker searches them for loops) and
+  // a re-tiling in progress stops between cells writing nothing, so untiled
+  // keyframes stay untiled for the next start (a worker tiles what it finds
+  // untiled). For a bounded shutdown.
   void abandon();
+  // Shared store: a map this worker does not own now it never takes (its
+  // replica drains); the work of a map it owns goes on.
+  void stop_taking_maps() { taking_maps_ = false; }
   MapWorkStats stats() const;
   // The latest pose map-level work gave a keyframe, if it moved it.
   std::optional<Eigen::Isometry3d> moved_pose(map::KeyframeId keyframe) const;
@@ -152,7 +156,9 @@ class MapWorker {
   void lose_ownership_quietly(const std::string& why);
   bool owns_quietly();
   bool map_deleted();
+  std::vector<KeyframeCommitted> unworked();
   void catch_up();
+  void catch_up_inline();
   void complete_edge(KeyframeCommitted& keyframe);
   void enqueue(const KeyframeCommitted& keyframe);
   bool retile_due_by_count() const;
@@ -169,17 +175,19 @@ class MapWorker {
   std::atomic<bool> owner_{true};  // always, unless shared_
 
   std::mutex inline_turn_;    // inline mode: one caller's work at a time
+  bool caught_up_ = false;    // inline mode, under inline_turn_: unworked keyframes done
   mutable std::mutex mutex_;  // guards what follows
   std::condition_variable wake_;
   std::condition_variable idle_;
   std::deque<KeyframeCommitted> queue_;
-  std::set<map::KeyframeId> queued_;  // shared store: what queue_ holds, by id
+  std::set<map::KeyframeId> queued_;  // what queue_ holds, by id
   std::size_t untiled_ = 0;           // keyframes processed since the last re-tiling
   std::uint64_t flush_wanted_ = 0;
   std::uint64_t flush_done_ = 0;
   bool stopping_ = false;
   bool map_gone_ = false;               // shared store: deleted, so there is nothing to own
   std::atomic<bool> abandoned_{false};  // also stops a re-tiling (TileBuilderOptions::stop)
+  std::atomic<bool> taking_maps_{true};  // shared store: may take a map it does not own
   std::exception_ptr error_;
   MapWorkStats stats_;
   std::unordered_map<map::KeyframeId, Eigen::Isometry3d> moved_;
