@@ -101,13 +101,37 @@ FitVerdict judge_fit(const FitScore& score, const FitHistory& history,
   return FitVerdict::kGood;
 }
 
-bool fits_better(const FitScore& a, const FitScore& b, double margin) {
+namespace {
+
+// A scored point counts 0 (off a surface), 1 (tight on one) or 2 (tight on
+// a wall): the score is their mean, its variance the points' over n.
+double fit_of(const FitScore& s) {
+  return s.tight_share + s.wall_share;
+}
+
+double fit_variance(const FitScore& s) {
+  const double mean = fit_of(s);
+  const double second_moment = s.tight_share + 3.0 * s.wall_share;  // 1 * t + (4 - 1) * w
+  return std::max(second_moment - mean * mean, 0.0) / static_cast<double>(s.points);
+}
+
+double sigma_variance(const FitScore& s) {
+  const double partners = std::max(s.partner_share * static_cast<double>(s.points), 1.0);
+  const double spread = 1.17 * s.residual_sigma_m;  // MAD's asymptotic efficiency
+  return spread * spread / partners;
+}
+
+}  // namespace
+
+bool fits_clearly_better(const FitScore& a, const FitScore& b, double z) {
   if (!b.valid()) return a.valid();
-  const double fit_a = a.tight_share + a.wall_share;
-  const double fit_b = b.tight_share + b.wall_share;
-  if (fit_a > fit_b + margin) return true;
-  if (fit_a < fit_b - margin) return false;
-  return a.residual_sigma_m < b.residual_sigma_m;
+  if (!a.valid()) return false;
+  const double margin = z * std::sqrt(fit_variance(a) + fit_variance(b));
+  const double gain = fit_of(a) - fit_of(b);
+  if (gain > margin) return true;
+  if (gain < -margin) return false;
+  const double sigma_margin = z * std::sqrt(sigma_variance(a) + sigma_variance(b));
+  return b.residual_sigma_m - a.residual_sigma_m > sigma_margin;
 }
 
 }  // namespace waymark::odometry

@@ -85,8 +85,15 @@ enum class FitVerdict { kGood, kPoorOverlap, kSuspect };
 FitVerdict judge_fit(const FitScore& score, const FitHistory& history,
                      const FitCheckConfig& config);
 
-// Whether `a` fits clearly better than `b` (more points tight on a surface,
-// walls counted twice; equal within `margin`: the lower residual sigma).
-bool fits_better(const FitScore& a, const FitScore& b, double margin = 0.01);
+// Whether `a` fits clearly better than `b`: more points tight on a surface
+// (walls counted twice) by more than `z` standard errors of the difference,
+// or, when the two are equal within that noise, a residual sigma lower by
+// more than `z` of its standard errors. Both errors are the scores' own
+// sampling noise over the points they scored (each point's tight / wall
+// outcome a draw; the MAD sigma's 1.17 sigma / sqrt(n)), taken as
+// independent, which overstates the noise of two fits of the same points:
+// a start that only fits "a hair better" (one that lands half a voxel from
+// the first registration on a street) does not replace it.
+bool fits_clearly_better(const FitScore& a, const FitScore& b, double z = 2.0);
 
 }  // namespace waymark::odometry

@@ -68,7 +68,9 @@ void OdometryEngine::check_and_recover(Prepared& prepared, const PlaneTarget& ta
                              gate == max_distance ? kernel_scale : gate / 3.0, config_.icp);
     if (!accepted(r)) return;
     const FitScore s = score(prepared, target, r.pose);
-    if (fits_better(s, best)) {
+    // The first registration (or the best start so far) stands unless this
+    // one fits clearly better than the scores' own noise.
+    if (fits_clearly_better(s, best)) {
       best = s;
       icp = r;
     }

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <vector>
 
 namespace waymark::odometry {
 
@@ -117,7 +118,24 @@ struct Step {
   Vector6d delta = Vector6d::Zero();
   Vector6d information = Vector6d::Zero();
   int weak_directions = 0;
+  Eigen::Matrix<double, 6, Eigen::Dynamic> weak_basis;  // M-orthonormal columns
 };
+
+// How far each motion moves the points: v^T M v = sum w |d_q(v)|^2 (see
+// solve_constrained).
+Matrix6d displacement_metric(const LinearSystem& system) {
+  const double w = system.weight;
+  const Eigen::Matrix3d arm_skew = skew(system.point_sum);
+  Matrix6d metric;
+  metric.topLeftCorner<3, 3>() = w * Eigen::Matrix3d::Identity();
+  metric.topRightCorner<3, 3>() = -arm_skew;
+  metric.bottomLeftCorner<3, 3>() = arm_skew;
+  metric.bottomRightCorner<3, 3>() =
+      system.point_outer.trace() * Eigen::Matrix3d::Identity() - system.point_outer;
+  // Points on one line cannot fix the rotation about it: keep M invertible.
+  metric += (1e-9 * std::max(w, 1.0)) * Matrix6d::Identity();
+  return metric;
+}
 
 // Solves H delta = -g in the span of the well-constrained directions only.
 //
@@ -135,16 +153,7 @@ Step solve_constrained(const LinearSystem& system, double threshold,
                        const Matrix6d* prior_information, const Vector6d* prior_gradient,
                        bool hold_weak = false) {
   Step step;
-  const double w = system.weight;
-  const Eigen::Matrix3d arm_skew = skew(system.point_sum);
-  Matrix6d metric;
-  metric.topLeftCorner<3, 3>() = w * Eigen::Matrix3d::Identity();
-  metric.topRightCorner<3, 3>() = -arm_skew;
-  metric.bottomLeftCorner<3, 3>() = arm_skew;
-  metric.bottomRightCorner<3, 3>() =
-      system.point_outer.trace() * Eigen::Matrix3d::Identity() - system.point_outer;
-  // Points on one line cannot fix the rotation about it: keep M invertible.
-  metric += (1e-9 * std::max(w, 1.0)) * Matrix6d::Identity();
+  const Matrix6d metric = displacement_metric(system);
   Eigen::GeneralizedSelfAdjointEigenSolver<Matrix6d> solver(system.hessian, metric);
   if (solver.info() != Eigen::Success) {
     step.delta.setConstant(std::numeric_limits<double>::quiet_NaN());
@@ -153,11 +162,16 @@ Step solve_constrained(const LinearSystem& system, double threshold,
   const Vector6d& lambda = solver.eigenvalues();  // ascending
   const Matrix6d& basis = solver.eigenvectors();  // M-orthonormal: H^-1 = V diag(1/lambda) V^T
   step.information = lambda;
+  const auto is_weak = [&](int i) { return lambda[i] < threshold || !(lambda[i] > 0.0); };
   for (int i = 0; i < 6; ++i) {
-    const bool weak = lambda[i] < threshold || !(lambda[i] > 0.0);
+    const bool weak = is_weak(i);
     if (weak) ++step.weak_directions;
     if (weak || prior_information) continue;
     step.delta -= (basis.col(i).dot(system.gradient) / lambda[i]) * basis.col(i);
+  }
+  step.weak_basis.resize(6, step.weak_directions);
+  for (int i = 0, j = 0; i < 6; ++i) {
+    if (is_weak(i)) step.weak_basis.col(j++) = basis.col(i);
   }
   if (prior_information && hold_weak && step.weak_directions > 0) {
     // The fused system solved in the well-constrained span only: a weak
@@ -168,8 +182,7 @@ Step solve_constrained(const LinearSystem& system, double threshold,
     if (strong == 0) return step;
     Eigen::Matrix<double, 6, Eigen::Dynamic> span(6, strong);
     for (int i = 0, j = 0; i < 6; ++i) {
-      const bool weak = lambda[i] < threshold || !(lambda[i] > 0.0);
-      if (!weak) span.col(j++) = basis.col(i);
+      if (!is_weak(i)) span.col(j++) = basis.col(i);
     }
     const Eigen::MatrixXd reduced = span.transpose() * (system.hessian + *prior_information) * span;
     const Eigen::VectorXd rhs = span.transpose() * (system.gradient + *prior_gradient);
@@ -179,6 +192,42 @@ Step solve_constrained(const LinearSystem& system, double threshold,
     step.delta = -fused.ldlt().solve(system.gradient + *prior_gradient);
   }
   return step;
+}
+
+// The Gauss-Newton step with the pose held at the initial one along the
+// weak directions: the offset from the initial pose (`offset`, the step's
+// coordinates) along their span is undone, and the step is solved in the
+// span's M-orthogonal complement. A weak basis that turns a little from one
+// iteration to the next then cannot leak what the strong directions moved
+// into the weak ones, as stepping only along each iteration's strong
+// eigenvectors does.
+Vector6d held_step(const LinearSystem& system, const Eigen::Matrix<double, 6, Eigen::Dynamic>& weak,
+                   const Vector6d& offset) {
+  const Matrix6d metric = displacement_metric(system);
+  const auto m_dot = [&](const Vector6d& a, const Vector6d& b) { return a.dot(metric * b); };
+  Vector6d undo = Vector6d::Zero();
+  for (int j = 0; j < weak.cols(); ++j) undo -= m_dot(weak.col(j), offset) * weak.col(j);
+  // The complement, from the coordinate axes made M-orthogonal to the span
+  // and to each other (Gram-Schmidt).
+  std::vector<Vector6d> basis;
+  for (int j = 0; j < weak.cols(); ++j) basis.push_back(weak.col(j));
+  std::vector<Vector6d> free;
+  for (int a = 0; a < 6 && static_cast<int>(basis.size()) < 6; ++a) {
+    Vector6d u = Vector6d::Unit(a);
+    const double original = std::sqrt(m_dot(u, u));
+    for (const Vector6d& b : basis) u -= m_dot(b, u) * b;
+    const double norm = std::sqrt(std::max(m_dot(u, u), 0.0));
+    if (!(norm > 1e-6 * original)) continue;
+    u /= norm;
+    basis.push_back(u);
+    free.push_back(u);
+  }
+  if (free.empty()) return undo;
+  Eigen::Matrix<double, 6, Eigen::Dynamic> span(6, static_cast<int>(free.size()));
+  for (std::size_t j = 0; j < free.size(); ++j) span.col(static_cast<int>(j)) = free[j];
+  const Eigen::MatrixXd reduced = span.transpose() * system.hessian * span;
+  const Eigen::VectorXd rhs = span.transpose() * (system.gradient + system.hessian * undo);
+  return undo - span * reduced.ldlt().solve(rhs);
 }
 
 }  // namespace
@@ -290,9 +339,15 @@ IcpResult align_point_to_plane(const std::vector<Eigen::Vector3f>& source,
       prior_system(*prior, pose, sigma, prior_information, prior_gradient);
       result.scan_information = system.hessian / (sigma * sigma);
     }
-    const Step step = solve_constrained(
+    Step step = solve_constrained(
         system, config.degeneracy_threshold, fuse_prior ? &prior_information : nullptr,
         fuse_prior ? &prior_gradient : nullptr, fuse_prior && prior->hold_weak_directions);
+    if (!fuse_prior && step.weak_directions > 0) {
+      Vector6d offset;
+      offset.head<3>() = pose.translation() - initial.translation();
+      offset.tail<3>() = so3_log(pose.linear() * initial.linear().transpose());
+      step.delta = held_step(system, step.weak_basis, offset);
+    }
     result.information = step.information;
     result.weak_directions = step.weak_directions;
     result.degenerate = step.weak_directions > 0;

@@ -11,7 +11,10 @@
 // per direction the fraction of its point motion the planes can see, in
 // [0, 1]. A direction below `degeneracy_threshold` (a corridor's axis, an
 // open field's yaw) is flagged. Without a PosePrior it is not updated: the
-// pose keeps the initial value there instead of sliding along it. With one,
+// pose keeps the initial value there instead of sliding along it, across
+// the iterations (the total offset from the initial pose along the weak
+// directions is undone at every step, so a weak basis that turns a little
+// from one iteration to the next cannot leak the strong steps into it). With one,
 // the prior is fused into every step as a Gaussian, so each direction is
 // weighted by how well the planes fix it against how well the prior does.
 #include <Eigen/Core>

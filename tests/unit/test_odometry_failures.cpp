@@ -2,6 +2,7 @@
 // and the session goes on.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <optional>
@@ -136,6 +137,67 @@ TEST(OdometryDegeneracy, HallIsNotDegenerate) {
   ASSERT_FALSE(r.failed()) << r.error;
   EXPECT_FALSE(r.has(kDegenerate));
   EXPECT_GT(r.information[0], config().icp.degeneracy_threshold);
+}
+
+struct CorridorWalk {
+  int past_the_wall = 0;             // frames with the end wall beyond the crop
+  int degenerate_past_the_wall = 0;  // ... flagged degenerate
+  double worst_unflagged_step_m = 0.0;
+  double end_error_m = 0.0;
+};
+
+// Walked away from the closed end of a featureless corridor at 0.4 m a
+// frame with a 10 m crop, 36 frames.
+CorridorWalk walk_away_from_the_corridors_end(const OdometryConfig& c) {
+  const test::Scene corridor = test::closed_corridor_scene();
+  Odometry odometry(c);
+  const Pose step = pose_xyz_yaw(0.4, 0.0, 0.0, 0.0);
+  Pose truth = Pose::Identity();
+  Pose estimate = Pose::Identity();
+  CorridorWalk walk;
+  for (int k = 0; k < 36; ++k) {
+    const FrameResult r =
+        odometry.register_scan(test::scan_at(corridor, truth, {}, k + 1, 0.1 * (k + 1)));
+    EXPECT_FALSE(r.failed()) << "frame " << k << ": " << r.error;
+    // The end wall (x = -2 m) is beyond the crop from x = 8 m on.
+    if (truth.translation().x() > 8.5) {
+      ++walk.past_the_wall;
+      if (r.has(kDegenerate)) ++walk.degenerate_past_the_wall;
+    }
+    if (k > 0 && !r.has(kDegenerate)) {
+      walk.worst_unflagged_step_m = std::max(walk.worst_unflagged_step_m,
+                                             translation_error(step, estimate.inverse() * r.pose));
+    }
+    walk.end_error_m = translation_error(truth, r.pose);
+    estimate = r.pose;
+    truth = truth * step;
+  }
+  return walk;
+}
+
+// Once the end wall is out of range nothing in the scan fixes the axis,
+// yet the weakest direction's observability stays at 0.010-0.03, above the
+// threshold: no frame is flagged and the walk slides about 5 cm a frame
+// (0.78 m off at the end). Open (issue 14): disabled until a criterion
+// catches it, so that it documents the case without failing the suite.
+// What lends the axis its false information: range-image normals of points
+// on the creases where the walls meet floor and ceiling, seen at grazing
+// angles, pointing up to 60 degrees along the axis (e.g. (0.87, -0.47,
+// 0.11) at a wall-ceiling crease 6.7 m ahead). They pass the normals'
+// curvature test (lambda_0 / sum) because the neighbourhood is long along
+// the axis; counting only points whose normal sees a motion by more than
+// 10, 20, 30 or 45 degrees lowers the axis' observability by under a
+// fifth, so no normal-error floor catches them; a planarity test on the
+// two smaller spreads (lambda_0 against lambda_1) might.
+TEST(OdometryDegeneracy, DISABLED_CorridorWalkedAwayFromItsEndKeepsThePrediction) {
+  OdometryConfig c = config();
+  c.max_range_m = 10.0;
+  const CorridorWalk walk = walk_away_from_the_corridors_end(c);
+  ASSERT_GT(walk.past_the_wall, 10);
+  EXPECT_EQ(walk.degenerate_past_the_wall, walk.past_the_wall)
+      << "a frame past the wall was not flagged";
+  EXPECT_LT(walk.worst_unflagged_step_m, 0.02);
+  EXPECT_LT(walk.end_error_m, 0.1) << "slid along the corridor";
 }
 
 // Carried into a place the map does not cover (from the hall into a small

@@ -230,9 +230,40 @@ TEST(OdometryFitCheck, VerdictFollowsTheSessionsOwnFits) {
   FitHistory sparse;
   for (int k = 0; k < 5; ++k) sparse.add(weak);
   EXPECT_EQ(judge_fit(weak, sparse, check), FitVerdict::kGood);
-  EXPECT_TRUE(fits_better(good, weak));
-  EXPECT_FALSE(fits_better(weak, good));
-  EXPECT_TRUE(fits_better(good, noisy));  // equal shares: the lower sigma
+  good.partner_share = weak.partner_share = noisy.partner_share = 0.95;
+  EXPECT_TRUE(fits_clearly_better(good, weak));
+  EXPECT_FALSE(fits_clearly_better(weak, good));
+  EXPECT_TRUE(fits_clearly_better(good, noisy));  // equal shares: the clearly lower sigma
+  EXPECT_FALSE(fits_clearly_better(noisy, good));
+}
+
+// A start that fits a hair better than the first registration, within the
+// scores' sampling noise, does not replace it; the same gain over many
+// more points, or a larger one, does.
+TEST(OdometryFitCheck, OnlyAClearlyBetterFitReplacesTheFirst) {
+  FitScore first;
+  first.points = 2000;
+  first.tight_share = 0.80;
+  first.wall_share = 0.30;
+  first.partner_share = 0.95;
+  first.residual_sigma_m = 0.020;
+  FitScore hair = first;
+  hair.tight_share = 0.805;
+  hair.residual_sigma_m = 0.0198;
+  EXPECT_FALSE(fits_clearly_better(hair, first));
+  FitScore much = first;
+  much.tight_share = 0.86;
+  much.wall_share = 0.34;
+  EXPECT_TRUE(fits_clearly_better(much, first));
+  // Equal shares; the sigma 1 % lower is noise over 1900 partners, 30 % is not.
+  FitScore tighter = first;
+  tighter.residual_sigma_m = 0.0198;
+  EXPECT_FALSE(fits_clearly_better(tighter, first));
+  tighter.residual_sigma_m = 0.014;
+  EXPECT_TRUE(fits_clearly_better(tighter, first));
+  // The hair's gain over a hundred times the points is no longer noise.
+  hair.points = first.points = 200000;
+  EXPECT_TRUE(fits_clearly_better(hair, first));
 }
 
 // The scored share at the true pose is high and at a pose turned 30 degrees

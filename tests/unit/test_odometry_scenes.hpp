@@ -64,6 +64,14 @@ inline Scene corridor_scene() {
   return s;
 }
 
+// The same corridor closed at x = -2 m by an end wall: walked away from,
+// the wall is all that fixes the axis until it falls out of range.
+inline Scene closed_corridor_scene() {
+  Scene s;
+  s.boxes.push_back({{-2, -1.5, -1.5}, {400, 1.5, 1.5}, true});
+  return s;
+}
+
 // Distance along the ray to the nearest surface, or infinity.
 inline double cast(const Scene& scene, const Eigen::Vector3d& origin, const Eigen::Vector3d& dir) {
   double best = std::numeric_limits<double>::infinity();
