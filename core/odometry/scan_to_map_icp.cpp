@@ -210,8 +210,10 @@ Vector6d held_step(const LinearSystem& system, const Eigen::Matrix<double, 6, Ei
   // The complement, from the coordinate axes made M-orthogonal to the span
   // and to each other (Gram-Schmidt).
   std::vector<Vector6d> basis;
-  for (int j = 0; j < weak.cols(); ++j) basis.push_back(weak.col(j));
+  basis.reserve(6);
+  for (int j = 0; j < weak.cols(); ++j) basis.emplace_back(weak.col(j));
   std::vector<Vector6d> free;
+  free.reserve(6);
   for (int a = 0; a < 6 && static_cast<int>(basis.size()) < 6; ++a) {
     Vector6d u = Vector6d::Unit(a);
     const double original = std::sqrt(m_dot(u, u));
