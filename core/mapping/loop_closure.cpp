@@ -6,6 +6,7 @@
 #include <utility>
 
 #include "common/error.hpp"
+#include "odometry/se3.hpp"
 
 namespace waymark::mapping {
 
@@ -39,11 +40,18 @@ void LoopClosureStage::add_keyframe(const map::Keyframe& keyframe,
                                     const std::optional<map::Edge>& odometry, bool at_stored_pose) {
   Node node{keyframe.session, keyframe.timestamp, 0.0};
   if (const auto last = last_of_session_.find(keyframe.session); last != last_of_session_.end()) {
-    const auto previous = graph_.pose(last->second);
-    if (previous) {
-      node.travelled_m = nodes_[last->second].travelled_m +
-                         (keyframe.pose.translation() - previous->translation()).norm();
-    }
+    // The step from the odometry edge (or both stored poses, in the
+    // session's odometry frame): the predecessor's graph pose may be in
+    // another frame since an optimisation moved it.
+    const Node& before = nodes_[last->second];
+    const bool chained = odometry && odometry->from == last->second;
+    const auto stored_before = stored_.find(last->second);
+    const double step =
+        chained ? odometry->from_T_to.translation().norm()
+        : stored_before != stored_.end()
+            ? (keyframe.pose.translation() - stored_before->second.translation()).norm()
+            : 0.0;
+    node.travelled_m = before.travelled_m + step;
   }
   // A new node starts where its odometry edge puts it from the predecessor's
   // optimised pose: its stored pose is still the drifted one when the
@@ -80,7 +88,7 @@ void LoopClosureStage::add_keyframe(const map::Keyframe& keyframe,
 
 // A keyframe's fixes were taken between the previous keyframe and this one
 // (or just after it): each is tied to the node through the odometry step,
-// interpolated at constant velocity to the fix's time (at 10 m/s a fix
+// interpolated along its screw to the fix's time (at 10 m/s a fix
 // 0.5 s off its keyframe is 5 m off, far above an RTK sigma).
 void LoopClosureStage::add_fixes(const map::Keyframe& keyframe,
                                  const std::optional<map::Edge>& odometry) {
@@ -94,14 +102,16 @@ void LoopClosureStage::add_fixes(const map::Keyframe& keyframe,
     const double span = previous_time ? keyframe.timestamp - *previous_time : 0.0;
     if (odometry && span > 1e-6 && std::isfinite(fix.time)) {
       // 0 at the previous keyframe, 1 at this one; a little extrapolation
-      // either side, no more.
+      // either side, no more. Constant speed: where a car brakes into or
+      // speeds out of a corner within the step, a fix half way in time is
+      // up to 0.6 m from this (10 m keyframes, the sim's urban loop), and
+      // the graph's kernel rejects it.
       const double alpha = std::clamp((fix.time - *previous_time) / span, -1.0, 2.0);
+      // Along the step's screw (constant velocity and turn rate in the
+      // sensor's frame), not its chord: half way round a 10 m corner of 65
+      // degrees the chord's middle is 1.5 m inside the arc driven.
       const Eigen::Isometry3d& step = odometry->from_T_to;  // previous_T_this
-      Eigen::Isometry3d previous_T_sensor = Eigen::Isometry3d::Identity();
-      previous_T_sensor.linear() = Eigen::Quaterniond::Identity()
-                                       .slerp(alpha, Eigen::Quaterniond(step.linear()))
-                                       .toRotationMatrix();
-      previous_T_sensor.translation() = alpha * step.translation();
+      const Eigen::Isometry3d previous_T_sensor = odometry::scale_motion(step, alpha);
       observation.node_T_sensor = step.inverse() * previous_T_sensor;
     }
     if (const graph::Status s = graph_.add_gnss(observation); !s)
@@ -182,6 +192,40 @@ bool LoopClosureStage::gate(map::KeyframeId query, map::KeyframeId candidate,
          options_.gate_m + options_.gate_fraction * travelled;
 }
 
+std::vector<place::PlaceCandidate> LoopClosureStage::proximity_candidates(
+    const map::Keyframe& keyframe, const std::set<map::KeyframeId>& skip) const {
+  std::vector<place::PlaceCandidate> near;
+  const auto map_T_query = graph_.pose(keyframe.id);
+  if (!map_T_query || options_.proximity_m <= 0.0 || options_.proximity_verifications <= 0)
+    return near;
+  const map::SessionId part = component(keyframe.session);
+  std::vector<std::pair<double, place::PlaceCandidate>> scored;
+  for (const auto& [id, node] : nodes_) {
+    if (id == keyframe.id || skip.count(id) || component(node.session) != part) continue;
+    if (node.session == keyframe.session &&
+        node.time > keyframe.timestamp - options_.place.exclude_recent_s)
+      continue;
+    const auto map_T_candidate = graph_.pose(id);
+    if (!map_T_candidate) continue;
+    const double d = (map_T_candidate->translation() - map_T_query->translation()).norm();
+    if (d > options_.proximity_m) continue;
+    place::PlaceCandidate c;
+    c.id = id;
+    c.session = node.session;
+    c.time = node.time;
+    c.source = "proximity";
+    c.has_pose = true;
+    c.pose = (map_T_candidate->inverse() * *map_T_query).matrix();
+    scored.emplace_back(d, c);
+  }
+  std::sort(scored.begin(), scored.end(),
+            [](const auto& a, const auto& b) { return a.first < b.first; });
+  const std::size_t keep =
+      std::min(scored.size(), static_cast<std::size_t>(options_.proximity_verifications));
+  for (std::size_t i = 0; i < keep; ++i) near.push_back(scored[i].second);
+  return near;
+}
+
 StageResult LoopClosureStage::on_keyframe(map::MapStore& store, const KeyframeCommitted& event) {
   // A process killed between a loop's edge and the poses it moved (the
   // graph.* fault points) left a stored loop the stored poses do not
@@ -204,11 +248,40 @@ StageResult LoopClosureStage::on_keyframe(map::MapStore& store, const KeyframeCo
   query.session = keyframe.session;
   query.time = keyframe.timestamp;
   query.contexts = {place::make_scan_context(keyframe.cloud, options_.context)};
-  const std::vector<place::PlaceCandidate> candidates = places_.query(query);
-  int verified = 0;
-  bool new_loop = false;
+  std::vector<place::PlaceCandidate> candidates = places_.query(query);
+  if (candidates.size() > static_cast<std::size_t>(options_.max_verifications))
+    candidates.resize(static_cast<std::size_t>(options_.max_verifications));
+  std::set<map::KeyframeId> by_appearance;
+  for (const place::PlaceCandidate& c : candidates) by_appearance.insert(c.id);
+  for (const place::PlaceCandidate& c : proximity_candidates(keyframe, by_appearance))
+    candidates.push_back(c);
+  const Attempt attempt = close_loop(store, keyframe, candidates, result);
+  bool new_loop = attempt.added;
+  if (attempt.joined) {
+    // The query's session just joined another: its keyframes before this
+    // one were searched by appearance only. From the joined graph, each of
+    // them (most recent first) looks for loops near where it now lies.
+    StageResult optimised = optimise(store);
+    result.loops_rejected += optimised.loops_rejected;
+    result.loops_withdrawn += optimised.loops_withdrawn;
+    new_loop = close_session_by_proximity(store, keyframe.session, result) || new_loop;
+  }
+  const bool gnss_due = !keyframe.gnss.empty() && options_.gnss_optimize_every > 0 &&
+                        keyframes_with_fixes_ % options_.gnss_optimize_every == 0;
+  if (new_loop || gnss_due || reoptimise) {
+    StageResult optimised = optimise(store);
+    result.loops_rejected += optimised.loops_rejected;
+    result.loops_withdrawn += optimised.loops_withdrawn;
+  }
+  result.moved = unstored_poses();
+  return result;
+}
+
+LoopClosureStage::Attempt LoopClosureStage::close_loop(
+    map::MapStore& store, const map::Keyframe& keyframe,
+    const std::vector<place::PlaceCandidate>& candidates, StageResult& result) {
+  Attempt attempt;
   for (const place::PlaceCandidate& candidate : candidates) {
-    if (verified++ >= options_.max_verifications) break;
     const map::Keyframe other = store.get_keyframe(candidate.id);
     const place::Verification v =
         place::verify_candidate(keyframe.cloud, other.cloud, candidate, options_.verify);
@@ -223,31 +296,49 @@ StageResult LoopClosureStage::on_keyframe(map::MapStore& store, const KeyframeCo
     match.from_T_to = Eigen::Isometry3d(v.T_candidate_query);
     match.information = v.information;
     std::vector<PendingMatch> to_add{match};
-    if (component(keyframe.session) != component(other.session)) {
+    const bool relocalising = component(keyframe.session) != component(other.session);
+    if (relocalising) {
       match.query_component = component(keyframe.session);
       match.candidate_component = component(other.session);
       match.candidate_frame_T_query_frame =
           *graph_.pose(candidate.id) * match.from_T_to * graph_.pose(keyframe.id)->inverse();
       match.query_index = session_nodes_[keyframe.session];
       to_add = relocalise(match);
-      if (to_add.empty()) break;  // held: the next keyframes may confirm it
+      if (to_add.empty()) continue;  // held: the next keyframes may confirm it
     }
     std::size_t added = 0;
     for (const PendingMatch& m : to_add) added += add_loop(store, m) ? 1 : 0;
     if (added == 0) continue;
     result.loops_accepted += added;
-    new_loop = true;
+    attempt.added = true;
+    attempt.joined = relocalising;
     break;  // one loop a keyframe: the next keyframes add more where it holds
   }
-  const bool gnss_due = !keyframe.gnss.empty() && options_.gnss_optimize_every > 0 &&
-                        keyframes_with_fixes_ % options_.gnss_optimize_every == 0;
-  if (new_loop || gnss_due || reoptimise) {
+  return attempt;
+}
+
+bool LoopClosureStage::close_session_by_proximity(map::MapStore& store, map::SessionId session,
+                                                  StageResult& result) {
+  std::vector<map::KeyframeId> earlier;
+  for (const auto& [id, node] : nodes_) {
+    if (node.session == session && !looped_.count(id)) earlier.push_back(id);
+  }
+  std::reverse(earlier.begin(), earlier.end());
+  if (earlier.size() > static_cast<std::size_t>(std::max(0, options_.rejoin_keyframes)))
+    earlier.resize(static_cast<std::size_t>(std::max(0, options_.rejoin_keyframes)));
+  bool added = false;
+  for (const map::KeyframeId id : earlier) {
+    const std::vector<place::PlaceCandidate> near =
+        proximity_candidates(store.get_keyframe(id), {});
+    if (near.empty()) continue;
+    added = close_loop(store, store.get_keyframe(id), near, result).added || added;
+  }
+  if (added) {
     StageResult optimised = optimise(store);
     result.loops_rejected += optimised.loops_rejected;
-    result.loops_withdrawn = optimised.loops_withdrawn;
+    result.loops_withdrawn += optimised.loops_withdrawn;
   }
-  result.moved = unstored_poses();
-  return result;
+  return added;
 }
 
 std::vector<LoopClosureStage::PendingMatch> LoopClosureStage::relocalise(
@@ -300,6 +391,8 @@ bool LoopClosureStage::add_loop(map::MapStore& store, const PendingMatch& match)
   edge.from_T_to = match.from_T_to;
   edge.information = match.information;
   loop_edges_.push_back(store.add_edge(edge));
+  looped_.insert(match.query);
+  looped_.insert(match.candidate);
   join(nodes_.at(match.query).session, nodes_.at(match.candidate).session);
   return true;
 }

@@ -17,6 +17,13 @@
 // `relocalise_deg` of each other; then they all join the graph. The
 // graph's robust kernel (GNC) is the last word on every loop.
 //
+// Proximity: appearance alone misses most revisits on the other lane or the
+// other way round, and every shared place left without a loop lets the two
+// sessions drift apart there. Within a joined part of the graph, keyframes
+// near the query's estimate are verified too, from the pose the graph
+// implies; when a re-localisation joins a session, its keyframes before the
+// join are searched that way once.
+//
 // One map's worker owns the stage (KeyframeStage's rule).
 #include <cstdint>
 #include <map>
@@ -42,6 +49,17 @@ struct LoopClosureOptions {
   double gate_m = 2.0;
   double gate_fraction = 0.05;
   int gnss_optimize_every = 10;  // keyframes with new fixes between optimisations
+  // Once the graph joins the query's session with others (or a session
+  // with its own past), keyframes within `proximity_m` of the query's
+  // current estimate are candidates too, verified by ICP from the pose the
+  // graph implies: a revisit on the other lane or the other way round
+  // whose appearance differs too much for the descriptor is still closed.
+  // Same-session keyframes within PlaceOptions::exclude_recent_s are skipped.
+  double proximity_m = 8.0;
+  int proximity_verifications = 2;  // nearest first, after the appearance candidates
+  // When a session joins another, this many of its earlier keyframes
+  // without a loop (most recent first) look for loops by proximity.
+  int rejoin_keyframes = 60;
   int relocalise_agree = 2;
   int relocalise_window = 30;
   double relocalise_deg = 5.0;
@@ -89,6 +107,11 @@ class LoopClosureStage final : public KeyframeStage {
                     bool at_stored_pose = false);
   void add_fixes(const map::Keyframe& keyframe, const std::optional<map::Edge>& odometry);
   void check_event(map::MapStore& store, const KeyframeCommitted& event) const;
+  // Keyframes near the query's current estimate in the same connected part
+  // of the graph, nearest first, with the pose the graph implies; none that
+  // is in `skip`.
+  std::vector<place::PlaceCandidate> proximity_candidates(
+      const map::Keyframe& keyframe, const std::set<map::KeyframeId>& skip) const;
   bool gate(map::KeyframeId query, map::KeyframeId candidate,
             const Eigen::Matrix4d& T_candidate_query) const;
   map::SessionId component(map::SessionId session) const;
@@ -98,6 +121,19 @@ class LoopClosureStage final : public KeyframeStage {
   // this one included) once enough agree, none before.
   std::vector<PendingMatch> relocalise(const PendingMatch& match);
   bool add_loop(map::MapStore& store, const PendingMatch& match);
+  struct Attempt {
+    bool added = false;   // a loop (or a held re-localisation's loops) joined the graph
+    bool joined = false;  // and it joined the query's session to another
+  };
+  // Verifies `candidates` for `keyframe` in order; the first that passes
+  // the gate (and, between sessions not yet joined, the re-localisation
+  // agreement) joins the graph.
+  Attempt close_loop(map::MapStore& store, const map::Keyframe& keyframe,
+                     const std::vector<place::PlaceCandidate>& candidates, StageResult& result);
+  // Proximity loops for the session's keyframes without one (see
+  // rejoin_keyframes); optimises when any joined. True when any did.
+  bool close_session_by_proximity(map::MapStore& store, map::SessionId session,
+                                  StageResult& result);
   std::vector<std::pair<map::KeyframeId, Eigen::Isometry3d>> unstored_poses();
 
   map::MapId map_;
@@ -110,8 +146,9 @@ class LoopClosureStage final : public KeyframeStage {
   std::map<map::SessionId, map::KeyframeId> last_of_session_;
   std::map<map::SessionId, double> session_length_m_;
   mutable std::map<map::SessionId, map::SessionId> joined_;  // union-find parents
-  std::vector<map::EdgeId> loop_edges_;                      // stored ids, in add_loop order
-  std::set<std::size_t> rejected_;                           // loop indices the graph refused
+  std::set<map::KeyframeId> looped_;     // keyframes at either end of a loop this stage added
+  std::vector<map::EdgeId> loop_edges_;  // stored ids, in add_loop order
+  std::set<std::size_t> rejected_;       // loop indices the graph refused
   int keyframes_with_fixes_ = 0;
   std::vector<std::string> refusals_;
   std::vector<PendingMatch> pending_;

@@ -70,7 +70,12 @@ struct PlaceCandidate {
   double yaw_rad = 0.0;   // rough yaw of T_candidate_query (scan context), when has_yaw
   int context_index = 0;  // which query descriptor matched best
   int bow_votes = 0;      // BoW source: query descriptors matched in the entry
-  std::string source;     // "scan_context", "bow" or "both"
+  std::string source;     // "scan_context", "bow", "both" (or the caller's own, e.g. "proximity")
+  // A full pose hypothesis T_candidate_query (e.g. from a pose graph that
+  // already joins the two keyframes): verification refines from it and does
+  // not fall back to a global search.
+  bool has_pose = false;
+  Eigen::Matrix4d pose = Eigen::Matrix4d::Identity();
 };
 
 class Link3dBow;

@@ -21,7 +21,10 @@ Verification verify_candidate(const PointCloud& query, const PointCloud& candida
   Verification v;
   registration::RegisterOptions reg = options.registration;
   reg.method = registration::Method::kAuto;
-  if (hypothesis.has_yaw && std::isfinite(hypothesis.yaw_rad)) {
+  if (hypothesis.has_pose && hypothesis.pose.allFinite()) {
+    reg.initial = hypothesis.pose;
+    reg.allow_global_fallback = false;
+  } else if (hypothesis.has_yaw && std::isfinite(hypothesis.yaw_rad)) {
     Eigen::Matrix4d guess = Eigen::Matrix4d::Identity();
     guess.topLeftCorner<3, 3>() =
         Eigen::AngleAxisd(hypothesis.yaw_rad, Eigen::Vector3d::UnitZ()).toRotationMatrix();

@@ -3,7 +3,9 @@
 // built (registration/register.hpp): a candidate becomes a loop only when
 // the two keyframe clouds align.
 //
-//   1. with the candidate's rough yaw (scan context): `auto` from that guess
+//   1. with a full pose hypothesis (PlaceCandidate::has_pose, e.g. from a
+//      pose graph): point-to-plane ICP from it, no global fallback; with the
+//      candidate's rough yaw (scan context): `auto` from that guess
 //      (point-to-plane ICP, then the global chain link3d -> bev -> fpfh if the
 //      check refuses it); without a yaw (a BoW-only candidate): `auto`
 //      without a guess;

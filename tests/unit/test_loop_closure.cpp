@@ -215,11 +215,14 @@ std::vector<Eigen::Isometry3d> drifting_odometry(const std::vector<Eigen::Isomet
 // metres and half a turn from where the first started. Place recognition
 // must put it into the first one's map: the same places then have the same
 // poses in both sessions.
-// Disabled: not reached yet. Measured on the merged tree (seed 41): 6 loops
-// between the sessions, 31 shared places, median 0.036 m but the 80th
-// percentile 0.50 m and the worst 1.20 m (issue 21's goal: 0.10 m). Run it
-// with --gtest_also_run_disabled_tests while working on the merge.
-TEST(LoopClosure, DISABLED_TwoSessionsStartedAtUnknownOffsetsBecomeOneMap) {
+// Every shared place must close a loop: the second session drives the other
+// lane, where the descriptor rarely matches, so once the sessions are joined
+// keyframes near each other in the graph are verified from the pose it
+// implies, and the keyframes the second session drove before the join are
+// searched again that way (without them the far end of the overlap drifted
+// to 1.2 m). Measured: seed 41 median 0.006 m, worst 0.026 m; seeds 42, 47
+// and 53 (not tuned on) in the report of issue 21.
+TEST(LoopClosure, TwoSessionsStartedAtUnknownOffsetsBecomeOneMap) {
   const Drive drive = two_laps(41, 10.0);
   const std::size_t n = drive.clouds.size();
   ASSERT_GT(n, 50u);
@@ -275,10 +278,8 @@ TEST(LoopClosure, DISABLED_TwoSessionsStartedAtUnknownOffsetsBecomeOneMap) {
       "sessions a %zu, b %zu keyframes, %zu loops between them, %zu shared places, "
       "inter-session error median %.3f m, max %.3f m\n",
       a_end, n - b_begin, between, errors.size(), median, errors.back());
-  EXPECT_LT(median, 0.10) << "the same places have the same poses in both sessions";
-  // The far ends of the overlap, away from every loop, drift apart a little.
-  EXPECT_LT(errors[errors.size() * 8 / 10], 0.30);
-  EXPECT_LT(errors.back(), 3.0);
+  EXPECT_LT(median, 0.05) << "the same places have the same poses in both sessions";
+  EXPECT_LT(errors.back(), 0.10) << "issue 21's goal, at every shared place";
 }
 
 // Fixes fed with the keyframes (RTK-like, 2 cm) taken between keyframes, a
