@@ -3,6 +3,7 @@
 #include <ceres/ceres.h>
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -52,7 +53,8 @@ struct Fix {
   double time = 0.0;
   geo::Geodetic position;
   Eigen::Vector3d sigma;
-  Eigen::Vector3d antenna;  // in the node's frame
+  Eigen::Vector3d antenna;                                   // in the node's frame
+  Eigen::Matrix3d tie_covariance = Eigen::Matrix3d::Zero();  // node frame
 };
 
 // [R_a^T (p_b - p_a) - t; 2 vec(q_m^-1 q_a^-1 q_b)], whitened.
@@ -78,10 +80,34 @@ struct RelativePoseCost {
   }
 };
 
-// p + R lever - fix, per axis over its sigma.
+// As RelativePoseCost, the measured translation times the session's
+// odometry scale (a parameter of its own): with GNSS the graph can tell a
+// systematic stretch of the odometry from noise.
+struct ScaledRelativePoseCost {
+  RelativePoseCost unscaled;
+
+  template <typename T>
+  bool operator()(const T* pa, const T* qa, const T* pb, const T* qb, const T* scale,
+                  T* out) const {
+    const Eigen::Map<const Eigen::Matrix<T, 3, 1>> position_a(pa), position_b(pb);
+    const Eigen::Map<const Eigen::Quaternion<T>> rotation_a(qa), rotation_b(qb);
+    const Eigen::Quaternion<T> a_inv = rotation_a.conjugate();
+    const Eigen::Matrix<T, 3, 1> t_est = a_inv * (position_b - position_a);
+    Eigen::Quaternion<T> dq = unscaled.q.cast<T>().conjugate() * (a_inv * rotation_b);
+    if (dq.w() < T(0)) dq.coeffs() = -dq.coeffs();
+    Eigen::Matrix<T, 6, 1> r;
+    r.template head<3>() = t_est - scale[0] * unscaled.t.cast<T>();
+    r.template tail<3>() = T(2.0) * dq.vec();
+    Eigen::Map<Eigen::Matrix<T, 6, 1>> residual(out);
+    residual = unscaled.sqrt_information.cast<T>() * r;
+    return true;
+  }
+};
+
+// p + R lever - fix, whitened by the fix's covariance (with its tie's).
 struct GnssCost {
   Eigen::Vector3d enu;
-  Eigen::Vector3d inverse_sigma;
+  Eigen::Matrix3d sqrt_information;
   Eigen::Vector3d lever;
 
   template <typename T>
@@ -89,10 +115,20 @@ struct GnssCost {
     const Eigen::Map<const Eigen::Matrix<T, 3, 1>> position(p);
     const Eigen::Map<const Eigen::Quaternion<T>> rotation(q);
     const Eigen::Matrix<T, 3, 1> antenna = position + rotation * lever.cast<T>();
-    for (int k = 0; k < 3; ++k) out[k] = (antenna[k] - T(enu[k])) * T(inverse_sigma[k]);
+    Eigen::Map<Eigen::Matrix<T, 3, 1>> residual(out);
+    residual = sqrt_information.cast<T>() * (antenna - enu.cast<T>());
     return true;
   }
 };
+
+// L^T with L L^T = the inverse of the fix's covariance in the map frame.
+Eigen::Matrix3d gnss_sqrt_information(const Eigen::Vector3d& sigma, const Eigen::Matrix3d& tie,
+                                      const Eigen::Matrix3d& map_R_node) {
+  Eigen::Matrix3d covariance = sigma.cwiseAbs2().asDiagonal();
+  covariance += map_R_node * tie * map_R_node.transpose();
+  const Eigen::LLT<Eigen::Matrix3d> llt(covariance.inverse());
+  return llt.matrixL().transpose();
+}
 
 // Geman-McClure with the GNC control parameter: rho(s) = m s / (m + s),
 // m = mu c^2 (mu read at every evaluation).
@@ -138,6 +174,9 @@ struct PoseGraph::State {
   // the next GNC (they would pull the map away from its optimum first), but
   // they stay in, at the kernel's weight, and come back when they fit.
   std::vector<char> loop_rejected, gnss_rejected;
+  // Each session's odometry scale, once GNSS can see it (stable addresses:
+  // Ceres holds them as parameter blocks).
+  std::map<std::int64_t, double> odometry_scale;
 };
 
 PoseGraph::PoseGraph(const PoseGraphOptions& options)
@@ -266,6 +305,11 @@ Status PoseGraph::add_gnss(const GnssObservation& fix) {
     return Status::refuse(name + ": sigma above " + std::to_string(options_.gnss_max_sigma_m) +
                           " m");
   if (Status s = check_rigid(fix.node_T_sensor, "gnss fix: node_T_sensor"); !s) return s;
+  if (!fix.tie_covariance.allFinite() ||
+      (fix.tie_covariance - fix.tie_covariance.transpose()).norm() > 1e-9 ||
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(fix.tie_covariance).eigenvalues().minCoeff() <
+          -1e-12)
+    return Status::refuse(name + ": tie covariance is not symmetric positive semi-definite");
   if (!state_->fixes.empty() && fix.time < state_->fixes.back().time) {
     return Status::refuse(name + ": time goes back before the previous fix (" +
                           std::to_string(state_->fixes.back().time) + " s)");
@@ -276,6 +320,7 @@ Status PoseGraph::add_gnss(const GnssObservation& fix) {
   f.position = fix.position;
   f.sigma = fix.sigma_enu_m.cwiseMax(options_.gnss_min_sigma_m);
   f.antenna = fix.node_T_sensor * options_.lever_arm_m;
+  f.tie_covariance = fix.tie_covariance;
   if (!state_->frame && std::max(f.sigma.x(), f.sigma.y()) <= options_.anchor_max_sigma_m) {
     state_->frame.emplace(fix.position);
   }
@@ -359,12 +404,26 @@ OptimizeReport PoseGraph::optimize() {
     problem.AddParameterBlock(n.p, 3);
     problem.AddParameterBlock(n.q, 4, &quaternion_manifold);
   }
+  const bool scaled = st.aligned && options_.estimate_odometry_scale;
   for (const RelEdge& e : st.odometry) {
     Node& a = st.nodes.at(e.from);
     Node& b = st.nodes.at(e.to);
+    if (scaled) {
+      double* scale = &st.odometry_scale.try_emplace(a.session, 1.0).first->second;
+      problem.AddResidualBlock(
+          new ceres::AutoDiffCostFunction<ScaledRelativePoseCost, 6, 3, 4, 3, 4, 1>(
+              new ScaledRelativePoseCost{{e.t, e.q, e.sqrt_information}}),
+          nullptr, a.p, a.q, b.p, b.q, scale);
+      continue;
+    }
     problem.AddResidualBlock(new ceres::AutoDiffCostFunction<RelativePoseCost, 6, 3, 4, 3, 4>(
                                  new RelativePoseCost{e.t, e.q, e.sqrt_information}),
                              nullptr, a.p, a.q, b.p, b.q);
+  }
+  for (auto& [session, scale] : st.odometry_scale) {
+    if (!problem.HasParameterBlock(&scale)) continue;
+    problem.SetParameterLowerBound(&scale, 0, 1.0 - options_.max_odometry_scale_error);
+    problem.SetParameterUpperBound(&scale, 0, 1.0 + options_.max_odometry_scale_error);
   }
   double mu = 1.0;
   GncLoss loop_loss(&mu, options_.loop_gate_chi2);
@@ -382,10 +441,12 @@ OptimizeReport PoseGraph::optimize() {
   if (use_gnss) {
     for (std::size_t i = 0; i < st.fixes.size(); ++i) {
       Node& n = st.nodes.at(st.fixes[i].node);
-      gnss_blocks.push_back(problem.AddResidualBlock(
-          new ceres::AutoDiffCostFunction<GnssCost, 3, 3, 4>(
-              new GnssCost{fix_enu[i], st.fixes[i].sigma.cwiseInverse(), st.fixes[i].antenna}),
-          &gnss_loss, n.p, n.q));
+      const Eigen::Matrix3d whiten =
+          gnss_sqrt_information(st.fixes[i].sigma, st.fixes[i].tie_covariance, n.pose().linear());
+      gnss_blocks.push_back(
+          problem.AddResidualBlock(new ceres::AutoDiffCostFunction<GnssCost, 3, 3, 4>(
+                                       new GnssCost{fix_enu[i], whiten, st.fixes[i].antenna}),
+                                   &gnss_loss, n.p, n.q));
     }
   }
 

@@ -34,9 +34,11 @@
 // anchored at the first good fix (horizontal sigma within
 // `anchor_max_sigma_m`). Once fixes span `gnss_min_span_m`, the graph is
 // moved rigidly onto them once (Kabsch over node positions and fixes) and
-// GNSS edges join the optimisation: p_node + R_node lever_arm = fix, each
-// axis whitened by the fix's own sigma; multipath outliers go through the
-// same GNC and gate. Without GNSS the first node of every connected part of
+// GNSS edges join the optimisation: p_node + R_node lever_arm = fix,
+// whitened by the fix's own sigma and the doubt of its tie to the node
+// (GnssObservation::tie_covariance), with each session's odometry scale
+// estimated beside the poses; multipath outliers go through the same GNC
+// and gate. Without GNSS the first node of every connected part of
 // the graph is held fixed (the gauge).
 //
 // Bad input is refused with a reason (Status), the graph unchanged.
@@ -83,6 +85,12 @@ struct PoseGraphOptions {
   double gnss_max_sigma_m = 50.0;   // fixes claiming worse are refused
   double gnss_min_span_m = 20.0;    // horizontal spread of fixes before GNSS is used
   std::size_t gnss_min_fixes = 3;
+  // With GNSS, each session's odometry translations are scaled by a factor
+  // of its own, estimated within 1 +- max_odometry_scale_error: a stretch of
+  // a few per mille is systematic (every step alike), which the odometry
+  // information (noise) does not describe; fixes pull it out.
+  bool estimate_odometry_scale = true;
+  double max_odometry_scale_error = 0.02;
   int threads = 1;
 };
 
@@ -96,6 +104,11 @@ struct GnssObservation {
   // to its node through the odometry between them, not at the node itself.
   // The antenna is node_T_sensor * lever_arm_m. Refused when not rigid.
   Eigen::Isometry3d node_T_sensor = Eigen::Isometry3d::Identity();
+  // How uncertain that tie is (covariance of node_T_sensor's position, m^2,
+  // in the node's frame): added to the fix's own covariance, turned into the
+  // map frame at the node's orientation when optimize() starts. Zero for a
+  // fix at its node. Refused when not symmetric positive semi-definite.
+  Eigen::Matrix3d tie_covariance = Eigen::Matrix3d::Zero();
 };
 
 struct RejectedEdge {

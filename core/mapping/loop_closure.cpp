@@ -52,6 +52,8 @@ void LoopClosureStage::add_keyframe(const map::Keyframe& keyframe,
             ? (keyframe.pose.translation() - stored_before->second.translation()).norm()
             : 0.0;
     node.travelled_m = before.travelled_m + step;
+    if (chained && keyframe.timestamp > before.time + 1e-6)
+      node.speed_mps = step / (keyframe.timestamp - before.time);
   }
   // A new node starts where its odometry edge puts it from the predecessor's
   // optimised pose: its stored pose is still the drifted one when the
@@ -86,6 +88,26 @@ void LoopClosureStage::add_keyframe(const map::Keyframe& keyframe,
   places_.add(entry);
 }
 
+// Constant speed through a step is what the tie assumes; where the speed
+// changes from the step before to this one (braking into a corner, speeding
+// out of it) the sensor was somewhere else along the step at the fix's time.
+// That doubt lies along the step, so the fix keeps its weight across it:
+// sigma along = |speed change| x the step's duration x 4 alpha (1 - alpha)
+// / 2, zero at either keyframe (measured on the sim's urban loop, 10 m
+// keyframes: up to 0.65 m off half way, 0.53-1.06 m by this).
+Eigen::Matrix3d LoopClosureStage::along_track_covariance(const map::Edge& odometry, double span,
+                                                         double alpha) const {
+  const Eigen::Vector3d chord = odometry.from_T_to.translation();
+  const auto from = nodes_.find(odometry.from);
+  if (from == nodes_.end() || !(from->second.speed_mps > 0.0) || chord.norm() < 1e-3 ||
+      alpha <= 0.0 || alpha >= 1.0)
+    return Eigen::Matrix3d::Zero();
+  const double change = std::abs(chord.norm() / span - from->second.speed_mps);
+  const double sigma = 0.5 * change * span * 4.0 * alpha * (1.0 - alpha);
+  const Eigen::Vector3d along = odometry.from_T_to.linear().transpose() * chord.normalized();
+  return sigma * sigma * along * along.transpose();
+}
+
 // A keyframe's fixes were taken between the previous keyframe and this one
 // (or just after it): each is tied to the node through the odometry step,
 // interpolated along its screw to the fix's time (at 10 m/s a fix
@@ -113,6 +135,7 @@ void LoopClosureStage::add_fixes(const map::Keyframe& keyframe,
       const Eigen::Isometry3d& step = odometry->from_T_to;  // previous_T_this
       const Eigen::Isometry3d previous_T_sensor = odometry::scale_motion(step, alpha);
       observation.node_T_sensor = step.inverse() * previous_T_sensor;
+      observation.tie_covariance = along_track_covariance(*odometry, span, alpha);
     }
     if (const graph::Status s = graph_.add_gnss(observation); !s)
       refusals_.push_back("keyframe " + std::to_string(keyframe.id) + ": " + s.reason);

@@ -94,6 +94,7 @@ class LoopClosureStage final : public KeyframeStage {
     map::SessionId session = 0;
     double time = 0.0;
     double travelled_m = 0.0;  // along its session, from the session's first keyframe
+    double speed_mps = 0.0;    // mean over the odometry step into it (0: none)
   };
 
   // Loads the stored graph; true when it holds loops or fixes, whose
@@ -105,6 +106,10 @@ class LoopClosureStage final : public KeyframeStage {
   // odometry edge puts it from its predecessor.
   void add_keyframe(const map::Keyframe& keyframe, const std::optional<map::Edge>& odometry,
                     bool at_stored_pose = false);
+  // The doubt about where along the odometry step into a node the sensor
+  // was at `alpha` of the step's duration `span` (node frame, m^2).
+  Eigen::Matrix3d along_track_covariance(const map::Edge& odometry, double span,
+                                         double alpha) const;
   void add_fixes(const map::Keyframe& keyframe, const std::optional<map::Edge>& odometry);
   void check_event(map::MapStore& store, const KeyframeCommitted& event) const;
   // Keyframes near the query's current estimate in the same connected part

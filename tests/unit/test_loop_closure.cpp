@@ -285,10 +285,14 @@ TEST(LoopClosure, TwoSessionsStartedAtUnknownOffsetsBecomeOneMap) {
 // Fixes fed with the keyframes (RTK-like, 2 cm) taken between keyframes, a
 // multipath burst among them: the map lands in the ENU frame of its first
 // fix, every keyframe where the truth says.
-// Disabled: not reached yet. Measured on the merged tree (seed 43, 400 m):
-// ATE in ENU 0.104 m, worst 0.202 m, against 0.10 m here (issue 21's RTK
-// goal is 0.05 m). Run it with --gtest_also_run_disabled_tests.
-TEST(LoopClosure, DISABLED_GnssFixesBetweenKeyframesPutTheMapWhereTheTruthIs) {
+// What limited it (ATE 0.104 m, worst 0.202 m at the corners): the
+// odometry's 0.3 % stretch is systematic, 3 cm a step against its claimed
+// 1 cm, so each straight kept its stretched length and its ends (the
+// corners) stood up to 0.2 m off; the graph now estimates the session's
+// odometry scale with the fixes (seed 43: ATE 0.075 m). Issue 21's RTK goal
+// (0.05 m) is not reached: fixes in the steps where the car brakes or
+// speeds up are up to 0.6 m off their constant-speed tie and are rejected.
+TEST(LoopClosure, GnssFixesBetweenKeyframesPutTheMapWhereTheTruthIs) {
   const Drive drive = two_laps(43, 10.0, 400.0);
   const std::size_t n = drive.clouds.size();
   test::TempDir dir;
