@@ -109,6 +109,16 @@ const Migration kMigrations[] = {
          "ALTER TABLE maps_per_tenant RENAME TO maps",
          "CREATE UNIQUE INDEX maps_name_per_tenant ON maps(coalesce(tenant_id, 0), name)",
      }},
+    // Which keyframes' map-level work (loop search, pose graph) is done, as
+    // the PostgreSQL backend has kept since its step 3: a drain that runs out
+    // of time leaves the rest to the next start. Keyframes stored before
+    // this step count as worked. SQLite cannot change a column's default
+    // once added, so add_keyframe stores new keyframes unworked itself.
+    {4,
+     {
+         "ALTER TABLE keyframes ADD COLUMN worked INTEGER NOT NULL DEFAULT 1",
+         "CREATE INDEX keyframes_unworked ON keyframes(map_id) WHERE worked = 0",
+     }},
 };
 static_assert(std::size(kMigrations) == kSqliteSchemaVersion,
               "one migration step per schema version");
@@ -399,6 +409,13 @@ MapId keyframe_map(Connection& impl, KeyframeId keyframe) {
   s.bind(1, keyframe);
   if (!s.step()) throw InputError(impl.path, "no keyframe with id " + std::to_string(keyframe));
   return s.integer(0);
+}
+
+// The keyframe ids a query's first column holds, row by row.
+std::vector<KeyframeId> keyframe_ids(Statement& s) {
+  std::vector<KeyframeId> ids;
+  while (s.step()) ids.push_back(s.integer(0));
+  return ids;
 }
 
 void require_map(Connection& impl, MapId map) {
@@ -814,7 +831,8 @@ KeyframeId SqliteStore::add_keyframe(const Keyframe& keyframe) {
   const MapId map = session_map(*impl_, keyframe.session);
   Statement s(*impl_,
               "INSERT INTO keyframes (session_id, map_id, sequence, timestamp, pose, points, cloud,"
-              " descriptors, gnss, tiled) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 0) RETURNING id");
+              " descriptors, gnss, tiled, worked) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, 0, 0)"
+              " RETURNING id");
   s.bind(1, keyframe.session)
       .bind(2, map)
       .bind(3, keyframe.sequence)
@@ -1045,9 +1063,7 @@ void SqliteStore::remove_tile(MapId map, const tiles::TileKey& key) {
 std::vector<KeyframeId> SqliteStore::untiled_keyframes(MapId map) {
   Statement s(*impl_, "SELECT id FROM keyframes WHERE map_id = ? AND tiled = 0 ORDER BY id");
   s.bind(1, map);
-  std::vector<KeyframeId> out;
-  while (s.step()) out.push_back(s.integer(0));
-  return out;
+  return keyframe_ids(s);
 }
 
 std::vector<tiles::CellKey> SqliteStore::keyframe_cells(KeyframeId keyframe) {
@@ -1063,9 +1079,7 @@ std::vector<KeyframeId> SqliteStore::cell_keyframes(MapId map, const tiles::Cell
               "SELECT keyframe_id FROM keyframe_cells WHERE map_id = ? AND cell = ?"
               " ORDER BY keyframe_id");
   s.bind(1, map).bind(2, tiles::pack_cell_key(cell));
-  std::vector<KeyframeId> out;
-  while (s.step()) out.push_back(s.integer(0));
-  return out;
+  return keyframe_ids(s);
 }
 
 void SqliteStore::set_keyframe_cells(KeyframeId keyframe,
@@ -1082,6 +1096,25 @@ void SqliteStore::set_keyframe_cells(KeyframeId keyframe,
   }
   Statement mark(*impl_, "UPDATE keyframes SET tiled = 1 WHERE id = ?");
   mark.bind(1, keyframe).run();
+  scope.commit();
+}
+
+std::vector<KeyframeId> SqliteStore::unworked_keyframes(MapId map) {
+  Statement s(*impl_, "SELECT id FROM keyframes WHERE map_id = ? AND worked = 0 ORDER BY id");
+  s.bind(1, map);
+  return keyframe_ids(s);
+}
+
+bool SqliteStore::worked(KeyframeId keyframe) {
+  Statement s(*impl_, "SELECT worked FROM keyframes WHERE id = ?");
+  s.bind(1, keyframe);
+  return !s.step() || s.integer(0) != 0;  // a deleted keyframe has nothing left to do
+}
+
+void SqliteStore::mark_worked(KeyframeId keyframe) {
+  WriteScope scope(*impl_);
+  Statement s(*impl_, "UPDATE keyframes SET worked = 1 WHERE id = ?");
+  s.bind(1, keyframe).run();
   scope.commit();
 }
 
