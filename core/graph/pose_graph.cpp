@@ -285,6 +285,14 @@ Status PoseGraph::add_loop(NodeId from, NodeId to, const Eigen::Isometry3d& from
   RelEdge e;
   if (Status s = make_edge(state_->nodes, from, to, from_T_to, information, "loop", &e); !s)
     return s;
+  // A keyframe searched again (after a restart, or a join) finds the loops it
+  // found before: counted twice, one measurement would outweigh the rest.
+  for (const RelEdge& loop : state_->loops) {
+    if ((loop.from == from && loop.to == to) || (loop.from == to && loop.to == from)) {
+      return Status::refuse("loop " + std::to_string(from) + " -> " + std::to_string(to) +
+                            ": these keyframes already have a loop");
+    }
+  }
   state_->loops.push_back(e);
   return {};
 }

@@ -78,6 +78,7 @@ void LoopClosureStage::add_keyframe(const map::Keyframe& keyframe,
   add_fixes(keyframe, odometry);
   stored_[keyframe.id] = keyframe.pose;
   last_of_session_[keyframe.session] = keyframe.id;
+  if (!waiting_loops_.empty()) add_waiting_loops();
   session_length_m_[keyframe.session] = node.travelled_m;
 
   place::PlaceEntry entry;
@@ -185,17 +186,26 @@ bool LoopClosureStage::load_map(map::MapStore& store, map::KeyframeId except) {
     add_keyframe(store.get_keyframe(meta.id),
                  edge == odometry_into.end() ? std::nullopt : std::optional(edge->second), true);
   }
-  for (const map::Edge& loop : loops) {
+  // A loop to a keyframe whose work is still to come waits for it: its
+  // search then finds the stored loop in the graph instead of storing it again.
+  waiting_loops_ = std::move(loops);
+  add_waiting_loops();
+  return graph_.loop_edges() > 0 || graph_.gnss_fixes() > 0;
+}
+
+void LoopClosureStage::add_waiting_loops() {
+  std::erase_if(waiting_loops_, [&](const map::Edge& loop) {
+    if (!nodes_.count(loop.from) || !nodes_.count(loop.to)) return false;
     if (const graph::Status s =
             graph_.add_loop(loop.from, loop.to, loop.from_T_to, loop.information);
         !s) {
       refusals_.push_back("stored loop " + std::to_string(loop.id) + ": " + s.reason);
-      continue;
+      return true;
     }
     loop_edges_.push_back(loop.id);
-    join(nodes_[loop.from].session, nodes_[loop.to].session);
-  }
-  return graph_.loop_edges() > 0 || graph_.gnss_fixes() > 0;
+    join(nodes_.at(loop.from).session, nodes_.at(loop.to).session);
+    return true;
+  });
 }
 
 bool LoopClosureStage::gate(map::KeyframeId query, map::KeyframeId candidate,

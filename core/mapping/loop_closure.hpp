@@ -111,6 +111,8 @@ class LoopClosureStage final : public KeyframeStage {
   Eigen::Matrix3d along_track_covariance(const map::Edge& odometry, double span,
                                          double alpha) const;
   void add_fixes(const map::Keyframe& keyframe, const std::optional<map::Edge>& odometry);
+  // Stored loops whose two keyframes are both in the graph now join it.
+  void add_waiting_loops();
   void check_event(map::MapStore& store, const KeyframeCommitted& event) const;
   // Keyframes near the query's current estimate in the same connected part
   // of the graph, nearest first, with the pose the graph implies; none that
@@ -153,6 +155,7 @@ class LoopClosureStage final : public KeyframeStage {
   mutable std::map<map::SessionId, map::SessionId> joined_;  // union-find parents
   std::set<map::KeyframeId> looped_;     // keyframes at either end of a loop this stage added
   std::vector<map::EdgeId> loop_edges_;  // stored ids, in add_loop order
+  std::vector<map::Edge> waiting_loops_;  // stored, to a keyframe not yet in the graph
   std::set<std::size_t> rejected_;       // loop indices the graph refused
   int keyframes_with_fixes_ = 0;
   std::vector<std::string> refusals_;

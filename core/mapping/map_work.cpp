@@ -244,17 +244,18 @@ bool MapWorker::map_deleted() {
 }
 
 void MapWorker::poll_ownership() {
+  map::MapOwnership* ownership = store_->ownership();
+  if (ownership == nullptr) return;  // a store of one process: no one else can own the map
   if (!owner_) {
     if (abandoned_ || !taking_maps_ || map_gone_) return;  // a draining replica takes no map
     if (map_deleted()) {
       map_gone_ = true;
       return;
     }
-    map::MapOwnership* ownership = store_->ownership();
     if (ownership->try_own(map_, shared_->replica, shared_->timeout_seconds)) take_over();
     return;
   }
-  if (!store_->ownership()->owns(map_)) {
+  if (!ownership->owns(map_)) {
     lose_ownership("its store connection no longer holds the map's lock");
     return;
   }

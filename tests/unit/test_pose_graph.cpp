@@ -190,6 +190,13 @@ TEST(PoseGraph, BadInputIsRefusedWithAReasonAndLeavesTheGraphAlone) {
   nan_info(0, 0) = std::nan("");
   EXPECT_FALSE(g.add_loop(1, 2, pose_xyyaw(1, 0, 0), nan_info));
   EXPECT_EQ(g.loop_edges(), 0u);
+  // One loop per pair of keyframes, whichever way round it is found again.
+  ASSERT_TRUE(g.add_loop(1, 2, pose_xyyaw(1, 0, 0), info(0.1, 0.01)));
+  const Status again = g.add_loop(2, 1, pose_xyyaw(-1, 0, 0), info(0.1, 0.01));
+  EXPECT_FALSE(again);
+  EXPECT_NE(again.reason.find("already have a loop"), std::string::npos) << again.reason;
+  EXPECT_FALSE(g.add_loop(1, 2, pose_xyyaw(1, 0, 0), info(0.1, 0.01)));
+  EXPECT_EQ(g.loop_edges(), 1u);
   EXPECT_EQ(g.odometry_edges(), 0u);
 
   GnssObservation fix{1, 10.0, {48.0, 11.0, 500.0}, {0.5, 0.5, 1.0}};

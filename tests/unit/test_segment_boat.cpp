@@ -35,7 +35,7 @@ namespace {
 
 using segment::Label;
 
-constexpr double kWater = -1.5;  // the water level in the sensor frame
+constexpr double kWaterZ = -1.5;  // the water level in the sensor frame
 // The channel runs along x from y = kSouthEdge to kNorthEdge (30 m, the
 // simulator's), the boat 6 m off the southern bank.
 constexpr double kSouthEdge = -6.0, kNorthEdge = 24.0;
@@ -131,7 +131,7 @@ Scan scan_scene(const BoatScene& scene, std::uint32_t seed,
         }
       }
       if (d.z() < 0.0) {
-        const double t = kWater / d.z();
+        const double t = kWaterZ / d.z();
         const Eigen::Vector3d p = t * d;
         const double cos_incidence = -d.z();
         // A beam into the water comes back from its surface or not at all.
@@ -160,16 +160,16 @@ constexpr double kLowQuay = 0.8;   // a landing stage's: its top is seen
 // 0.3-1.0 m above the quay (its top 0.2 m over the clearance); south: a
 // landing 0.8 m above the water.
 void add_banks(BoatScene& scene) {
-  scene.boxes.push_back({{-120.0, kNorthEdge, kWater - 3.0},
-                         {120.0, kNorthEdge + 30.0, kWater + kHighQuay},
+  scene.boxes.push_back({{-120.0, kNorthEdge, kWaterZ - 3.0},
+                         {120.0, kNorthEdge + 30.0, kWaterZ + kHighQuay},
                          Part::kRevetment,
                          Part::kRevetment});
-  scene.boxes.push_back({{-120.0, kNorthEdge + 0.2, kWater + kHighQuay + 0.3},
-                         {120.0, kNorthEdge + 0.3, kWater + kHighQuay + 1.0},
+  scene.boxes.push_back({{-120.0, kNorthEdge + 0.2, kWaterZ + kHighQuay + 0.3},
+                         {120.0, kNorthEdge + 0.3, kWaterZ + kHighQuay + 1.0},
                          Part::kRailing,
                          Part::kRailing});
-  scene.boxes.push_back({{-120.0, kSouthEdge - 30.0, kWater - 3.0},
-                         {120.0, kSouthEdge, kWater + kLowQuay},
+  scene.boxes.push_back({{-120.0, kSouthEdge - 30.0, kWaterZ - 3.0},
+                         {120.0, kSouthEdge, kWaterZ + kLowQuay},
                          Part::kLandingFace,
                          Part::kLandingTop});
 }
@@ -192,27 +192,27 @@ BoatScene river_scene() {
   // returns few beams, so the surface fitted there comes from the landing's
   // top beside the channel, 0.8 m higher.
   for (const double x : {7.0, 40.0}) {
-    scene.boxes.push_back({{x, kSouthEdge - 6.0, kWater + 3.4},
-                           {x + (x < 20.0 ? 5.0 : 10.0), kNorthEdge + 6.0, kWater + 4.2},
+    scene.boxes.push_back({{x, kSouthEdge - 6.0, kWaterZ + 3.4},
+                           {x + (x < 20.0 ? 5.0 : 10.0), kNorthEdge + 6.0, kWaterZ + 4.2},
                            Part::kDeck,
                            Part::kDeck});
   }
   // Boats moored under the far bridge and in front of it, 1.5 m freeboard
   // (under the clearance, lower than a wall).
   for (const Footprint& boat : kBoats) {
-    scene.boxes.push_back({{boat.x0, boat.y0, kWater - 0.5},
-                           {boat.x1, boat.y1, kWater + 1.5},
+    scene.boxes.push_back({{boat.x0, boat.y0, kWaterZ - 0.5},
+                           {boat.x1, boat.y1, kWaterZ + 1.5},
                            Part::kBoat,
                            Part::kBoat});
   }
   // Crowns 3.5-6.5 m above the water behind each bank (over the landing
   // they reach 5.7 m above its top).
-  scene.boxes.push_back({{-20.0, kSouthEdge - 6.0, kWater + 3.5},
-                         {-16.0, kSouthEdge - 2.0, kWater + 6.5},
+  scene.boxes.push_back({{-20.0, kSouthEdge - 6.0, kWaterZ + 3.5},
+                         {-16.0, kSouthEdge - 2.0, kWaterZ + 6.5},
                          Part::kCrown,
                          Part::kCrown});
-  scene.boxes.push_back({{-12.0, kNorthEdge + 2.0, kWater + 3.5},
-                         {-8.0, kNorthEdge + 6.0, kWater + 6.5},
+  scene.boxes.push_back({{-12.0, kNorthEdge + 2.0, kWaterZ + 3.5},
+                         {-8.0, kNorthEdge + 6.0, kWaterZ + 6.5},
                          Part::kCrown,
                          Part::kCrown});
   return scene;
@@ -288,9 +288,9 @@ Outcome segment_river(const BoatScene& scene, std::uint32_t seed,
   const segment::SegmentResult& r = segmenter.segment(s.cloud);
   EXPECT_TRUE(r.problem.empty()) << r.problem;
   // The water plane in the sensor's frame: z = level + sx x + sy y where the
-  // scene's z is kWater.
+  // scene's z is kWaterZ.
   const Eigen::Vector3d up = attitude.transpose() * Eigen::Vector3d::UnitZ();
-  EXPECT_NEAR(r.water_level_m, kWater / up.z(), 0.05);
+  EXPECT_NEAR(r.water_level_m, kWaterZ / up.z(), 0.05);
   EXPECT_NEAR(r.water_slope_x, -up.x() / up.z(), 0.002);
   EXPECT_NEAR(r.water_slope_y, -up.y() / up.z(), 0.002);
   Outcome o;
@@ -298,7 +298,7 @@ Outcome segment_river(const BoatScene& scene, std::uint32_t seed,
     const auto part = static_cast<std::size_t>(s.part[i]);
     const auto label = static_cast<std::size_t>(r.labels[i]);
     const Eigen::Vector3d& p = s.scene_xyz[i];
-    const bool over_clearance = p.z() - kWater >= kClearance;
+    const bool over_clearance = p.z() - kWaterZ >= kClearance;
     ++o.all[part][label];
     if (s.part[i] == Part::kDeck && over_channel(p.y(), kEdgeMargin)) {
       if (behind_a_boat(p, r.columns)) {
