@@ -153,10 +153,10 @@ class LoopClosureStage final : public KeyframeStage {
   std::map<map::SessionId, map::KeyframeId> last_of_session_;
   std::map<map::SessionId, double> session_length_m_;
   mutable std::map<map::SessionId, map::SessionId> joined_;  // union-find parents
-  std::set<map::KeyframeId> looped_;     // keyframes at either end of a loop this stage added
-  std::vector<map::EdgeId> loop_edges_;  // stored ids, in add_loop order
+  std::set<map::KeyframeId> looped_;      // keyframes at either end of a loop this stage added
+  std::vector<map::EdgeId> loop_edges_;   // stored ids, in add_loop order
   std::vector<map::Edge> waiting_loops_;  // stored, to a keyframe not yet in the graph
-  std::set<std::size_t> rejected_;       // loop indices the graph refused
+  std::set<std::size_t> rejected_;        // loop indices the graph refused
   int keyframes_with_fixes_ = 0;
   std::vector<std::string> refusals_;
   std::vector<PendingMatch> pending_;
