@@ -39,6 +39,10 @@ struct Options {
   long window_first = -1, window_last = -1;
   odometry::ImuOdometryConfig imu;
   Json sets = Json::object();  // every --imu-set, recorded
+  // --truth-prior T_SIGMA_M,R_SIGMA_RAD: a third odometry whose prior is the
+  // true pose with these sigmas (0,0: no such run), the ceiling a perfect
+  // prediction would give the same registration.
+  double truth_translation_sigma = 0.0, truth_rotation_sigma = 0.0;
 };
 
 // --imu-set KEY=VALUE: the inertial settings a run may change.
@@ -100,7 +104,9 @@ Json run_seed(const Options& o, std::uint64_t seed) {
   const auto base = *odometry::config_for_profile(o.profile);
   odometry::Odometry lidar(base);
   odometry::LidarInertialOdometry inertial(base, simulation.imu_calib(), o.imu);
-  Series alone, fused;
+  odometry::Odometry truth_fed(base);
+  const bool with_truth = o.truth_translation_sigma > 0.0 && o.truth_rotation_sigma > 0.0;
+  Series alone, fused, ceiling;
   std::vector<Pose> truth;
   Pose first_inverse = Pose::Identity();
   const std::size_t frames = simulation.frame_count();
@@ -118,6 +124,19 @@ Json run_seed(const Options& o, std::uint64_t seed) {
     alone.cpu_ms.push_back(bench::thread_cpu_ms() - start);
     alone.poses.push_back(a.pose);
     alone.failed += a.failed() ? 1 : 0;
+
+    if (with_truth) {
+      start = bench::thread_cpu_ms();
+      odometry::PosePrior prior;
+      prior.pose = truth.back();
+      prior.translation_sigma_m = o.truth_translation_sigma;
+      prior.rotation_sigma_rad = o.truth_rotation_sigma;
+      const odometry::FrameResult c =
+          i == 0 ? truth_fed.register_scan(scan.cloud) : truth_fed.register_scan(scan.cloud, prior);
+      ceiling.cpu_ms.push_back(bench::thread_cpu_ms() - start);
+      ceiling.poses.push_back(c.pose);
+      ceiling.failed += c.failed() ? 1 : 0;
+    }
 
     start = bench::thread_cpu_ms();
     const odometry::LioFrameResult b = inertial.register_scan(scan.cloud);
@@ -142,6 +161,7 @@ Json run_seed(const Options& o, std::uint64_t seed) {
   with_imu["gyro_bias_error_radps"] = (state.gyro_bias - imu_truth.gyro_bias_end).norm();
   with_imu["accel_bias_error_mps2"] = (state.accel_bias - imu_truth.accel_bias_end).norm();
   j["lidar_inertial"] = with_imu;
+  if (with_truth) j["truth_prior"] = summary(ceiling, truth, o);
   return j;
 }
 
@@ -186,7 +206,13 @@ int main(int argc, char** argv) {
         o.sim.imu_rate_hz = std::stod(value());
       else if (arg == "--profile")
         o.profile = value();
-      else if (arg == "--imu-set")
+      else if (arg == "--truth-prior") {
+        const std::string v = value();
+        const auto comma = v.find(',');
+        if (comma == std::string::npos) throw std::invalid_argument("--truth-prior T_M,R_RAD");
+        o.truth_translation_sigma = std::stod(v.substr(0, comma));
+        o.truth_rotation_sigma = std::stod(v.substr(comma + 1));
+      } else if (arg == "--imu-set")
         apply_imu_set(o, value());
       else if (arg == "--window") {
         const std::string w = value();
@@ -215,7 +241,8 @@ int main(int argc, char** argv) {
                    {"imu_part", "BMI055 (sim/imu.hpp)"},
                    {"profile", o.profile},
                    {"window", {o.window_first, o.window_last}},
-                   {"imu_set", o.sets}};
+                   {"imu_set", o.sets},
+                   {"truth_prior_sigmas", {o.truth_translation_sigma, o.truth_rotation_sigma}}};
   j["load_average_start"] = bench::load_average();
   Json runs = Json::array();
   for (const std::uint64_t seed : o.seeds) runs.push_back(run_seed(o, seed));

@@ -1,5 +1,6 @@
 #include "odometry/imu_odometry.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <ctime>
@@ -30,6 +31,35 @@ ImuNoise noise_from(const io::ImuCalib& calib, double inflation) {
   n.gyro_random_walk = calib.gyro_random_walk;
   n.inflation = inflation;
   return n;
+}
+
+// The fraction of the sweep the odometry solves its pose at (report_frame.cpp).
+double solve_fraction(const DeskewConfig& deskew) {
+  return deskew.register_at >= 0.0 ? deskew.register_at : deskew.reference;
+}
+
+// The time (LiDAR clock) of the pose the odometry solves for this scan: its
+// sweep's solve fraction, from per-point times (scan-relative ones also give
+// where the sweep starts), from the frame interval for an azimuth sweep, and
+// the scan's time when there is nothing to deskew by.
+double solve_time(const PointCloud& scan, const DeskewConfig& deskew, double interval_s) {
+  const double fraction = solve_fraction(deskew);
+  if (!(fraction > 0.0) || deskew.mode == DeskewMode::kOff) return scan.timestamp;
+  if (scan.has_time() && scan.time.size() == scan.size()) {
+    double first = std::numeric_limits<double>::infinity();
+    double last = -first;
+    for (const double t : scan.time) {
+      if (!std::isfinite(t)) continue;
+      first = std::min(first, t);
+      last = std::max(last, t);
+    }
+    if (!(last > first)) return scan.timestamp;
+    const double start = std::abs(first) < 1.0 ? first : 0.0;  // scan-relative times
+    return scan.timestamp + start + fraction * (last - first);
+  }
+  if (deskew.mode == DeskewMode::kAzimuth && interval_s > 0.0)
+    return scan.timestamp + fraction * deskew.sweep_fraction * interval_s;
+  return scan.timestamp;
 }
 
 bool saturated(const Eigen::Vector3d& v, double range) {
@@ -133,6 +163,11 @@ LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan,
   LioFrameResult out;
   const double cpu_start = cpu_ms();
   const double time = scan.timestamp;
+  // The filter predicts and is updated at the instant the odometry solves
+  // the pose for (mid-sweep for the solid-state profile), in its internal
+  // convention: no constant-velocity shift between the two.
+  const double interval = have_scan_time_ ? time - last_scan_time_ : 0.0;
+  const double at_solve = solve_time(scan, config_.deskew, interval);
   std::vector<io::ImuSample> samples = take_samples(time);
   out.imu_samples = samples.size();
   const double from = have_scan_time_ ? last_scan_time_ : time;
@@ -156,14 +191,14 @@ LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan,
     } else {
       if (!init_poses_.empty())
         init_samples_.insert(init_samples_.end(), samples.begin(), samples.end());
-      init_poses_.push_back({time, out.frame.pose});
+      init_poses_.push_back({at_solve, odometry_.pose()});
       try_start(out.frame);
     }
     imu_cpu += cpu_ms() - after;
   } else if (bad) {
     out.frame = lidar_alone();
     const double after = cpu_ms();
-    restart_after_lidar_frame(out.frame);
+    restart_after_lidar_frame(out.frame, at_solve);
     imu_cpu += cpu_ms() - after;
   } else {
     const double propagate_start = cpu_ms();
@@ -171,20 +206,20 @@ LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan,
     span.reserve(samples.size() + 1);
     if (have_last_sample_) span.push_back(last_sample_);
     span.insert(span.end(), samples.begin(), samples.end());
-    filter_.propagate(span, time);
+    filter_.propagate(span, at_solve);
     PosePrior prior;
     prior.pose = filter_.lidar_pose();
     prior.full_covariance = true;
     prior.covariance = filter_.lidar_covariance() / imu_config_.scan_information_scale;
     imu_cpu += cpu_ms() - propagate_start;
-    out.frame = odometry_.register_scan(scan, prior);
+    out.frame = odometry_.register_scan_at_solve(scan, prior);
     const double update_start = cpu_ms();
     flags |= kImuUsed;
     if (!out.frame.failed()) {
       if (out.frame.scan_information.isZero(0.0)) {
-        filter_.update_pose(out.frame.pose, 0.005, 0.002);
+        filter_.update_pose(odometry_.pose(), 0.005, 0.002);
       } else {
-        filter_.update(out.frame.pose,
+        filter_.update(odometry_.pose(),
                        imu_config_.scan_information_scale * out.frame.scan_information);
       }
       out.prediction_chi2 = filter_.last_prediction_chi2();
@@ -207,7 +242,7 @@ LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan,
     have_scan_time_ = true;
   }
   if (out.frame.registered()) {
-    recent_.push_back({time, out.frame.pose});
+    recent_.push_back({at_solve, odometry_.pose()});
     if (recent_.size() > 2) recent_.erase(recent_.begin());
   }
   out.imu_flags = flags;
@@ -215,13 +250,14 @@ LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan,
   return out;
 }
 
-void LidarInertialOdometry::restart_after_lidar_frame(const FrameResult& frame) {
+void LidarInertialOdometry::restart_after_lidar_frame(const FrameResult& frame, double at_solve) {
   if (!frame.registered() || recent_.empty()) return;  // the prediction stands; next frame resumes
   const Timed& previous = recent_.back();
-  const double dt = frame.timestamp - previous.time;
+  const Pose& pose = odometry_.pose();
+  const double dt = at_solve - previous.time;
   Eigen::Vector3d velocity = filter_.state().velocity;
-  if (dt > 1e-3) velocity = (frame.pose.translation() - previous.pose.translation()) / dt;
-  filter_.reset_to(frame.pose, velocity, frame.timestamp);
+  if (dt > 1e-3) velocity = (pose.translation() - previous.pose.translation()) / dt;
+  filter_.reset_to(pose, velocity, at_solve);
 }
 
 void LidarInertialOdometry::try_start(const FrameResult& frame) {

@@ -111,14 +111,14 @@ class LidarInertialOdometry {
 
  private:
   struct Timed {
-    double time;
-    Pose pose;  // world_T_lidar
+    double time;  // the solve instant (LiDAR clock)
+    Pose pose;    // world_T_lidar there, the odometry's internal convention
   };
   std::vector<io::ImuSample> take_samples(double until);
   std::uint32_t check_samples(const std::vector<io::ImuSample>& samples, double from, double until,
                               std::string& problem) const;
   void try_start(const FrameResult& frame);
-  void restart_after_lidar_frame(const FrameResult& frame);
+  void restart_after_lidar_frame(const FrameResult& frame, double at_solve);
 
   OdometryConfig config_;
   io::ImuCalib calib_;

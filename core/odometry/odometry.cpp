@@ -71,6 +71,10 @@ FrameResult Odometry::register_scan(const PointCloud& scan, const PosePrior& pri
   return engine_->register_impl(scan, &prior);
 }
 
+FrameResult Odometry::register_scan_at_solve(const PointCloud& scan, const PosePrior& prior) {
+  return engine_->register_impl(scan, &prior, true);
+}
+
 const OdometryConfig& Odometry::config() const {
   return engine_->config();
 }
@@ -96,7 +100,8 @@ OdometryEngine::OdometryEngine(const OdometryConfig& config)
       keyframes_(
           {config.keyframe_distance_m, config.keyframe_angle_deg, config.keyframe_max_frames}) {}
 
-FrameResult OdometryEngine::register_impl(const PointCloud& scan, const PosePrior* prior) {
+FrameResult OdometryEngine::register_impl(const PointCloud& scan, const PosePrior* prior,
+                                          bool prior_at_solve) {
   const auto start = Clock::now();
   const double cpu_start = thread_cpu_ms();
   FrameResult out;
@@ -118,7 +123,9 @@ FrameResult OdometryEngine::register_impl(const PointCloud& scan, const PosePrio
 
   if (!check_timestamp(scan, out)) return finish();
   const Pose predicted = predict(scan);
-  const Pose initial = prior ? internal_from_reported(prior->pose) : predicted;
+  const Pose initial = !prior          ? predicted
+                       : prior_at_solve ? prior->pose
+                                        : internal_from_reported(prior->pose);
   if (prior) out.flags |= kUsedPrior;
 
   Prepared prepared;

@@ -131,6 +131,12 @@ class Odometry {
   // those it sees well follow the scan; no FPFH jump is tried away from it.
   // Zero sigmas: the initial value only.
   FrameResult register_scan(const PointCloud& scan, const PosePrior& prior);
+  // As above with prior.pose in the internal convention of pose(): at the
+  // solve fraction (deskew.register_at) of this scan's sweep, in the
+  // odometry's own world. A predictor that knows the motion within the
+  // sweep (the IMU) gives the pose there itself instead of having it moved
+  // from the reference along the last frame's motion.
+  FrameResult register_scan_at_solve(const PointCloud& scan, const PosePrior& prior);
 
   // The session's settings (min_source_points may have refined the grid).
   const OdometryConfig& config() const;

@@ -34,7 +34,9 @@ class OdometryEngine {
  public:
   explicit OdometryEngine(const OdometryConfig& config);
 
-  FrameResult register_impl(const PointCloud& scan, const PosePrior* caller_prior);
+  // prior_at_solve: caller_prior->pose is internal (pose()), not reported.
+  FrameResult register_impl(const PointCloud& scan, const PosePrior* caller_prior,
+                            bool prior_at_solve = false);
   const OdometryConfig& config() const { return config_; }
   const LocalMap& local_map() const { return map_; }
   const Pose& pose() const { return last_pose_; }
