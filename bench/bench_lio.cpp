@@ -61,6 +61,8 @@ void apply_imu_set(Options& o, const std::string& text) {
     o.imu.max_gap_s = v;
   else if (key == "initial_accel_bias_sigma")
     o.imu.initial_accel_bias_sigma = v;
+  else if (key == "gate_floor_voxels")
+    o.imu.gate_floor_voxels = v;
   else if (key == "initial_gyro_bias_sigma")
     o.imu.initial_gyro_bias_sigma = v;
   else
@@ -71,8 +73,14 @@ void apply_imu_set(Options& o, const std::string& text) {
 struct Series {
   std::vector<Pose> poses;
   std::vector<double> cpu_ms;
+  std::vector<double> threshold_m;  // the correspondence gate (FrameResult::threshold_m)
   std::size_t failed = 0;
   std::size_t imu_used = 0, imu_flagged = 0;
+  // Frame-to-frame motion errors of the IMU's prediction and of constant
+  // velocity from the same (LiDAR-inertial) poses, against the truth at
+  // the solve instants.
+  std::vector<double> imu_motion_error_m, cv_motion_error_m;
+  std::vector<double> imu_motion_error_rad, cv_motion_error_rad;
 };
 
 double ate(const std::vector<Pose>& truth, const std::vector<Pose>& estimate, long first,
@@ -94,6 +102,7 @@ Json summary(const Series& s, const std::vector<Pose>& truth, const Options& o) 
   j["cpu_ms_per_frame_p99"] = bench::percentile(s.cpu_ms, 0.99);
   j["cpu_ms_per_frame_mean"] = bench::mean(s.cpu_ms);
   j["failed_frames"] = s.failed;
+  j["gate_m_median"] = bench::median(s.threshold_m);
   return j;
 }
 
@@ -107,6 +116,7 @@ Json run_seed(const Options& o, std::uint64_t seed) {
   odometry::Odometry truth_fed(base);
   const bool with_truth = o.truth_translation_sigma > 0.0 && o.truth_rotation_sigma > 0.0;
   Series alone, fused, ceiling;
+  std::vector<Pose> solve_truth, solved;  // world_T_lidar at the solve instants
   std::vector<Pose> truth;
   Pose first_inverse = Pose::Identity();
   const std::size_t frames = simulation.frame_count();
@@ -124,27 +134,44 @@ Json run_seed(const Options& o, std::uint64_t seed) {
     alone.cpu_ms.push_back(bench::thread_cpu_ms() - start);
     alone.poses.push_back(a.pose);
     alone.failed += a.failed() ? 1 : 0;
-
-    if (with_truth) {
-      start = bench::thread_cpu_ms();
-      odometry::PosePrior prior;
-      prior.pose = truth.back();
-      prior.translation_sigma_m = o.truth_translation_sigma;
-      prior.rotation_sigma_rad = o.truth_rotation_sigma;
-      const odometry::FrameResult c =
-          i == 0 ? truth_fed.register_scan(scan.cloud) : truth_fed.register_scan(scan.cloud, prior);
-      ceiling.cpu_ms.push_back(bench::thread_cpu_ms() - start);
-      ceiling.poses.push_back(c.pose);
-      ceiling.failed += c.failed() ? 1 : 0;
-    }
+    alone.threshold_m.push_back(a.threshold_m);
 
     start = bench::thread_cpu_ms();
     const odometry::LioFrameResult b = inertial.register_scan(scan.cloud);
     fused.cpu_ms.push_back(bench::thread_cpu_ms() - start);
     fused.poses.push_back(b.frame.pose);
     fused.failed += b.frame.failed() ? 1 : 0;
+    fused.threshold_m.push_back(b.frame.threshold_m);
     fused.imu_used += b.has(odometry::kImuUsed) ? 1 : 0;
+    solve_truth.push_back(simulation.trajectory().at(b.solve_time));
+    solved.push_back(inertial.odometry().pose());
+    if (b.has(odometry::kImuUsed) && solved.size() >= 3) {
+      const std::size_t k = solved.size() - 1;
+      const Pose true_motion = solve_truth[k - 1].inverse() * solve_truth[k];
+      const Pose imu_motion = solved[k - 1].inverse() * b.imu_prediction;
+      const Pose cv_motion = solved[k - 2].inverse() * solved[k - 1];
+      const Pose ei = imu_motion.inverse() * true_motion, ec = cv_motion.inverse() * true_motion;
+      fused.imu_motion_error_m.push_back(ei.translation().norm());
+      fused.cv_motion_error_m.push_back(ec.translation().norm());
+      fused.imu_motion_error_rad.push_back(Eigen::AngleAxisd(ei.linear()).angle());
+      fused.cv_motion_error_rad.push_back(Eigen::AngleAxisd(ec.linear()).angle());
+    }
     fused.imu_flagged += (b.imu_flags & odometry::kImuBadData) ? 1 : 0;
+    if (with_truth) {
+      start = bench::thread_cpu_ms();
+      odometry::PosePrior prior;
+      // The truth at the instant the odometry solves for, in its internal
+      // world (the first scan's sensor frame at that instant).
+      prior.pose = solve_truth.front().inverse() * solve_truth.back();
+      prior.translation_sigma_m = o.truth_translation_sigma;
+      prior.rotation_sigma_rad = o.truth_rotation_sigma;
+      const odometry::FrameResult c =
+          i == 0 ? truth_fed.register_scan(scan.cloud) : truth_fed.register_scan_at_solve(scan.cloud, prior);
+      ceiling.cpu_ms.push_back(bench::thread_cpu_ms() - start);
+      ceiling.poses.push_back(c.pose);
+      ceiling.failed += c.failed() ? 1 : 0;
+    }
+
     if (i % 300 == 0)
       std::cerr << "bench_lio: seed " << seed << " frame " << i << "/" << frames << "\n";
   }
@@ -156,6 +183,11 @@ Json run_seed(const Options& o, std::uint64_t seed) {
   Json with_imu = summary(fused, truth, o);
   with_imu["imu_frames"] = fused.imu_used;
   with_imu["imu_flagged_frames"] = fused.imu_flagged;
+  with_imu["motion_error_median"] = {
+      {"imu_prediction_m", bench::median(fused.imu_motion_error_m)},
+      {"constant_velocity_m", bench::median(fused.cv_motion_error_m)},
+      {"imu_prediction_rad", bench::median(fused.imu_motion_error_rad)},
+      {"constant_velocity_rad", bench::median(fused.cv_motion_error_rad)}};
   const auto& state = inertial.filter().state();
   const auto& imu_truth = simulation.imu_truth();
   with_imu["gyro_bias_error_radps"] = (state.gyro_bias - imu_truth.gyro_bias_end).norm();

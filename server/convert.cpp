@@ -275,7 +275,8 @@ std::vector<io::ImuSample> decode_imu_samples(
   if (static_cast<std::size_t>(samples.size()) > limits.max_imu_samples_per_scan) {
     throw InvalidRequest(
         field + ": " + std::to_string(samples.size()) + " IMU samples, a scan may carry at most " +
-        std::to_string(limits.max_imu_samples_per_scan) + " (the samples since the previous scan)");
+        std::to_string(limits.max_imu_samples_per_scan) + " (the samples since the previous scan)",
+        true);
   }
   std::vector<io::ImuSample> out;
   out.reserve(static_cast<std::size_t>(samples.size()));

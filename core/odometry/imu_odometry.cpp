@@ -66,6 +66,21 @@ bool saturated(const Eigen::Vector3d& v, double range) {
   return range > 0.0 && v.cwiseAbs().maxCoeff() >= 0.999 * range;
 }
 
+// The correspondence gate's sigma learns from the prediction error
+// (adaptive_threshold.hpp), and the robust kernel is a third of it. An IMU
+// predicts a walk to about half a millimetre a frame, where constant velocity
+// is off by a few: the gate then shrank to 6-7 cm and the kernel to 1 cm,
+// down-weighting the residuals that the scan's own noise and the map's point
+// spacing give, and the registration got worse for the better prediction
+// (simulated l515 walks, seeds 11-12, 120 frames: ATE 0.38 / 0.51 cm against
+// 0.33 / 0.42 cm with the floor at one voxel). The floor keeps the gate at
+// what the map's geometry needs, however good the prediction is.
+OdometryConfig with_gate_floor(OdometryConfig config, const ImuOdometryConfig& imu) {
+  config.min_threshold_m =
+      std::max(config.min_threshold_m, imu.gate_floor_voxels * config.voxel_size_m);
+  return config;
+}
+
 }  // namespace
 
 std::vector<std::string> imu_flag_names(std::uint32_t flags) {
@@ -92,7 +107,7 @@ LidarInertialOdometry::LidarInertialOdometry(const OdometryConfig& config,
     : config_(config),
       calib_(calib),
       imu_config_(imu_config),
-      odometry_(config),
+      odometry_(with_gate_floor(config, imu_config)),
       filter_(noise_from(calib, imu_config.noise_inflation), calib.lidar_from_imu) {}
 
 void LidarInertialOdometry::add_samples(const std::vector<io::ImuSample>& samples) {
@@ -209,6 +224,7 @@ LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan,
     filter_.propagate(span, at_solve);
     PosePrior prior;
     prior.pose = filter_.lidar_pose();
+    out.imu_prediction = prior.pose;
     prior.full_covariance = true;
     prior.covariance = filter_.lidar_covariance() / imu_config_.scan_information_scale;
     imu_cpu += cpu_ms() - propagate_start;
@@ -247,6 +263,7 @@ LioFrameResult LidarInertialOdometry::register_scan(const PointCloud& scan,
   }
   out.imu_flags = flags;
   out.imu_cpu_ms = imu_cpu;
+  out.solve_time = at_solve;
   return out;
 }
 

@@ -68,6 +68,9 @@ struct ImuOdometryConfig {
   // scan's information are not calibrated enough for either (issue 19).
   double scan_information_scale = 0.05;
   double noise_inflation = 2.0;  // ImuNoise::inflation
+  // The correspondence gate's sigma is kept at least this many map voxels
+  // (OdometryConfig::min_threshold_m): see with_gate_floor in the .cpp.
+  double gate_floor_voxels = 1.0;
   // Initial standard deviations of the filter.
   double initial_gyro_bias_sigma = 0.01;   // rad/s
   double initial_accel_bias_sigma = 0.15;  // m/s^2
@@ -87,6 +90,11 @@ struct LioFrameResult {
   double imu_cpu_ms = 0.0;      // checks, propagation and update (thread CPU)
   // With the IMU used: ImuFilter::last_prediction_chi2 of this frame's update.
   double prediction_chi2 = 0.0;
+  // The instant (LiDAR clock) the pose was solved and predicted for, and,
+  // with the IMU used, its prediction there (world_T_lidar, the odometry's
+  // internal convention: Odometry::pose()).
+  double solve_time = 0.0;
+  Pose imu_prediction = Pose::Identity();
   bool has(ImuFlag f) const { return (imu_flags & f) != 0; }
 };
 

@@ -181,17 +181,20 @@ TEST_F(ServerImuTest, BadImuSamplesAndCalibrationsAreRefusedNamingTheField) {
   // Each bad scan is refused with INVALID_ARGUMENT naming the sample and the
   // field (scans counted in the call); it is neither stored nor numbered,
   // and the stream goes on.
+  // A limit (too many samples) is RESOURCE_EXHAUSTED, as the server's other limits.
   struct Bad {
     const char* what;
     std::function<void(std::vector<io::ImuSample>&)> spoil;
     const char* named;
+    const char* code = "INVALID_ARGUMENT: ";
   };
   const std::vector<Bad> bad = {
       {"NaN", [](auto& v) { v[2].gyro.y() = std::numeric_limits<double>::quiet_NaN(); },
        "scan 2.imu 2.gyro_radps is NaN"},
       {"backward", [](auto& v) { v[3].t = v[1].t; }, "scan 3.imu 3.timestamp_s"},
       {"absurd", [](auto& v) { v[1].accel.x() = 1e5; }, "scan 4.imu 1.accel_mps2 is beyond"},
-      {"too many", [](auto& v) { v.resize(5000, v.back()); }, "scan 5.imu: 5000 IMU samples"},
+      {"too many", [](auto& v) { v.resize(5000, v.back()); }, "scan 5.imu: 5000 IMU samples",
+       "RESOURCE_EXHAUSTED: "},
       // Samples behind those already taken (scan 1's).
       {"stale", [&](auto& v) { v = samples_before(1); }, "scan 6.imu 0.timestamp_s"},
   };
@@ -201,7 +204,7 @@ TEST_F(ServerImuTest, BadImuSamplesAndCalibrationsAreRefusedNamingTheField) {
     b.spoil(extras.imu);
     const client::RemoteScanResult r = session->add_scan(scans[2], extras);
     EXPECT_TRUE(r.refused) << b.what;
-    EXPECT_EQ(r.error.rfind("INVALID_ARGUMENT: ", 0), 0u) << r.error;
+    EXPECT_EQ(r.error.rfind(b.code, 0), 0u) << r.error;
     EXPECT_NE(r.error.find(b.named), std::string::npos) << b.what << ": " << r.error;
   }
 
