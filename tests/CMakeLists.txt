@@ -45,6 +45,37 @@ if(WAYMARK_WITH_POSTGRES)
                        ENVIRONMENT WAYMARK_TEST_POSTGRES=${pg_state})
 endif()
 
+# ThreadSanitizer's test binary (scripts/tsan.sh): the unit tests whose code
+# runs threads of waymark's own (map workers and their re-tiling, the store's
+# writers, listeners and keep-alive, the replicas' follower) and nothing that
+# links gRPC, whose Debian build TSan cannot see into. Of their files' tests
+# it runs those with threads (the filter below); the single-threaded
+# contract tests come along so that the PostgreSQL instantiation has its
+# tests. Only in a -fsanitize=thread build; its tests are named tsan.*.
+if(WAYMARK_SANITIZE MATCHES "thread")
+  set(tsan_sources test_concurrent_mapping test_store_writers_and_drain test_map_store
+                   test_map_store_tenants test_mapping)
+  if(WAYMARK_WITH_POSTGRES)
+    list(APPEND tsan_sources test_map_store_postgres postgres_server)
+  endif()
+  list(TRANSFORM tsan_sources PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/unit/)
+  list(TRANSFORM tsan_sources APPEND .cpp)
+  add_executable(waymark_tsan_tests ${tsan_sources})
+  target_include_directories(waymark_tsan_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  target_link_libraries(waymark_tsan_tests PRIVATE waymark_test_support waymark_core waymark_trials
+                        waymark_pcl waymark_warnings GTest::gtest GTest::gtest_main
+                        nlohmann_json::nlohmann_json)
+  if(WAYMARK_WITH_POSTGRES)
+    target_link_libraries(waymark_tsan_tests PRIVATE PostgreSQL::PostgreSQL)
+    gtest_discover_tests(waymark_tsan_tests DISCOVERY_TIMEOUT 120 TEST_PREFIX "tsan."
+                         TEST_FILTER "Postgres*" PROPERTIES TIMEOUT 900 FIXTURES_REQUIRED postgres
+                         ENVIRONMENT WAYMARK_TEST_POSTGRES=${pg_state})
+  endif()
+  gtest_discover_tests(waymark_tsan_tests DISCOVERY_TIMEOUT 120 TEST_PREFIX "tsan."
+                       TEST_FILTER "*ConcurrentMapping*:StoreWriters.*:MapWorkDrain.*:StoreFiles.Processes*:SessionTest.Background*-Postgres*"
+                       PROPERTIES TIMEOUT 900)
+endif()
+
 # The container image, compose file and Kubernetes manifests (deploy/).
 if(WAYMARK_BUILD_SERVER)
   add_subdirectory(deploy)

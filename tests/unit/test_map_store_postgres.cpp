@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "common/error.hpp"
+#include "concurrent_mapping.hpp"
 #include "map_fixtures.hpp"
 #include "map_store_contract.hpp"
 #include "mapping/aerial_map.hpp"
@@ -42,6 +43,8 @@ StoreBackend postgres_backend() {
 }
 
 INSTANTIATE_TEST_SUITE_P(Postgres, MapStoreContract, ::testing::Values(postgres_backend()),
+                         backend_name);
+INSTANTIATE_TEST_SUITE_P(Postgres, ConcurrentMapping, ::testing::Values(postgres_backend()),
                          backend_name);
 
 class PostgresStore : public ::testing::Test {
