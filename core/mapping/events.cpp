@@ -16,20 +16,58 @@ EventBus::Subscription EventBus::subscribe(Handler handler) {
 }
 
 void EventBus::unsubscribe(Subscription subscription) {
-  const std::lock_guard lock(mutex_);
+  std::unique_lock lock(mutex_);
   handlers_.erase(subscription);
+  delivered_.wait(lock, [&] { return !delivering_elsewhere(subscription); });
 }
 
 void EventBus::publish(const MapEvent& event) const {
   // Handlers are copied out so one may unsubscribe (or another subscribe)
-  // while the event is delivered without deadlocking on the lock.
-  std::vector<Handler> handlers;
+  // while the event is delivered without deadlocking on the lock; each
+  // delivery is registered, so that an unsubscribe waits for it.
+  std::vector<std::pair<Subscription, Handler>> handlers;
   {
     const std::lock_guard lock(mutex_);
     handlers.reserve(handlers_.size());
-    for (const auto& [id, handler] : handlers_) handlers.push_back(handler);
+    for (const auto& entry : handlers_) handlers.push_back(entry);
   }
-  for (const Handler& handler : handlers) handler(event);
+  for (const auto& [subscription, handler] : handlers) {
+    if (!begin_delivery(subscription)) continue;  // unsubscribed meanwhile
+    struct Delivery {
+      const EventBus& bus;
+      Subscription subscription;
+      ~Delivery() { bus.end_delivery(subscription); }
+    } delivery{*this, subscription};
+    handler(event);
+  }
+}
+
+bool EventBus::begin_delivery(Subscription subscription) const {
+  const std::lock_guard lock(mutex_);
+  if (handlers_.count(subscription) == 0) return false;
+  delivering_.emplace(subscription, std::this_thread::get_id());
+  return true;
+}
+
+void EventBus::end_delivery(Subscription subscription) const {
+  {
+    const std::lock_guard lock(mutex_);
+    const auto [first, last] = delivering_.equal_range(subscription);
+    for (auto it = first; it != last; ++it) {
+      if (it->second == std::this_thread::get_id()) {
+        delivering_.erase(it);
+        break;
+      }
+    }
+  }
+  delivered_.notify_all();
+}
+
+bool EventBus::delivering_elsewhere(Subscription subscription) const {
+  const auto [first, last] = delivering_.equal_range(subscription);
+  for (auto it = first; it != last; ++it)
+    if (it->second != std::this_thread::get_id()) return true;
+  return false;
 }
 
 }  // namespace waymark::mapping

@@ -3,12 +3,14 @@
 // the optimiser, tiles rewritten (with their new versions). WatchMap and the
 // web page push these; tests and the CLI count them.
 #include <Eigen/Geometry>
+#include <condition_variable>
 #include <cstdint>
 #include <functional>
 #include <map>
 #include <mutex>
 #include <optional>
 #include <string>
+#include <thread>
 #include <utility>
 #include <variant>
 #include <vector>
@@ -55,13 +57,24 @@ class EventBus {
   using Subscription = std::uint64_t;
 
   Subscription subscribe(Handler handler);
+  // Once this returns the handler runs no more: a delivery to it still
+  // running on another thread is waited for, so what the handler uses may
+  // be destroyed right after. A handler may unsubscribe itself (its own
+  // delivery is not waited for).
   void unsubscribe(Subscription subscription);
   void publish(const MapEvent& event) const;
 
  private:
+  bool begin_delivery(Subscription subscription) const;
+  void end_delivery(Subscription subscription) const;
+  bool delivering_elsewhere(Subscription subscription) const;  // under mutex_
+
   mutable std::mutex mutex_;
+  mutable std::condition_variable delivered_;
   Subscription next_ = 1;
   std::map<Subscription, Handler> handlers_;
+  // Deliveries running now: to which handler, on which thread.
+  mutable std::multimap<Subscription, std::thread::id> delivering_;
 };
 
 // Events as text, for the replicas that share a store (MapOwnership::notify,

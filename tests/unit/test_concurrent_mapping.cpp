@@ -9,6 +9,8 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <chrono>
+#include <future>
 #include <map>
 #include <mutex>
 #include <thread>
@@ -178,6 +180,51 @@ TEST_P(ConcurrentMapping, SessionsOfTwoMapsStreamAtOnceAndNothingIsLostOrWorkedT
   EXPECT_EQ(store->list_sessions(a.id).size(), 2u);
   const std::lock_guard lock(heard.mutex);
   EXPECT_TRUE(heard.tile_versions_rose) << "a TilesChanged event went back in version";
+}
+
+// A handler blocked in its delivery on the publisher's thread: the
+// unsubscribe waits for it, so the handler's state may be destroyed as soon
+// as unsubscribe returns (a subscriber's destructor does exactly that).
+TEST(EventBus, AnUnsubscribeWaitsForTheHandlersDeliveryOnAnotherThread) {
+  mapping::EventBus bus;
+  std::promise<void> entered;
+  std::atomic<bool> release{false};
+  std::atomic<int> calls{0};
+  const auto subscription = bus.subscribe([&](const mapping::MapEvent&) {
+    if (calls++ == 0) entered.set_value();
+    while (!release) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  });
+  std::thread publisher([&] { bus.publish(mapping::TilesChanged{}); });
+  ASSERT_EQ(entered.get_future().wait_for(std::chrono::seconds(30)), std::future_status::ready);
+  std::atomic<bool> unsubscribed{false};
+  std::thread unsubscriber([&] {
+    bus.unsubscribe(subscription);
+    unsubscribed = true;
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(200));
+  EXPECT_FALSE(unsubscribed) << "unsubscribe returned while its handler was still running";
+  release = true;
+  unsubscriber.join();  // returns once the delivery ends
+  publisher.join();
+  EXPECT_TRUE(unsubscribed);
+  bus.publish(mapping::TilesChanged{});
+  EXPECT_EQ(calls.load(), 1) << "a handler ran after its unsubscribe";
+}
+
+TEST(EventBus, AHandlerMayUnsubscribeItselfWhileItRuns) {
+  mapping::EventBus bus;
+  int calls = 0;
+  mapping::EventBus::Subscription self = 0;
+  self = bus.subscribe([&](const mapping::MapEvent&) {
+    ++calls;
+    bus.unsubscribe(self);  // would wait for itself forever if it counted
+  });
+  int others = 0;
+  bus.subscribe([&](const mapping::MapEvent&) { ++others; });
+  bus.publish(mapping::TilesChanged{});
+  bus.publish(mapping::TilesChanged{});
+  EXPECT_EQ(calls, 1);
+  EXPECT_EQ(others, 2);
 }
 
 StoreBackend sqlite_backend() {
