@@ -176,9 +176,15 @@ bool LoopClosureStage::load_map(map::MapStore& store, map::KeyframeId except) {
   // Keyframes whose map-level work no run has committed are left out: they
   // come through on_keyframe (the map's worker catches up on them: a new
   // owner, or the next start after a drain), which queries them for loops.
+  // The keyframes are listed before the unworked ones: a session of the map
+  // may commit one between the two reads, and listed after it would join
+  // the graph here and again through on_keyframe ("already in the graph").
+  // Listed first, a keyframe the list holds is in the unworked read unless
+  // its work was done, which only this stage's worker does now.
+  const std::vector<map::KeyframeMeta> keyframes = store.list_keyframes(map_);
   std::set<map::KeyframeId> pending;
   for (const map::KeyframeId id : store.unworked_keyframes(map_)) pending.insert(id);
-  for (const map::KeyframeMeta& meta : store.list_keyframes(map_)) {
+  for (const map::KeyframeMeta& meta : keyframes) {
     if (meta.id == except || pending.count(meta.id) != 0) continue;
     const auto edge = odometry_into.find(meta.id);
     // At its stored pose: chained from the first keyframe by odometry it
