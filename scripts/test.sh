@@ -2,8 +2,8 @@
 # Installs dependencies, builds, and runs the whole test suite: unit and
 # integration tests with the crash-recovery matrix (CTest, Release), the
 # decoder, store, mapping and server tests again under ASan+UBSan, and a
-# bounded fuzzing pass over every decoder in the same sanitizer build, and the
-# server's concurrent tests under ThreadSanitizer.
+# bounded fuzzing pass over every decoder in the same sanitizer build, and
+# waymark's own threads (map workers, sessions, stores) under ThreadSanitizer.
 # Prints each part's time and the reliability counts at the end.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
@@ -46,17 +46,16 @@ else
 fi
 bash "$root/scripts/fuzz.sh"
 part_done fuzz
-# The ThreadSanitizer run of the server's concurrent tests needs a build of
-# its own: a few minutes with a warm ccache, far longer from cold. It starts
-# only while the run is under WAYMARK_TSAN_START_BY_S (seconds since the
-# start) and stops at WAYMARK_TSAN_END_BY_S, so that CI stays inside its hour;
-# both say so loudly (WAYMARK_CI_TSAN=0/1 forces the choice). It is opt-in
-# (WAYMARK_CI_TSAN=auto or 1) until a run with scripts/tsan.supp has come out
-# clean: its first run reported only uninstrumented gRPC/abseil frames.
+# The ThreadSanitizer run of waymark's own threads (scripts/tsan.sh: one test
+# binary without gRPC, in a build of its own: a few minutes with a warm
+# ccache, longer from cold). It starts only while the run is under
+# WAYMARK_TSAN_START_BY_S (seconds since the start) and stops at
+# WAYMARK_TSAN_END_BY_S, so that CI stays inside its hour; both say so loudly
+# (WAYMARK_CI_TSAN=0/1 forces the choice).
 elapsed=$(($(date +%s) - start))
 tsan_start_by=${WAYMARK_TSAN_START_BY_S:-2700}
 tsan_end_by=${WAYMARK_TSAN_END_BY_S:-3420}
-tsan_mode=${WAYMARK_CI_TSAN:-0}
+tsan_mode=${WAYMARK_CI_TSAN:-auto}
 if [ "$tsan_mode" = 1 ] ||
   { [ "$tsan_mode" = auto ] && [ "$elapsed" -le "$tsan_start_by" ]; }; then
   budget=$((tsan_end_by - elapsed))
@@ -74,7 +73,7 @@ if [ "$tsan_mode" = 1 ] ||
   fi
 else
   echo "test.sh: ThreadSanitizer tests SKIPPED (WAYMARK_CI_TSAN=$tsan_mode, ${elapsed} s used," \
-    "limit ${tsan_start_by} s); run scripts/tsan.sh, or set WAYMARK_CI_TSAN=auto or 1" >&2
+    "limit ${tsan_start_by} s); run scripts/tsan.sh, or set WAYMARK_CI_TSAN=1" >&2
   part_done "tsan (skipped)"
 fi
 

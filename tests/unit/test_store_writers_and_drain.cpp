@@ -4,10 +4,13 @@
 // be bounded: what it does not finish stays untiled in the store for the
 // next worker.
 #include <gtest/gtest.h>
+#include <sqlite3.h>
 
 #include <atomic>
 #include <chrono>
 #include <mutex>
+#include <optional>
+#include <stdexcept>
 #include <thread>
 #include <vector>
 
@@ -79,6 +82,43 @@ TEST(StoreWriters, SqliteWritersOfOneProcessWaitTheirTurnPastTheBusyTimeoutInOrd
   EXPECT_EQ(holder.list_sessions(site.id).size(), 3u);
 }
 
+// Another connection that tries to take SQLite's write lock, without
+// waiting, as often as it can: each try says whether the lock was held at
+// some instant between its start and its end.
+class WriteLockProbe {
+ public:
+  explicit WriteLockProbe(const std::string& path) {
+    if (sqlite3_open(path.c_str(), &db_) != SQLITE_OK)
+      throw std::runtime_error(sqlite3_errmsg(db_));
+    sqlite3_busy_timeout(db_, 0);
+  }
+  ~WriteLockProbe() { sqlite3_close(db_); }
+  WriteLockProbe(const WriteLockProbe&) = delete;
+  WriteLockProbe& operator=(const WriteLockProbe&) = delete;
+
+  struct Try {
+    Clock::time_point began, ended;
+    bool held = false;
+  };
+  Try once() {
+    Try t;
+    t.began = Clock::now();
+    const int rc = sqlite3_exec(db_, "BEGIN IMMEDIATE", nullptr, nullptr, nullptr);
+    if (rc == SQLITE_OK) sqlite3_exec(db_, "ROLLBACK", nullptr, nullptr, nullptr);
+    t.held = rc == SQLITE_BUSY;
+    t.ended = Clock::now();
+    return t;
+  }
+
+ private:
+  sqlite3* db_ = nullptr;
+};
+
+// The build reads and encodes outside any transaction and writes in one
+// short one. Seen from another connection: the lock is free while the build
+// runs, and the tries that found it held lie within a span no longer than
+// the build's write transaction (wall-clock figures of the same interval,
+// not a ratio of two: the load cannot make it fail).
 TEST(StoreWriters, RetilingHoldsTheWriteLockOnlyToWrite) {
   test::TempDir dir;
   const std::string path = dir.file("store.db");
@@ -86,31 +126,40 @@ TEST(StoreWriters, RetilingHoldsTheWriteLockOnlyToWrite) {
   const map::MapInfo site = store.create_map("site");
   const map::SessionId session = store.create_session(site.id, "s", "spinning").id;
   for (int i = 0; i < 40; ++i) store.add_keyframe(grid_keyframe(session, i));
-  // Another connection writes all through the build; its writes must never
-  // wait for the encoding.
   std::atomic<bool> building{true};
-  double worst_write_s = 0.0;
-  std::size_t writes = 0;
+  std::vector<WriteLockProbe::Try> tries;
   std::thread other([&] {
-    store::SqliteStore mine(path);
-    while (building) {
-      const auto t = Clock::now();
-      mine.create_session(site.id, "w" + std::to_string(writes++), "spinning");
-      worst_write_s = std::max(worst_write_s, seconds_since(t));
-    }
+    WriteLockProbe probe(path);
+    while (building) tries.push_back(probe.once());
   });
   map::TileBuilderOptions slow;
   slow.speed = 0;  // Draco's slowest (best) encoding: the build's time is encoding
+  const auto began = Clock::now();
   const map::TileBuildStats built = map::TileBuilder(store, site.id, slow).update();
   building = false;
   other.join();
   EXPECT_GT(built.tiles_written, 0u);
-  EXPECT_LT(built.write_ms, 0.5 * built.ms) << "most of the build is reading and encoding";
-  EXPECT_GT(writes, 1u);
-  // A write waited at most for the build's write transaction (and the disk).
-  EXPECT_LT(worst_write_s, built.write_ms / 1000.0 + 1.0)
-      << "build " << built.ms << " ms, of which writing " << built.write_ms << " ms";
   EXPECT_TRUE(store.untiled_keyframes(site.id).empty());
+
+  std::size_t free_while_building = 0;
+  std::optional<WriteLockProbe::Try> first_held, last_held;
+  for (const WriteLockProbe::Try& t : tries) {
+    if (!t.held) {
+      free_while_building += t.began >= began ? 1 : 0;
+      continue;
+    }
+    if (!first_held) first_held = t;
+    last_held = t;
+  }
+  EXPECT_GT(free_while_building, 0u) << "another connection never had the lock during the build";
+  if (first_held) {
+    // Held at an instant in each held try: at least this long in all.
+    const double held_at_least_ms =
+        std::chrono::duration<double, std::milli>(last_held->began - first_held->ended).count();
+    EXPECT_LE(held_at_least_ms, built.write_ms)
+        << "the lock was held beyond the write transaction (build " << built.ms << " ms, "
+        << tries.size() << " tries)";
+  }
 }
 
 TEST(StoreWriters, AStoppedTilingWritesNothingAndLeavesTheKeyframesUntiled) {
