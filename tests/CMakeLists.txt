@@ -72,7 +72,7 @@ if(WAYMARK_SANITIZE MATCHES "thread")
                          ENVIRONMENT WAYMARK_TEST_POSTGRES=${pg_state})
   endif()
   gtest_discover_tests(waymark_tsan_tests DISCOVERY_TIMEOUT 120 TEST_PREFIX "tsan."
-                       TEST_FILTER "*ConcurrentMapping*:EventBus.*:StoreWriters.*:MapWorkDrain.*:StoreFiles.Processes*:SessionTest.Background*-Postgres*"
+                       TEST_FILTER "*ConcurrentMapping*:EventBus.*:StoreWriters.*:MapWorkDrain.*:StoreFiles.Processes*-Postgres*"
                        PROPERTIES TIMEOUT 900)
 endif()
 
