@@ -29,7 +29,7 @@ void EventBus::publish(const MapEvent& event) const {
   {
     const std::lock_guard lock(mutex_);
     handlers.reserve(handlers_.size());
-    for (const auto& entry : handlers_) handlers.push_back(entry);
+    for (const auto& entry : handlers_) handlers.emplace_back(entry);
   }
   for (const auto& [subscription, handler] : handlers) {
     if (!begin_delivery(subscription)) continue;  // unsubscribed meanwhile
@@ -44,7 +44,7 @@ void EventBus::publish(const MapEvent& event) const {
 
 bool EventBus::begin_delivery(Subscription subscription) const {
   const std::lock_guard lock(mutex_);
-  if (handlers_.count(subscription) == 0) return false;
+  if (!handlers_.contains(subscription)) return false;
   delivering_.emplace(subscription, std::this_thread::get_id());
   return true;
 }

@@ -43,7 +43,7 @@ const std::vector<PointCloud>& drive() {
       const sim::Scan scan = simulation.frame(i);
       PointCloud cloud;
       for (std::size_t p = 0; p < scan.cloud.size(); p += 3)
-        cloud.xyz.push_back(scan.cloud.position(p).cast<float>());
+        cloud.xyz.emplace_back(scan.cloud.position(p).cast<float>());
       cloud.timestamp = scan.time - simulation.frame_time(0);
       out.push_back(std::move(cloud));
     }
