@@ -2,7 +2,11 @@
 """The Python client against a real waymarkd on 127.0.0.1: the same simulated
 scans streamed once by the C++ client (`waymark stream --poses`) and once by
 the Python client (client/python/examples/stream_drive.py), each into a map of
-its own, come back with the same poses.
+its own, come back with the same poses; and a simulated hand-held l515 walk
+with its IMU streamed both ways (`waymark stream --imu`, stream_drive.py
+--imu) comes back with the same poses and the same frames on the IMU's prior,
+which holds only when the Python client hands out the same samples a scan.
+A malformed imu_calib.txt is refused by the Python side naming file and line.
 
 Tolerance: odometry is deterministic (the same scan bytes in the same order
 give the same poses) and each map has one session, so nothing but the pose
@@ -25,6 +29,7 @@ import sys
 import time
 
 TOLERANCE = 1e-6
+WALK_FRAMES = 40
 
 
 def run(*args, **kwargs) -> str:
@@ -37,6 +42,16 @@ def run(*args, **kwargs) -> str:
 def read_poses(path):
     with open(path) as f:
         return [[float(v) for v in line.split()] for line in f if line.strip()]
+
+
+def compare_poses(failures, what, a, b, frames):
+    """Largest difference between two pose files' entries; failures noted."""
+    if len(a) != len(b) or len(a) != frames:
+        failures.append(f"{what}: {len(a)} C++ poses, {len(b)} Python poses, expected {frames}")
+    worst = max((abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra, rb)), default=0.0)
+    if worst > TOLERANCE:
+        failures.append(f"{what}: poses differ by up to {worst:.3g} (tolerance {TOLERANCE})")
+    return worst
 
 
 def start_server(waymarkd, store):
@@ -57,6 +72,11 @@ def main() -> int:
     drive = os.path.join(work, "drive")
     run(waymark, "simulate", "--scene", "urban", "--sensor", "hdl32", "--trajectory", "loop",
         "--length-m", "120", "--frames", "20", "--seed", "3", "--out", drive, "--json")
+    walk = os.path.join(work, "walk")
+    run(waymark, "simulate", "--scene", "indoor", "--sensor", "l515", "--trajectory", "random",
+        "--length-m", "80", "--frames", str(WALK_FRAMES), "--seed", "12", "--imu", "200",
+        "--out", walk, "--json")
+    imu = os.path.join(walk, "imu.txt")
     store = "sqlite:" + os.path.join(work, "store.db")
     key = json.loads(run(waymark, "admin", "create-key", "--store", store, "--tenant", "acme",
                          "--role", "ingest", "--json"))["key"]
@@ -73,6 +93,23 @@ def main() -> int:
         py = json.loads(run("/usr/bin/python3", example, "--server", address, "--key", key,
                             "--map", "by-python", "--session", "drive", drive, "--poses",
                             py_poses, env=env))
+        cpp_walk_poses = os.path.join(work, "cpp-walk-poses.txt")
+        py_walk_poses = os.path.join(work, "python-walk-poses.txt")
+        walk_args = ["--server", address, "--key", key, "--session", "walk", "--profile",
+                     "solid-state", "--imu", imu, walk]
+        cpp_walk = json.loads(run(waymark, "stream", "--map", "walk-by-cpp", "--poses",
+                                  cpp_walk_poses, "--json", *walk_args))
+        py_walk = json.loads(run("/usr/bin/python3", example, "--map", "walk-by-python",
+                                 "--poses", py_walk_poses, *walk_args, env=env))
+        bad_calib = os.path.join(work, "bad-imu")
+        os.makedirs(bad_calib)
+        shutil.copy(imu, bad_calib)
+        with open(os.path.join(bad_calib, "imu_calib.txt"), "w") as f:
+            f.write("T_lidar_imu 1 0 0 0 0 1 0 0 0 0 1 0\nrate_hz fast\n")
+        refused = subprocess.run(["/usr/bin/python3", example, "--map", "walk-bad", "--server",
+                                  address, "--key", key, "--imu",
+                                  os.path.join(bad_calib, "imu.txt"), walk],
+                                 capture_output=True, text=True, timeout=120, env=env)
     finally:
         server.send_signal(signal.SIGTERM)
         try:
@@ -88,16 +125,30 @@ def main() -> int:
         failures.append(f"acked: C++ {cpp['acked']}, Python {py['acked']}, expected 20 each")
     if py["keyframes"] < 2:
         failures.append(f"only {py['keyframes']} keyframes from the Python stream")
-    a, b = read_poses(cpp_poses), read_poses(py_poses)
-    if len(a) != len(b) or len(a) != 20:
-        failures.append(f"{len(a)} C++ poses, {len(b)} Python poses")
-    worst = max((abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra, rb)), default=0.0)
+    a = read_poses(cpp_poses)
+    worst = compare_poses(failures, "drive", a, read_poses(py_poses), 20)
     travelled = max((abs(r[3]) + abs(r[7]) for r in a), default=0.0)
-    if worst > TOLERANCE:
-        failures.append(f"poses differ by up to {worst:.3g} (tolerance {TOLERANCE})")
     if travelled < 5.0:
         failures.append(f"the drive moved only {travelled:.2f} m: nothing was compared")
+
+    walk_worst = compare_poses(failures, "walk with its IMU", read_poses(cpp_walk_poses),
+                               read_poses(py_walk_poses), WALK_FRAMES)
+    # After the filter's start-up (10 LiDAR-only frames and the first) every
+    # frame takes the IMU's prior; the same count both ways means the same
+    # samples reached the same scans.
+    if cpp_walk.get("imu_frames", 0) < WALK_FRAMES - 12:
+        failures.append(f"only {cpp_walk.get('imu_frames')} C++ walk frames on the IMU")
+    if py_walk.get("imu_frames") != cpp_walk.get("imu_frames") or \
+            py_walk.get("imu_flagged_frames") != cpp_walk.get("imu_flagged_frames"):
+        failures.append(f"IMU frames: C++ {cpp_walk.get('imu_frames')} "
+                        f"(flagged {cpp_walk.get('imu_flagged_frames')}), Python "
+                        f"{py_walk.get('imu_frames')} (flagged {py_walk.get('imu_flagged_frames')})")
+    if refused.returncode != 2 or "imu_calib.txt: line 2" not in refused.stderr:
+        failures.append(f"a malformed imu_calib.txt: exit {refused.returncode}, "
+                        f"stderr {refused.stderr.strip()!r}")
     print(json.dumps({"scans": len(a), "max_pose_difference": worst,
+                      "walk_frames": WALK_FRAMES, "walk_imu_frames": py_walk.get("imu_frames"),
+                      "walk_max_pose_difference": walk_worst,
                       "python_ms_per_scan_median": py["ms_per_scan_median"],
                       "cpp_ms_per_scan_median": cpp["ms_per_scan_median"]}))
     for f in failures:

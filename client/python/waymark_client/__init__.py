@@ -16,12 +16,24 @@ into packed float32 payloads (never a message per point).
             ack = session.add_scan(scan)        # waits for its acknowledgement
             print(ack.sequence, ack.durable, ack.pose[0][3])
 
+A sensor with an IMU opens its session with the calibration and sends each
+scan with the samples since the previous one:
+
+    imu = ImuFeed.from_files("walk/imu.txt")   # imu_calib.txt beside it
+    with client.open_session("site", "walk", "solid-state", imu=imu.calibration) as session:
+        previous = None
+        for scan in read_scan_folder("walk"):
+            scan.imu.extend(imu.between(previous, scan.timestamp_s))
+            previous = scan.timestamp_s
+            ack = session.add_scan(scan)        # ack.imu_flags says what the odometry did
+
 Failures raise WaymarkError with the server's status code and message.
 """
 
 from __future__ import annotations
 
 import array
+import bisect
 import json
 import os
 import queue
@@ -81,6 +93,11 @@ class Ack:
     failed: bool  # odometry failed; the pose is a prediction
     error: str  # what went wrong with this scan ("" when nothing did)
     pose: List[List[float]]  # T_map_sensor, 4x4 row-major
+    # With an IMU: what the odometry did with the scan's samples ("imu_used",
+    # ...; docs/imu.md), why it went on without them, and how many it took.
+    imu_flags: List[str] = field(default_factory=list)
+    imu_problem: str = ""
+    imu_samples: int = 0
 
     @staticmethod
     def of(message) -> "Ack":
@@ -88,7 +105,13 @@ class Ack:
         pose = [m[4 * r:4 * r + 4] for r in range(4)] if len(m) == 16 else \
             [[1.0 if r == c else 0.0 for c in range(4)] for r in range(4)]
         return Ack(message.sequence, message.durable, message.duplicate, message.keyframe,
-                   message.failed, message.error, pose)
+                   message.failed, message.error, pose, list(message.imu_flags),
+                   message.imu_problem, message.imu_samples)
+
+    @property
+    def imu_used(self) -> bool:
+        """The scan's odometry took its prior from the IMU."""
+        return "imu_used" in self.imu_flags
 
 
 # ---------------------------------------------------------------- scans from disk
@@ -161,6 +184,93 @@ def read_scan_folder(folder: str) -> Iterator:
             if len(point_times) * 4 != len(points):
                 point_times = None  # not one a point: the scan goes without them
         yield scan_message(points, times[i] if i < len(times) else 0.0, point_times)
+
+
+# ---------------------------------------------------------------- an IMU from disk
+
+def _imu_line_error(path: str, line: int, problem: str) -> ValueError:
+    return ValueError(f"{path}: line {line}: {problem}")
+
+
+def _imu_lines(path: str):
+    """(line number, fields) of the file's lines that hold something; '#' starts a comment."""
+    with open(path) as f:
+        for number, text in enumerate(f, start=1):
+            fields = text.split("#", 1)[0].split()
+            if fields:
+                yield number, fields
+
+
+def _imu_numbers(path: str, line: int, fields: Sequence[str]) -> List[float]:
+    try:
+        return [float(v) for v in fields]
+    except ValueError:
+        raise _imu_line_error(path, line, f"not a number in {' '.join(fields)!r}") from None
+
+
+def read_imu_samples(path: str) -> List:
+    """imu.txt (the CLI contract): one sample a line, t ax ay az gx gy gz, on
+    the IMU's clock, in its own frame. What is well-formed but bad as data
+    (NaN, repeated stamps) is kept: the server judges and flags it."""
+    samples = []
+    for line, fields in _imu_lines(path):
+        if len(fields) != 7:
+            raise _imu_line_error(path, line, f"{len(fields)} values, expected 7: t ax ay az gx gy gz")
+        t, ax, ay, az, gx, gy, gz = _imu_numbers(path, line, fields)
+        samples.append(pb.ImuSample(timestamp_s=t, accel_mps2=pb.ImuVector(x=ax, y=ay, z=az),
+                                    gyro_radps=pb.ImuVector(x=gx, y=gy, z=gz)))
+    return samples
+
+
+_CALIBRATION_SCALARS = ("time_offset_s", "rate_hz", "accel_noise_density",
+                        "gyro_noise_density", "accel_random_walk", "gyro_random_walk",
+                        "accel_range_mps2", "gyro_range_radps")
+
+
+def read_imu_calibration(path: str):
+    """imu_calib.txt as an ImuCalibration: T_lidar_imu (row-major 3x4) and the
+    scalar keys; the server checks what the values may be."""
+    calibration = pb.ImuCalibration()
+    has_pose = False
+    for line, fields in _imu_lines(path):
+        key, values = fields[0], _imu_numbers(path, line, fields[1:])
+        if key == "T_lidar_imu":
+            if len(values) != 12:
+                raise _imu_line_error(path, line, f"T_lidar_imu needs 12 numbers, got {len(values)}")
+            calibration.lidar_from_imu.m.extend(values + [0.0, 0.0, 0.0, 1.0])
+            has_pose = True
+        elif key in _CALIBRATION_SCALARS:
+            if len(values) != 1:
+                raise _imu_line_error(path, line, f"{key} takes one number")
+            setattr(calibration, key, values[0])
+        else:
+            raise _imu_line_error(path, line, f"unknown key {key!r}")
+    if not has_pose:
+        raise ValueError(f"{path}: no T_lidar_imu line (the IMU's pose in the LiDAR frame)")
+    return calibration
+
+
+class ImuFeed:
+    """An IMU's samples handed out scan by scan as `waymark stream --imu`
+    hands them out: a scan stamped T gets those in [T_prev, T) on the IMU's
+    clock (T + time_offset_s), the first scan of a call the last second."""
+
+    def __init__(self, samples: Sequence, calibration):
+        self.samples = list(samples)
+        self.calibration = calibration
+        self._stamps = [s.timestamp_s for s in self.samples]
+
+    @staticmethod
+    def from_files(imu_txt: str, calib_txt: Optional[str] = None) -> "ImuFeed":
+        calib_txt = calib_txt or os.path.join(os.path.dirname(imu_txt), "imu_calib.txt")
+        return ImuFeed(read_imu_samples(imu_txt), read_imu_calibration(calib_txt))
+
+    def between(self, previous_scan_s: Optional[float], scan_s: float) -> List:
+        offset = self.calibration.time_offset_s
+        end = scan_s + offset
+        begin = end - 1.0 if previous_scan_s is None else previous_scan_s + offset
+        return self.samples[bisect.bisect_left(self._stamps, begin):
+                            bisect.bisect_left(self._stamps, end)]
 
 
 # ---------------------------------------------------------------- the service
@@ -296,10 +406,13 @@ class Client:
         return list(self._unary(self.stub.ListMaps, pb.ListMapsRequest()).maps)
 
     def open_session(self, map_name: str, session: str, profile: str = "spinning",
-                     device: str = "") -> StreamSession:
+                     device: str = "", imu=None) -> StreamSession:
         """Starts a StreamScans call for the session (created, or resumed after
-        its last durable scan: see `info.next_sequence`)."""
+        its last durable scan: see `info.next_sequence`). `imu`, an
+        ImuCalibration (read_imu_calibration), says the scans carry IMU samples."""
         start = pb.SessionStart(map=map_name, session=session, profile=profile, device=device)
+        if imu is not None:
+            start.imu.CopyFrom(imu)
         return StreamSession(self.stub, self.metadata, start)
 
     def close_session(self, map_name: str, session: str):
