@@ -119,6 +119,22 @@ const Migration kMigrations[] = {
          "ALTER TABLE keyframes ADD COLUMN worked INTEGER NOT NULL DEFAULT 1",
          "CREATE INDEX keyframes_unworked ON keyframes(map_id) WHERE worked = 0",
      }},
+    // keyframe_cells again with its key's columns declared first. SQLite
+    // 3.40's integrity_check misreads a WITHOUT ROWID table whose NOT NULL
+    // column sits between key columns, and reported a NULL map_id in every
+    // row: a store that checks clean must check clean.
+    {5,
+     {
+         "CREATE TABLE keyframe_cells_v5 ("
+         " keyframe_id INTEGER NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+         " cell INTEGER NOT NULL, map_id INTEGER NOT NULL,"
+         " PRIMARY KEY (keyframe_id, cell)) WITHOUT ROWID",
+         "INSERT INTO keyframe_cells_v5 (keyframe_id, cell, map_id)"
+         " SELECT keyframe_id, cell, map_id FROM keyframe_cells",
+         "DROP TABLE keyframe_cells",
+         "ALTER TABLE keyframe_cells_v5 RENAME TO keyframe_cells",
+         "CREATE INDEX keyframe_cells_by_cell ON keyframe_cells(map_id, cell)",
+     }},
 };
 static_assert(std::size(kMigrations) == kSqliteSchemaVersion,
               "one migration step per schema version");

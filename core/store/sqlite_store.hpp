@@ -14,7 +14,7 @@
 namespace waymark::store {
 
 // The schema this build reads and writes.
-inline constexpr int kSqliteSchemaVersion = 4;
+inline constexpr int kSqliteSchemaVersion = 5;
 
 class SqliteStore final : public map::MapStore {
  public:

@@ -467,8 +467,9 @@ TEST(SqliteStore, FileIsAWalDatabaseThatPassesIntegrityCheck) {
   const std::string path = dir.file("map.db");
   store::SqliteStore store(path);
   const MapInfo m = store.create_map("m");
-  store.add_keyframe(
+  const map::KeyframeId k = store.add_keyframe(
       synthetic_keyframe(store.create_session(m.id, "r", "s").id, 0, pose_at(0, 0), 100, 1));
+  store.set_keyframe_cells(k, {tiles::CellKey{0, 0, 0}, tiles::CellKey{1, 0, 0}});
   EXPECT_EQ(store.integrity_check(), "ok");
   EXPECT_TRUE(std::filesystem::exists(path + "-wal"));
   EXPECT_EQ(store.location(), path);

@@ -6,6 +6,7 @@
 
 #include <sqlite3.h>
 
+#include <algorithm>
 #include <atomic>
 #include <set>
 #include <string>
@@ -215,9 +216,28 @@ void run_sql(sqlite3* db, const char* sql) {
   ASSERT_EQ(sqlite3_exec(db, sql, nullptr, nullptr, &error), SQLITE_OK) << sql << ": " << error;
 }
 
+// A version-4 file as builds before the keyframe_cells rebuild wrote it:
+// the table with map_id declared between its key's columns.
+void downgrade_to_version_four(const std::string& path) {
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  run_sql(db,
+          "CREATE TABLE keyframe_cells_v1 ("
+          " keyframe_id INTEGER NOT NULL REFERENCES keyframes(id) ON DELETE CASCADE,"
+          " map_id INTEGER NOT NULL, cell INTEGER NOT NULL,"
+          " PRIMARY KEY (keyframe_id, cell)) WITHOUT ROWID");
+  run_sql(db, "INSERT INTO keyframe_cells_v1 SELECT keyframe_id, map_id, cell FROM keyframe_cells");
+  run_sql(db, "DROP TABLE keyframe_cells");
+  run_sql(db, "ALTER TABLE keyframe_cells_v1 RENAME TO keyframe_cells");
+  run_sql(db, "CREATE INDEX keyframe_cells_by_cell ON keyframe_cells(map_id, cell)");
+  run_sql(db, "UPDATE waymark_schema SET version = 4");
+  sqlite3_close(db);
+}
+
 // A version-3 file as builds before SQLite kept worked keyframes wrote it:
 // a store of this build without the column and its index.
 void downgrade_to_version_three(const std::string& path) {
+  downgrade_to_version_four(path);
   sqlite3* db = nullptr;
   ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
   run_sql(db, "DROP INDEX keyframes_unworked");
@@ -406,9 +426,7 @@ TEST(StoreFiles, AVersionThreeStoreGetsWorkedKeyframesKeepingEveryRow) {
   store::SqliteStore store(path);
   EXPECT_EQ(store.schema().opened_at, 3);
   EXPECT_EQ(store.schema().version, store::kSqliteSchemaVersion);
-  // (No integrity_check here: SQLite 3.40's reports a NULL in every
-  // keyframe_cells row, a table WITHOUT ROWID, even in a store never
-  // migrated.)
+  EXPECT_EQ(store.integrity_check(), "ok");
   // Every row kept, with its ids.
   const map::MapInfo kept = store.get_map(site);
   EXPECT_EQ(kept.name, "site");
@@ -436,6 +454,37 @@ TEST(StoreFiles, AVersionThreeStoreGetsWorkedKeyframesKeepingEveryRow) {
   EXPECT_TRUE(store.unworked_keyframes(site).empty());
   store::SqliteStore again(path);
   EXPECT_EQ(again.schema().opened_at, store::kSqliteSchemaVersion);  // nothing left to do
+}
+
+// Version 5 rebuilds keyframe_cells with its key's columns first, the
+// layout SQLite's integrity_check reads right (version 4's put map_id
+// between them, and SQLite 3.40 reported a NULL in every row). Every cell
+// is kept, found by keyframe and by cell, and deletes still cascade.
+TEST(StoreFiles, AVersionFourStoreKeepsItsKeyframeCellsAndChecksClean) {
+  TempDir dir;
+  const std::string path = dir.file("v4.db");
+  StoredRows rows;
+  const std::vector<tiles::CellKey> cells = {tiles::CellKey{0, 0, 0}, tiles::CellKey{1, -2, 0}};
+  {
+    store::SqliteStore made(path);
+    rows = store_one_of_each(made, 3);
+    made.set_keyframe_cells(rows.keyframes[0], cells);
+    made.set_keyframe_cells(rows.keyframes[1], {cells[1]});
+  }
+  downgrade_to_version_four(path);
+  store::SqliteStore store(path);
+  EXPECT_EQ(store.schema().opened_at, 4);
+  EXPECT_EQ(store.schema().version, store::kSqliteSchemaVersion);
+  EXPECT_EQ(store.integrity_check(), "ok");
+  std::vector<tiles::CellKey> first = store.keyframe_cells(rows.keyframes[0]);
+  std::sort(first.begin(), first.end());
+  EXPECT_EQ(first, cells);
+  EXPECT_EQ(store.keyframe_cells(rows.keyframes[1]), std::vector<tiles::CellKey>{cells[1]});
+  EXPECT_EQ(store.cell_keyframes(rows.site, cells[1]),
+            (std::vector<map::KeyframeId>{rows.keyframes[0], rows.keyframes[1]}));
+  store.delete_map(rows.site);
+  EXPECT_TRUE(store.cell_keyframes(rows.site, cells[1]).empty());
+  EXPECT_EQ(store.integrity_check(), "ok");
 }
 
 TEST(StoreFiles, ProcessesOpeningOneNewFileTogetherCreateTheSchemaOnce) {
