@@ -165,8 +165,8 @@ Json run_seed(const Options& o, std::uint64_t seed) {
       prior.pose = solve_truth.front().inverse() * solve_truth.back();
       prior.translation_sigma_m = o.truth_translation_sigma;
       prior.rotation_sigma_rad = o.truth_rotation_sigma;
-      const odometry::FrameResult c =
-          i == 0 ? truth_fed.register_scan(scan.cloud) : truth_fed.register_scan_at_solve(scan.cloud, prior);
+      const odometry::FrameResult c = i == 0 ? truth_fed.register_scan(scan.cloud)
+                                             : truth_fed.register_scan_at_solve(scan.cloud, prior);
       ceiling.cpu_ms.push_back(bench::thread_cpu_ms() - start);
       ceiling.poses.push_back(c.pose);
       ceiling.failed += c.failed() ? 1 : 0;

@@ -273,10 +273,11 @@ std::vector<io::ImuSample> decode_imu_samples(
     const google::protobuf::RepeatedPtrField<pb::ImuSample>& samples, const ImuStream& stream,
     double scan_time, const Limits& limits, const std::string& field) {
   if (static_cast<std::size_t>(samples.size()) > limits.max_imu_samples_per_scan) {
-    throw InvalidRequest(
-        field + ": " + std::to_string(samples.size()) + " IMU samples, a scan may carry at most " +
-        std::to_string(limits.max_imu_samples_per_scan) + " (the samples since the previous scan)",
-        true);
+    throw InvalidRequest(field + ": " + std::to_string(samples.size()) +
+                             " IMU samples, a scan may carry at most " +
+                             std::to_string(limits.max_imu_samples_per_scan) +
+                             " (the samples since the previous scan)",
+                         true);
   }
   std::vector<io::ImuSample> out;
   out.reserve(static_cast<std::size_t>(samples.size()));

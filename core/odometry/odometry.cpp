@@ -123,7 +123,7 @@ FrameResult OdometryEngine::register_impl(const PointCloud& scan, const PosePrio
 
   if (!check_timestamp(scan, out)) return finish();
   const Pose predicted = predict(scan);
-  const Pose initial = !prior          ? predicted
+  const Pose initial = !prior           ? predicted
                        : prior_at_solve ? prior->pose
                                         : internal_from_reported(prior->pose);
   if (prior) out.flags |= kUsedPrior;
