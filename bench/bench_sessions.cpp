@@ -36,6 +36,7 @@
 #include <cmath>
 #include <filesystem>
 #include <iostream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <set>
@@ -89,6 +90,41 @@ Json stats(std::vector<double> v) {
   j["p95"] = percentile(v, 0.95);
   j["max"] = waymark::bench::max_of(v);
   return j;
+}
+
+// Whether the odometry edges' information says what the odometry really
+// does: for every stored odometry edge, its residual against the truth in
+// the graph's convention (translation in the first keyframe's frame,
+// rotation in the second's), whitened by the edge's information (NEES per
+// degree of freedom: about 1 when the weight is right, far above when the
+// edge claims too much, far below when it claims too little).
+Json odometry_edge_consistency(map::MapStore& store, map::MapId m,
+                               const std::map<map::KeyframeId, Eigen::Isometry3d>& truth) {
+  std::vector<double> nees, error_m, error_deg, claimed_m, claimed_deg;
+  for (const map::Edge& e : store.list_edges(m)) {
+    if (e.kind != map::EdgeKind::kOdometry) continue;
+    const auto a = truth.find(e.from), b = truth.find(e.to);
+    if (a == truth.end() || b == truth.end()) continue;
+    const Eigen::Isometry3d real = a->second.inverse() * b->second;
+    Eigen::Matrix<double, 6, 1> r;
+    r.head<3>() = real.translation() - e.from_T_to.translation();
+    const Eigen::Quaterniond dq(Eigen::Quaterniond(e.from_T_to.linear()).conjugate() *
+                                Eigen::Quaterniond(real.linear()));
+    r.tail<3>() = (dq.w() < 0 ? -2.0 : 2.0) * dq.vec();
+    nees.push_back(r.dot(e.information * r) / 6.0);
+    error_m.push_back(r.head<3>().norm());
+    error_deg.push_back(r.tail<3>().norm() * 180.0 / M_PI);
+    const Eigen::Matrix<double, 6, 6> cov =
+        e.information.ldlt().solve(Eigen::Matrix<double, 6, 6>::Identity());
+    claimed_m.push_back(std::sqrt(cov.topLeftCorner<3, 3>().trace()));
+    claimed_deg.push_back(std::sqrt(cov.bottomRightCorner<3, 3>().trace()) * 180.0 / M_PI);
+  }
+  return Json{{"edges", nees.size()},
+              {"nees_per_dof", stats(nees)},
+              {"error_m", stats(error_m)},
+              {"claimed_sigma_m", stats(claimed_m)},
+              {"error_deg", stats(error_deg)},
+              {"claimed_sigma_deg", stats(claimed_deg)}};
 }
 
 // A scratch folder for the store and exports, removed at the end.
@@ -237,6 +273,11 @@ Json run_merge(int argc, char** argv, Json& settings) {
       {"m", start_offset.translation().norm()},
       {"deg", Eigen::AngleAxisd(start_offset.linear()).angle() * 180.0 / M_PI}};
   const mapping::MapWorkStats work = builder.work_stats(m.id);
+  std::map<map::KeyframeId, Eigen::Isometry3d> truth_of;
+  for (const SessionRun* run : {&a, &b})
+    for (std::size_t i = 0; i < run->keyframes.size(); ++i)
+      truth_of[run->keyframes[i]] = run->truth[i];
+  out["odometry_edges"] = odometry_edge_consistency(*store, m.id, truth_of);
   out["loops_kept"] = loops;
   out["loops_between_sessions"] = cross;
   out["loops_rejected"] = work.loops_rejected;
@@ -454,6 +495,9 @@ Json run_gnss(int argc, char** argv, Json& settings) {
                        {"c2c_points", landed.points},
                        {"c2c_outside", landed.outside}};
   const mapping::MapWorkStats work = builder.work_stats(m.id);
+  std::map<map::KeyframeId, Eigen::Isometry3d> truth_of;
+  for (std::size_t k = 0; k < keyframes.size(); ++k) truth_of[keyframes[k]] = truth[k];
+  out["odometry_edges"] = odometry_edge_consistency(*store, m.id, truth_of);
   out["loops_kept"] = work.loops_accepted;
   out["loops_rejected"] = work.loops_rejected;
   out["build"] = {{"wall_ms", build_ms}, {"cpu_ms_per_scan", cpu_ms / double(s.frame_count())}};

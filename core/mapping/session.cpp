@@ -29,13 +29,6 @@ PointCloud keyframe_cloud(const PointCloud& scan, double voxel_m) {
   return out;
 }
 
-// The odometry edge's weight: ICP's information along its six directions,
-// or the identity where ICP measured none.
-Eigen::Matrix<double, 6, 6> edge_information(const odometry::FrameResult& frame) {
-  if (!(frame.information.array() > 0.0).all()) return Eigen::Matrix<double, 6, 6>::Identity();
-  return frame.information.asDiagonal();
-}
-
 // Whether the session's scan `sequence` is stored, read in a transaction of
 // its own: its begin reconnects a cut connection and its commit meets the
 // session fence.
@@ -72,6 +65,7 @@ Session::Session(std::unique_ptr<map::MapStore> store, const map::SessionInfo& i
                                   session_config(options), *options.imu)
                             : nullptr) {
   if (options_.segment) segmenter_ = std::make_unique<segment::Segmenter>(*options_.segment);
+  step_noise_ = OdometryStepNoise(options_.odometry_noise);
   take_writer(shared);
   resume();
 }
@@ -109,6 +103,7 @@ void Session::resume() {
   map::Keyframe last = store_->get_keyframe(keyframes.back().id);
   last_keyframe_ = last.id;
   last_keyframe_odometry_ = Eigen::Isometry3d::Identity();
+  step_noise_.restart(last_keyframe_odometry_);
   map_T_odometry_ = last.pose;
   PointCloud seed = std::move(last.cloud);
   seed.timestamp = last.timestamp;
@@ -236,6 +231,8 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
   const bool usable = !frame.failed() && !scan.empty();
   const bool becomes_keyframe = usable && (frame.keyframe || !last_keyframe_);
   if (!becomes_keyframe && !last_keyframe_) return;  // nothing to hang the scan on yet
+  // A failed frame's pose is a prediction: it counts as unobserved.
+  if (last_keyframe_) step_noise_.add_scan(frame.pose, usable ? frame.information[0] : 0.0);
 
   // The keyframe's cloud (segmentation, voxel thinning) is made before the
   // write transaction: the store's writers take turns, and CPU work inside a
@@ -266,7 +263,7 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
       edge->from = *last_keyframe_;
       edge->to = id;
       edge->from_T_to = last_keyframe_odometry_.inverse() * frame.pose;
-      edge->information = edge_information(frame);
+      edge->information = step_noise_.information();
       edge->id = store_->add_edge(*edge);
     }
     store_->put_scans(info_.id,
@@ -285,6 +282,7 @@ void Session::commit(const PointCloud& scan, const odometry::FrameResult& frame,
     pending_gnss_.clear();
     last_keyframe_ = id;
     last_keyframe_odometry_ = frame.pose;
+    step_noise_.restart(frame.pose);
     ++keyframes_;
     result.durable = true;
     result.keyframe = id;

@@ -25,6 +25,7 @@
 #include "cloud/imu_file.hpp"
 #include "cloud/point_cloud.hpp"
 #include "map/map_store.hpp"
+#include "mapping/odometry_edge.hpp"
 #include "odometry/imu_odometry.hpp"
 #include "odometry/odometry.hpp"
 #include "segment/segment.hpp"
@@ -52,6 +53,9 @@ struct SessionOptions {
   // and the odometry is LiDAR-inertial (odometry/imu_odometry.hpp), as
   // `waymark odometry --imu` runs it.
   std::optional<io::ImuCalib> imu;
+  // How far the odometry wanders between keyframes: the odometry edges'
+  // information (mapping/odometry_edge.hpp), in the units of loop edges.
+  OdometryNoise odometry_noise;
 };
 
 struct ScanExtras {
@@ -148,6 +152,8 @@ class Session {
   // The newest keyframe in the odometry's world: scans and edges are stored
   // relative to it, so they follow it when the optimiser moves it.
   Eigen::Isometry3d last_keyframe_odometry_ = Eigen::Isometry3d::Identity();
+  // The odometry's noise since the newest keyframe: the next edge's weight.
+  OdometryStepNoise step_noise_;
   // A resumed session's first scans start from the motion of the last
   // durable ones (odometry's world frame).
   Eigen::Isometry3d resume_pose_ = Eigen::Isometry3d::Identity();
