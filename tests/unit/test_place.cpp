@@ -10,6 +10,7 @@
 #include "common/error.hpp"
 #include "features/link3d.hpp"
 #include "graph/pose_graph.hpp"
+#include "mapping/odometry_edge.hpp"
 #include "place/link3d_bow.hpp"
 #include "place/place_database.hpp"
 #include "place/scan_context.hpp"
@@ -291,8 +292,9 @@ TEST(PlaceRepeatedBlocks, NoFalseLoopOverATwoKilometreDrive) {
   PlaceDatabase db;
   graph::PoseGraph g;
   Eigen::Isometry3d previous = Eigen::Isometry3d::Identity();
-  graph::Matrix6d info = graph::Matrix6d::Identity();
-  info.diagonal() << 400, 400, 400, 4e5, 4e5, 4e5;  // 5 cm, ~0.1 deg a step
+  // Each step weighs what a session's odometry edge would: its scans' noise
+  // composed over the 24 m (mapping/odometry_edge.hpp; about 3 cm, 0.1 deg).
+  mapping::OdometryStepNoise step_noise;
   int candidates = 0, verified = 0, gated_in = 0;
   std::int64_t id = 0;
   for (double x = 0.0; x < 1990.0; x += 24.0, ++id) {
@@ -305,8 +307,15 @@ TEST(PlaceRepeatedBlocks, NoFalseLoopOverATwoKilometreDrive) {
     estimate.translation().x() *= 0.99;
     ASSERT_TRUE(g.add_node(id, estimate, sim.frame_time(i)));
     if (id > 0) {
-      ASSERT_TRUE(g.add_odometry(id - 1, id, previous.inverse() * estimate, info));
+      for (std::size_t k = at(x - 24.0) + 1; k <= i; ++k) {
+        Eigen::Isometry3d scan_pose = sim.trajectory().at(sim.frame_time(k));
+        scan_pose.translation().x() *= 0.99;
+        step_noise.add_scan(scan_pose, 1.0);
+      }
+      ASSERT_TRUE(g.add_odometry(id - 1, id, previous.inverse() * estimate,
+                                 step_noise.information()));
     }
+    step_noise.restart(estimate);
     previous = estimate;
     PlaceQuery q;
     q.id = id;
