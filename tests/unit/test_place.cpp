@@ -312,8 +312,8 @@ TEST(PlaceRepeatedBlocks, NoFalseLoopOverATwoKilometreDrive) {
         scan_pose.translation().x() *= 0.99;
         step_noise.add_scan(scan_pose, 1.0);
       }
-      ASSERT_TRUE(g.add_odometry(id - 1, id, previous.inverse() * estimate,
-                                 step_noise.information()));
+      ASSERT_TRUE(
+          g.add_odometry(id - 1, id, previous.inverse() * estimate, step_noise.information()));
     }
     step_noise.restart(estimate);
     previous = estimate;
