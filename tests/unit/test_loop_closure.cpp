@@ -15,6 +15,8 @@
 #include "eval/metrics.hpp"
 #include "mapping/loop_closure.hpp"
 #include "mapping/map_work.hpp"
+#include "mapping/odometry_edge.hpp"
+#include "odometry/se3.hpp"
 #include "sim/simulator.hpp"
 #include "store/sqlite_store.hpp"
 #include "test_support.hpp"
@@ -61,6 +63,18 @@ Drive two_laps(std::uint64_t seed, double spacing_m, double length_m = 800.0) {
   return d;
 }
 
+// What a session's odometry edge carries for this step had its odometry
+// registered 10 scans a second along it (mapping/odometry_edge.hpp).
+Eigen::Matrix<double, 6, 6> session_edge_information(const Eigen::Isometry3d& step,
+                                                     double seconds) {
+  const int scans = std::max(1, static_cast<int>(std::lround(seconds * 10.0)));
+  OdometryStepNoise noise;
+  noise.restart(Eigen::Isometry3d::Identity());
+  for (int k = 1; k <= scans; ++k)
+    noise.add_scan(odometry::scale_motion(step, static_cast<double>(k) / scans), 1.0);
+  return noise.information();
+}
+
 TEST(LoopClosure, ASecondLapClosesLoopsAndTheGraphUndoesTheDrift) {
   const Drive drive = two_laps(8, 10.0);
   ASSERT_GT(drive.clouds.size(), 50u);
@@ -105,6 +119,10 @@ TEST(LoopClosure, ASecondLapClosesLoopsAndTheGraphUndoesTheDrift) {
       edge.from = ids.back();
       edge.to = id;
       edge.from_T_to = odometry[k - 1].inverse() * odometry[k];
+      // A poor odometry that says so: 10 cm and 5.7 deg a step cover its
+      // 0.4 deg bias. Weighed as a good session's edge (about 2 cm and 0.07
+      // deg, mapping/odometry_edge.hpp) its 8 m of drift stand at 5 sigma a
+      // step, and the graph rightly refuses 14 of 17 loops (ATE 2.36 m).
       edge.information = Eigen::Matrix<double, 6, 6>::Identity() * 100.0;
       edge.id = store.add_edge(edge);
       event.odometry_edge = edge;
@@ -148,9 +166,10 @@ TEST(LoopClosure, ASecondLapClosesLoopsAndTheGraphUndoesTheDrift) {
 class SessionFeed {
  public:
   // `information`: of every odometry edge (translation; rotation), as ICP
-  // would report it.
+  // would report it; 0: what a session's odometry edge carries
+  // (mapping/odometry_edge.hpp) for the same step.
   SessionFeed(map::MapStore& store, MapWorker& worker, map::MapId map, map::SessionId session,
-              double information = 100.0)
+              double information = 0.0)
       : store_(store), worker_(worker), map_(map), session_(session), information_(information) {}
 
   map::KeyframeId add(std::int64_t sequence, double time, const Eigen::Isometry3d& odometry_pose,
@@ -169,12 +188,15 @@ class SessionFeed {
       edge.from = *last_;
       edge.to = id;
       edge.from_T_to = last_pose_.inverse() * odometry_pose;
-      edge.information = Eigen::Matrix<double, 6, 6>::Identity() * information_;
+      edge.information = information_ > 0.0
+                             ? Eigen::Matrix<double, 6, 6>::Identity() * information_
+                             : session_edge_information(edge.from_T_to, time - last_time_);
       edge.id = store_.add_edge(edge);
       event.odometry_edge = edge;
     }
     last_ = id;
     last_pose_ = odometry_pose;
+    last_time_ = time;
     worker_.keyframe_committed(event);
     return id;
   }
@@ -187,6 +209,7 @@ class SessionFeed {
   double information_;
   std::optional<map::KeyframeId> last_;
   Eigen::Isometry3d last_pose_ = Eigen::Isometry3d::Identity();
+  double last_time_ = 0.0;
 };
 
 std::vector<std::unique_ptr<KeyframeStage>> loop_stage(map::MapId m) {
@@ -239,7 +262,12 @@ TEST(LoopClosure, TwoSessionsStartedAtUnknownOffsetsBecomeOneMap) {
   const std::size_t a_end = n * 45 / 100, b_begin = n * 55 / 100;
   const auto a_odometry = drifting_odometry(drive.truth, 0, a_end, 0.1, 1.005);
   const auto b_odometry = drifting_odometry(drive.truth, b_begin, n, 0.1, 1.005);
-  SessionFeed feed_a(store, worker, m.id, a.id), feed_b(store, worker, m.id, b.id);
+  // Weighed as a session's own edges (mapping/odometry_edge.hpp: about 2 cm
+  // and 0.07 deg a step) this drift of 0.1 deg and 0.5 % a step stands at
+  // 1.3-2.5 sigma a step, every step the same way: seed 41 then kept a median
+  // of 0.009 m but one shared place 3.1 m off (issue 21, open). The loose
+  // claim below covers the bias.
+  SessionFeed feed_a(store, worker, m.id, a.id, 100.0), feed_b(store, worker, m.id, b.id, 100.0);
   std::vector<map::KeyframeId> ids(n, 0);
   for (std::size_t k = 0; k < a_end; ++k)
     ids[k] = feed_a.add(k, drive.times[k], a_odometry[k], drive.clouds[k]);
@@ -289,9 +317,11 @@ TEST(LoopClosure, TwoSessionsStartedAtUnknownOffsetsBecomeOneMap) {
 // odometry's 0.3 % stretch is systematic, 3 cm a step against its claimed
 // 1 cm, so each straight kept its stretched length and its ends (the
 // corners) stood up to 0.2 m off; the graph now estimates the session's
-// odometry scale with the fixes (seed 43: ATE 0.075 m). Issue 21's RTK goal
-// (0.05 m) is not reached: fixes in the steps where the car brakes or
-// speeds up are up to 0.6 m off their constant-speed tie and are rejected.
+// odometry scale with the fixes (seed 43: ATE 0.075 m, worst 0.185 m, with
+// the odometry edges at a flat 1e4: 1 cm but 0.57 deg a step). Weighed as a
+// session's edges are (mapping/odometry_edge.hpp: about 2 cm and 0.07 deg a
+// step) the odometry holds the heading between fixes: ATE 0.028 m, worst
+// 0.056 m, under issue 21's RTK goal of 0.05 m.
 TEST(LoopClosure, GnssFixesBetweenKeyframesPutTheMapWhereTheTruthIs) {
   const Drive drive = two_laps(43, 10.0, 400.0);
   const std::size_t n = drive.clouds.size();
@@ -307,10 +337,10 @@ TEST(LoopClosure, GnssFixesBetweenKeyframesPutTheMapWhereTheTruthIs) {
   const geo::GeoFrame world(geo::Geodetic{49.0110, 8.4240, 115.0});
   std::mt19937 rng(43);
   std::normal_distribution<double> noise(0.0, 0.02);
-  // Odometry of ICP quality (1 cm, 0.6 deg a step) with a drift of 0.3 %
-  // and 0.1 deg a step: the fixes must undo it.
+  // Odometry with a drift of 0.3 % and 0.1 deg a step, its edges weighed as
+  // a session's: the fixes must undo it.
   const auto odometry = drifting_odometry(drive.truth, 0, n, 0.1, 1.003);
-  SessionFeed feed(store, worker, m.id, s.id, 1e4);
+  SessionFeed feed(store, worker, m.id, s.id);
   std::vector<map::KeyframeId> ids;
   std::size_t outliers = 0;
   for (std::size_t k = 0; k < n; ++k) {
@@ -344,8 +374,8 @@ TEST(LoopClosure, GnssFixesBetweenKeyframesPutTheMapWhereTheTruthIs) {
   }
   const double ate = std::sqrt(sq / static_cast<double>(n));
   std::printf("keyframes %zu, ATE in ENU %.3f m, worst %.3f m\n", n, ate, worst);
-  EXPECT_LT(ate, 0.10) << "fixes taken between keyframes are tied through the odometry";
-  EXPECT_LT(worst, 0.5);
+  EXPECT_LT(ate, 0.05) << "fixes taken between keyframes are tied through the odometry";
+  EXPECT_LT(worst, 0.15);
 }
 
 // What a session refuses: fixes that are not numbers, off the Earth or going
