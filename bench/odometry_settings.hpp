@@ -53,6 +53,9 @@ inline const std::vector<OdometrySetting>& odometry_settings() {
       {{"max_curvature"}, Set([](OdometryConfig& c, double v) {
          c.range_normals.max_curvature = static_cast<float>(v);
        })},
+      {{"min_off_line_weight"}, Set([](OdometryConfig& c, double v) {
+         c.range_normals.min_off_line_weight = static_cast<float>(v);
+       })},
       {{"link_centre"}, Set([](OdometryConfig& c, double v) {
          c.range_normals.link_centre = static_cast<float>(v);
        })},

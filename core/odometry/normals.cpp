@@ -86,6 +86,8 @@ void range_image_normals(const RangeImage& image, const std::vector<Eigen::Vecto
 
     PlaneAccumulator plane;
     plane.add(Eigen::Vector3f::Zero(), 1.0f);
+    float off_row_weight = 0.0f;  // linked weight off the point's own image row
+    float off_column_weight = 0.0f;
     for (std::size_t d = 0; d < kDirections.size(); ++d) {
       float chain = 1.0f;
       float previous_range = centre_range;
@@ -102,10 +104,13 @@ void range_image_normals(const RangeImage& image, const std::vector<Eigen::Vecto
         chain *= link_strength(jump, std::max(previous_jump, floor), config);
         if (chain < 0.05f) break;
         plane.add(points[static_cast<std::size_t>(neighbour)] - centre, chain);
+        if (kDirections[d].first != 0) off_row_weight += chain;
+        if (kDirections[d].second != 0) off_column_weight += chain;
         previous_jump = jump;
         previous_range = range;
       }
     }
+    if (std::min(off_row_weight, off_column_weight) < config.min_off_line_weight) continue;
     const Eigen::Vector3f n = plane.normal(config.max_curvature, config.min_weight);
     if (!n.isZero()) normals[q] = towards_sensor(n, centre);
   }

@@ -30,6 +30,16 @@ struct RangeNormalConfig {
   // the normals agree across viewpoints within 21 degrees instead of 34 on
   // the real KITTI pair (bench_odometry, repeatability_across_scans).
   float max_curvature = 0.03f;
+  // Linked weight the neighbourhood needs both off the point's own image
+  // row and off its own column (0: off). One image line alone is a curve,
+  // and where it bends over a crease (floor into wall, seen near the crop
+  // edge at a grazing angle, where the neighbours across the line are too
+  // far in range to link) the plane through it is the plane of the bend,
+  // facing along the crease: a normal telling of a motion the surfaces
+  // cannot see. At 1.5 the closed corridor's axis is flagged and held, but
+  // the hand-held Ouster runs lose accuracy (docs/odometry-real-data.md),
+  // so it is off by default for now.
+  float min_off_line_weight = 0.0f;
 };
 
 // Unit normals, oriented towards the sensor, for points[i] with i in

@@ -178,20 +178,38 @@ CorridorWalk walk_away_from_the_corridors_end(const OdometryConfig& c) {
 // Once the end wall is out of range nothing in the scan fixes the axis,
 // yet the weakest direction's observability stays at 0.010-0.03, above the
 // threshold: no frame is flagged and the walk slides about 5 cm a frame
-// (0.78 m off at the end). Open (issue 14): disabled until a criterion
-// catches it, so that it documents the case without failing the suite.
-// What lends the axis its false information: range-image normals of points
-// on the creases where the walls meet floor and ceiling, seen at grazing
-// angles, pointing up to 60 degrees along the axis (e.g. (0.87, -0.47,
-// 0.11) at a wall-ceiling crease 6.7 m ahead). They pass the normals'
-// curvature test (lambda_0 / sum) because the neighbourhood is long along
-// the axis; counting only points whose normal sees a motion by more than
-// 10, 20, 30 or 45 degrees lowers the axis' observability by under a
-// fifth, so no normal-error floor catches them; a planarity test on the
-// two smaller spreads (lambda_0 against lambda_1) might.
+// (0.70-0.78 m off at the end). Open (issue 14): disabled until the
+// default normals stop it, so that it documents the case without failing
+// the suite. What lends the axis its false information: range-image
+// normals whose linked neighbourhood is a single image line (one row or
+// one column) bending over a crease, near the crop edge where the
+// neighbours across the line are too far in range to link (e.g.
+// (0.97, 0.02, 0.22) on the wall 9 m behind the sensor, 0.2 m above the
+// floor). The bend is planar, so no curvature or planarity test on the
+// neighbourhood's spreads catches it (lambda_0 / lambda_1 down to 0.1 left
+// the walk 0.9 m off); demanding linked weight off both the row and the
+// column does (the next test), but it costs the Ouster runs accuracy, so it
+// is not the default yet.
 TEST(OdometryDegeneracy, DISABLED_CorridorWalkedAwayFromItsEndKeepsThePrediction) {
   OdometryConfig c = config();
   c.max_range_m = 10.0;
+  const CorridorWalk walk = walk_away_from_the_corridors_end(c);
+  ASSERT_GT(walk.past_the_wall, 10);
+  EXPECT_EQ(walk.degenerate_past_the_wall, walk.past_the_wall)
+      << "a frame past the wall was not flagged";
+  EXPECT_LT(walk.worst_unflagged_step_m, 0.02);
+  EXPECT_LT(walk.end_error_m, 0.1) << "slid along the corridor";
+}
+
+// The same walk with normals that need 1.5 linked neighbours' weight off
+// their own image row and off their own column: the bent single-line
+// neighbourhoods lose their normals, the axis is flagged on every frame
+// past the wall and held at the prediction. With the option off, 0 of 14
+// frames are flagged and the walk ends 0.7 m off.
+TEST(OdometryDegeneracy, CorridorAxisIsHeldWithNormalsSupportedAcrossImageLines) {
+  OdometryConfig c = config();
+  c.max_range_m = 10.0;
+  c.range_normals.min_off_line_weight = 1.5f;
   const CorridorWalk walk = walk_away_from_the_corridors_end(c);
   ASSERT_GT(walk.past_the_wall, 10);
   EXPECT_EQ(walk.degenerate_past_the_wall, walk.past_the_wall)
