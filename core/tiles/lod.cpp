@@ -15,6 +15,9 @@ namespace {
 
 constexpr int kAxisBits = 21;
 constexpr std::int64_t kAxisMax = (std::int64_t{1} << kAxisBits) - 1;
+// Below this a level's tile costs more in Draco stream headers, metadata
+// and entropy tables (a few hundred bytes a tile) than it holds in points.
+constexpr std::size_t kMinLevelPoints = 256;
 
 // Clamped so that a far-away point cannot overflow the integer conversion.
 std::int64_t voxel_index(double coordinate, double voxel) {
@@ -77,6 +80,26 @@ void thin_level(const std::vector<Vec3d>& relative, double voxel, std::uint8_t l
   }
 }
 
+// A level of fewer than kMinLevelPoints points joins the next coarser level
+// (finest first, so a chain of small levels ends up in one): its own tile
+// would cost more in per-stream headers and entropy tables than a viewer
+// saves by not fetching it, and the coarser level only gets denser, so its
+// geometric error still holds.
+void fold_small_levels(std::vector<std::uint8_t>& levels, int level_count) {
+  std::vector<std::size_t> count(static_cast<std::size_t>(level_count), 0);
+  for (std::uint8_t l : levels) {
+    if (l != kDroppedLevel) ++count[l];
+  }
+  for (int l = level_count - 1; l > 0; --l) {
+    const auto fine = static_cast<std::uint8_t>(l);
+    if (count[fine] == 0 || count[fine] >= kMinLevelPoints) continue;
+    for (std::uint8_t& level : levels) {
+      if (level == fine) level = static_cast<std::uint8_t>(fine - 1);
+    }
+    count[fine - 1] += count[fine];
+  }
+}
+
 }  // namespace
 
 void check_lod_config(const LodConfig& config, const std::string& source) {
@@ -117,6 +140,7 @@ std::vector<std::uint8_t> assign_levels(const PointCloud& cloud, const LodConfig
     thin_level(relative, config.voxel_m[l], static_cast<std::uint8_t>(l), unassigned, levels);
   }
   if (thinned_finest) thin_level(relative, config.resolution_m, finest, unassigned, levels);
+  fold_small_levels(levels, config.levels());
   return levels;
 }
 

@@ -6,7 +6,10 @@
 // levels 0..l together approximate a voxel sampling at the size of level l,
 // and all levels together are the map at its resolution, each point stored
 // once. The resolution is what keeps overlapping keyframes (a surface seen
-// from tens of poses) from multiplying the tile points.
+// from tens of poses) from multiplying the tile points. A level of fewer
+// than 256 points joins the next coarser level (finest first): its own tile
+// would cost more in stream headers and entropy tables than a viewer saves
+// by not fetching it, and a denser coarse level still keeps its error.
 #include <cstdint>
 #include <string>
 #include <vector>

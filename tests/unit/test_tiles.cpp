@@ -484,6 +484,43 @@ TEST(LevelsOfDetail, TheResolutionKeepsOnePointPerFineVoxelAndDropsTheRest) {
   EXPECT_THROW(check_lod_config(bad, "lod"), InputError);
 }
 
+// A plane of points on a 1 m lattice (one a 2 m voxel at level 0, the other
+// three at level 1) plus `extra` points 1 cm beside lattice points, which
+// only the full-density level can take.
+PointCloud lattice_with_neighbours(int side, int extra) {
+  PointCloud cloud;
+  for (int x = 0; x < side; ++x) {
+    for (int y = 0; y < side; ++y) cloud.xyz.emplace_back(x + 0.25f, y + 0.25f, 0.25f);
+  }
+  for (int i = 0; i < extra; ++i) {
+    cloud.xyz.emplace_back(static_cast<float>(i % side) + 0.26f,
+                           static_cast<float>(i / side) + 0.25f, 0.25f);
+  }
+  return cloud;
+}
+
+std::array<std::size_t, 3> level_counts(const std::vector<std::uint8_t>& levels) {
+  std::array<std::size_t, 3> counts{0, 0, 0};
+  for (std::uint8_t l : levels) ++counts.at(l);
+  return counts;
+}
+
+TEST(LevelsOfDetail, ALevelTooSmallForItsOwnTileJoinsTheCoarserOne) {
+  LodConfig lod;
+  lod.voxel_m = {2.0, 0.5};
+  // 30 x 30 lattice: 225 points at level 0, 675 at level 1.
+  const auto kept = level_counts(assign_levels(lattice_with_neighbours(30, 300), lod, {0, 0, 0}));
+  EXPECT_EQ(kept, (std::array<std::size_t, 3>{225, 675, 300}));
+  // 100 fine points are too few for a tile of their own: they join level 1.
+  const auto folded =
+      level_counts(assign_levels(lattice_with_neighbours(30, 100), lod, {0, 0, 0}));
+  EXPECT_EQ(folded, (std::array<std::size_t, 3>{225, 775, 0}));
+  // A 10 x 10 lattice: level 1 (75) and level 2 (50) are both too small, and
+  // fold finest first, so everything ends in level 0.
+  const auto all = level_counts(assign_levels(lattice_with_neighbours(10, 50), lod, {0, 0, 0}));
+  EXPECT_EQ(all, (std::array<std::size_t, 3>{150, 0, 0}));
+}
+
 // ---- builder over a store ---------------------------------------------------
 
 // The cells a keyframe covers, computed here independently of the builder.
