@@ -128,8 +128,9 @@ ordered_json airborne() {
        true},
   };
   ordered_json results;
-  for (const Variant& v : variants) {
+  const auto run = [&](const Variant& v, const std::vector<double>& voxels) {
     tiles::CloudTilingOptions o = base;
+    o.lod.voxel_m = voxels;
     o.tile_edge = v.edge_ft;
     o.levels_of_detail = v.lod;
     o.codec.method = v.method;
@@ -146,8 +147,16 @@ ordered_json airborne() {
     r["no_larger_than_laz"] =
         r["bytes"].get<std::uint64_t>() <= j["laz_bytes"].get<std::uint64_t>();
     r["decode_vs_laszip_3mpts"] = r["decode_mpts_s"].get<double>() / kLaszipDecodeMptsHigh;
+    r["level_voxels_ft"] = voxels;
     results[v.name] = r;
-  }
+  };
+  for (const Variant& v : variants) run(v, base.lod.voxel_m);
+  // What `waymark tile-encode --step 0.01 --edge 105` measures: the map's
+  // voxel sizes read in the file's unit (1 ft and 0.25 ft), the tiling the
+  // web figure of issue 15 is quoted at.
+  run({"map_tiles_105ft_lod_ft_voxels", 105.0, true, TileMethod::kSequential, TileOrder::kChain, 5,
+       true},
+      {1.0, 0.25});
   j["tiles"] = results;
   j["laszip_published_decode_mpts_s"] = "1-3";
   return j;
