@@ -512,8 +512,7 @@ TEST(LevelsOfDetail, ALevelTooSmallForItsOwnTileJoinsTheCoarserOne) {
   const auto kept = level_counts(assign_levels(lattice_with_neighbours(30, 300), lod, {0, 0, 0}));
   EXPECT_EQ(kept, (std::array<std::size_t, 3>{225, 675, 300}));
   // 100 fine points are too few for a tile of their own: they join level 1.
-  const auto folded =
-      level_counts(assign_levels(lattice_with_neighbours(30, 100), lod, {0, 0, 0}));
+  const auto folded = level_counts(assign_levels(lattice_with_neighbours(30, 100), lod, {0, 0, 0}));
   EXPECT_EQ(folded, (std::array<std::size_t, 3>{225, 775, 0}));
   // A 10 x 10 lattice: level 1 (75) and level 2 (50) are both too small, and
   // fold finest first, so everything ends in level 0.
