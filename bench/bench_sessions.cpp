@@ -119,12 +119,9 @@ Json odometry_edge_consistency(map::MapStore& store, map::MapId m,
     claimed_m.push_back(std::sqrt(cov.topLeftCorner<3, 3>().trace()));
     claimed_deg.push_back(std::sqrt(cov.bottomRightCorner<3, 3>().trace()) * 180.0 / M_PI);
   }
-  return Json{{"edges", nees.size()},
-              {"nees_per_dof", stats(nees)},
-              {"error_m", stats(error_m)},
-              {"claimed_sigma_m", stats(claimed_m)},
-              {"error_deg", stats(error_deg)},
-              {"claimed_sigma_deg", stats(claimed_deg)}};
+  return Json{{"edges", nees.size()},          {"nees_per_dof", stats(nees)},
+              {"error_m", stats(error_m)},     {"claimed_sigma_m", stats(claimed_m)},
+              {"error_deg", stats(error_deg)}, {"claimed_sigma_deg", stats(claimed_deg)}};
 }
 
 // A scratch folder for the store and exports, removed at the end.

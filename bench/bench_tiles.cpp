@@ -23,9 +23,9 @@
 
 #include "bench_record.hpp"
 #include "cloud/io.hpp"
+#include "map/tile_builder.hpp"
 #include "store/sqlite_store.hpp"
 #include "tiles/cloud_tiling.hpp"
-#include "map/tile_builder.hpp"
 
 namespace {
 

@@ -118,8 +118,9 @@ void check_lod_config(const LodConfig& config, const std::string& source) {
   }
   const double r = config.resolution_m;
   if (!std::isfinite(r) || r < 0.0 || (r > 0.0 && r >= previous)) {
-    throw InputError(source, "map resolution must be 0 or positive and below the finest "
-                             "level-of-detail voxel");
+    throw InputError(source,
+                     "map resolution must be 0 or positive and below the finest "
+                     "level-of-detail voxel");
   }
 }
 

@@ -37,11 +37,10 @@ constexpr std::uint8_t kDroppedLevel = 0xFF;
 // resolution is 0 or finite, positive and below the last voxel size.
 void check_lod_config(const LodConfig& config, const std::string& source);
 
-// The level of each point of `cloud` (kDroppedLevel: not kept). Voxels are anchored at `grid_origin`
-// (a cell corner, so neighbouring tiles thin consistently). Within a voxel
-// the point nearest its centre is kept (ties: the lower index), so the result
-// does not depend on the order the points were gathered in, except for exact
-// ties.
+// The level of each point of `cloud` (kDroppedLevel: not kept). Voxels are anchored at
+// `grid_origin` (a cell corner, so neighbouring tiles thin consistently). Within a voxel the point
+// nearest its centre is kept (ties: the lower index), so the result does not depend on the order
+// the points were gathered in, except for exact ties.
 std::vector<std::uint8_t> assign_levels(const PointCloud& cloud, const LodConfig& config,
                                         const Vec3d& grid_origin);
 
