@@ -175,6 +175,16 @@ CorridorWalk walk_away_from_the_corridors_end(const OdometryConfig& c) {
   return walk;
 }
 
+// Every frame past the end wall flagged, no unflagged step over 2 cm, and
+// the walk's end within 10 cm: the corridor's axis held at the prediction.
+void expect_the_axis_held(const CorridorWalk& walk) {
+  ASSERT_GT(walk.past_the_wall, 10);
+  EXPECT_EQ(walk.degenerate_past_the_wall, walk.past_the_wall)
+      << "a frame past the wall was not flagged";
+  EXPECT_LT(walk.worst_unflagged_step_m, 0.02);
+  EXPECT_LT(walk.end_error_m, 0.1) << "slid along the corridor";
+}
+
 // Once the end wall is out of range nothing in the scan fixes the axis,
 // yet the weakest direction's observability stays at 0.010-0.03, above the
 // threshold: no frame is flagged and the walk slides about 5 cm a frame
@@ -194,11 +204,7 @@ TEST(OdometryDegeneracy, DISABLED_CorridorWalkedAwayFromItsEndKeepsThePrediction
   OdometryConfig c = config();
   c.max_range_m = 10.0;
   const CorridorWalk walk = walk_away_from_the_corridors_end(c);
-  ASSERT_GT(walk.past_the_wall, 10);
-  EXPECT_EQ(walk.degenerate_past_the_wall, walk.past_the_wall)
-      << "a frame past the wall was not flagged";
-  EXPECT_LT(walk.worst_unflagged_step_m, 0.02);
-  EXPECT_LT(walk.end_error_m, 0.1) << "slid along the corridor";
+  expect_the_axis_held(walk);
 }
 
 // The same walk with normals that need 1.5 linked neighbours' weight off
@@ -211,11 +217,7 @@ TEST(OdometryDegeneracy, CorridorAxisIsHeldWithNormalsSupportedAcrossImageLines)
   c.max_range_m = 10.0;
   c.range_normals.min_off_line_weight = 1.5f;
   const CorridorWalk walk = walk_away_from_the_corridors_end(c);
-  ASSERT_GT(walk.past_the_wall, 10);
-  EXPECT_EQ(walk.degenerate_past_the_wall, walk.past_the_wall)
-      << "a frame past the wall was not flagged";
-  EXPECT_LT(walk.worst_unflagged_step_m, 0.02);
-  EXPECT_LT(walk.end_error_m, 0.1) << "slid along the corridor";
+  expect_the_axis_held(walk);
 }
 
 // Carried into a place the map does not cover (from the hall into a small
