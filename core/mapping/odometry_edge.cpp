@@ -3,17 +3,14 @@
 #include <algorithm>
 #include <cmath>
 
+#include "odometry/se3.hpp"
+
 namespace waymark::mapping {
 
 namespace {
 
-using Matrix6d = Eigen::Matrix<double, 6, 6>;
-
-Eigen::Matrix3d skew(const Eigen::Vector3d& v) {
-  Eigen::Matrix3d s;
-  s << 0.0, -v.z(), v.y(), v.z(), 0.0, -v.x(), -v.y(), v.x(), 0.0;
-  return s;
-}
+using odometry::Matrix6d;
+using odometry::skew;
 
 // Carries a right perturbation [translation; rotation] of the pose before
 // `step` into the frame after it: Ad(step^-1).

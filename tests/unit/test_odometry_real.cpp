@@ -4,14 +4,13 @@
 // with timings and a PCL GICP peer; here only accuracy and failures.
 #include <gtest/gtest.h>
 
-#include <fstream>
-#include <sstream>
 #include <string>
 #include <vector>
 
 #include "cloud/io.hpp"
 #include "eval/trajectory.hpp"
 #include "odometry/odometry.hpp"
+#include "reference_poses.hpp"
 #include "test_odometry_scenes.hpp"
 #include "test_support.hpp"
 
@@ -21,41 +20,9 @@ namespace {
 using test::rotation_error_deg;
 using test::translation_error;
 
-std::string read_text(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  std::stringstream text;
-  text << in.rdbuf();
-  return text.str();
-}
-
-// Numbers separated by blanks, commas or line breaks.
-std::vector<double> numbers_in(const std::string& text) {
-  std::string cleaned = text;
-  for (char& c : cleaned) {
-    if (c == ',') c = ' ';
-  }
-  std::istringstream in(cleaned);
-  std::vector<double> values;
-  for (double v = 0.0; in >> v;) values.push_back(v);
-  return values;
-}
-
-// A pose from 12 numbers (3 rows of 4) starting at `offset`.
-Pose pose_from_rows(const std::vector<double>& v, std::size_t offset) {
-  Pose p = Pose::Identity();
-  for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 4; ++c) {
-      const double value =
-          v.at(offset + 4 * static_cast<std::size_t>(r) + static_cast<std::size_t>(c));
-      if (c < 3) {
-        p.linear()(r, c) = value;
-      } else {
-        p.translation()[r] = value;
-      }
-    }
-  }
-  return normalized(p);
-}
+using test::numbers_in;
+using test::pose_from_rows;
+using test::read_text;
 
 OdometryConfig spinning_with_image(int rows, int cols) {
   OdometryConfig config = OdometryConfig::spinning();

@@ -8,14 +8,13 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
-#include <fstream>
 #include <nlohmann/json.hpp>
-#include <sstream>
 #include <string>
 #include <vector>
 
 #include "eval/metrics.hpp"
 #include "eval/trajectory.hpp"
+#include "reference_poses.hpp"
 #include "test_support.hpp"
 
 namespace waymark {
@@ -46,38 +45,6 @@ std::string link_frames(const test::TempDir& dir, const std::string& name, int f
   return folder.string();
 }
 
-// alidarPose.csv: 4x4 poses of 4 lines each; the last row holds the
-// timestamp instead of the homogeneous 1.
-std::vector<Pose> reference_poses(const fs::path& csv) {
-  std::ifstream in(csv);
-  std::stringstream text;
-  text << in.rdbuf();
-  std::string cleaned = text.str();
-  for (char& c : cleaned) {
-    if (c == ',') c = ' ';
-  }
-  std::istringstream numbers(cleaned);
-  std::vector<double> v;
-  for (double x = 0.0; numbers >> x;) v.push_back(x);
-  std::vector<Pose> poses;
-  for (std::size_t offset = 0; offset + 16 <= v.size(); offset += 16) {
-    Pose p = Pose::Identity();
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 4; ++c) {
-        const double value =
-            v[offset + 4 * static_cast<std::size_t>(r) + static_cast<std::size_t>(c)];
-        if (c < 3) {
-          p.linear()(r, c) = value;
-        } else {
-          p.translation()[r] = value;
-        }
-      }
-    }
-    poses.push_back(p);
-  }
-  return poses;
-}
-
 Pose matrix_pose(const json& m) {
   Pose p = Pose::Identity();
   for (int k = 0; k < 12; ++k) p.matrix()(k / 4, k % 4) = m.at(k).get<double>();
@@ -97,7 +64,7 @@ Pose matrix_pose(const json& m) {
 TEST(RealPlaces, ThreeStretchesOfTheHandheldWalkJoinInOneMap) {
   WAYMARK_SHARED_FILE(csv, "ouster-handheld/alidarPose.csv");
   WAYMARK_SHARED_FILE(last, "ouster-handheld/full79.pcd");
-  const std::vector<Pose> reference = reference_poses(csv);
+  const std::vector<Pose> reference = test::handheld_reference_poses(csv);
   ASSERT_GE(reference.size(), 80u);
   test::TempDir dir;
   struct Stretch {
@@ -158,10 +125,7 @@ TEST(RealPlaces, AKittiScanIsFoundInAMapOfTheScanBeforeItAndNowhereElse) {
   WAYMARK_SHARED_FILE(poses_file, "kitti00/poses_00.txt");
   WAYMARK_SHARED_FILE(calib_file, "kitti00/calib_00.txt");
   WAYMARK_SHARED_FILE(hall_scan, "ouster-handheld/full5.pcd");
-  std::ifstream calib_in(calib_file);
-  std::stringstream calib;
-  calib << calib_in.rdbuf();
-  const Pose tr = eval::parse_kitti_calib_tr(calib.str(), calib_file.string());
+  const Pose tr = eval::parse_kitti_calib_tr(test::read_text(calib_file), calib_file.string());
   const std::vector<Pose> camera =
       eval::read_trajectory(poses_file.string(), eval::PoseFormat::kKitti).poses;
   const Pose truth = tr.inverse() * camera.at(94).inverse() * camera.at(95) * tr;
